@@ -1,0 +1,35 @@
+# Two commands set everything up on a machine with python3, pip and make:
+#   make demo   runs the main job on the built-in default mission
+#   make test   runs lint, type checks and the whole test suite
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test test-fast lint bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/formation sim missions/triangle.yaml
+
+lint: $(STAMP)
+	$(BIN)/ruff check guidance fdm mavlink_bridge formation_cli tests benchmarks
+	$(BIN)/ruff format --check guidance fdm mavlink_bridge formation_cli tests benchmarks
+	$(BIN)/mypy
+
+test: lint
+	$(BIN)/pytest
+
+test-fast: lint
+	$(BIN)/pytest -m 'not slow'
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_guidance.py
+
+clean:
+	rm -rf $(VENV) runs .formation-cache
