@@ -1,0 +1,280 @@
+"""The control laws (2), (9), (20) and (21)-(24).
+
+Every law is written once, on arrays with any leading batch shape, so that the
+function one agent evaluates on board and the vectorised form the simulator
+uses run the same lines. The on-board form takes only what the agent measures
+in its own local frame: the relative positions of its neighbours, its own
+heading and the desired direction, all in that frame.
+
+Units: positions in m, speeds in m/s, turn rates in rad/s. As in the paper,
+the turn-rate command (20) is the lateral component of u + c p, in m/s, read
+as rad/s: ``turn_gain_rad_per_m`` (1 in the paper) makes that factor explicit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from guidance.errors import ShapeError, check_shape
+from guidance.gains import EdgeGains
+
+FloatArray = NDArray[np.float64]
+ShapingName = Literal["arctan", "tanh"]
+SHAPINGS: tuple[ShapingName, ...] = ("arctan", "tanh")
+
+
+@dataclass(frozen=True)
+class DubinsLimits:
+    """The Dubins constraints (15)."""
+
+    v_min_m_s: float
+    """Minimum airspeed, m/s (> 0)."""
+    v_max_m_s: float
+    """Maximum airspeed, m/s (> v_min_m_s)."""
+    omega_max_rad_s: float
+    """Maximum turn rate magnitude, rad/s (> 0)."""
+
+    def __post_init__(self) -> None:
+        values = (self.v_min_m_s, self.v_max_m_s, self.omega_max_rad_s)
+        if not all(np.isfinite(v) for v in values):
+            raise ValueError(f"Dubins limits must be finite, got {values}")
+        if not 0 < self.v_min_m_s < self.v_max_m_s:
+            raise ValueError(
+                f"Dubins limits need 0 < v_min < v_max, got {self.v_min_m_s}, {self.v_max_m_s}"
+            )
+        if self.omega_max_rad_s <= 0:
+            raise ValueError(f"omega_max must be positive, got {self.omega_max_rad_s}")
+
+    @property
+    def u_max_m_s(self) -> float:
+        """The saturation level of the formation term in (22): (v_max - v_min) / 2, m/s."""
+        return 0.5 * (self.v_max_m_s - self.v_min_m_s)
+
+    @property
+    def min_turn_radius_m(self) -> float:
+        """R_min = v_min / omega_max, m."""
+        return self.v_min_m_s / self.omega_max_rad_s
+
+
+@dataclass(frozen=True)
+class ScaleTerm:
+    """The fixed-scale term of (9): f(d_ij - d*_ij) (q_j - q_i) with f = gain * shaping."""
+
+    shaping: ShapingName
+    """arctan or tanh."""
+    gain_per_s: float
+    """The factor 1/k in front of the shaping function, 1/s."""
+
+    def __post_init__(self) -> None:
+        if self.shaping not in SHAPINGS:
+            raise ValueError(f"scale shaping must be one of {SHAPINGS}, got {self.shaping!r}")
+        if not (np.isfinite(self.gain_per_s) and self.gain_per_s > 0):
+            raise ValueError(f"scale gain must be positive, got {self.gain_per_s}")
+
+    def f(self, distance_error_m: ArrayLike) -> FloatArray:
+        """f(x) for distance errors x in m: bounded, odd, f(0) = 0, x f(x) > 0."""
+        x = np.asarray(distance_error_m, dtype=float)
+        shaped = np.arctan(x) if self.shaping == "arctan" else np.tanh(x)
+        return np.asarray(self.gain_per_s * shaped)
+
+
+@dataclass(frozen=True)
+class LawParameters:
+    """What a UAV's law needs besides gains and measurements."""
+
+    speed_m_s: float
+    """The desired speed c, m/s."""
+    limits: DubinsLimits
+    """The Dubins constraints (15)."""
+    scale_term: ScaleTerm | None = None
+    """The fixed-scale term of (9); None for the free-scale law (2)."""
+    saturated: bool = True
+    """True for the saturated law (21), False for (20)."""
+    turn_gain_rad_per_m: float = 1.0
+    """Factor from the lateral component of u + c p (m/s) to a turn rate (rad/s); 1 in the paper."""
+
+
+def edge_terms(
+    relative_m: FloatArray,
+    blocks: FloatArray,
+    desired_distance_m: FloatArray | None,
+    scale_term: ScaleTerm | None,
+) -> FloatArray:
+    """Each directed edge's contribution to u_owner, (k, 2), from (9) (or (2) without scale).
+
+    relative_m: (k, 2) q_neighbour - q_owner; blocks: (k, 2, 2) A_owner,neighbour;
+    desired_distance_m: (k,) d*, used only with a scale term.
+    """
+    terms = np.einsum("kab,kb->ka", blocks, relative_m)
+    if scale_term is not None:
+        if desired_distance_m is None:
+            raise ValueError("the fixed-scale term needs desired distances")
+        distance = np.linalg.norm(relative_m, axis=1)
+        terms = terms + scale_term.f(distance - desired_distance_m)[:, None] * relative_m
+    return np.asarray(terms)
+
+
+def saturate_magnitude(x: ArrayLike, limit: float) -> FloatArray:
+    """The saturations s of (22) and r of (24), sign preserving.
+
+    As printed, (22) and (24) return u_max / |x| for |x| > u_max, which is not a
+    saturation (it shrinks as x grows and loses the sign). The intended map, as
+    the authors' code implements, is x * u_max / |x|, i.e. clip(x, -u_max, u_max).
+    """
+    return np.asarray(np.clip(np.asarray(x, dtype=float), -limit, limit))
+
+
+def unicycle_command(
+    u_m_s: ArrayLike,
+    heading: ArrayLike,
+    direction: ArrayLike,
+    params: LawParameters,
+) -> tuple[FloatArray, FloatArray]:
+    """(v, omega) from (20) or (21), for any leading batch shape.
+
+    u_m_s: (..., 2) formation term u_i; heading: (..., 2) unit heading h_i;
+    direction: (..., 2) unit desired direction p_i; all in one frame per agent.
+    Returns v (...,) in m/s and omega (...,) in rad/s.
+    """
+    u = np.asarray(u_m_s, dtype=float)
+    h = np.asarray(heading, dtype=float)
+    p = np.asarray(direction, dtype=float)
+    h_perp = np.stack([-h[..., 1], h[..., 0]], axis=-1)
+    c = params.speed_m_s
+    k = params.turn_gain_rad_per_m
+    along_u = np.sum(h * u, axis=-1)
+    across_u = k * np.sum(h_perp * u, axis=-1)
+    along_p = c * np.sum(h * p, axis=-1)
+    across_p = k * c * np.sum(h_perp * p, axis=-1)
+    if not params.saturated:
+        return np.asarray(along_u + along_p), np.asarray(across_u + across_p)
+    limits = params.limits
+    v = np.clip(
+        saturate_magnitude(along_u, limits.u_max_m_s) + along_p,
+        limits.v_min_m_s,
+        limits.v_max_m_s,
+    )
+    omega = saturate_magnitude(
+        saturate_magnitude(across_u, limits.omega_max_rad_s) + across_p, limits.omega_max_rad_s
+    )
+    return np.asarray(v), np.asarray(omega)
+
+
+@dataclass(frozen=True, eq=False)
+class AgentGains:
+    """One agent's share of the gains: what is loaded on board before the mission."""
+
+    neighbours: tuple[int, ...]
+    """Indices of the neighbours, in the order measurements are given."""
+    blocks: FloatArray
+    """(k, 2, 2) gain blocks A_ij for each neighbour j, 1/s."""
+    desired_distances_m: FloatArray
+    """(k,) desired distance d*_ij to each neighbour, m (used by the fixed-scale law)."""
+
+    @classmethod
+    def for_agent(
+        cls, gains: EdgeGains, agent: int, edge_distances_m: FloatArray | None = None
+    ) -> AgentGains:
+        """Extract agent ``agent``'s gains; ``edge_distances_m`` is (m,), one per graph edge."""
+        neighbours, blocks = gains.agent_blocks(agent)
+        lookup = dict(zip(gains.graph.edges, range(len(gains.graph.edges)), strict=True))
+        distances = np.full(len(neighbours), np.nan)
+        if edge_distances_m is not None:
+            for k, j in enumerate(neighbours):
+                distances[k] = edge_distances_m[lookup[(min(agent, j), max(agent, j))]]
+        return cls(neighbours, blocks, distances)
+
+
+def formation_term_for_agent(
+    relative_positions_m: ArrayLike, gains: AgentGains, scale_term: ScaleTerm | None
+) -> FloatArray:
+    """u_i of (2) or (9), (2,), from the neighbours' relative positions (k, 2) in any frame."""
+    rel = np.asarray(relative_positions_m, dtype=float)
+    check_shape("relative_positions_m", rel.shape, (len(gains.neighbours), 2))
+    return np.asarray(
+        edge_terms(rel, gains.blocks, gains.desired_distances_m, scale_term).sum(axis=0)
+    )
+
+
+def agent_command(
+    relative_positions_m: ArrayLike,
+    heading: ArrayLike,
+    direction: ArrayLike,
+    gains: AgentGains,
+    params: LawParameters,
+) -> tuple[float, float]:
+    """The on-board law: (v in m/s, omega in rad/s) for one UAV.
+
+    relative_positions_m: (k, 2) q_j - q_i of each neighbour in gains.neighbours'
+    order; heading: (2,) own unit heading; direction: (2,) unit desired
+    direction; all three in the agent's own local frame (in a body frame the
+    heading is [1, 0]). Only relative quantities enter, so any rotation and
+    translation of that frame gives the same command.
+    """
+    h = np.asarray(heading, dtype=float)
+    p = np.asarray(direction, dtype=float)
+    check_shape("heading", h.shape, (2,))
+    check_shape("direction", p.shape, (2,))
+    u = formation_term_for_agent(relative_positions_m, gains, params.scale_term)
+    v, omega = unicycle_command(u, h, p, params)
+    return float(v), float(omega)
+
+
+@dataclass(frozen=True, eq=False)
+class FormationLaw:
+    """Everything the vectorised law needs for n agents: gains, distances and parameters."""
+
+    gains: EdgeGains
+    """The designed gains (already multiplied by the mission's gain scale)."""
+    params: LawParameters
+    """Speed, limits, scale term, saturation."""
+    edge_distances_m: FloatArray | None = None
+    """(m,) desired distance per graph edge, m; required with a scale term."""
+
+    def __post_init__(self) -> None:
+        if self.params.scale_term is not None:
+            m = len(self.gains.graph.edges)
+            if self.edge_distances_m is None or self.edge_distances_m.shape != (m,):
+                raise ShapeError(f"the fixed-scale law needs edge_distances_m of shape ({m},)")
+
+    @property
+    def agent_count(self) -> int:
+        """Number of agents n."""
+        return self.gains.graph.agent_count
+
+    def agent_gains(self, agent: int) -> AgentGains:
+        """The on-board share of agent ``agent``."""
+        return AgentGains.for_agent(self.gains, agent, self.edge_distances_m)
+
+    def formation_term(self, positions_m: ArrayLike) -> FloatArray:
+        """u of (2) or (9) for all agents, (n, 2), from positions (n, 2) in one frame."""
+        q = np.asarray(positions_m, dtype=float)
+        check_shape("positions_m", q.shape, (self.agent_count, 2))
+        owner, neighbour, blocks = self.gains.directed_blocks()
+        distances = (
+            None
+            if self.edge_distances_m is None
+            else np.concatenate([self.edge_distances_m, self.edge_distances_m])
+        )
+        terms = edge_terms(q[neighbour] - q[owner], blocks, distances, self.params.scale_term)
+        u = np.zeros_like(q)
+        np.add.at(u, owner, terms)
+        return u
+
+    def commands(self, poses: ArrayLike, directions: ArrayLike) -> FloatArray:
+        """(n, 2) commands [v in m/s, omega in rad/s] from poses (n, 3) [east_m, north_m, yaw_rad].
+
+        directions: (n, 2) unit desired direction of each agent, ENU.
+        """
+        x = np.asarray(poses, dtype=float)
+        check_shape("poses", x.shape, (self.agent_count, 3))
+        p = np.asarray(directions, dtype=float)
+        check_shape("directions", p.shape, (self.agent_count, 2))
+        u = self.formation_term(x[:, :2])
+        heading = np.stack([np.cos(x[:, 2]), np.sin(x[:, 2])], axis=1)
+        v, omega = unicycle_command(u, heading, p, self.params)
+        return np.stack([v, omega], axis=1)

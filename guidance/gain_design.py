@@ -1,0 +1,344 @@
+"""Algorithm 1: the gain design as a semidefinite program, (12)-(13).
+
+maximise gamma  subject to  Q^T A Q + gamma I <= 0,  A N = 0,  A of form (3) on
+the sensing graph's edges only, and a bound on A. N = [q*, q*-bar, 1, 1-bar] is
+the kernel the gain must have and Q (the last 2n - 4 left singular vectors of
+N) spans its orthogonal complement. Scaling A scales gamma, so without a bound
+the problem is unbounded: as the authors do, the spectral norm of A is bounded.
+A is negative semidefinite at any feasible point (A = Q (Q^T A Q) Q^T), so the
+bound ||A||_2 <= bound is the LMI Q^T A Q + bound I >= 0 on the reduced matrix.
+
+Two equivalent forms are solved: the paper's real 2n x 2n form, and the
+complex Hermitian n x n form of the authors' code (N = [z, 1]).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+from dataclasses import dataclass
+from typing import Literal
+
+import cvxpy as cp
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from guidance.errors import GainDesignError
+from guidance.formation import Formation
+from guidance.gains import EdgeGains
+from guidance.graph import SensingGraph
+
+logger = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+DesignForm = Literal["complex", "real"]
+DESIGN_FORMS: tuple[DesignForm, ...] = ("complex", "real")
+
+# The default solver order: Clarabel first, SCS if Clarabel is missing or fails.
+DEFAULT_SOLVERS: tuple[str, ...] = ("CLARABEL", "SCS")
+
+# Clarabel's defaults (1e-8) sit at the edge of what these problems reach: the
+# optimum is degenerate (a multiple eigenvalue), Clarabel stalls near a 1e-7
+# relative gap and reports "almost solved". 1e-6 is still far tighter than the
+# 1e-5 gamma tolerance and the verification below.
+SOLVER_OPTIONS: dict[str, dict[str, float]] = {
+    "CLARABEL": {"tol_gap_abs": 1e-6, "tol_gap_rel": 1e-6, "tol_feas": 1e-7},
+    "SCS": {"eps_abs": 1e-7, "eps_rel": 1e-7},
+}
+
+
+@dataclass(frozen=True, eq=False)
+class GainDesign:
+    """The result of Algorithm 1, verified independently of the solver."""
+
+    gains: EdgeGains
+    """The designed per-edge gains (the control law's A, negative semidefinite)."""
+    gamma: float
+    """The achieved margin: every nonzero eigenvalue of A is <= -gamma, 1/s."""
+    eigenvalues: FloatArray
+    """(2n,) eigenvalues of the real A, ascending, 1/s."""
+    form: DesignForm
+    """Which SDP form was solved."""
+    solver: str
+    """The solver that produced the accepted solution."""
+    status: str
+    """cvxpy's status for that solve (optimal or optimal_inaccurate)."""
+    solve_time_s: float
+    """Wall time of the accepted solve, s."""
+    norm_bound: float
+    """The bound on the spectral norm of A used in the design, 1/s."""
+
+
+_HOPELESS_STATUSES = (
+    cp.INFEASIBLE,
+    cp.INFEASIBLE_INACCURATE,
+    cp.UNBOUNDED,
+    cp.UNBOUNDED_INACCURATE,
+)
+
+
+def reduced_basis(formation: Formation) -> FloatArray:
+    """Q of (10): the last 2n - 4 columns of U from the full SVD of N, (2n, 2n - 4)."""
+    u, _, _ = np.linalg.svd(formation.kernel_basis(), full_matrices=True)
+    return np.asarray(u[:, 4:])
+
+
+def complex_reduced_basis(formation: Formation) -> NDArray[np.complex128]:
+    """The complex Q: the last n - 2 left singular vectors of [z, 1], (n, n - 2)."""
+    n = formation.agent_count
+    kernel = np.stack([formation.complex_positions(), np.ones(n, dtype=complex)], axis=1)
+    u, _, _ = np.linalg.svd(kernel, full_matrices=True)
+    return np.asarray(u[:, 2:])
+
+
+def _real_gain_operators(graph: SensingGraph) -> tuple[sp.csc_matrix, sp.csc_matrix]:
+    """Sparse (4 n^2, m) maps with vec(A) = Ma a + Mb b (column-major vec of the real A).
+
+    Diagonal blocks take only the symmetric part -sum(a) I, so A is symmetric by
+    construction; the rotational parts then cancel on each row because A 1 = 0
+    is imposed as a constraint (that is where the paper's symmetry comes from).
+    """
+    n2 = 2 * graph.agent_count
+    rows_a: list[int] = []
+    cols_a: list[int] = []
+    vals_a: list[float] = []
+    rows_b: list[int] = []
+    cols_b: list[int] = []
+    vals_b: list[float] = []
+
+    def put(
+        rows: list[int], cols: list[int], vals: list[float], r: int, c: int, e: int, v: float
+    ) -> None:
+        rows.append(c * n2 + r)  # column-major
+        cols.append(e)
+        vals.append(v)
+
+    for e, (i, j) in enumerate(graph.edges):
+        xi, yi, xj, yj = 2 * i, 2 * i + 1, 2 * j, 2 * j + 1
+        for r, c in ((xi, xj), (yi, yj), (xj, xi), (yj, yi)):
+            put(rows_a, cols_a, vals_a, r, c, e, 1.0)
+        for r, c in ((xi, xi), (yi, yi), (xj, xj), (yj, yj)):
+            put(rows_a, cols_a, vals_a, r, c, e, -1.0)
+        # A_ij = [[a, b], [-b, a]], A_ji = A_ij^T.
+        for r, c, v in ((xi, yj, 1.0), (yi, xj, -1.0), (xj, yi, -1.0), (yj, xi, 1.0)):
+            put(rows_b, cols_b, vals_b, r, c, e, v)
+    m = len(graph.edges)
+    ma = sp.csc_matrix((vals_a, (rows_a, cols_a)), shape=(n2 * n2, m))
+    mb = sp.csc_matrix((vals_b, (rows_b, cols_b)), shape=(n2 * n2, m))
+    return ma, mb
+
+
+def _complex_gain_operators(
+    graph: SensingGraph,
+) -> tuple[sp.csc_matrix, sp.csc_matrix, sp.csc_matrix]:
+    """Sparse (n^2, m) maps with vec(W) = M1 w + M2 conj(w) + M3 Re(w), W Hermitian."""
+    n = graph.agent_count
+    r1: list[int] = []
+    r2: list[int] = []
+    r3: list[int] = []
+    c1: list[int] = []
+    c2: list[int] = []
+    c3: list[int] = []
+    for e, (i, j) in enumerate(graph.edges):
+        r1.append(j * n + i)  # W[i, j] = w (column-major index of (i, j))
+        c1.append(e)
+        r2.append(i * n + j)  # W[j, i] = conj(w)
+        c2.append(e)
+        r3.extend([i * n + i, j * n + j])  # diagonal: -Re(w) on both ends
+        c3.extend([e, e])
+    m = len(graph.edges)
+    m1 = sp.csc_matrix((np.ones(len(r1)), (r1, c1)), shape=(n * n, m))
+    m2 = sp.csc_matrix((np.ones(len(r2)), (r2, c2)), shape=(n * n, m))
+    m3 = sp.csc_matrix((-np.ones(len(r3)), (r3, c3)), shape=(n * n, m))
+    return m1, m2, m3
+
+
+def _real_problem(
+    formation: Formation, graph: SensingGraph, norm_bound: float
+) -> tuple[cp.Problem, cp.Variable, cp.Variable, cp.Variable]:
+    n2 = 2 * formation.agent_count
+    q = reduced_basis(formation)
+    ma, mb = _real_gain_operators(graph)
+    a = cp.Variable(len(graph.edges))
+    b = cp.Variable(len(graph.edges))
+    gamma = cp.Variable()
+    matrix = cp.reshape(ma @ a + mb @ b, (n2, n2), order="F")
+    reduced = cp.symmetric_wrap(q.T @ matrix @ q)
+    eye = np.eye(n2 - 4)
+    # A 1-bar = 0 and A q*-bar = 0 follow from A 1 = 0 and A q* = 0 for blocks of
+    # form (3); leaving them out keeps the equality constraints full rank.
+    constraints = [
+        matrix @ formation.kernel_basis()[:, [0, 2]] == 0,
+        reduced + gamma * eye << 0,
+        reduced + norm_bound * eye >> 0,
+    ]
+    return cp.Problem(cp.Maximize(gamma), constraints), a, b, gamma
+
+
+def _complex_problem(
+    formation: Formation, graph: SensingGraph, norm_bound: float
+) -> tuple[cp.Problem, cp.Variable, cp.Variable]:
+    n = formation.agent_count
+    q = complex_reduced_basis(formation)
+    m1, m2, m3 = _complex_gain_operators(graph)
+    w = cp.Variable(len(graph.edges), complex=True)
+    gamma = cp.Variable()
+    matrix = cp.reshape(m1 @ w + m2 @ cp.conj(w) + m3 @ cp.real(w), (n, n), order="F")
+    reduced = cp.hermitian_wrap(q.conj().T @ matrix @ q)
+    kernel = np.stack([formation.complex_positions(), np.ones(n, dtype=complex)], axis=1)
+    eye = np.eye(n - 2)
+    constraints = [
+        matrix @ kernel == 0,
+        reduced + gamma * eye << 0,
+        reduced + norm_bound * eye >> 0,
+    ]
+    return cp.Problem(cp.Maximize(gamma), constraints), w, gamma
+
+
+def structural_problems(formation: Formation, graph: SensingGraph) -> list[str]:
+    """Conditions that make a stabilising gain impossible, each as a sentence (empty if none).
+
+    An agent with fewer than two neighbours cannot have its relative positions
+    combine to zero at the formation unless its one gain is zero, which leaves
+    an extra zero eigenvalue; a disconnected graph has a kernel per component.
+    """
+    problems: list[str] = []
+    if graph.agent_count != formation.agent_count:
+        problems.append(
+            f"the graph has {graph.agent_count} agents but the formation {formation.agent_count}"
+        )
+        return problems
+    components = graph.components()
+    if len(components) > 1:
+        problems.append(f"the sensing graph is disconnected: components {components}")
+    low = [int(i) for i in np.nonzero(graph.degrees() < 2)[0]]
+    if low:
+        problems.append(f"agents {low} have fewer than two neighbours (too few edges)")
+    return problems
+
+
+def design_gains(
+    formation: Formation,
+    graph: SensingGraph,
+    *,
+    norm_bound: float = 10.0,
+    form: DesignForm = "complex",
+    solvers: tuple[str, ...] = DEFAULT_SOLVERS,
+    gamma_tolerance: float | None = None,
+) -> GainDesign:
+    """Solve Algorithm 1 and verify the result; raise GainDesignError if it cannot stabilise.
+
+    ``gamma_tolerance`` defaults to 1e-5 times the norm bound: below it the
+    formation is taken as not stabilisable by this graph.
+    """
+    if form not in DESIGN_FORMS:
+        raise ValueError(f"design form must be one of {DESIGN_FORMS}, got {form!r}")
+    if not (np.isfinite(norm_bound) and norm_bound > 0):
+        raise ValueError(f"norm bound must be positive and finite, got {norm_bound}")
+    tolerance = 1e-5 * norm_bound if gamma_tolerance is None else gamma_tolerance
+    problems = structural_problems(formation, graph)
+    if problems:
+        raise GainDesignError("cannot stabilise this formation: " + "; ".join(problems))
+
+    failures: list[str] = []
+    for solver in solvers:
+        if form == "complex":
+            problem, w, gamma = _complex_problem(formation, graph, norm_bound)
+        else:
+            problem, a_var, b_var, gamma = _real_problem(formation, graph, norm_bound)
+        start = time.perf_counter()
+        try:
+            with warnings.catch_warnings():
+                # cvxpy warns on inaccurate solutions; the status is checked below.
+                warnings.simplefilter("ignore", UserWarning)
+                problem.solve(solver=solver, **SOLVER_OPTIONS.get(solver, {}))
+        except (cp.error.SolverError, cp.error.DCPError) as err:
+            failures.append(f"{solver}: {err}")
+            logger.warning("gain design: solver %s failed (%s); trying the next", solver, err)
+            continue
+        elapsed = time.perf_counter() - start
+        status = str(problem.status)
+        if status in (
+            cp.INFEASIBLE,
+            cp.INFEASIBLE_INACCURATE,
+            cp.UNBOUNDED,
+            cp.UNBOUNDED_INACCURATE,
+        ):
+            raise GainDesignError(f"the gain-design SDP is {status} (solver {solver})")
+        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            failures.append(f"{solver}: status {status}")
+            logger.warning("gain design: solver %s returned %s; trying the next", solver, status)
+            continue
+        if status == cp.OPTIMAL_INACCURATE:
+            logger.warning("gain design: solver %s reports an inaccurate optimum", solver)
+        if form == "complex":
+            values = np.asarray(w.value)
+            gains = EdgeGains(graph, values.real.copy(), -values.imag.copy())
+        else:
+            gains = EdgeGains(graph, np.asarray(a_var.value).copy(), np.asarray(b_var.value).copy())
+        achieved = float(np.asarray(gamma.value))
+        if achieved <= tolerance:
+            raise GainDesignError(_not_stabilisable_message(formation, graph, achieved, tolerance))
+        eigenvalues = verify_gains(formation, gains, tolerance)
+        return GainDesign(
+            gains=gains,
+            gamma=achieved,
+            eigenvalues=eigenvalues,
+            form=form,
+            solver=solver,
+            status=status,
+            solve_time_s=elapsed,
+            norm_bound=norm_bound,
+        )
+    raise GainDesignError("every solver failed: " + "; ".join(failures))
+
+
+def _not_stabilisable_message(
+    formation: Formation, graph: SensingGraph, gamma: float, tolerance: float
+) -> str:
+    reasons = [f"gamma = {gamma:.3g} <= tolerance {tolerance:.3g}: no gain on these edges"]
+    reasons.append("makes every eigenvalue outside the formation's kernel negative")
+    if formation.is_collinear():
+        reasons.append("(the agents are collinear)")
+    else:
+        reasons.append(
+            f"(the graph's {len(graph.edges)} edges are too few or badly placed for "
+            f"{formation.agent_count} agents)"
+        )
+    return " ".join(reasons)
+
+
+def verify_gains(formation: Formation, gains: EdgeGains, tolerance: float) -> FloatArray:
+    """Check Theorem 1's conditions with numpy; return the eigenvalues, ascending.
+
+    A must be symmetric, have exactly four eigenvalues within ``tolerance`` of
+    zero whose eigenvectors span range(N), and all others below -tolerance.
+    """
+    matrix = gains.real_matrix()
+    scale = max(float(np.max(np.abs(matrix))), 1.0)
+    asymmetry = float(np.max(np.abs(matrix - matrix.T)))
+    if asymmetry > tolerance * scale:
+        raise GainDesignError(f"verification: A is not symmetric (max |A - A^T| = {asymmetry:.3g})")
+    symmetric = 0.5 * (matrix + matrix.T)
+    eigenvalues, vectors = np.linalg.eigh(symmetric)
+    near_zero = np.abs(eigenvalues) <= tolerance
+    if int(near_zero.sum()) != 4:
+        raise GainDesignError(
+            f"verification: expected exactly 4 zero eigenvalues, found {int(near_zero.sum())} "
+            f"within {tolerance:.3g} (largest eigenvalues {np.sort(eigenvalues)[-6:].tolist()})"
+        )
+    if np.any(eigenvalues[~near_zero] >= 0):
+        raise GainDesignError(
+            f"verification: positive eigenvalue {float(eigenvalues.max()):.3g} outside the kernel"
+        )
+    kernel = formation.kernel_basis()
+    basis, _ = np.linalg.qr(kernel)
+    found = vectors[:, near_zero]
+    outside = float(np.linalg.norm(found - basis @ (basis.T @ found)))
+    if outside > 1e-4:
+        raise GainDesignError(
+            f"verification: the kernel of A is not range(N) (distance {outside:.3g})"
+        )
+    return np.asarray(eigenvalues)

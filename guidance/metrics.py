@@ -1,0 +1,160 @@
+"""How far a run is from the desired formation, heading and speed.
+
+The formation error is the RMS residual of the best similarity fit of the
+desired formation to the agents' positions: rotation and translation, and
+scale too for the free-scale law, found in closed form (Procrustes) with
+positions as complex numbers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from guidance.errors import check_shape
+from guidance.formation import Formation
+from guidance.frames import wrap_angle_rad
+from guidance.graph import SensingGraph
+
+FloatArray = NDArray[np.float64]
+
+CONVERGENCE_FRACTION = 0.01
+"""A run has converged when the formation error stays below this fraction of its size."""
+
+
+@dataclass(frozen=True, eq=False)
+class FormationFit:
+    """The similarity fit of the desired formation to positions, for each sample."""
+
+    error_m: FloatArray
+    """(T,) RMS distance of the agents from the fitted formation, m."""
+    scale: FloatArray
+    """(T,) fitted scale (1 when the scale is fixed)."""
+    size_m: FloatArray
+    """(T,) size of the fitted formation (RMS radius), m."""
+
+    @property
+    def relative_error(self) -> FloatArray:
+        """(T,) error as a fraction of the fitted formation's size."""
+        return np.asarray(self.error_m / np.maximum(self.size_m, 1e-12))
+
+
+def fit_formation(positions_m: ArrayLike, formation: Formation, fit_scale: bool) -> FormationFit:
+    """Fit ``formation`` to positions (T, n, 2) or (n, 2) up to rotation, translation (, scale)."""
+    q = np.asarray(positions_m, dtype=float)
+    if q.ndim == 2:
+        q = q[None]
+    check_shape("positions_m", q.shape, (None, formation.agent_count, 2))
+    z = q[..., 0] + 1j * q[..., 1]
+    z = z - z.mean(axis=1, keepdims=True)
+    ref = formation.complex_positions()
+    ref = ref - ref.mean()
+    cross = z @ np.conj(ref)  # (T,)
+    ref_norm2 = float(np.sum(np.abs(ref) ** 2))
+    if fit_scale:
+        alpha = cross / ref_norm2
+    else:
+        alpha = np.exp(1j * np.angle(cross))
+    residual = z - alpha[:, None] * ref[None, :]
+    error = np.sqrt(np.mean(np.abs(residual) ** 2, axis=1))
+    scale = np.abs(alpha)
+    return FormationFit(error, scale, scale * formation.size_m())
+
+
+def convergence_time_s(
+    times_s: ArrayLike, relative_error: ArrayLike, fraction: float = CONVERGENCE_FRACTION
+) -> float | None:
+    """The first time after which the relative error stays below ``fraction``; None if never."""
+    t = np.asarray(times_s, dtype=float)
+    e = np.asarray(relative_error, dtype=float)
+    above = np.nonzero(~(e < fraction))[0]
+    if above.size == 0:
+        return float(t[0])
+    last = int(above[-1])
+    return None if last == t.size - 1 else float(t[last + 1])
+
+
+def heading_error_rad(yaw_rad: ArrayLike, directions: ArrayLike) -> FloatArray:
+    """(T, n) heading minus the desired direction's angle, wrapped to [-pi, pi)."""
+    p = np.asarray(directions, dtype=float)
+    return wrap_angle_rad(np.asarray(yaw_rad) - np.arctan2(p[..., 1], p[..., 0]))
+
+
+def neighbour_distances_m(positions_m: ArrayLike, graph: SensingGraph) -> FloatArray:
+    """(T, m) distance across each graph edge, m."""
+    q = np.asarray(positions_m, dtype=float)
+    e = np.asarray(graph.edges, dtype=np.int64).reshape(-1, 2)
+    return np.asarray(np.linalg.norm(q[..., e[:, 1], :] - q[..., e[:, 0], :], axis=-1))
+
+
+@dataclass(frozen=True)
+class RunMetrics:
+    """The numbers a run is judged by; all taken at the final sample unless named otherwise."""
+
+    duration_s: float
+    """Length of the run, s."""
+    formation_size_m: float
+    """Size (RMS radius) of the fitted formation at the end, m."""
+    formation_error_m: float
+    """Formation error at the end, m."""
+    formation_error_fraction: float
+    """Formation error at the end as a fraction of the size."""
+    fitted_scale: float
+    """Scale of the achieved formation relative to the desired one (1 if fixed)."""
+    convergence_time_s: float | None
+    """When the error fell and stayed below 1 % of the size; None if it did not."""
+    max_heading_error_deg: float
+    """Largest |heading - direction of p| over agents, deg."""
+    max_speed_error_fraction: float
+    """Largest |v - c| / c over agents."""
+    max_edge_length_error_fraction: float
+    """Largest |d_ij - d*_ij| / d*_ij over edges, against the fitted scale's d*."""
+    mean_edge_length_m: float
+    """Mean distance across the graph's edges, m."""
+
+    def as_dict(self) -> dict[str, float | None]:
+        """Plain dictionary for metrics.json."""
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+def run_metrics(
+    times_s: FloatArray,
+    poses: FloatArray,
+    speeds_m_s: FloatArray,
+    directions: FloatArray,
+    formation: Formation,
+    graph: SensingGraph,
+    speed_m_s: float,
+    fit_scale: bool,
+    edge_distances_m: FloatArray | None = None,
+) -> tuple[RunMetrics, FormationFit]:
+    """Metrics of a run: poses (T, n, 3), speeds (T, n) in m/s, directions (T, n, 2).
+
+    ``edge_distances_m`` (m,) are the desired edge lengths of a fixed-scale run;
+    otherwise the desired formation's own lengths times the fitted scale.
+    """
+    fit = fit_formation(poses[..., :2], formation, fit_scale)
+    relative = fit.relative_error
+    final_scale = float(fit.scale[-1])
+    desired = (
+        formation.edge_lengths_m(graph) * final_scale
+        if edge_distances_m is None
+        else np.asarray(edge_distances_m)
+    )
+    lengths = neighbour_distances_m(poses[-1, :, :2], graph)
+    heading = heading_error_rad(poses[-1, :, 2], directions[-1])
+    metrics = RunMetrics(
+        duration_s=float(times_s[-1] - times_s[0]),
+        formation_size_m=float(fit.size_m[-1]),
+        formation_error_m=float(fit.error_m[-1]),
+        formation_error_fraction=float(relative[-1]),
+        fitted_scale=final_scale,
+        convergence_time_s=convergence_time_s(times_s, relative),
+        max_heading_error_deg=float(np.rad2deg(np.max(np.abs(heading)))),
+        max_speed_error_fraction=float(np.max(np.abs(speeds_m_s[-1] - speed_m_s)) / speed_m_s),
+        max_edge_length_error_fraction=float(np.max(np.abs(lengths - desired) / desired)),
+        mean_edge_length_m=float(np.mean(lengths)),
+    )
+    return metrics, fit

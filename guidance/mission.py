@@ -1,0 +1,491 @@
+"""Mission files: YAML, loaded with safe_load into frozen dataclasses.
+
+Every key carries its unit. Unknown keys, wrong types, missing fields, agent
+indices out of range, a disconnected graph and coincident agents are each a
+MissionError naming the file and the key. Agents are numbered from 0 (the
+MAVLink system id of agent i is i + 1).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+
+from guidance.control_laws import SHAPINGS, DubinsLimits, LawParameters, ScaleTerm
+from guidance.errors import GraphError, MissionError
+from guidance.formation import Formation, coincident_pairs
+from guidance.frames import GeodeticOrigin, compass_deg_to_enu_yaw_rad, unit_vector
+from guidance.gain_design import DESIGN_FORMS, DesignForm
+from guidance.graph import SensingGraph
+from guidance.navigation import DirectionPlan
+from guidance.simulator import INTEGRATORS, IntegratorName
+
+logger = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ScaleTermConfig:
+    """The fixed-scale term of (9) as the mission gives it."""
+
+    term: ScaleTerm
+    """Shaping function and gain."""
+    edge_distances_m: tuple[float, ...]
+    """Desired distance d*_ij for each graph edge (in the graph's edge order), m."""
+
+
+@dataclass(frozen=True)
+class InitialPoses:
+    """Where the agents start."""
+
+    poses: FloatArray
+    """(n, 3) [east_m, north_m, yaw_rad]: ENU, yaw from east counter-clockwise."""
+    seed: int | None
+    """The seed the poses were drawn from, or None when they were given."""
+
+
+@dataclass(frozen=True)
+class AircraftConfig:
+    """How the flight-dynamics runs fly the mission (absent for kinematic-only missions)."""
+
+    model: str
+    """JSBSim model name (for example J3Cub)."""
+    altitude_msl_m: float
+    """Commanded altitude of every aircraft, m above mean sea level."""
+    origin: GeodeticOrigin
+    """Geodetic point of the mission's ENU origin."""
+
+
+@dataclass(frozen=True)
+class TurbulenceConfig:
+    """JSBSim's milspec (Dryden) turbulence."""
+
+    severity: int
+    """Probability-of-exceedance severity index, 1 (light) to 7."""
+    windspeed_20ft_m_s: float
+    """Wind speed at 20 ft above ground that sets the turbulence intensity, m/s."""
+
+
+@dataclass(frozen=True)
+class WindConfig:
+    """Steady wind and optional turbulence."""
+
+    north_m_s: float
+    """Wind velocity towards north, m/s (the air moves this way)."""
+    east_m_s: float
+    """Wind velocity towards east, m/s."""
+    down_m_s: float
+    """Wind velocity downwards, m/s."""
+    turbulence: TurbulenceConfig | None
+    """Turbulence, or None for steady air."""
+
+
+@dataclass(frozen=True, eq=False)
+class Mission:
+    """A complete mission: formation, graph, law, design, start and run length."""
+
+    name: str
+    """Short name, used for run directories."""
+    source: str
+    """The file the mission came from."""
+    description: str
+    """Free text."""
+    formation: Formation
+    """The desired formation q*."""
+    graph: SensingGraph
+    """The undirected sensing graph."""
+    law: LawParameters
+    """Speed, limits, saturation and the scale term of the control law."""
+    scale_term: ScaleTermConfig | None
+    """Desired edge lengths of the fixed-scale law, or None for free scale."""
+    gain_scale: float
+    """Factor applied to the designed gains before flight."""
+    plan: DirectionPlan
+    """The desired direction p, constant or from a route."""
+    norm_bound: float
+    """Bound on the spectral norm of A in the gain design, 1/s."""
+    design_form: DesignForm
+    """Which SDP form designs the gains."""
+    initial: InitialPoses
+    """Starting poses."""
+    duration_s: float
+    """Length of the run, s."""
+    step_s: float
+    """Output (and RK4) step, s."""
+    integrator: IntegratorName
+    """rk4 or ode45."""
+    aircraft: AircraftConfig | None
+    """Flight-dynamics settings, or None."""
+    wind: WindConfig | None
+    """Wind, or None for calm air."""
+    content_hash: str
+    """SHA-256 of the mission's content (not of its formatting)."""
+
+    @property
+    def agent_count(self) -> int:
+        """Number of agents n."""
+        return self.formation.agent_count
+
+    def design_hash(self) -> str:
+        """SHA-256 of what the gain design depends on: formation, graph, bound, form."""
+        payload = {
+            "positions_m": self.formation.positions_m.round(12).tolist(),
+            "edges": [list(e) for e in self.graph.edges],
+            "norm_bound": self.norm_bound,
+            "form": self.design_form,
+        }
+        return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+class _Section:
+    """Typed access to one mapping of a mission file, with errors naming file and key."""
+
+    def __init__(self, source: str, path: str, data: Any) -> None:
+        self.source = source
+        self.path = path
+        if not isinstance(data, dict):
+            self.fail(path, f"expected a mapping, got {type(data).__name__}")
+        self.data: dict[str, Any] = data
+        self.used: set[str] = set()
+
+    def fail(self, key: str, message: str) -> NoReturn:
+        raise MissionError(f"{self.source}: {key}: {message}")
+
+    def key(self, name: str) -> str:
+        return f"{self.path}.{name}" if self.path else name
+
+    def has(self, name: str) -> bool:
+        return name in self.data and self.data[name] is not None
+
+    def raw(self, name: str) -> Any:
+        if name not in self.data:
+            self.fail(self.key(name), "missing")
+        self.used.add(name)
+        return self.data[name]
+
+    def optional_raw(self, name: str) -> Any:
+        self.used.add(name)
+        return self.data.get(name)
+
+    def section(self, name: str) -> _Section:
+        return _Section(self.source, self.key(name), self.raw(name))
+
+    def number(self, name: str, positive: bool = False) -> float:
+        return self.to_number(self.key(name), self.raw(name), positive)
+
+    def to_number(self, key: str, value: Any, positive: bool = False) -> float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            self.fail(key, f"expected a number, got {value!r}")
+        if not np.isfinite(value):
+            self.fail(key, f"expected a finite number, got {value!r}")
+        if positive and value <= 0:
+            self.fail(key, f"must be positive, got {value!r}")
+        return float(value)
+
+    def integer(self, name: str) -> int:
+        value = self.raw(name)
+        if isinstance(value, bool) or not isinstance(value, int):
+            self.fail(self.key(name), f"expected an integer, got {value!r}")
+        return int(value)
+
+    def text(self, name: str) -> str:
+        value = self.raw(name)
+        if not isinstance(value, str):
+            self.fail(self.key(name), f"expected a string, got {value!r}")
+        return value
+
+    def choice(self, name: str, options: tuple[str, ...]) -> str:
+        value = self.text(name)
+        if value not in options:
+            self.fail(self.key(name), f"expected one of {list(options)}, got {value!r}")
+        return value
+
+    def boolean(self, name: str) -> bool:
+        value = self.raw(name)
+        if not isinstance(value, bool):
+            self.fail(self.key(name), f"expected true or false, got {value!r}")
+        return value
+
+    def matrix(self, name: str, columns: int) -> FloatArray:
+        value = self.raw(name)
+        key = self.key(name)
+        if not isinstance(value, list) or not value:
+            self.fail(key, f"expected a non-empty list of [{columns} numbers], got {value!r}")
+        rows = []
+        for k, row in enumerate(value):
+            if not isinstance(row, list) or len(row) != columns:
+                self.fail(f"{key}[{k}]", f"expected a list of {columns} numbers, got {row!r}")
+            rows.append([self.to_number(f"{key}[{k}]", x) for x in row])
+        return np.array(rows, dtype=float)
+
+    def interval(self, name: str) -> tuple[float, float]:
+        value = self.raw(name)
+        key = self.key(name)
+        if not isinstance(value, list) or len(value) != 2:
+            self.fail(key, f"expected [low, high], got {value!r}")
+        low, high = (self.to_number(key, x) for x in value)
+        if not low < high:
+            self.fail(key, f"expected low < high, got {value!r}")
+        return low, high
+
+    def close(self) -> None:
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            self.fail(self.key(unknown[0]), f"unknown key (known: {sorted(self.used)})")
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Load and validate a mission file; raises MissionError naming the file and the key."""
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as err:
+        raise MissionError(f"{source}: cannot read the mission file: {err}") from err
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise MissionError(f"{source}: not valid YAML: {err}") from err
+    return parse_mission(data, source)
+
+
+def parse_mission(data: Any, source: str) -> Mission:
+    """Validate a mission already parsed from YAML (``source`` names it in errors)."""
+    root = _Section(source, "", data)
+    name = root.text("name")
+    description = root.text("description") if root.has("description") else ""
+    root.used.add("description")
+
+    formation_section = root.section("formation")
+    positions = formation_section.matrix("positions_m", 2)
+    formation_section.close()
+    pairs = coincident_pairs(positions, 1e-6)
+    if pairs:
+        i, j = pairs[0]
+        root.fail("formation.positions_m", f"agents {i} and {j} have the same position")
+    formation = Formation.from_positions(positions)
+    n = formation.agent_count
+
+    graph_section = root.section("graph")
+    edges_raw = graph_section.raw("edges")
+    if not isinstance(edges_raw, list) or not edges_raw:
+        root.fail("graph.edges", f"expected a non-empty list of [i, j], got {edges_raw!r}")
+    for k, edge in enumerate(edges_raw):
+        if (
+            not isinstance(edge, list)
+            or len(edge) != 2
+            or not all(isinstance(a, int) and not isinstance(a, bool) for a in edge)
+        ):
+            root.fail(f"graph.edges[{k}]", f"expected [i, j] with integer indices, got {edge!r}")
+    graph_section.close()
+    try:
+        graph = SensingGraph.from_edges(n, edges_raw)
+    except GraphError as err:
+        root.fail("graph.edges", str(err))
+    if not graph.is_connected():
+        root.fail("graph.edges", f"the sensing graph is disconnected: {graph.components()}")
+
+    limits_section = root.section("limits")
+    try:
+        limits = DubinsLimits(
+            v_min_m_s=limits_section.number("v_min_m_s", positive=True),
+            v_max_m_s=limits_section.number("v_max_m_s", positive=True),
+            omega_max_rad_s=limits_section.number("omega_max_rad_s", positive=True),
+        )
+    except ValueError as err:
+        if isinstance(err, MissionError):
+            raise
+        root.fail("limits", str(err))
+    limits_section.close()
+
+    guidance = root.section("guidance")
+    speed = guidance.number("speed_m_s", positive=True)
+    if not limits.v_min_m_s <= speed <= limits.v_max_m_s:
+        logger.warning(
+            "%s: guidance.speed_m_s = %s lies outside [v_min, v_max]; the paper's convergence "
+            "conjecture assumes v_min <= c <= v_max",
+            source,
+            speed,
+        )
+    has_heading, has_route = guidance.has("heading_deg"), guidance.has("waypoints_m")
+    if has_heading == has_route:
+        guidance.fail(guidance.key("heading_deg"), "give exactly one of heading_deg or waypoints_m")
+    if has_heading:
+        heading = guidance.number("heading_deg")
+        plan = DirectionPlan.constant(unit_vector(compass_deg_to_enu_yaw_rad(heading)))
+        guidance.used.add("waypoints_m")
+    else:
+        waypoints = guidance.matrix("waypoints_m", 2)
+        guidance.used.add("heading_deg")
+        try:
+            plan = DirectionPlan.route(waypoints)
+        except ValueError as err:
+            guidance.fail(guidance.key("waypoints_m"), str(err))
+    law_name = guidance.choice("law", ("saturated", "unsaturated"))
+    gain_scale = guidance.number("gain_scale", positive=True)
+    turn_gain = (
+        guidance.number("turn_gain_rad_per_m", positive=True)
+        if guidance.has("turn_gain_rad_per_m")
+        else 1.0
+    )
+    guidance.used.add("turn_gain_rad_per_m")
+    scale_config = _scale_term(guidance, formation, graph)
+    guidance.close()
+    law = LawParameters(
+        speed_m_s=speed,
+        limits=limits,
+        scale_term=None if scale_config is None else scale_config.term,
+        saturated=law_name == "saturated",
+        turn_gain_rad_per_m=turn_gain,
+    )
+
+    design = root.section("design")
+    norm_bound = design.number("norm_bound", positive=True)
+    form = design.choice("form", DESIGN_FORMS)
+    design.close()
+
+    initial = _initial_poses(root.section("initial"), n)
+
+    simulation = root.section("simulation")
+    duration = simulation.number("duration_s", positive=True)
+    step = simulation.number("step_s", positive=True)
+    if step > duration:
+        simulation.fail(simulation.key("step_s"), f"step {step} s exceeds duration {duration} s")
+    integrator = simulation.choice("integrator", INTEGRATORS)
+    simulation.close()
+
+    aircraft = _aircraft(root.section("aircraft")) if root.has("aircraft") else None
+    root.used.add("aircraft")
+    wind = _wind(root.section("wind")) if root.has("wind") else None
+    root.used.add("wind")
+    root.close()
+
+    content_hash = hashlib.sha256(
+        json.dumps(data, sort_keys=True, default=str).encode("utf-8")
+    ).hexdigest()
+    return Mission(
+        name=name,
+        source=source,
+        description=description,
+        formation=formation,
+        graph=graph,
+        law=law,
+        scale_term=scale_config,
+        gain_scale=gain_scale,
+        plan=plan,
+        norm_bound=norm_bound,
+        design_form=form,  # type: ignore[arg-type]
+        initial=initial,
+        duration_s=duration,
+        step_s=step,
+        integrator=integrator,  # type: ignore[arg-type]
+        aircraft=aircraft,
+        wind=wind,
+        content_hash=content_hash,
+    )
+
+
+def _scale_term(
+    guidance: _Section, formation: Formation, graph: SensingGraph
+) -> ScaleTermConfig | None:
+    raw = guidance.raw("scale_term")
+    if raw is None or raw == "none":
+        return None
+    section = guidance.section("scale_term")
+    shaping = section.choice("shaping", SHAPINGS)
+    gain = section.number("gain_per_s", positive=True)
+    distances_raw = section.raw("distances_m")
+    key = section.key("distances_m")
+    if distances_raw == "formation":
+        distances = tuple(float(d) for d in formation.edge_lengths_m(graph))
+    elif isinstance(distances_raw, int | float) and not isinstance(distances_raw, bool):
+        distances = (section.to_number(key, distances_raw, positive=True),) * len(graph.edges)
+    elif isinstance(distances_raw, list):
+        if len(distances_raw) != len(graph.edges):
+            section.fail(
+                key,
+                f"expected one distance per edge ({len(graph.edges)}), got {len(distances_raw)}",
+            )
+        distances = tuple(
+            section.to_number(f"{key}[{k}]", d, positive=True) for k, d in enumerate(distances_raw)
+        )
+    else:
+        section.fail(
+            key, f"expected 'formation', one distance or a list per edge, got {distances_raw!r}"
+        )
+    section.close()
+    return ScaleTermConfig(ScaleTerm(shaping, gain), distances)  # type: ignore[arg-type]
+
+
+def _initial_poses(section: _Section, n: int) -> InitialPoses:
+    has_poses, has_random = section.has("poses"), section.has("random")
+    if has_poses == has_random:
+        section.fail(section.key("poses"), "give exactly one of poses or random")
+    if has_poses:
+        rows = section.matrix("poses", 3)
+        section.used.add("random")
+        section.close()
+        if rows.shape[0] != n:
+            section.fail(
+                section.key("poses"), f"expected {n} poses (one per agent), got {rows.shape[0]}"
+            )
+        poses = np.column_stack([rows[:, :2], compass_deg_to_enu_yaw_rad(rows[:, 2])])
+        pairs = coincident_pairs(poses[:, :2], 1e-6)
+        if pairs:
+            section.fail(section.key("poses"), f"agents {pairs[0]} start at the same position")
+        return InitialPoses(poses, None)
+    random = section.section("random")
+    section.used.add("poses")
+    section.close()
+    seed = random.integer("seed")
+    east = random.interval("east_m")
+    north = random.interval("north_m")
+    heading = random.interval("heading_deg")
+    random.close()
+    rng = np.random.default_rng(seed)
+    positions = np.column_stack([rng.uniform(*east, size=n), rng.uniform(*north, size=n)])
+    yaw = compass_deg_to_enu_yaw_rad(rng.uniform(*heading, size=n))
+    return InitialPoses(np.column_stack([positions, yaw]), seed)
+
+
+def _aircraft(section: _Section) -> AircraftConfig:
+    model = section.text("model")
+    altitude = section.number("altitude_msl_m")
+    origin = section.section("origin")
+    latitude = origin.number("latitude_deg")
+    longitude = origin.number("longitude_deg")
+    if not -90.0 < latitude < 90.0:
+        origin.fail(origin.key("latitude_deg"), f"must lie in (-90, 90), got {latitude}")
+    if not -180.0 <= longitude <= 180.0:
+        origin.fail(origin.key("longitude_deg"), f"must lie in [-180, 180], got {longitude}")
+    origin.close()
+    section.close()
+    return AircraftConfig(
+        model, altitude, GeodeticOrigin(np.deg2rad(latitude), np.deg2rad(longitude), 0.0)
+    )
+
+
+def _wind(section: _Section) -> WindConfig:
+    north = section.number("north_m_s")
+    east = section.number("east_m_s")
+    down = section.number("down_m_s")
+    turbulence = None
+    if section.has("turbulence"):
+        t = section.section("turbulence")
+        severity = t.integer("severity")
+        if not 0 <= severity <= 7:
+            t.fail(t.key("severity"), f"expected 0..7, got {severity}")
+        turbulence = TurbulenceConfig(severity, t.number("windspeed_20ft_m_s"))
+        t.close()
+    else:
+        section.used.add("turbulence")
+    section.close()
+    return WindConfig(north, east, down, turbulence)
