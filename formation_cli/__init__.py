@@ -1,0 +1,1 @@
+"""The ``formation`` command line: thin glue over guidance, fdm and mavlink_bridge."""

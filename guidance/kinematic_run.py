@@ -1,0 +1,69 @@
+"""A mission flown on Dubins unicycles: gains, law, simulation and metrics together."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from guidance.control_laws import FormationLaw
+from guidance.gain_design import GainDesign
+from guidance.metrics import FormationFit, RunMetrics, run_metrics
+from guidance.mission import Mission
+from guidance.simulator import SimulationResult, simulate
+
+
+def formation_law(mission: Mission, design: GainDesign) -> FormationLaw:
+    """The mission's law with its designed gains times the mission's gain scale."""
+    distances = (
+        None if mission.scale_term is None else np.array(mission.scale_term.edge_distances_m)
+    )
+    return FormationLaw(design.gains.scaled(mission.gain_scale), mission.law, distances)
+
+
+@dataclass(frozen=True, eq=False)
+class KinematicRun:
+    """A simulated mission and how it did."""
+
+    result: SimulationResult
+    """The sampled trajectories and commands."""
+    metrics: RunMetrics
+    """Final metrics."""
+    fit: FormationFit
+    """Formation fit at every sample."""
+
+
+def evaluate(mission: Mission, result: SimulationResult) -> tuple[RunMetrics, FormationFit]:
+    """Metrics of a run of ``mission``: scale fitted for the free-scale law only."""
+    distances = (
+        None if mission.scale_term is None else np.array(mission.scale_term.edge_distances_m)
+    )
+    return run_metrics(
+        result.times_s,
+        result.poses,
+        result.commands[..., 0],
+        result.directions,
+        mission.formation,
+        mission.graph,
+        mission.law.speed_m_s,
+        fit_scale=mission.scale_term is None,
+        edge_distances_m=distances,
+    )
+
+
+def run_kinematic(
+    mission: Mission, design: GainDesign, progress: Callable[[float], None] | None = None
+) -> KinematicRun:
+    """Simulate ``mission`` with ``design``'s gains on Dubins unicycles."""
+    result = simulate(
+        formation_law(mission, design),
+        mission.plan,
+        mission.initial.poses,
+        mission.duration_s,
+        mission.step_s,
+        mission.integrator,
+        progress=progress,
+    )
+    metrics, fit = evaluate(mission, result)
+    return KinematicRun(result, metrics, fit)
