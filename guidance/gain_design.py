@@ -130,71 +130,90 @@ def _real_gain_operators(graph: SensingGraph) -> tuple[sp.csc_matrix, sp.csc_mat
     return ma, mb
 
 
-def _complex_gain_operators(
-    graph: SensingGraph,
-) -> tuple[sp.csc_matrix, sp.csc_matrix, sp.csc_matrix]:
-    """Sparse (n^2, m) maps with vec(W) = M1 w + M2 conj(w) + M3 Re(w), W Hermitian."""
+def _complex_gain_operator(graph: SensingGraph) -> sp.csc_matrix:
+    """Sparse complex (n^2, 2m) map with vec(W) = M [a; b]: W_ij = a - i b, W_ji = conj."""
     n = graph.agent_count
-    r1: list[int] = []
-    r2: list[int] = []
-    r3: list[int] = []
-    c1: list[int] = []
-    c2: list[int] = []
-    c3: list[int] = []
-    for e, (i, j) in enumerate(graph.edges):
-        r1.append(j * n + i)  # W[i, j] = w (column-major index of (i, j))
-        c1.append(e)
-        r2.append(i * n + j)  # W[j, i] = conj(w)
-        c2.append(e)
-        r3.extend([i * n + i, j * n + j])  # diagonal: -Re(w) on both ends
-        c3.extend([e, e])
     m = len(graph.edges)
-    m1 = sp.csc_matrix((np.ones(len(r1)), (r1, c1)), shape=(n * n, m))
-    m2 = sp.csc_matrix((np.ones(len(r2)), (r2, c2)), shape=(n * n, m))
-    m3 = sp.csc_matrix((-np.ones(len(r3)), (r3, c3)), shape=(n * n, m))
-    return m1, m2, m3
+    rows: list[int] = []
+    cols: list[int] = []
+    vals: list[complex] = []
+    for e, (i, j) in enumerate(graph.edges):
+        # column-major index of (r, c) is c * n + r
+        rows += [j * n + i, i * n + j, i * n + i, j * n + j, j * n + i, i * n + j]
+        cols += [e, e, e, e, m + e, m + e]
+        vals += [1.0, 1.0, -1.0, -1.0, -1j, 1j]
+    return sp.csc_matrix((vals, (rows, cols)), shape=(n * n, 2 * m), dtype=complex)
 
 
-def _real_problem(
-    formation: Formation, graph: SensingGraph, norm_bound: float
-) -> tuple[cp.Problem, cp.Variable, cp.Variable, cp.Variable]:
-    n2 = 2 * formation.agent_count
-    q = reduced_basis(formation)
-    ma, mb = _real_gain_operators(graph)
-    a = cp.Variable(len(graph.edges))
-    b = cp.Variable(len(graph.edges))
+def _kernel_free_basis(constraint: NDArray[np.float64]) -> FloatArray:
+    """Orthonormal basis (2m, k) of the edge gains (a, b) that satisfy ``constraint`` x = 0.
+
+    Eliminating A N = 0 this way leaves the SDP with no equality constraints,
+    which are rank-deficient here and make interior-point solvers fail.
+    """
+    _, s, vt = np.linalg.svd(constraint, full_matrices=True)
+    tol = max(constraint.shape) * np.finfo(float).eps * (s[0] if s.size else 1.0) * 1e3
+    rank = int(np.sum(s > tol))
+    return np.asarray(vt[rank:].T)
+
+
+def _reduced_operator(
+    operator: sp.csc_matrix, q: NDArray[np.complex128], size: int
+) -> NDArray[np.complex128]:
+    """(d*d, cols) dense map from edge variables to vec(Q^H M Q), M of side ``size``."""
+    d = q.shape[1]
+    out = np.zeros((d * d, operator.shape[1]), dtype=complex)
+    qh = q.conj().T
+    coo = operator.tocoo()
+    for r_vec, col, val in zip(coo.row, coo.col, coo.data, strict=True):
+        c, r = divmod(int(r_vec), size)
+        # Q^H E_rc Q = outer(conj(Q[r]), Q[c]); vec column-major.
+        out[:, col] += val * np.outer(qh[:, r], q[c, :]).reshape(-1, order="F")
+    return out
+
+
+def _design_problem(
+    formation: Formation, graph: SensingGraph, norm_bound: float, form: DesignForm
+) -> tuple[cp.Problem, cp.Variable, cp.Variable, FloatArray]:
+    """The SDP in the chosen form over y, with (a, b) = basis @ y; returns basis (2m, k)."""
+    m = len(graph.edges)
+    if form == "real":
+        n2 = 2 * formation.agent_count
+        ma, mb = _real_gain_operators(graph)
+        operator = sp.hstack([ma, mb]).tocsc()
+        # vec(A N) = (N^T kron I) vec(A); the 1-bar and q*-bar columns follow from
+        # the other two for blocks of form (3), so they are left out.
+        kernel = formation.kernel_basis()[:, [0, 2]]
+        constraint = (sp.kron(kernel.T, sp.eye(n2)) @ operator).toarray()
+        q = reduced_basis(formation).astype(complex)
+        side = n2
+    else:
+        n = formation.agent_count
+        operator = _complex_gain_operator(graph)
+        kernel_c = np.stack([formation.complex_positions(), np.ones(n, dtype=complex)], axis=1)
+        product = (sp.kron(kernel_c.T, sp.eye(n)) @ operator).toarray()
+        constraint = np.vstack([product.real, product.imag])
+        q = complex_reduced_basis(formation)
+        side = n
+    basis = _kernel_free_basis(constraint)
+    if basis.shape[1] == 0:
+        raise GainDesignError(
+            f"cannot stabilise this formation: the graph's {m} edges are too few or badly "
+            "placed: no nonzero gain on them has the formation in its kernel (A N = 0 forces A = 0)"
+        )
+    full_op = _reduced_operator(operator, q, side) @ basis
+    reduced_op = full_op.real if form == "real" else full_op
+    d = q.shape[1]
+    y = cp.Variable(basis.shape[1])
     gamma = cp.Variable()
-    matrix = cp.reshape(ma @ a + mb @ b, (n2, n2), order="F")
-    reduced = cp.symmetric_wrap(q.T @ matrix @ q)
-    eye = np.eye(n2 - 4)
-    # A 1-bar = 0 and A q*-bar = 0 follow from A 1 = 0 and A q* = 0 for blocks of
-    # form (3); leaving them out keeps the equality constraints full rank.
-    constraints = [
-        matrix @ formation.kernel_basis()[:, [0, 2]] == 0,
-        reduced + gamma * eye << 0,
-        reduced + norm_bound * eye >> 0,
-    ]
-    return cp.Problem(cp.Maximize(gamma), constraints), a, b, gamma
-
-
-def _complex_problem(
-    formation: Formation, graph: SensingGraph, norm_bound: float
-) -> tuple[cp.Problem, cp.Variable, cp.Variable]:
-    n = formation.agent_count
-    q = complex_reduced_basis(formation)
-    m1, m2, m3 = _complex_gain_operators(graph)
-    w = cp.Variable(len(graph.edges), complex=True)
-    gamma = cp.Variable()
-    matrix = cp.reshape(m1 @ w + m2 @ cp.conj(w) + m3 @ cp.real(w), (n, n), order="F")
-    reduced = cp.hermitian_wrap(q.conj().T @ matrix @ q)
-    kernel = np.stack([formation.complex_positions(), np.ones(n, dtype=complex)], axis=1)
-    eye = np.eye(n - 2)
-    constraints = [
-        matrix @ kernel == 0,
-        reduced + gamma * eye << 0,
-        reduced + norm_bound * eye >> 0,
-    ]
-    return cp.Problem(cp.Maximize(gamma), constraints), w, gamma
+    flat = reduced_op @ y
+    square = cp.reshape(flat, (d, d), order="F")
+    reduced: cp.Expression = (
+        cp.symmetric_wrap(square) if form == "real" else cp.hermitian_wrap(square)
+    )
+    eye = np.eye(d)
+    constraints = [reduced + gamma * eye << 0, reduced + norm_bound * eye >> 0]
+    return cp.Problem(cp.Maximize(gamma), constraints), y, gamma, basis
 
 
 def structural_problems(formation: Formation, graph: SensingGraph) -> list[str]:
@@ -243,11 +262,9 @@ def design_gains(
         raise GainDesignError("cannot stabilise this formation: " + "; ".join(problems))
 
     failures: list[str] = []
+    m = len(graph.edges)
     for solver in solvers:
-        if form == "complex":
-            problem, w, gamma = _complex_problem(formation, graph, norm_bound)
-        else:
-            problem, a_var, b_var, gamma = _real_problem(formation, graph, norm_bound)
+        problem, y, gamma, basis = _design_problem(formation, graph, norm_bound, form)
         start = time.perf_counter()
         try:
             with warnings.catch_warnings():
@@ -260,12 +277,7 @@ def design_gains(
             continue
         elapsed = time.perf_counter() - start
         status = str(problem.status)
-        if status in (
-            cp.INFEASIBLE,
-            cp.INFEASIBLE_INACCURATE,
-            cp.UNBOUNDED,
-            cp.UNBOUNDED_INACCURATE,
-        ):
+        if status in _HOPELESS_STATUSES:
             raise GainDesignError(f"the gain-design SDP is {status} (solver {solver})")
         if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
             failures.append(f"{solver}: status {status}")
@@ -273,11 +285,8 @@ def design_gains(
             continue
         if status == cp.OPTIMAL_INACCURATE:
             logger.warning("gain design: solver %s reports an inaccurate optimum", solver)
-        if form == "complex":
-            values = np.asarray(w.value)
-            gains = EdgeGains(graph, values.real.copy(), -values.imag.copy())
-        else:
-            gains = EdgeGains(graph, np.asarray(a_var.value).copy(), np.asarray(b_var.value).copy())
+        x = basis @ np.asarray(y.value, dtype=float)
+        gains = EdgeGains(graph, x[:m].copy(), x[m:].copy())
         achieved = float(np.asarray(gamma.value))
         if achieved <= tolerance:
             raise GainDesignError(_not_stabilisable_message(formation, graph, achieved, tolerance))
