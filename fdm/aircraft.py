@@ -34,7 +34,7 @@ import numpy.typing as npt
 from fdm import properties as prop
 from fdm.config import CALM, WindConfig
 from fdm.errors import ModelLoadError, ModelNotFoundError, PropertyMissingError, TrimError
-from fdm.units import fps_to_m_s, ft_to_m, m_s_to_fps, m_to_ft
+from fdm.units import fps_to_m_s, ft_to_m, m_s_to_fps, m_to_ft, rad_to_deg
 
 _log = logging.getLogger(__name__)
 _jsbsim_log = logging.getLogger(__name__ + ".jsbsim")
@@ -362,7 +362,10 @@ class Aircraft:
         self._set(prop.MIXTURE_CMD_NORM, 1.0)
         self._set(prop.MAGNETO_CMD, 3.0)
         self._set(prop.SET_RUNNING, -1.0)  # -1: every engine
-        self._apply_wind()
+        # Trim in calm air (JSBSim's trim fails with an initial wind set); a
+        # steady uniform wind changes nothing relative to the air, so the trim
+        # holds once the initial conditions are set again with the wind below.
+        self._apply_wind(CALM)
         if trim:
             try:
                 with _captured_native_output():
@@ -386,6 +389,10 @@ class Aircraft:
             elevator = self._get(prop.ELEVATOR_CMD_NORM) + self._get(prop.PITCH_TRIM_CMD_NORM)
             self._set(prop.PITCH_TRIM_CMD_NORM, 0.0)
             self._set(prop.ELEVATOR_CMD_NORM, elevator)
+        wind = self._wind
+        if wind.wind_north_m_s or wind.wind_east_m_s or wind.wind_down_m_s:
+            self._reinitialise_in_wind(pose, airspeed_m_s)
+        self._apply_wind(wind)
         if self._get(prop.ENGINE_SET_RUNNING) < 0.5:
             raise TrimError(self.model, airspeed_m_s, pose.altitude_msl_m, "engine not running")
         point = TrimPoint(
@@ -400,9 +407,46 @@ class Aircraft:
         _log.debug("initialised %s: %s", self.model, point)
         return point
 
+    def _reinitialise_in_wind(self, pose: Pose, airspeed_m_s: float) -> None:
+        """Set the initial conditions again, same air-relative state, in the steady wind.
+
+        Ground velocity = air velocity (along the heading, at the trimmed
+        pitch, level) + wind; controls and engine are kept.
+        """
+        wind = self._wind
+        pitch = self._get(prop.PITCH_RAD)
+        air_north = airspeed_m_s * math.cos(pose.heading_rad)
+        air_east = airspeed_m_s * math.sin(pose.heading_rad)
+        horizontal = math.hypot(wind.wind_north_m_s, wind.wind_east_m_s)
+        self._set(prop.IC_WIND_SPEED_FPS, m_s_to_fps(horizontal))
+        self._set(
+            prop.IC_WIND_DIRECTION_DEG,
+            rad_to_deg(math.atan2(wind.wind_east_m_s, wind.wind_north_m_s)),
+        )
+        self._set(prop.IC_HEADING_TRUE_RAD, pose.heading_rad)
+        self._set(prop.IC_PITCH_RAD, pitch)
+        self._set(prop.IC_ROLL_RAD, 0.0)
+        self._set(prop.IC_V_NORTH_FPS, m_s_to_fps(air_north + wind.wind_north_m_s))
+        self._set(prop.IC_V_EAST_FPS, m_s_to_fps(air_east + wind.wind_east_m_s))
+        self._set(prop.IC_V_DOWN_FPS, m_s_to_fps(wind.wind_down_m_s))
+        if not self._fdm.run_ic():
+            raise TrimError(self.model, airspeed_m_s, pose.altitude_msl_m, "run_ic in wind failed")
+        achieved = fps_to_m_s(self._get(prop.TRUE_AIRSPEED_FPS))
+        if abs(achieved - airspeed_m_s) > _TRIM_TOLERANCE_AIRSPEED_M_S:
+            raise TrimError(
+                self.model,
+                airspeed_m_s,
+                pose.altitude_msl_m,
+                f"airspeed {achieved:.2f} m/s after setting the wind",
+            )
+
     # -- atmosphere --------------------------------------------------------
     def set_wind(self, wind: WindConfig, seed: int | None = None) -> None:
         """Set steady NED wind and milspec (Dryden) turbulence.
+
+        Set before :meth:`initialise`, the aircraft starts trimmed in the wind
+        (same airspeed, ground velocity shifted by the wind); set in flight,
+        it acts as a sudden gust.
 
         ``seed`` seeds JSBSim's turbulence noise for this aircraft, so that
         aircraft of a fleet see independent turbulence.
@@ -410,10 +454,9 @@ class Aircraft:
         if seed is not None:
             self._set(prop.RANDOM_SEED, float(seed))
         self._wind = wind
-        self._apply_wind()
+        self._apply_wind(wind)
 
-    def _apply_wind(self) -> None:
-        wind = self._wind
+    def _apply_wind(self, wind: WindConfig) -> None:
         self._set(prop.WIND_NORTH_FPS, m_s_to_fps(wind.wind_north_m_s))
         self._set(prop.WIND_EAST_FPS, m_s_to_fps(wind.wind_east_m_s))
         self._set(prop.WIND_DOWN_FPS, m_s_to_fps(wind.wind_down_m_s))

@@ -88,11 +88,11 @@ class AutopilotCommand:
 class AutopilotGains:
     """Loop gains; the defaults are tuned on the JSBSim J3Cub at 25-35 m/s."""
 
-    airspeed_kp: float = 0.08
+    airspeed_kp: float = 0.25
     """Throttle per m/s of airspeed error."""
     airspeed_ki: float = 0.04
     """Throttle per m of integrated airspeed error (per m/s per s)."""
-    airspeed_accel_ff: float = 0.10
+    airspeed_accel_ff: float = 0.4
     """Throttle per m/s^2 of commanded acceleration."""
     throttle_rate_limit_s: float = 1.0
     """Largest throttle change per second, 1/s."""
@@ -110,17 +110,17 @@ class AutopilotGains:
     """Elevator per rad s of integrated pitch error."""
     pitch_rate_kd: float = 0.8
     """Elevator per rad/s of pitch rate (damping)."""
-    turn_rate_ki: float = 0.0
+    turn_rate_ki: float = 0.2
     """Bank correction per rad of integrated heading-rate error (rad/s * s)."""
-    roll_kp: float = 1.2
+    roll_kp: float = 4.0
     """Aileron per rad of roll error."""
-    roll_ki: float = 0.3
+    roll_ki: float = 1.0
     """Aileron per rad s of integrated roll error."""
-    roll_rate_kd: float = 0.25
+    roll_rate_kd: float = 0.6
     """Aileron per rad/s of roll-rate error (damping)."""
-    sideslip_k: float = 1.0
+    sideslip_k: float = 3.0
     """Rudder per rad of sideslip (rudder = -k beta, + rudder yaws nose left)."""
-    yaw_rate_kd: float = 0.5
+    yaw_rate_kd: float = 5.0
     """Rudder per rad/s of yaw rate beyond a coordinated turn's."""
 
 
@@ -288,7 +288,8 @@ class Autopilot:
             self._i_roll,
         ):
             integrator[:] = 0.0
-        self._last_time_s = time_s
+        # as if the previous cycle ran one period ago, so the next update at time_s is valid
+        self._last_time_s = time_s - 1.0 / self.rate_hz
 
     # -- the loops ------------------------------------------------------------
     def update(self, state: AutopilotInput, time_s: float) -> SurfaceCommands:
@@ -328,8 +329,11 @@ class Autopilot:
         thr_ff = np.interp(v_ref, self.trim.airspeed_m_s, self.trim.throttle)
         thr_raw = thr_ff + g.airspeed_accel_ff * accel_ref + g.airspeed_kp * e_v + self._i_airspeed
         wind_up = ((thr_raw >= 1.0) & (e_v > 0.0)) | ((thr_raw <= 0.0) & (e_v < 0.0))
+        # Hold the integrator while the reference ramps: the lag behind a ramp
+        # is expected and integrating it overshoots once the ramp ends.
+        ramping = np.abs(v_cmd - self._airspeed_ref) > 1e-6
         self._i_airspeed = np.where(
-            wind_up,
+            wind_up | ramping,
             self._i_airspeed,
             np.clip(self._i_airspeed + g.airspeed_ki * e_v * dt, -0.5, 0.5),
         )
@@ -359,7 +363,9 @@ class Autopilot:
         )
         theta_cmd = np.clip(theta_raw, -lim, lim)
         e_theta = theta_cmd - theta
-        q_turn = psidot * np.sin(phi) * np.cos(theta)
+        # body rates of a coordinated level turn at the measured bank
+        turn_rate_coord = STANDARD_GRAVITY_M_S2 * np.tan(phi) / v_safe
+        q_turn = turn_rate_coord * np.sin(phi) * np.cos(theta)
         elev_ff = np.interp(v_equiv, self.trim.airspeed_m_s, self.trim.elevator)
         elev_raw = (
             elev_ff
@@ -381,33 +387,43 @@ class Autopilot:
         )
         omega_cmd = np.clip(self._cmd_turn_rate, -omega_lim, omega_lim)
         e_omega = omega_cmd - psidot
-        self._i_turn = np.where(
-            self._bank_mode,
-            0.0,
-            np.clip(self._i_turn + g.turn_rate_ki * e_omega * dt, -0.1, 0.1),
-        )
-        phi_from_rate = np.arctan(omega_cmd * v_safe / STANDARD_GRAVITY_M_S2) + self._i_turn
+        phi_nominal = np.arctan(omega_cmd * v_safe / STANDARD_GRAVITY_M_S2)
         phi_target = np.clip(
-            np.where(self._bank_mode, self._cmd_bank, phi_from_rate),
+            np.where(self._bank_mode, self._cmd_bank, phi_nominal + self._i_turn),
             -env.bank_limit_rad,
             env.bank_limit_rad,
         )
         max_dphi = env.bank_rate_limit_rad_s * dt
         dphi = np.clip(phi_target - self._bank_ref, -max_dphi, max_dphi)
         self._bank_ref = self._bank_ref + dphi
+        # Integrate only once the bank reference has stopped slewing: the lag
+        # during a rate-limited roll-in is expected and would wind the
+        # integrators up into an overshoot.
+        settled = np.abs(phi_target - self._bank_ref) < 0.25 * max_dphi
+        self._i_turn = np.where(
+            self._bank_mode,
+            0.0,
+            np.where(
+                settled,
+                np.clip(self._i_turn + g.turn_rate_ki * e_omega * dt, -0.1, 0.1),
+                self._i_turn,
+            ),
+        )
         e_phi = self._bank_ref - phi
-        p_ref = dphi / dt - psidot * np.sin(theta)
+        p_ref = dphi / dt - turn_rate_coord * np.sin(theta)
         ail_raw = (
             g.roll_kp * e_phi + self._i_roll + g.roll_rate_kd * (p_ref - state.roll_rate_rad_s)
         )
         wind_up = ((ail_raw >= 1.0) & (e_phi > 0.0)) | ((ail_raw <= -1.0) & (e_phi < 0.0))
         self._i_roll = np.where(
-            wind_up, self._i_roll, np.clip(self._i_roll + g.roll_ki * e_phi * dt, -0.5, 0.5)
+            wind_up | ~settled,
+            self._i_roll,
+            np.clip(self._i_roll + g.roll_ki * e_phi * dt, -0.5, 0.5),
         )
         aileron = np.clip(ail_raw, -1.0, 1.0)
 
         # ---- rudder: coordination and yaw damping
-        r_turn = psidot * np.cos(phi) * np.cos(theta)
+        r_turn = turn_rate_coord * np.cos(phi) * np.cos(theta)
         rudder = np.clip(
             -g.sideslip_k * state.sideslip_rad + g.yaw_rate_kd * (state.yaw_rate_rad_s - r_turn),
             -1.0,

@@ -8,4 +8,4 @@ omega_max_rad_s: 0.15
 bank_limit_deg: 35.0
 bank_rate_limit_deg_s: 20.0
 climb_rate_limit_m_s: 3.0
-acceleration_limit_m_s2: 1.0
+acceleration_limit_m_s2: 0.6
