@@ -316,9 +316,9 @@ class Autopilot:
         psidot = state.heading_rate_rad_s
 
         # ---- airspeed -> throttle
-        v_cmd = np.clip(self._cmd_airspeed, env.v_min_m_s, env.v_max_m_s)
+        v_cmd = _clip(self._cmd_airspeed, env.v_min_m_s, env.v_max_m_s)
         max_dv = env.acceleration_limit_m_s2 * dt
-        dv = np.clip(v_cmd - self._airspeed_ref, -max_dv, max_dv)
+        dv = _clip(v_cmd - self._airspeed_ref, -max_dv, max_dv)
         self._airspeed_ref = self._airspeed_ref + dv
         v_ref = self._airspeed_ref
         accel_ref = dv / dt
@@ -335,18 +335,17 @@ class Autopilot:
         self._i_airspeed = np.where(
             wind_up | ramping,
             self._i_airspeed,
-            np.clip(self._i_airspeed + g.airspeed_ki * e_v * dt, -0.5, 0.5),
+            _clip(self._i_airspeed + g.airspeed_ki * e_v * dt, -0.5, 0.5),
         )
         max_dthr = g.throttle_rate_limit_s * dt
-        self._throttle = np.clip(
-            self._throttle
-            + np.clip(np.clip(thr_raw, 0.0, 1.0) - self._throttle, -max_dthr, max_dthr),
+        self._throttle = _clip(
+            self._throttle + _clip(_clip(thr_raw, 0.0, 1.0) - self._throttle, -max_dthr, max_dthr),
             0.0,
             1.0,
         )
 
         # ---- altitude -> climb rate -> pitch -> elevator
-        hdot_cmd = np.clip(
+        hdot_cmd = _clip(
             g.altitude_kp * (self._cmd_altitude - h),
             -env.climb_rate_limit_m_s,
             env.climb_rate_limit_m_s,
@@ -359,9 +358,9 @@ class Autopilot:
         self._i_climb = np.where(
             wind_up,
             self._i_climb,
-            np.clip(self._i_climb + g.climb_rate_ki * e_gamma * dt, -lim, lim),
+            _clip(self._i_climb + g.climb_rate_ki * e_gamma * dt, -lim, lim),
         )
-        theta_cmd = np.clip(theta_raw, -lim, lim)
+        theta_cmd = _clip(theta_raw, -lim, lim)
         e_theta = theta_cmd - theta
         # body rates of a coordinated level turn at the measured bank
         turn_rate_coord = STANDARD_GRAVITY_M_S2 * np.tan(phi) / v_safe
@@ -376,25 +375,25 @@ class Autopilot:
         # elevator + is nose down, so a positive pitch error drives it negative
         wind_up = ((elev_raw <= -1.0) & (e_theta > 0.0)) | ((elev_raw >= 1.0) & (e_theta < 0.0))
         self._i_pitch = np.where(
-            wind_up, self._i_pitch, np.clip(self._i_pitch + g.pitch_ki * e_theta * dt, -1.0, 1.0)
+            wind_up, self._i_pitch, _clip(self._i_pitch + g.pitch_ki * e_theta * dt, -1.0, 1.0)
         )
-        elevator = np.clip(elev_raw, -1.0, 1.0)
+        elevator = _clip(elev_raw, -1.0, 1.0)
 
         # ---- turn rate (or bank) -> bank reference -> aileron
         omega_lim = np.minimum(
             env.omega_max_rad_s,
             STANDARD_GRAVITY_M_S2 * math.tan(env.bank_limit_rad) / v_safe,
         )
-        omega_cmd = np.clip(self._cmd_turn_rate, -omega_lim, omega_lim)
+        omega_cmd = _clip(self._cmd_turn_rate, -omega_lim, omega_lim)
         e_omega = omega_cmd - psidot
         phi_nominal = np.arctan(omega_cmd * v_safe / STANDARD_GRAVITY_M_S2)
-        phi_target = np.clip(
+        phi_target = _clip(
             np.where(self._bank_mode, self._cmd_bank, phi_nominal + self._i_turn),
             -env.bank_limit_rad,
             env.bank_limit_rad,
         )
         max_dphi = env.bank_rate_limit_rad_s * dt
-        dphi = np.clip(phi_target - self._bank_ref, -max_dphi, max_dphi)
+        dphi = _clip(phi_target - self._bank_ref, -max_dphi, max_dphi)
         self._bank_ref = self._bank_ref + dphi
         # Integrate only once the bank reference has stopped slewing: the lag
         # during a rate-limited roll-in is expected and would wind the
@@ -405,7 +404,7 @@ class Autopilot:
             0.0,
             np.where(
                 settled,
-                np.clip(self._i_turn + g.turn_rate_ki * e_omega * dt, -0.1, 0.1),
+                _clip(self._i_turn + g.turn_rate_ki * e_omega * dt, -0.1, 0.1),
                 self._i_turn,
             ),
         )
@@ -418,13 +417,13 @@ class Autopilot:
         self._i_roll = np.where(
             wind_up | ~settled,
             self._i_roll,
-            np.clip(self._i_roll + g.roll_ki * e_phi * dt, -0.5, 0.5),
+            _clip(self._i_roll + g.roll_ki * e_phi * dt, -0.5, 0.5),
         )
-        aileron = np.clip(ail_raw, -1.0, 1.0)
+        aileron = _clip(ail_raw, -1.0, 1.0)
 
         # ---- rudder: coordination and yaw damping
         r_turn = turn_rate_coord * np.cos(phi) * np.cos(theta)
-        rudder = np.clip(
+        rudder = _clip(
             -g.sideslip_k * state.sideslip_rad + g.yaw_rate_kd * (state.yaw_rate_rad_s - r_turn),
             -1.0,
             1.0,
@@ -439,6 +438,13 @@ class Autopilot:
         return SurfaceCommands(
             aileron=aileron, elevator=elevator, rudder=rudder, throttle=self._throttle.copy()
         )
+
+
+def _clip(
+    value: FloatArray | float, low: FloatArray | float, high: FloatArray | float
+) -> FloatArray:
+    # np.clip costs several microseconds per call on small arrays; this is ~1 us.
+    return np.minimum(np.maximum(value, low), high)
 
 
 def _check_shape(name: str, value: FloatArray, n: int) -> FloatArray:
