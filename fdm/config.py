@@ -8,8 +8,29 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from typing import Protocol
 
 from fdm.errors import ConfigError
+
+
+class _TurbulenceLike(Protocol):
+    @property
+    def severity(self) -> int: ...
+    @property
+    def windspeed_20ft_m_s(self) -> float: ...
+
+
+class MissionWindLike(Protocol):
+    """The shape of ``guidance.mission.WindConfig`` (duck-typed: fdm imports no guidance)."""
+
+    @property
+    def north_m_s(self) -> float: ...
+    @property
+    def east_m_s(self) -> float: ...
+    @property
+    def down_m_s(self) -> float: ...
+    @property
+    def turbulence(self) -> _TurbulenceLike | None: ...
 
 
 @dataclass(frozen=True)
@@ -53,6 +74,22 @@ class WindConfig:
                 "WindConfig.turbulence_windspeed_20ft_m_s must be >= 0, "
                 f"got {self.turbulence_windspeed_20ft_m_s}"
             )
+
+    @classmethod
+    def from_mission(cls, wind: MissionWindLike | None) -> WindConfig:
+        """Build from a mission's wind section (``None``: calm air)."""
+        if wind is None:
+            return cls()
+        turbulence = wind.turbulence
+        return cls(
+            wind_north_m_s=float(wind.north_m_s),
+            wind_east_m_s=float(wind.east_m_s),
+            wind_down_m_s=float(wind.down_m_s),
+            turbulence_severity=0 if turbulence is None else int(turbulence.severity),
+            turbulence_windspeed_20ft_m_s=(
+                0.0 if turbulence is None else float(turbulence.windspeed_20ft_m_s)
+            ),
+        )
 
     @property
     def has_turbulence(self) -> bool:
