@@ -95,6 +95,16 @@ class _LoggingBridge(jsbsim.FGLogger):
 _bridge_installed = threading.local()
 
 
+def install_logging_bridge() -> None:
+    """Route JSBSim's console output in the calling thread to :mod:`logging`.
+
+    Done automatically by :class:`Aircraft` and :class:`~fdm.fleet.Fleet` when
+    they are built or stepped; public for code that drives JSBSim from a new
+    thread in other ways.
+    """
+    _install_logging_bridge()
+
+
 def _install_logging_bridge() -> None:
     """Route this thread's JSBSim output to :mod:`logging` (JSBSim's logger is per thread)."""
     if not getattr(_bridge_installed, "done", False):
@@ -323,13 +333,23 @@ class Aircraft:
         return float(self._fdm.get_sim_time())
 
     # -- initial conditions and trim --------------------------------------
-    def initialise(self, pose: Pose, airspeed_m_s: float, *, trim: bool = True) -> TrimPoint:
+    def initialise(
+        self,
+        pose: Pose,
+        airspeed_m_s: float,
+        *,
+        trim: bool = True,
+        guess: TrimPoint | None = None,
+    ) -> TrimPoint:
         """Place the aircraft at ``pose`` in level flight at true ``airspeed_m_s``.
 
         Resets the simulation, starts the engine (magnetos both, mixture rich,
         running) and, with ``trim``, runs JSBSim's full trim for level flight.
         The trimmed pitch trim is folded into the elevator command, so that the
-        autopilot commands the total elevator.  Returns the trim point.
+        autopilot commands the total elevator.  Without ``trim``, the controls
+        and angle of attack come from ``guess`` (for example a flown trim, see
+        :func:`fdm.trim.flown_trim_table`), or are neutral with half throttle.
+        Returns the trim point (the controls in force).
 
         Raises :class:`~fdm.errors.TrimError` (naming aircraft, speed and
         altitude) when JSBSim's trim fails or does not give level flight at
@@ -357,6 +377,12 @@ class Aircraft:
         ):
             self._set(name, 0.0)
         self._set(prop.THROTTLE_CMD_NORM, 0.5)
+        if guess is not None and not trim:
+            self._set(prop.IC_ALPHA_RAD, guess.pitch_rad)  # level: alpha = pitch
+            self._set(prop.THROTTLE_CMD_NORM, guess.throttle)
+            self._set(prop.ELEVATOR_CMD_NORM, guess.elevator)
+            self._set(prop.AILERON_CMD_NORM, guess.aileron)
+            self._set(prop.RUDDER_CMD_NORM, guess.rudder)
         if not self._fdm.run_ic():
             raise TrimError(self.model, airspeed_m_s, pose.altitude_msl_m, "run_ic failed")
         self._set(prop.MIXTURE_CMD_NORM, 1.0)
@@ -498,6 +524,7 @@ class Aircraft:
 
     def run(self, steps: int = 1) -> None:
         """Advance ``steps`` JSBSim steps of :attr:`dt_s` each."""
+        _install_logging_bridge()  # JSBSim's logger is per thread: this one may be new
         run = self._run
         for _ in range(steps):
             run()

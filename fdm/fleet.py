@@ -19,6 +19,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -29,6 +30,7 @@ from fdm.aircraft import (
     Col,
     Pose,
     TrimTable,
+    _install_logging_bridge,
     raw_to_si,
     trim_table,
 )
@@ -41,11 +43,15 @@ from fdm.autopilot import (
 )
 from fdm.config import CALM, WindConfig
 from fdm.envelope import Envelope, load_envelope
-from fdm.errors import SimulationDivergedError
+from fdm.errors import SimulationDivergedError, TrimError
+from fdm.trim import flown_trim_table, level_trim_table, trim_point_at
 
 _log = logging.getLogger(__name__)
 
 FloatArray = npt.NDArray[np.float64]
+
+TrimMethod = Literal["jsbsim", "flown", "auto"]
+"""How :meth:`Fleet.from_poses` finds level flight."""
 
 _TRIM_TABLE_MARGIN_M_S = 6.0
 _TRIM_TABLE_STEP_M_S = 2.0
@@ -176,6 +182,7 @@ class Fleet:
         gains: AutopilotGains | None = None,
         autopilot_rate_hz: float = DEFAULT_RATE_HZ,
         rng: np.random.Generator | None = None,
+        trim: TrimMethod = "auto",
     ) -> Fleet:
         """Trimmed aircraft of ``model`` at ``poses``, flying straight and level.
 
@@ -184,10 +191,15 @@ class Fleet:
         starts with the command to hold them, wings level.  ``rng`` draws the
         seeds of each aircraft's turbulence (a fixed default seed sequence
         when ``None``, so runs repeat).  The envelope defaults to the model's
-        envelope file.  Raises :class:`~fdm.errors.TrimError` for a speed that
-        does not trim and :class:`~fdm.errors.ModelNotFoundError` for an
+        envelope file.  ``trim`` chooses how level flight is found: ``"jsbsim"``
+        (JSBSim's trim, failure raises), ``"flown"`` (a trim table flown with
+        the autopilot, see :mod:`fdm.trim`) or ``"auto"`` (JSBSim's, falling
+        back to flown).  Raises :class:`~fdm.errors.TrimError` for a speed
+        that does not trim and :class:`~fdm.errors.ModelNotFoundError` for an
         unknown model.
         """
+        if trim not in ("jsbsim", "flown", "auto"):
+            raise ValueError(f"trim must be 'jsbsim', 'flown' or 'auto', got {trim!r}")
         poses = list(poses)
         if not poses:
             raise ValueError("from_poses needs at least one pose")
@@ -204,21 +216,39 @@ class Fleet:
         env = envelope if envelope is not None else load_envelope(model, tuple(aircraft_dirs))
         generator = rng if rng is not None else np.random.default_rng(0)
         seeds = generator.integers(1, 2**31 - 1, size=len(poses))
-        aircraft: list[Aircraft] = []
-        commands: list[AutopilotCommand] = []
-        for pose, speed, seed in zip(poses, speeds, seeds, strict=True):
-            plane = Aircraft(model, aircraft_dirs)
-            plane.set_wind(wind, seed=int(seed))
-            plane.initialise(pose, speed)
-            aircraft.append(plane)
-            commands.append(AutopilotCommand(speed, pose.altitude_msl_m, turn_rate_rad_s=0.0))
         mean_altitude = float(np.mean([p.altitude_msl_m for p in poses]))
         low = max(env.v_min_m_s - _TRIM_TABLE_MARGIN_M_S, 1.0)
         high = env.v_max_m_s + _TRIM_TABLE_MARGIN_M_S
-        table_speeds = np.arange(low, high + 1e-9, _TRIM_TABLE_STEP_M_S)
-        trim = trim_table(model, mean_altitude, table_speeds.tolist(), aircraft_dirs)
+        table_speeds = np.arange(low, high + 1e-9, _TRIM_TABLE_STEP_M_S).tolist()
+        dirs = tuple(aircraft_dirs)
+        flown: TrimTable | None = None
+        if trim == "flown":
+            flown = flown_trim_table(model, mean_altitude, table_speeds, env, dirs, gains)
+        aircraft: list[Aircraft] = []
+        commands: list[AutopilotCommand] = []
+        for pose, speed, seed in zip(poses, speeds, seeds, strict=True):
+            plane = Aircraft(model, dirs)
+            plane.set_wind(wind, seed=int(seed))
+            if flown is None:
+                try:
+                    plane.initialise(pose, speed)
+                except TrimError as exc:
+                    if trim == "jsbsim":
+                        raise
+                    _log.warning("%s; starting from a flown trim instead", exc)
+                    flown = flown_trim_table(model, mean_altitude, table_speeds, env, dirs, gains)
+            if flown is not None:
+                plane.initialise(pose, speed, trim=False, guess=trim_point_at(flown, speed))
+            aircraft.append(plane)
+            commands.append(AutopilotCommand(speed, pose.altitude_msl_m, turn_rate_rad_s=0.0))
+        if flown is not None:
+            table = flown
+        elif trim == "jsbsim":
+            table = trim_table(model, mean_altitude, table_speeds, dirs)
+        else:
+            table = level_trim_table(model, mean_altitude, table_speeds, env, dirs, gains)
         _log.info("fleet of %d %s at %.0f m, trimmed", len(poses), model, mean_altitude)
-        return cls(aircraft, env, trim, commands, gains=gains, autopilot_rate_hz=autopilot_rate_hz)
+        return cls(aircraft, env, table, commands, gains=gains, autopilot_rate_hz=autopilot_rate_hz)
 
     # -- properties -----------------------------------------------------------
     @property
@@ -269,6 +299,7 @@ class Fleet:
         """
         if not math.isfinite(dt_s) or dt_s < 0.0:
             raise ValueError(f"dt_s must be finite and >= 0, got {dt_s!r}")
+        _install_logging_bridge()  # JSBSim's logger is per thread: this one may be new
         self._target_steps += dt_s * JSBSIM_RATE_HZ
         remaining = math.floor(self._target_steps + 1e-6) - self._step_count
         per_tick = self._steps_per_tick

@@ -11,7 +11,10 @@ import pytest
 
 from fdm.aircraft import DEFAULT_AIRCRAFT_DIR, Aircraft, Pose, trim_table
 from fdm.config import WindConfig
+from fdm.envelope import load_envelope
 from fdm.errors import ModelNotFoundError, TrimError
+from fdm.fleet import Fleet
+from fdm.trim import flown_trim_table
 
 
 def test_unknown_model_error_names_it() -> None:
@@ -129,3 +132,23 @@ def test_bad_pose_rejected() -> None:
         Pose(math.nan, 0.0, 400.0, 0.0)
     with pytest.raises(ValueError, match="latitude"):
         Pose(2.0, 0.0, 400.0, 0.0)
+
+
+def test_flown_trim_agrees_with_jsbsim_trim() -> None:
+    # two independent ways to level flight give the same controls
+    speeds = [24.0, 30.0, 36.0]
+    flown = flown_trim_table("J3Cub", 400.0, speeds, load_envelope("J3Cub"))
+    jsb = trim_table("J3Cub", 400.0, speeds)
+    assert np.allclose(flown.throttle, jsb.throttle, atol=0.01)
+    assert np.allclose(flown.elevator, jsb.elevator, atol=0.01)
+    assert np.allclose(flown.pitch_rad, jsb.pitch_rad, atol=math.radians(0.2))
+
+
+def test_fleet_started_from_flown_trim_holds_altitude() -> None:
+    fleet = Fleet.from_poses("J3Cub", [Pose(0.5, 0.1, 400.0, 1.0)], 28.0, trim="flown")
+    worst = 0.0
+    for _ in range(100):
+        fleet.step(0.1)
+        worst = max(worst, abs(float(fleet.state().altitude_msl_m[0]) - 400.0))
+    assert worst < 2.0
+    assert abs(float(fleet.state().altitude_msl_m[0]) - 400.0) < 0.5
