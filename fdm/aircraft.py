@@ -48,7 +48,7 @@ JSBSIM_RATE_HZ = 120.0
 DEFAULT_AIRCRAFT_DIR = Path(jsbsim.get_default_root_dir()) / "aircraft"
 """The jsbsim wheel's own aircraft folder."""
 
-CUSTOM_AIRCRAFT_DIR = Path(__file__).resolve().parent / "aircraft"
+CUSTOM_AIRCRAFT_DIR = Path(__file__).resolve().parent / "models"
 """Project folder of custom JSBSim models (``<dir>/<model>/<model>.xml``)."""
 
 _TRIM_TOLERANCE_AIRSPEED_M_S = 0.5

@@ -308,7 +308,10 @@ class Autopilot:
             dt = min(dt, 4.0 / self.rate_hz)
         self._last_time_s = time_s
 
-        v = _check_shape("airspeed_m_s", state.airspeed_m_s, n)
+        for name, value in vars(state).items():
+            if np.shape(value) != (n,):
+                raise ValueError(f"{name}: expected shape ({n},), got {np.shape(value)}")
+        v = np.asarray(state.airspeed_m_s, dtype=np.float64)
         v_safe = np.maximum(v, 1.0)
         h = state.altitude_msl_m
         phi = state.roll_rad

@@ -148,3 +148,37 @@ def test_course_rate_matches_finite_difference_of_course() -> None:
         dcourse = (s1.course_rad[0] - s0.course_rad[0] + math.pi) % (2 * math.pi) - math.pi
         mean_rate = 0.5 * (s0.course_rate_rad_s[0] + s1.course_rate_rad_s[0])
         assert math.isclose(dcourse / 0.5, mean_rate, rel_tol=0.03)
+
+
+def test_ten_aircraft_under_random_commands_stay_in_envelope() -> None:
+    # a guidance-like stream: new in-envelope commands every 2 s for 60 s, in
+    # steady wind and light turbulence; nothing diverges, limits hold
+    rng = np.random.default_rng(3)
+    wind = WindConfig(wind_east_m_s=4.0, turbulence_severity=1, turbulence_windspeed_20ft_m_s=5.0)
+    fleet = Fleet.from_poses("J3Cub", poses(10), 30.0, wind=wind, rng=rng)
+    env = fleet.envelope
+    worst_altitude_m = 0.0
+    worst_bank_rad = 0.0
+    airspeeds = []
+    for k in range(600):
+        if k % 20 == 0:
+            for i in range(fleet.n):
+                fleet.set_command(
+                    i,
+                    AutopilotCommand(
+                        float(rng.uniform(env.v_min_m_s, env.v_max_m_s)),
+                        400.0 + 10.0 * i,
+                        turn_rate_rad_s=float(rng.uniform(-0.15, 0.15)),
+                    ),
+                )
+        fleet.step(0.1)
+        s = fleet.state()
+        worst_altitude_m = max(
+            worst_altitude_m, float(np.max(np.abs(s.altitude_msl_m - s.command_altitude_msl_m)))
+        )
+        worst_bank_rad = max(worst_bank_rad, float(np.max(np.abs(s.attitude_rad[:, 0]))))
+        airspeeds.append(s.airspeed_m_s)
+    assert worst_altitude_m < 5.0
+    assert worst_bank_rad < env.bank_limit_rad + math.radians(3.0)
+    v = np.asarray(airspeeds)
+    assert v.min() > env.v_min_m_s - 1.5 and v.max() < env.v_max_m_s + 1.5
