@@ -96,15 +96,23 @@ def test_steady_wind_starts_trimmed_with_shifted_ground_velocity(start_pose: Pos
     assert abs(s1.airspeed_m_s - 30.0) < 0.3
 
 
-def test_turbulence_moves_the_air(start_pose: Pose) -> None:
+def _turbulent_wind_north(start_pose: Pose, seed: int) -> np.ndarray:
     plane = Aircraft()
-    plane.set_wind(WindConfig(turbulence_severity=3, turbulence_windspeed_20ft_m_s=7.7), seed=1)
+    wind = WindConfig(turbulence_severity=3, turbulence_windspeed_20ft_m_s=7.7)
+    plane.set_wind(wind, seed=seed)
     plane.initialise(start_pose, 30.0)
     samples = []
     for _ in range(20):
         plane.run(12)
-        samples.append(plane.total_wind_ned_m_s())
-    assert np.std(np.asarray(samples)[:, :2]) > 0.05
+        samples.append(plane.total_wind_ned_m_s()[0])
+    return np.asarray(samples)
+
+
+def test_turbulence_moves_the_air_and_is_seeded(start_pose: Pose) -> None:
+    first = _turbulent_wind_north(start_pose, seed=1)
+    assert np.std(first) > 0.05
+    assert np.array_equal(first, _turbulent_wind_north(start_pose, seed=1))  # repeatable
+    assert np.max(np.abs(first - _turbulent_wind_north(start_pose, seed=2))) > 0.05
 
 
 def test_jsbsim_prints_nothing(capfd: pytest.CaptureFixture[str], start_pose: Pose) -> None:
