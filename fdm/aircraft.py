@@ -307,7 +307,10 @@ class Aircraft:
                 raise PropertyMissingError(f"aircraft model {model!r} lacks property {name!r}")
             self._node[name] = node
         # Bound getters in the column order of Col, for the fleet's batch reads.
-        self._state_getters = tuple(self._node[name].get_double_value for name in _STATE_PROPS)
+        # (a KeyError here means a Col without its property in _STATE_PROPS)
+        self._state_getters = tuple(
+            self._node[_STATE_PROPS[column]].get_double_value for column in range(Col.COUNT)
+        )
         self._set_aileron = self._node[prop.AILERON_CMD_NORM].set_double_value
         self._set_elevator = self._node[prop.ELEVATOR_CMD_NORM].set_double_value
         self._set_rudder = self._node[prop.RUDDER_CMD_NORM].set_double_value
@@ -595,30 +598,32 @@ class Col:
     THROTTLE = 17
     WIND_NORTH_M_S = 18
     WIND_EAST_M_S = 19
+    COUNT = 20
+    """Number of columns."""
 
 
-_STATE_PROPS: tuple[str, ...] = (
-    prop.LATITUDE_GEOD_RAD,
-    prop.LONGITUDE_RAD,
-    prop.ALTITUDE_MSL_FT,
-    prop.V_NORTH_FPS,
-    prop.V_EAST_FPS,
-    prop.V_DOWN_FPS,
-    prop.ROLL_RAD,
-    prop.PITCH_RAD,
-    prop.HEADING_RAD,
-    prop.ROLL_RATE_RAD_S,
-    prop.PITCH_RATE_RAD_S,
-    prop.YAW_RATE_RAD_S,
-    prop.TRUE_AIRSPEED_FPS,
-    prop.GROUNDSPEED_FPS,
-    prop.CLIMB_RATE_FPS,
-    prop.HEADING_RATE_RAD_S,
-    prop.BETA_RAD,
-    prop.THROTTLE_POS_NORM,
-    prop.TOTAL_WIND_NORTH_FPS,
-    prop.TOTAL_WIND_EAST_FPS,
-)
+_STATE_PROPS: dict[int, str] = {
+    Col.LATITUDE_RAD: prop.LATITUDE_GEOD_RAD,
+    Col.LONGITUDE_RAD: prop.LONGITUDE_RAD,
+    Col.ALTITUDE_MSL_M: prop.ALTITUDE_MSL_FT,
+    Col.V_NORTH_M_S: prop.V_NORTH_FPS,
+    Col.V_EAST_M_S: prop.V_EAST_FPS,
+    Col.V_DOWN_M_S: prop.V_DOWN_FPS,
+    Col.ROLL_RAD: prop.ROLL_RAD,
+    Col.PITCH_RAD: prop.PITCH_RAD,
+    Col.YAW_RAD: prop.HEADING_RAD,
+    Col.P_RAD_S: prop.ROLL_RATE_RAD_S,
+    Col.Q_RAD_S: prop.PITCH_RATE_RAD_S,
+    Col.R_RAD_S: prop.YAW_RATE_RAD_S,
+    Col.AIRSPEED_M_S: prop.TRUE_AIRSPEED_FPS,
+    Col.GROUNDSPEED_M_S: prop.GROUNDSPEED_FPS,
+    Col.CLIMB_RATE_M_S: prop.CLIMB_RATE_FPS,
+    Col.HEADING_RATE_RAD_S: prop.HEADING_RATE_RAD_S,
+    Col.BETA_RAD: prop.BETA_RAD,
+    Col.THROTTLE: prop.THROTTLE_POS_NORM,
+    Col.WIND_NORTH_M_S: prop.TOTAL_WIND_NORTH_FPS,
+    Col.WIND_EAST_M_S: prop.TOTAL_WIND_EAST_FPS,
+}
 """JSBSim property read into each :class:`Col` column."""
 
 

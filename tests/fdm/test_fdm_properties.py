@@ -28,3 +28,10 @@ def test_misspelled_property_is_detected(j3cub: Aircraft) -> None:
     # the check above can fail: a near-miss spelling is not found
     assert not j3cub.has_property("fcs/throttle-cmd-norml")
     assert not j3cub.has_property("atmosphere/wind-north-fsp")
+
+
+def test_every_state_column_has_one_property() -> None:
+    from fdm.aircraft import _STATE_PROPS, Col
+
+    assert sorted(_STATE_PROPS) == list(range(Col.COUNT))
+    assert set(_STATE_PROPS.values()) <= set(prop.ALL_PROPERTIES)
