@@ -598,7 +598,8 @@ class Col:
     THROTTLE = 17
     WIND_NORTH_M_S = 18
     WIND_EAST_M_S = 19
-    COUNT = 20
+    WIND_DOWN_M_S = 20
+    COUNT = 21
     """Number of columns."""
 
 
@@ -623,6 +624,7 @@ _STATE_PROPS: dict[int, str] = {
     Col.THROTTLE: prop.THROTTLE_POS_NORM,
     Col.WIND_NORTH_M_S: prop.TOTAL_WIND_NORTH_FPS,
     Col.WIND_EAST_M_S: prop.TOTAL_WIND_EAST_FPS,
+    Col.WIND_DOWN_M_S: prop.TOTAL_WIND_DOWN_FPS,
 }
 """JSBSim property read into each :class:`Col` column."""
 
@@ -639,6 +641,7 @@ _FEET_COLUMNS = np.array(
         Col.CLIMB_RATE_M_S,
         Col.WIND_NORTH_M_S,
         Col.WIND_EAST_M_S,
+        Col.WIND_DOWN_M_S,
     ]
 )
 

@@ -97,7 +97,7 @@ class FleetState:
     """Throttle position, 0..1, shape (n,)."""
     wind_ned_m_s: FloatArray
     """Total wind (steady plus turbulence) at each aircraft, (north, east,
-    down) m/s, shape (n, 3); down is the steady component only."""
+    down) m/s, shape (n, 3)."""
     command_airspeed_m_s: FloatArray
     """Commanded true airspeed in force, m/s, shape (n,)."""
     command_altitude_msl_m: FloatArray
@@ -372,7 +372,6 @@ class Fleet:
         )
         bank = np.array([math.nan if c.bank_rad is None else c.bank_rad for c in commands])
         targets = self._autopilot.targets
-        steady_down = np.array([a.wind.wind_down_m_s for a in self._aircraft])
         return FleetState(
             time_s=self.time_s,
             latitude_rad=si[:, Col.LATITUDE_RAD],
@@ -388,7 +387,7 @@ class Fleet:
             course_rad=np.mod(np.arctan2(vg_h[:, 1], vg_h[:, 0]), 2.0 * np.pi),
             course_rate_rad_s=course_rate,
             throttle=si[:, Col.THROTTLE],
-            wind_ned_m_s=np.column_stack([wind_h, steady_down]),
+            wind_ned_m_s=si[:, [Col.WIND_NORTH_M_S, Col.WIND_EAST_M_S, Col.WIND_DOWN_M_S]],
             command_airspeed_m_s=np.array([c.airspeed_m_s for c in commands]),
             command_altitude_msl_m=np.array([c.altitude_msl_m for c in commands]),
             command_turn_rate_rad_s=turn,
