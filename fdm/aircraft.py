@@ -646,15 +646,19 @@ _FEET_COLUMNS = np.array(
 )
 
 
-def raw_to_si(raw: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """Convert a ``(n, len(Col))`` array of :meth:`Aircraft.read_raw` rows to SI.
+_SI_SCALE = np.ones(Col.COUNT)
+_SI_SCALE[_FEET_COLUMNS] = ft_to_m(1.0)
 
-    Feet and feet per second become metres and m/s (via :func:`fdm.units.ft_to_m`);
-    the heading is wrapped to [0, 2 pi).  Returns a new array.
+
+def raw_to_si(raw: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Convert a ``(n, Col.COUNT)`` array of :meth:`Aircraft.read_raw` rows to SI.
+
+    Feet and feet per second become metres and m/s (the factor is
+    :func:`fdm.units.ft_to_m`); the heading is wrapped to [0, 2 pi).
+    Returns a new array.
     """
-    si = np.array(raw, dtype=np.float64, copy=True)
-    si[:, _FEET_COLUMNS] *= ft_to_m(1.0)
-    si[:, Col.YAW_RAD] = np.mod(si[:, Col.YAW_RAD], 2.0 * np.pi)
+    si = np.asarray(raw, dtype=np.float64) * _SI_SCALE
+    si[:, Col.YAW_RAD] %= 2.0 * np.pi
     return si
 
 

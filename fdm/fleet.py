@@ -316,9 +316,9 @@ class Fleet:
             remaining -= chunk
 
     def _read_si(self) -> FloatArray:
-        raw = np.array([[get() for get in getters] for getters in self._getters])
-        si = raw_to_si(raw)
-        if not np.all(np.isfinite(si)):
+        raw = np.array([get() for getters in self._getters for get in getters])
+        si = raw_to_si(raw.reshape(self.n, Col.COUNT))
+        if not np.isfinite(si).all():
             bad = np.flatnonzero(~np.all(np.isfinite(si), axis=1)).tolist()
             raise SimulationDivergedError(
                 f"non-finite state for aircraft {bad} at t = {self.time_s:.3f} s"
