@@ -1,0 +1,1 @@
+"""Envelope files, one ``<model>.yaml`` per aircraft model (data only)."""
