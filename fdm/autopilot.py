@@ -46,6 +46,8 @@ FloatArray = npt.NDArray[np.float64]
 DEFAULT_RATE_HZ = 30.0
 """Default autopilot rate."""
 
+_ROLL_BOUND_RAD = math.radians(70.0)
+
 
 @dataclass(frozen=True)
 class AutopilotCommand:
@@ -366,7 +368,9 @@ class Autopilot:
         theta_cmd = _clip(theta_raw, -lim, lim)
         e_theta = theta_cmd - theta
         # body rates of a coordinated level turn at the measured bank
-        turn_rate_coord = STANDARD_GRAVITY_M_S2 * np.tan(phi) / v_safe
+        # (roll bounded for the tangent: far outside the envelope it would blow up)
+        phi_b = _clip(phi, -_ROLL_BOUND_RAD, _ROLL_BOUND_RAD)
+        turn_rate_coord = STANDARD_GRAVITY_M_S2 * np.tan(phi_b) / v_safe
         q_turn = turn_rate_coord * np.sin(phi) * np.cos(theta)
         elev_ff = np.interp(v_equiv, self.trim.airspeed_m_s, self.trim.elevator)
         elev_raw = (
