@@ -24,6 +24,7 @@ from fdm.errors import (
     TrimError,
 )
 from fdm.fleet import Fleet, FleetState
+from fdm.gains import load_gains
 
 __all__ = [
     "Aircraft",
@@ -46,5 +47,6 @@ __all__ = [
     "TrimTable",
     "WindConfig",
     "load_envelope",
+    "load_gains",
     "trim_table",
 ]

@@ -34,6 +34,7 @@ import numpy.typing as npt
 from fdm import properties as prop
 from fdm.config import CALM, WindConfig
 from fdm.errors import ModelLoadError, ModelNotFoundError, PropertyMissingError, TrimError
+from fdm.trim_data import TrimPoint, TrimTable
 from fdm.units import fps_to_m_s, ft_to_m, m_s_to_fps, m_to_ft, rad_to_deg
 
 _log = logging.getLogger(__name__)
@@ -165,47 +166,6 @@ class Pose:
                 raise ValueError(f"Pose.{name} must be finite, got {value!r}")
         if abs(self.latitude_rad) > math.pi / 2:
             raise ValueError(f"Pose.latitude_rad must be in [-pi/2, pi/2], got {self.latitude_rad}")
-
-
-@dataclass(frozen=True)
-class TrimPoint:
-    """Controls and attitude of steady level flight at one airspeed."""
-
-    airspeed_m_s: float
-    """True airspeed, m/s."""
-    altitude_msl_m: float
-    """Altitude of the trim, m MSL."""
-    throttle: float
-    """Throttle, 0..1."""
-    elevator: float
-    """Total elevator command (command plus pitch trim), -1..1, + nose down."""
-    aileron: float
-    """Aileron command, -1..1, + rolls right."""
-    rudder: float
-    """Rudder command, -1..1, + yaws nose left."""
-    pitch_rad: float
-    """Pitch attitude, rad."""
-
-
-@dataclass(frozen=True)
-class TrimTable:
-    """Level-flight trim against airspeed, for feed-forward in the autopilot.
-
-    Every array has shape ``(k,)``, airspeeds strictly increasing.
-    """
-
-    model: str
-    """JSBSim model name."""
-    altitude_msl_m: float
-    """Altitude the table was trimmed at, m MSL."""
-    airspeed_m_s: npt.NDArray[np.float64]
-    """True airspeeds, m/s, shape (k,)."""
-    throttle: npt.NDArray[np.float64]
-    """Throttle at each airspeed, 0..1, shape (k,)."""
-    elevator: npt.NDArray[np.float64]
-    """Total elevator at each airspeed, -1..1, shape (k,)."""
-    pitch_rad: npt.NDArray[np.float64]
-    """Pitch attitude at each airspeed, rad, shape (k,)."""
 
 
 @dataclass(frozen=True)

@@ -35,8 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from fdm.aircraft import TrimTable
 from fdm.envelope import Envelope
+from fdm.trim_data import TrimTable
 from fdm.units import STANDARD_GRAVITY_M_S2
 
 _log = logging.getLogger(__name__)

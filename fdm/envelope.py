@@ -68,6 +68,9 @@ class Envelope:
         return min(self.omega_max_rad_s, STANDARD_GRAVITY_M_S2 * math.tan(self.bank_limit_rad) / v)
 
 
+GAINS_KEY = "autopilot_gains"
+"""Optional section of an envelope file: autopilot gains (see :func:`fdm.gains.load_gains`)."""
+
 _KEYS_DEG = {"bank_limit_deg": "bank_limit_rad", "bank_rate_limit_deg_s": "bank_rate_limit_rad_s"}
 
 
@@ -75,13 +78,16 @@ def envelope_from_mapping(data: dict[str, Any], source: str) -> Envelope:
     """Build an :class:`Envelope` from a YAML mapping; unknown keys are rejected.
 
     Degrees are accepted for ``bank_limit_deg`` and ``bank_rate_limit_deg_s``
-    (or radians under the ``_rad`` names).  ``source`` names the file in errors.
+    (or radians under the ``_rad`` names).  The :data:`GAINS_KEY` section is
+    left to :func:`fdm.gains.load_gains`.  ``source`` names the file in errors.
     """
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: expected a mapping at top level, got {type(data).__name__}")
     allowed = {f.name for f in fields(Envelope)} | set(_KEYS_DEG)
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
+        if key == GAINS_KEY:
+            continue
         if key not in allowed:
             raise ConfigError(f"{source}: unknown key {key!r} (allowed: {sorted(allowed)})")
         if key == "model":
@@ -102,24 +108,40 @@ def envelope_from_mapping(data: dict[str, Any], source: str) -> Envelope:
         raise ConfigError(f"{source}: {exc}") from exc
 
 
-def load_envelope(model: str, search_dirs: tuple[Path, ...] = ()) -> Envelope:
-    """Load ``<model>.yaml`` from ``search_dirs`` (first) or :data:`ENVELOPES_DIR`.
+def find_model_file(model: str, search_dirs: tuple[Path, ...] = ()) -> Path:
+    """Path of ``<model>.yaml`` in ``search_dirs`` (first) or :data:`ENVELOPES_DIR`.
 
     Raises :class:`~fdm.errors.ModelNotFoundError` naming the model and the
-    folders searched when there is no envelope file.
+    places searched when there is none.
     """
     candidates = [Path(d) / f"{model}.yaml" for d in search_dirs]
     candidates.append(ENVELOPES_DIR / f"{model}.yaml")
     for path in candidates:
         if path.is_file():
-            with path.open(encoding="utf-8") as stream:
-                data = yaml.safe_load(stream)
-            envelope = envelope_from_mapping(data, str(path))
-            if envelope.model != model:
-                raise ConfigError(f"{path}: key 'model' is {envelope.model!r}, expected {model!r}")
-            _log.debug("loaded envelope for %s from %s", model, path)
-            return envelope
+            return path
     raise ModelNotFoundError(
         f"no envelope file for aircraft model {model!r}; looked for "
         + ", ".join(str(c) for c in candidates)
     )
+
+
+def read_model_file(path: Path) -> dict[str, Any]:
+    """The YAML mapping in ``path`` (``yaml.safe_load``); errors name the file."""
+    with path.open(encoding="utf-8") as stream:
+        try:
+            data = yaml.safe_load(stream)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{path}: not valid YAML: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at top level, got {type(data).__name__}")
+    return data
+
+
+def load_envelope(model: str, search_dirs: tuple[Path, ...] = ()) -> Envelope:
+    """Load the envelope of ``model`` from its file (see :func:`find_model_file`)."""
+    path = find_model_file(model, search_dirs)
+    envelope = envelope_from_mapping(read_model_file(path), str(path))
+    if envelope.model != model:
+        raise ConfigError(f"{path}: key 'model' is {envelope.model!r}, expected {model!r}")
+    _log.debug("loaded envelope for %s from %s", model, path)
+    return envelope

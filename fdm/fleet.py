@@ -44,6 +44,7 @@ from fdm.autopilot import (
 from fdm.config import CALM, WindConfig
 from fdm.envelope import Envelope, load_envelope
 from fdm.errors import SimulationDivergedError, TrimError
+from fdm.gains import load_gains
 from fdm.trim import flown_trim_table, level_trim_table, trim_point_at
 
 _log = logging.getLogger(__name__)
@@ -191,7 +192,8 @@ class Fleet:
         starts with the command to hold them, wings level.  ``rng`` draws the
         seeds of each aircraft's turbulence (a fixed default seed sequence
         when ``None``, so runs repeat).  The envelope defaults to the model's
-        envelope file.  ``trim`` chooses how level flight is found: ``"jsbsim"``
+        envelope file, the gains to that file's ``autopilot_gains`` section
+        (or the J3Cub-tuned defaults).  ``trim`` chooses how level flight is found: ``"jsbsim"``
         (JSBSim's trim, failure raises), ``"flown"`` (a trim table flown with
         the autopilot, see :mod:`fdm.trim`) or ``"auto"`` (JSBSim's, falling
         back to flown).  Raises :class:`~fdm.errors.TrimError` for a speed
@@ -214,6 +216,8 @@ class Fleet:
         if len(speeds) != len(poses):
             raise ValueError(f"expected {len(poses)} airspeeds, got {len(speeds)}")
         env = envelope if envelope is not None else load_envelope(model, tuple(aircraft_dirs))
+        if gains is None:
+            gains = load_gains(model, tuple(aircraft_dirs))
         generator = rng if rng is not None else np.random.default_rng(0)
         seeds = generator.integers(1, 2**31 - 1, size=len(poses))
         mean_altitude = float(np.mean([p.altitude_msl_m for p in poses]))

@@ -8,9 +8,11 @@ from pathlib import Path
 
 import pytest
 
+from fdm.autopilot import AutopilotGains
 from fdm.config import WindConfig
 from fdm.envelope import load_envelope
 from fdm.errors import ConfigError, ModelNotFoundError
+from fdm.gains import load_gains
 
 
 def test_j3cub_envelope_matches_measured_limits() -> None:
@@ -88,3 +90,27 @@ def test_wind_from_mission_shape() -> None:
     assert wind.has_turbulence
     assert not WindConfig.from_mission(None).has_turbulence
     assert WindConfig.from_mission(_MissionWind(1.0, 0.0, 0.0, None)).turbulence_severity == 0
+
+
+_FOO = (
+    "model: Foo\nv_min_m_s: 20\nv_max_m_s: 30\nomega_max_rad_s: 0.1\n"
+    "bank_limit_deg: 30\nbank_rate_limit_deg_s: 20\nclimb_rate_limit_m_s: 2\n"
+    "acceleration_limit_m_s2: 0.5\n"
+)
+
+
+def test_gains_section_overrides_defaults(tmp_path: Path) -> None:
+    (tmp_path / "Foo.yaml").write_text(
+        _FOO + "autopilot_gains:\n  roll_kp: 2.5\n  yaw_rate_kd: 1\n"
+    )
+    gains = load_gains("Foo", (tmp_path,))
+    assert (gains.roll_kp, gains.yaw_rate_kd) == (2.5, 1.0)
+    assert gains.pitch_kp == AutopilotGains().pitch_kp
+    assert load_envelope("Foo", (tmp_path,)).v_max_m_s == 30.0  # the section does not upset it
+    assert load_gains("J3Cub") == AutopilotGains()  # J3Cub flies the defaults
+
+
+def test_unknown_gain_is_rejected_naming_file_and_key(tmp_path: Path) -> None:
+    (tmp_path / "Foo.yaml").write_text(_FOO + "autopilot_gains:\n  roll_kpp: 2.5\n")
+    with pytest.raises(ConfigError, match=r"Foo\.yaml.*autopilot_gains\.roll_kpp"):
+        load_gains("Foo", (tmp_path,))
