@@ -177,7 +177,7 @@ class Fleet:
         poses: Sequence[Pose],
         airspeed_m_s: float | Sequence[float],
         *,
-        wind: WindConfig = CALM,
+        wind: WindConfig | Sequence[WindConfig] = CALM,
         aircraft_dirs: Sequence[Path] = (),
         envelope: Envelope | None = None,
         gains: AutopilotGains | None = None,
@@ -187,7 +187,8 @@ class Fleet:
     ) -> Fleet:
         """Trimmed aircraft of ``model`` at ``poses``, flying straight and level.
 
-        ``airspeed_m_s`` is one true airspeed for all, or one per pose (m/s).
+        ``airspeed_m_s`` is one true airspeed for all, or one per pose (m/s);
+        ``wind`` likewise one :class:`~fdm.config.WindConfig` or one per pose.
         Each aircraft is trimmed by JSBSim at its own speed and altitude and
         starts with the command to hold them, wings level.  ``rng`` draws the
         seeds of each aircraft's turbulence (a fixed default seed sequence
@@ -220,6 +221,9 @@ class Fleet:
             gains = load_gains(model, tuple(aircraft_dirs))
         generator = rng if rng is not None else np.random.default_rng(0)
         seeds = generator.integers(1, 2**31 - 1, size=len(poses))
+        winds = [wind] * len(poses) if isinstance(wind, WindConfig) else list(wind)
+        if len(winds) != len(poses) or not all(isinstance(w, WindConfig) for w in winds):
+            raise ValueError(f"wind must be one WindConfig or {len(poses)} of them")
         mean_altitude = float(np.mean([p.altitude_msl_m for p in poses]))
         low = max(env.v_min_m_s - _TRIM_TABLE_MARGIN_M_S, 1.0)
         high = env.v_max_m_s + _TRIM_TABLE_MARGIN_M_S
@@ -230,9 +234,9 @@ class Fleet:
             flown = flown_trim_table(model, mean_altitude, table_speeds, env, dirs, gains)
         aircraft: list[Aircraft] = []
         commands: list[AutopilotCommand] = []
-        for pose, speed, seed in zip(poses, speeds, seeds, strict=True):
+        for pose, speed, seed, air in zip(poses, speeds, seeds, winds, strict=True):
             plane = Aircraft(model, dirs)
-            plane.set_wind(wind, seed=int(seed))
+            plane.set_wind(air, seed=int(seed))
             if flown is None:
                 try:
                     plane.initialise(pose, speed)

@@ -182,3 +182,13 @@ def test_ten_aircraft_under_random_commands_stay_in_envelope() -> None:
     assert worst_bank_rad < env.bank_limit_rad + math.radians(3.0)
     v = np.asarray(airspeeds)
     assert v.min() > env.v_min_m_s - 1.5 and v.max() < env.v_max_m_s + 1.5
+
+
+def test_wind_per_aircraft() -> None:
+    winds = [WindConfig(), WindConfig(wind_east_m_s=6.0)]
+    fleet = Fleet.from_poses("J3Cub", poses(2), 30.0, wind=winds)
+    fleet.step(1.0)
+    s = fleet.state()
+    assert np.allclose(s.wind_ned_m_s, [[0.0, 0.0, 0.0], [0.0, 6.0, 0.0]], atol=1e-9)
+    with pytest.raises(ValueError, match="WindConfig"):
+        Fleet.from_poses("J3Cub", poses(2), 30.0, wind=winds[:1])
