@@ -11,7 +11,9 @@ Loops (all saturated, with conditional-integration anti-windup):
   ramped at ``envelope.acceleration_limit_m_s2``; PI on the ramped reference
   plus the trim-table throttle and an acceleration feed-forward; the throttle
   is rate limited.
-- altitude -> climb rate (P, limited) -> pitch (PI on climb-rate error plus
+- altitude -> climb rate (P, limited; the limit shrinks when the airspeed is
+  more than ``energy_speed_band_m_s`` off, so that a climb never stalls the
+  aircraft nor a dive overspeeds it) -> pitch (PI on climb-rate error plus
   the trim pitch, limited) -> elevator (PI with pitch-rate damping plus the
   trim elevator).  In a turn the trim is taken at the speed of equal lift
   coefficient ``v / sqrt(n)``, ``n = 1 / cos(roll)``.
@@ -104,6 +106,9 @@ class AutopilotGains:
     """Pitch per (climb-rate error / airspeed), rad per rad of flight-path error."""
     climb_rate_ki: float = 0.5
     """Integral of the above, 1/s."""
+    energy_speed_band_m_s: float = 1.0
+    """Airspeed error beyond which the allowed climb (slow) or descent (fast)
+    rate shrinks, reaching zero at twice this error, m/s."""
     pitch_limit_rad: float = math.radians(15.0)
     """Largest |pitch command|, rad."""
     pitch_kp: float = 3.0
@@ -350,10 +355,17 @@ class Autopilot:
         )
 
         # ---- altitude -> climb rate -> pitch -> elevator
+        # Energy protection: the throttle alone cannot always hold the speed
+        # in a steep climb or dive, so a speed error beyond a dead band
+        # shrinks the climb (too slow) or descent (too fast) rate allowed,
+        # trading height for speed instead of stalling or overspeeding.
+        band = g.energy_speed_band_m_s
+        up_scale = _clip(1.0 - (e_v - band) / band, 0.0, 1.0)
+        down_scale = _clip(1.0 - (-e_v - band) / band, 0.0, 1.0)
         hdot_cmd = _clip(
             g.altitude_kp * (self._cmd_altitude - h),
-            -env.climb_rate_limit_m_s,
-            env.climb_rate_limit_m_s,
+            -env.climb_rate_limit_m_s * down_scale,
+            env.climb_rate_limit_m_s * up_scale,
         )
         e_gamma = (hdot_cmd - state.climb_rate_m_s) / v_safe
         theta_ff = np.interp(v_equiv, self.trim.airspeed_m_s, self.trim.pitch_rad) * cos_phi

@@ -142,19 +142,41 @@ def test_airspeed_reference_ramps_and_is_clamped() -> None:
 
 def test_outputs_saturate_and_stay_in_range() -> None:
     ap = make_autopilot(1)
-    ap.set_command(0, AutopilotCommand(38.0, 2000.0, bank_rad=0.5))
+    ap.reset(np.array([24.0]), np.array([0.5]), 0.0)
+    ap.set_command(0, AutopilotCommand(24.0, 2000.0, bank_rad=0.5))
     state = level_state(1, airspeed_m_s=24.0, roll_rad=-0.5)
     for k in range(300):
         out = ap.update(state, k / RATE_HZ)
         for value in (out.aileron, out.elevator, out.rudder):
             assert np.all(np.abs(value) <= 1.0)
         assert np.all((out.throttle >= 0.0) & (out.throttle <= 1.0))
-    # climbing hard, slow and rolled left: full throttle, nose up, right aileron
-    assert out.throttle[0] == 1.0
-    assert out.elevator[0] < 0.0
-    assert out.aileron[0] == 1.0
+    # far below the commanded altitude and rolled left: full climb rate, nose
+    # up to the pitch limit, full right aileron
     assert ap.targets is not None
     assert math.isclose(ap.targets.climb_rate_cmd_m_s[0], 3.0)
+    assert math.isclose(ap.targets.pitch_cmd_rad[0], ap.gains.pitch_limit_rad)
+    assert out.elevator[0] < 0.0
+    assert out.aileron[0] == 1.0
+
+
+@pytest.mark.parametrize(
+    ("airspeed_m_s", "target_m", "expected_m_s"),
+    [
+        (30.0, 500.0, 3.0),  # on speed: the full climb rate
+        (28.5, 500.0, 1.5),  # 1.5 m/s slow: half of it
+        (27.0, 500.0, 0.0),  # 3 m/s slow: no climb (height is traded for speed)
+        (33.0, 300.0, 0.0),  # 3 m/s fast: no descent
+        (27.0, 300.0, -3.0),  # slow while descending: unrestricted
+    ],
+)
+def test_energy_protection_limits_climb_and_descent(
+    airspeed_m_s: float, target_m: float, expected_m_s: float
+) -> None:
+    ap = make_autopilot(1)
+    ap.set_command(0, AutopilotCommand(30.0, target_m, turn_rate_rad_s=0.0))
+    ap.update(level_state(1, airspeed_m_s=airspeed_m_s), 0.0)
+    assert ap.targets is not None
+    assert math.isclose(ap.targets.climb_rate_cmd_m_s[0], expected_m_s, abs_tol=1e-9)
 
 
 def test_anti_windup_recovers_quickly() -> None:

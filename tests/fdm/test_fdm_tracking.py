@@ -169,3 +169,17 @@ def test_moderate_turbulence_stays_near_altitude_and_speed() -> None:
     assert np.max(np.abs(r.airspeed_m_s - 30.0)) <= 4.0
     # turbulence is on: the airspeed is visibly disturbed
     assert np.std(r.airspeed_m_s) > 0.2
+
+
+@pytest.mark.parametrize("climb_m", [60.0, -60.0])
+def test_large_altitude_change_at_low_speed_keeps_airspeed(climb_m: float) -> None:
+    # Regression: without energy protection a 60 m climb at 24 m/s bled the
+    # J3Cub down to 16.5 m/s (below its trim range) on full throttle.
+    def schedule(t: float) -> AutopilotCommand:
+        target = ALTITUDE_M + (climb_m if t >= STEP_TIME_S else 0.0)
+        return AutopilotCommand(24.0, target, turn_rate_rad_s=0.0)
+
+    r = fly(24.0, schedule, 45.0)
+    assert 22.0 <= float(np.min(r.airspeed_m_s)) and float(np.max(r.airspeed_m_s)) <= 26.5
+    settle = settling_time_s(r.time_s, r.altitude_msl_m, ALTITUDE_M + climb_m, 1.0, STEP_TIME_S)
+    assert settle <= 40.0
