@@ -135,6 +135,20 @@ def tracking_table(model: str) -> str:
             dh = float(np.max(np.abs(r["h"] - 400.0)))
             lines.append(f"| straight and level at {v:g} m/s, 20 s | {wind_name} | | | {dh:.3f} |")
 
+    for climb_m in (60.0, -60.0):
+
+        def altitude(t: float, climb_m: float = climb_m) -> AutopilotCommand:
+            return AutopilotCommand(
+                24.0, 400.0 + (climb_m if t >= 2.0 else 0.0), turn_rate_rad_s=0.0
+            )
+
+        r = _fly(model, 24.0, altitude, CALM, 45.0)
+        settle = settling_time_s(r["t"], r["h"], 400.0 + climb_m, 1.0, 2.0)
+        lines.append(
+            f"| altitude {climb_m:+g} m at 24 m/s (1 m band) | calm | {settle:.2f} "
+            f"| airspeed {float(np.min(r['v'])):.1f}..{float(np.max(r['v'])):.1f} m/s | |"
+        )
+
     def bank(t: float) -> AutopilotCommand:
         return AutopilotCommand(30.0, 400.0, bank_rad=math.radians(20.0) if t >= 2.0 else 0.0)
 
