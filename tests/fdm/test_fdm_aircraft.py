@@ -160,3 +160,14 @@ def test_fleet_started_from_flown_trim_holds_altitude() -> None:
         worst = max(worst, abs(float(fleet.state().altitude_msl_m[0]) - 400.0))
     assert worst < 2.0
     assert abs(float(fleet.state().altitude_msl_m[0]) - 400.0) < 0.5
+
+
+def test_model_output_directives_are_disabled(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, start_pose: Pose
+) -> None:
+    # c172x declares CSV (and socket) outputs; with output disabled nothing is written
+    monkeypatch.chdir(tmp_path)
+    plane = Aircraft("c172x")
+    plane.initialise(start_pose, 50.0)
+    plane.run(240)
+    assert list(tmp_path.iterdir()) == []
