@@ -245,7 +245,6 @@ class Aircraft:
         self.dt_s = 1.0 / JSBSIM_RATE_HZ
         self._fdm = jsbsim.FGFDMExec(str(root))
         self._fdm.set_debug_level(0)
-        self._fdm.disable_output()
         ok = self._fdm.load_model_with_paths(
             model, str(aircraft_dir), str(root / "engine"), str(root / "systems")
         )
@@ -253,6 +252,7 @@ class Aircraft:
             raise ModelLoadError(
                 f"JSBSim failed to load aircraft model {model!r} from {aircraft_dir / model}"
             )
+        self._silence_model_outputs()
         self._fdm.set_dt(self.dt_s)
         manager = self._fdm.get_property_manager()
         missing = [name for name in prop.ALL_PROPERTIES if not manager.hasNode(name)]
@@ -278,6 +278,24 @@ class Aircraft:
         self._run = self._fdm.run
         self._wind = CALM
         _log.debug("loaded %s from %s", model, aircraft_dir)
+
+    def _silence_model_outputs(self) -> None:
+        """Point every output directive of the model at the null device and disable output.
+
+        A model's own ``<output>`` directives are created by ``load_model``
+        (c172x writes a CSV into JSBSim's root folder, inside the installed
+        wheel), and ``run_ic`` opens their files even with output disabled.
+        """
+        index = 0
+        while True:
+            name = self._fdm.get_output_filename(index)
+            if not self._fdm.set_output_filename(index, os.devnull):
+                break
+            _log.debug(
+                "%s: output directive %d (%s) sent to %s", self.model, index, name, os.devnull
+            )
+            index += 1
+        self._fdm.disable_output()
 
     # -- raw property access, the only place strings meet JSBSim ----------
     def _get(self, name: str) -> float:

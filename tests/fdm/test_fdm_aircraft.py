@@ -165,9 +165,18 @@ def test_fleet_started_from_flown_trim_holds_altitude() -> None:
 def test_model_output_directives_are_disabled(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, start_pose: Pose
 ) -> None:
-    # c172x declares CSV (and socket) outputs; with output disabled nothing is written
+    # c172x declares a CSV output, which JSBSim writes relative to its root
+    # directory (inside the installed wheel); with output disabled nothing is
+    # written there or in the working directory.
+    csv = DEFAULT_AIRCRAFT_DIR.parent / "JSBout172B.csv"
+    existed = csv.exists()
     monkeypatch.chdir(tmp_path)
-    plane = Aircraft("c172x")
-    plane.initialise(start_pose, 50.0)
-    plane.run(240)
-    assert list(tmp_path.iterdir()) == []
+    try:
+        plane = Aircraft("c172x")
+        plane.initialise(start_pose, 50.0)
+        plane.run(240)
+        assert existed or not csv.exists()
+        assert list(tmp_path.iterdir()) == []
+    finally:
+        if not existed and csv.exists():
+            csv.unlink()  # do not leave a regression's output in the environment
