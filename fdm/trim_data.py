@@ -47,3 +47,21 @@ class TrimTable:
     """Total elevator at each airspeed, -1..1, shape (k,)."""
     pitch_rad: npt.NDArray[np.float64]
     """Pitch attitude at each airspeed, rad, shape (k,)."""
+
+    def __post_init__(self) -> None:
+        names = ("airspeed_m_s", "throttle", "elevator", "pitch_rad")
+        arrays = [np.array(getattr(self, name), dtype=np.float64) for name in names]
+        k = arrays[0].shape
+        for name, array in zip(names, arrays, strict=True):
+            if array.ndim != 1 or array.shape != k or array.shape[0] < 2:
+                raise ValueError(
+                    f"TrimTable.{name}: expected shape ({k[0] if k else 'k'},) with k >= 2, "
+                    f"got {array.shape}"
+                )
+            if not np.all(np.isfinite(array)):
+                raise ValueError(f"TrimTable.{name} must be finite")
+            # shared through caches: make the copy read-only
+            array.flags.writeable = False
+            object.__setattr__(self, name, array)
+        if not np.all(np.diff(arrays[0]) > 0.0):
+            raise ValueError("TrimTable.airspeed_m_s must be strictly increasing")

@@ -205,3 +205,12 @@ def test_time_must_increase_and_shapes_are_checked() -> None:
         ap.update(level_state(3), 2.0)
     with pytest.raises(IndexError):
         ap.set_command(2, AutopilotCommand(30.0, 400.0, turn_rate_rad_s=0.0))
+
+
+def test_trim_table_is_validated_and_read_only() -> None:
+    with pytest.raises(ValueError, match="increasing"):
+        TrimTable("T", 0.0, np.array([30.0, 20.0]), np.ones(2), np.ones(2), np.ones(2))
+    with pytest.raises(ValueError, match="elevator"):
+        TrimTable("T", 0.0, np.array([20.0, 30.0]), np.ones(2), np.ones(3), np.ones(2))
+    with pytest.raises(ValueError):
+        TRIM.throttle[0] = 0.9
