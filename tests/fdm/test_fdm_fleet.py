@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
 
-from fdm.aircraft import Pose
+import fdm.fleet as fleet_module
+from fdm.aircraft import Aircraft, Pose, TrimPoint
 from fdm.autopilot import AutopilotCommand
 from fdm.config import WindConfig
 from fdm.envelope import Envelope
-from fdm.errors import ModelNotFoundError
+from fdm.errors import ModelNotFoundError, TrimError
 from fdm.fleet import Fleet, FleetState
 
 LAT0, LON0 = math.radians(30.0), math.radians(-97.0)
@@ -192,3 +194,32 @@ def test_wind_per_aircraft() -> None:
     assert np.allclose(s.wind_ned_m_s, [[0.0, 0.0, 0.0], [0.0, 6.0, 0.0]], atol=1e-9)
     with pytest.raises(ValueError, match="WindConfig"):
         Fleet.from_poses("J3Cub", poses(2), 30.0, wind=winds[:1])
+
+
+class _UntrimmableAircraft(Aircraft):
+    """A J3Cub whose JSBSim trim always fails, to exercise the flown fallback."""
+
+    def initialise(self, pose: Pose, airspeed_m_s: float, **kwargs: Any) -> TrimPoint:
+        if kwargs.get("trim", True):
+            raise TrimError(self.model, airspeed_m_s, pose.altitude_msl_m, "forced by the test")
+        return super().initialise(pose, airspeed_m_s, **kwargs)
+
+
+def test_auto_trim_falls_back_to_flown_and_jsbsim_trim_raises(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(fleet_module, "Aircraft", _UntrimmableAircraft)
+    with pytest.raises(TrimError, match="forced by the test"):
+        Fleet.from_poses("J3Cub", poses(1), 28.0, trim="jsbsim")
+    fleet = Fleet.from_poses("J3Cub", poses(1), 28.0, trim="auto")
+    assert fleet.trim is fleet_module.flown_trim_table(
+        "J3Cub",
+        400.0,
+        fleet.trim.airspeed_m_s.tolist(),
+        fleet.envelope,
+        (),
+        fleet.autopilot.gains,
+    )
+    fleet.step(10.0)
+    s = fleet.state()
+    assert abs(s.altitude_msl_m[0] - 400.0) < 1.0 and abs(s.airspeed_m_s[0] - 28.0) < 0.5
