@@ -1,0 +1,153 @@
+"""ADS-B-in: reports of the other aircraft of the simulation as ADSB_VEHICLE.
+
+This is the neighbour sensing that needs no communication between the UAVs: each
+endpoint tells its own ground station (or guidance node) where the others are, as an
+ADS-B receiver on board would. Targets within ``radius_m`` (horizontal), nearest first
+and at most ``max_targets`` of them, are each reported at ``rate_hz`` of simulated time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from mavlink_bridge import units
+from mavlink_bridge.vehicle import AircraftState
+
+ICAO_ADDRESS_BASE = 0xF00000
+"""ICAO address of system id s is ICAO_ADDRESS_BASE + s (a block no real aircraft uses)."""
+EMITTER_TYPE_UAV = mavlink.ADSB_EMITTER_TYPE_UAV
+REPORT_FLAGS = (
+    mavlink.ADSB_FLAGS_VALID_COORDS
+    | mavlink.ADSB_FLAGS_VALID_ALTITUDE
+    | mavlink.ADSB_FLAGS_VALID_HEADING
+    | mavlink.ADSB_FLAGS_VALID_VELOCITY
+    | mavlink.ADSB_FLAGS_VALID_CALLSIGN
+    | mavlink.ADSB_FLAGS_SIMULATED
+)
+
+
+class AdsbConfigError(ValueError):
+    """An ADS-B setting is out of range."""
+
+
+@dataclass(frozen=True)
+class AdsbConfig:
+    """ADS-B-in settings of one endpoint."""
+
+    enabled: bool = True
+    """Whether to report traffic at all."""
+    radius_m: float = 3000.0
+    """Initial ADSB_LIST_RADIUS: horizontal range of reported traffic, m."""
+    rate_hz: float = 5.0
+    """Initial ADSB_RATE_HZ: reports per second per target (1 reproduces ArduPilot)."""
+    position_noise_m: float = 0.0
+    """Standard deviation of the horizontal position noise of each report, m (per axis)."""
+    altitude_noise_m: float = 0.0
+    """Standard deviation of the altitude noise of each report, m."""
+
+    def __post_init__(self) -> None:
+        if not self.radius_m >= 0 or not self.rate_hz > 0:
+            raise AdsbConfigError(f"need radius_m >= 0 and rate_hz > 0, got {self}")
+        if not self.position_noise_m >= 0 or not self.altitude_noise_m >= 0:
+            raise AdsbConfigError(f"noise standard deviations must be >= 0, got {self}")
+
+
+@dataclass(frozen=True)
+class TrafficTarget:
+    """Another aircraft of the simulation, as an ADS-B receiver would see it."""
+
+    system_id: int
+    state: AircraftState
+
+
+def icao_address(system_id: int) -> int:
+    """ICAO 24-bit address derived from a MAVLink system id."""
+    return ICAO_ADDRESS_BASE + system_id
+
+
+AdsbReport = tuple[int, int, int, int, int, int, int, int, bytes, int, int, int, int]
+"""Arguments of ``MAVLink.adsb_vehicle_encode`` in order."""
+
+
+class AdsbTraffic:
+    """Schedules ADSB_VEHICLE reports per target in simulated time."""
+
+    def __init__(self, config: AdsbConfig, rng: np.random.Generator | None) -> None:
+        if (config.position_noise_m > 0 or config.altitude_noise_m > 0) and rng is None:
+            raise AdsbConfigError("ADS-B position noise needs a numpy Generator (rng)")
+        self._config = config
+        self._rng = rng
+        self._next_s: dict[int, float] = {}
+
+    def due_reports(
+        self,
+        now_s: float,
+        own_system_id: int,
+        own: AircraftState,
+        traffic: Sequence[TrafficTarget],
+        radius_m: float,
+        rate_hz: float,
+        max_targets: int,
+    ) -> list[AdsbReport]:
+        """Reports to send at ``now_s`` (each target at most once per 1/rate_hz)."""
+        if not self._config.enabled or not traffic:
+            return []
+        in_range: list[tuple[float, TrafficTarget]] = []
+        for target in traffic:
+            if target.system_id == own_system_id:
+                continue
+            distance_m = units.horizontal_distance_m(
+                own.latitude_rad,
+                own.longitude_rad,
+                target.state.latitude_rad,
+                target.state.longitude_rad,
+            )
+            if distance_m <= radius_m:
+                in_range.append((distance_m, target))
+        in_range.sort(key=lambda item: item[0])
+        listed = {target.system_id for _, target in in_range[:max_targets]}
+        for system_id in list(self._next_s):
+            if system_id not in listed:
+                del self._next_s[system_id]
+        interval_s = 1.0 / rate_hz
+        reports: list[AdsbReport] = []
+        for _, target in in_range[:max_targets]:
+            next_s = self._next_s.get(target.system_id, now_s)
+            if next_s > now_s:
+                continue
+            next_s += interval_s
+            self._next_s[target.system_id] = next_s if next_s > now_s else now_s + interval_s
+            reports.append(self._report(target))
+        return reports
+
+    def _report(self, target: TrafficTarget) -> AdsbReport:
+        s = target.state
+        latitude_rad, longitude_rad, altitude_m = s.latitude_rad, s.longitude_rad, s.altitude_msl_m
+        if self._rng is not None and self._config.position_noise_m > 0:
+            north_m, east_m = self._rng.normal(0.0, self._config.position_noise_m, 2)
+            latitude_rad, longitude_rad = units.ned_offset_to_geodetic_rad(
+                float(north_m), float(east_m), latitude_rad, longitude_rad
+            )
+        if self._rng is not None and self._config.altitude_noise_m > 0:
+            altitude_m += float(self._rng.normal(0.0, self._config.altitude_noise_m))
+        horizontal_m_s = math.hypot(s.velocity_ned_m_s[0], s.velocity_ned_m_s[1])
+        return (
+            icao_address(target.system_id),
+            units.rad_to_degE7(latitude_rad),
+            units.rad_to_degE7(longitude_rad),
+            mavlink.ADSB_ALTITUDE_TYPE_GEOMETRIC,
+            units.m_to_mm(altitude_m),
+            units.heading_rad_to_cdeg(s.course_rad),
+            units.m_s_to_cm_s_uint16(horizontal_m_s),
+            units.m_s_to_cm_s_int16(s.climb_rate_m_s),
+            f"UAV{target.system_id:03d}".encode("ascii"),
+            EMITTER_TYPE_UAV,
+            0,
+            REPORT_FLAGS,
+            0,
+        )

@@ -1,0 +1,995 @@
+"""Sans-I/O MAVLink 2 autopilot endpoint for one simulated ArduPlane.
+
+The endpoint is a state machine. It is fed datagrams with the current simulated time
+(:meth:`AutopilotEndpoint.receive_datagram`) and time ticks with the aircraft's and the
+traffic's state (:meth:`AutopilotEndpoint.tick`); both return the datagrams to send, one
+MAVLink packet each. It never reads a clock and never touches a socket. What the aircraft
+should hold is read with :meth:`AutopilotEndpoint.command`.
+
+It behaves like ArduPlane in the subset a formation guidance needs (see
+``shared/reference/autopilot-interfaces.md``): GUIDED steering by roll-only
+SET_ATTITUDE_TARGET and the GUIDED_CHANGE_* commands, plus the direct form of the design,
+SET_POSITION_TARGET_LOCAL_NED velocity + yaw rate (ArduPlane itself uses only the altitude
+of that message). Results of refused commands are those ArduPlane gives.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
+
+from mavlink_bridge import units
+from mavlink_bridge.adsb import AdsbConfig, AdsbTraffic, TrafficTarget
+from mavlink_bridge.framing import DropReason, decode_datagram
+from mavlink_bridge.modes import IMPLEMENTED_MODES, PlaneMode
+from mavlink_bridge.params import ParameterError, plane_parameters
+from mavlink_bridge.signing import SignatureVerifier, SigningConfig
+from mavlink_bridge.streams import (
+    DATA_STREAM_GROUPS,
+    DEFAULT_MESSAGE_RATE_HZ,
+    DEFAULT_STREAM_RATE_HZ,
+    STREAMABLE_MESSAGE_IDS,
+    TELEMETRY_MESSAGE_IDS,
+    StreamScheduler,
+)
+from mavlink_bridge.vehicle import AircraftState, AutopilotCommand
+
+logger = logging.getLogger(__name__)
+
+
+GUIDED_STEERING_TIMEOUT_S = 3.0
+"""ArduPlane drops a forced axis 3000 ms after the last SET_ATTITUDE_TARGET."""
+FORCE_DISARM_MAGIC = 21196.0
+"""param2 of MAV_CMD_COMPONENT_ARM_DISARM that forces a disarm in flight."""
+HEARTBEAT_INTERVAL_S = 1.0
+ARDUPILOT_VERSION = (4, 5, 7)
+"""flight_sw_version reported in AUTOPILOT_VERSION (the ArduPlane release imitated)."""
+MAV_CMD_GUIDED_CHANGE_SPEED = 43000
+MAV_CMD_GUIDED_CHANGE_ALTITUDE = 43001
+MAV_CMD_GUIDED_CHANGE_HEADING = 43002
+SET_POSITION_TARGET_VELOCITY_YAW_RATE_MASK = 1 | 2 | 4 | 64 | 128 | 256 | 1024
+"""type_mask of SET_POSITION_TARGET_LOCAL_NED with only velocity and yaw rate used."""
+_SANE_ALTITUDE_MSL_M = (-500.0, 20_000.0)
+_SANE_YAW_RATE_RAD_S = 2.0 * math.pi
+_CAPABILITIES = (
+    mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+)
+_LOCAL_FRAMES = frozenset(
+    {
+        mavlink.MAV_FRAME_LOCAL_NED,
+        mavlink.MAV_FRAME_LOCAL_OFFSET_NED,
+        mavlink.MAV_FRAME_BODY_NED,
+        mavlink.MAV_FRAME_BODY_OFFSET_NED,
+        mavlink.MAV_FRAME_BODY_FRD,
+    }
+)
+
+
+class EndpointConfigError(ValueError):
+    """An endpoint configuration value is out of range."""
+
+
+@dataclass(frozen=True)
+class EndpointConfig:
+    """Identity and behaviour of one simulated autopilot."""
+
+    system_id: int
+    """MAVLink system id (agent index + 1)."""
+    v_min_m_s: float
+    """Airframe's lowest airspeed, m/s (bounds AIRSPEED_MIN)."""
+    v_max_m_s: float
+    """Airframe's highest airspeed, m/s (bounds AIRSPEED_MAX)."""
+    omega_max_rad_s: float
+    """Airframe's largest turn rate, rad/s (yaw-rate commands are clamped to it)."""
+    bank_limit_rad: float
+    """Airframe's largest bank, rad (bounds ROLL_LIMIT_DEG)."""
+    component_id: int = mavlink.MAV_COMP_ID_AUTOPILOT1
+    """MAVLink component id of the autopilot (1)."""
+    start_mode: PlaneMode = PlaneMode.CRUISE
+    """Mode at start; CRUISE holds the start heading, altitude and airspeed."""
+    start_armed: bool = True
+    """The aircraft starts airborne, so armed by default."""
+    cruise_airspeed_m_s: float | None = None
+    """AIRSPEED_CRUISE, m/s; None takes the start airspeed."""
+    loiter_radius_m: float = 80.0
+    """WP_LOITER_RAD, m: the LOITER and failsafe circle."""
+    guided_timeout_s: float = GUIDED_STEERING_TIMEOUT_S
+    """Steering silence in GUIDED after which the aircraft loiters, s."""
+    adsb: AdsbConfig = field(default_factory=AdsbConfig)
+    """ADS-B-in traffic reports."""
+    initial_stream_rate_hz: float = DEFAULT_STREAM_RATE_HZ
+    """Rate of every telemetry stream before a client asks (0: only HEARTBEAT)."""
+    unix_time_at_start_s: float = 1_767_225_600.0
+    """Unix time that simulated time 0 stands for (SYSTEM_TIME), s."""
+    signing: SigningConfig | None = None
+    """MAVLink 2 signing; None accepts unsigned packets."""
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.system_id <= 255:
+            raise EndpointConfigError(f"system_id must be 1..255, got {self.system_id}")
+        if not 0 < self.v_min_m_s < self.v_max_m_s:
+            raise EndpointConfigError(
+                f"need 0 < v_min_m_s < v_max_m_s, got {self.v_min_m_s}, {self.v_max_m_s}"
+            )
+        if self.start_mode not in IMPLEMENTED_MODES:
+            raise EndpointConfigError(f"start_mode {self.start_mode!r} is not implemented")
+        if not self.guided_timeout_s > 0:
+            raise EndpointConfigError(f"guided_timeout_s must be > 0, got {self.guided_timeout_s}")
+
+
+@dataclass(frozen=True)
+class EndpointCounters:
+    """What the endpoint received, and what it dropped or refused, since start."""
+
+    datagrams_received: int
+    messages_handled: int
+    garbage: int
+    truncated: int
+    bad_packets: int
+    unknown_message_ids: int
+    bad_signatures: int
+    other_system: int
+    """Messages addressed to another system id or component."""
+    commands_accepted: int
+    commands_refused: int
+    """COMMAND_ACK with a result other than ACCEPTED."""
+    steering_rejected: int
+    """SET_* messages with invalid or out-of-range content."""
+    steering_ignored: int
+    """SET_* messages outside GUIDED or with an unsupported type_mask, ignored as ArduPlane."""
+    params_refused: int
+
+
+@dataclass(frozen=True)
+class _Lateral:
+    """A lateral steering target held until ``expires_s`` (simulated s)."""
+
+    expires_s: float
+    bank_rad: float | None = None
+    turn_rate_rad_s: float | None = None
+
+
+@dataclass
+class _Counts:
+    datagrams_received: int = 0
+    messages_handled: int = 0
+    garbage: int = 0
+    truncated: int = 0
+    bad_packets: int = 0
+    unknown_message_ids: int = 0
+    bad_signatures: int = 0
+    other_system: int = 0
+    commands_accepted: int = 0
+    commands_refused: int = 0
+    steering_rejected: int = 0
+    steering_ignored: int = 0
+    params_refused: int = 0
+
+
+@dataclass(frozen=True)
+class _Command:
+    """COMMAND_LONG and COMMAND_INT brought to one shape (x, y as floats)."""
+
+    command: int
+    params: tuple[float, float, float, float]
+    x: float
+    y: float
+    z: float
+    frame: int | None
+    """MAV_FRAME of a COMMAND_INT; None for COMMAND_LONG."""
+
+
+_DROP_COUNTERS = {
+    DropReason.GARBAGE: "garbage",
+    DropReason.TRUNCATED: "truncated",
+    DropReason.BAD_PACKET: "bad_packets",
+    DropReason.BAD_FLAGS: "bad_packets",
+    DropReason.BAD_SIGNATURE: "bad_signatures",
+    DropReason.UNKNOWN_MESSAGE: "unknown_message_ids",
+}
+
+
+class AutopilotEndpoint:
+    """The MAVLink side of one simulated aircraft (sans-I/O)."""
+
+    def __init__(
+        self,
+        config: EndpointConfig,
+        initial_state: AircraftState,
+        now_s: float,
+        rng: np.random.Generator | None = None,
+    ) -> None:
+        """Start at simulated time ``now_s`` with the aircraft in ``initial_state``.
+
+        Home is the start position. ``rng`` draws the ADS-B position noise (needed only
+        when the noise is on).
+        """
+        self.config = config
+        self._boot_s = now_s
+        self._state = initial_state
+        self._home = (
+            initial_state.latitude_rad,
+            initial_state.longitude_rad,
+            initial_state.altitude_msl_m,
+        )
+        cruise = config.cruise_airspeed_m_s
+        if cruise is None:
+            cruise = initial_state.airspeed_m_s
+        cruise = min(max(cruise, math.ceil(config.v_min_m_s)), math.floor(config.v_max_m_s))
+        self.params = plane_parameters(
+            system_id=config.system_id,
+            v_min_m_s=config.v_min_m_s,
+            v_max_m_s=config.v_max_m_s,
+            cruise_m_s=cruise,
+            bank_limit_rad=config.bank_limit_rad,
+            adsb_radius_m=config.adsb.radius_m,
+            adsb_rate_hz=config.adsb.rate_hz,
+            loiter_radius_m=float(round(config.loiter_radius_m)),
+        )
+        self._encoder = mavlink.MAVLink(None, config.system_id, config.component_id)
+        self._decoder = mavlink.MAVLink(None, config.system_id, config.component_id)
+        self._verifier: SignatureVerifier | None = None
+        if config.signing is not None:
+            self._encoder.signing.secret_key = config.signing.key
+            self._encoder.signing.link_id = config.signing.link_id
+            self._encoder.signing.timestamp = config.signing.initial_timestamp
+            self._encoder.signing.sign_outgoing = True
+            self._verifier = SignatureVerifier(config.signing)
+        self._counts = _Counts()
+        self._armed = config.start_armed
+        self._mode = config.start_mode
+        self._mode_entered_s = now_s
+        self._airspeed_target_m_s = initial_state.airspeed_m_s
+        self._altitude_target_m = initial_state.altitude_msl_m
+        self._lateral: _Lateral | None = None
+        self._last_steering_s = now_s
+        self._failsafe = False
+        self._streams = StreamScheduler(now_s)
+        if config.initial_stream_rate_hz > 0:
+            for message_id in TELEMETRY_MESSAGE_IDS:
+                self._streams.set_rate(message_id, config.initial_stream_rate_hz, now_s)
+        self._streams.set_rate(mavlink.MAVLINK_MSG_ID_HEARTBEAT, 1.0 / HEARTBEAT_INTERVAL_S, now_s)
+        self._adsb = AdsbTraffic(config.adsb, rng)
+        self._pending: list[bytes] = []
+        self._deferred: list[Message] | None = None
+        self._text("ArduPlane SITL endpoint (kinematic bridge) ready", mavlink.MAV_SEVERITY_INFO)
+        self._handlers: dict[int, Callable[[Message, float], None]] = {
+            mavlink.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
+            mavlink.MAVLINK_MSG_ID_COMMAND_INT: self._on_command_int,
+            mavlink.MAVLINK_MSG_ID_SET_MODE: self._on_set_mode,
+            mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: self._on_set_attitude_target,
+            mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: self._on_set_position_target,
+            mavlink.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: self._on_request_data_stream,
+            mavlink.MAVLINK_MSG_ID_TIMESYNC: self._on_timesync,
+            mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: self._on_param_request_list,
+            mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ: self._on_param_request_read,
+            mavlink.MAVLINK_MSG_ID_PARAM_SET: self._on_param_set,
+            mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: self._on_mission_request_list,
+            mavlink.MAVLINK_MSG_ID_MISSION_COUNT: self._on_mission_count,
+            mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: self._on_mission_clear_all,
+            mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT: self._on_mission_request_item,
+            mavlink.MAVLINK_MSG_ID_MISSION_REQUEST: self._on_mission_request_item,
+        }
+
+    # ------------------------------------------------------------------ public API
+
+    @property
+    def system_id(self) -> int:
+        """MAVLink system id."""
+        return self.config.system_id
+
+    @property
+    def mode(self) -> PlaneMode:
+        """Current flight mode."""
+        return self._mode
+
+    @property
+    def armed(self) -> bool:
+        """Whether the aircraft is armed."""
+        return self._armed
+
+    @property
+    def failsafe_active(self) -> bool:
+        """True while GUIDED has had no steering for the timeout and the aircraft loiters."""
+        return self._failsafe
+
+    @property
+    def counters(self) -> EndpointCounters:
+        """Snapshot of the receive and refusal counters."""
+        c = self._counts
+        return EndpointCounters(**c.__dict__)
+
+    def receive_datagram(self, data: bytes, now_s: float) -> list[bytes]:
+        """Handle one received datagram at simulated time ``now_s``; returns replies."""
+        self._counts.datagrams_received += 1
+        result = decode_datagram(self._decoder, data, self._verifier)
+        for reason in result.drops:
+            name = _DROP_COUNTERS[reason]
+            setattr(self._counts, name, getattr(self._counts, name) + 1)
+        for message in result.messages:
+            self._handle(message, now_s)
+        return self._take_pending()
+
+    def tick(
+        self, now_s: float, own: AircraftState, traffic: Sequence[TrafficTarget] = ()
+    ) -> list[bytes]:
+        """Advance to ``now_s`` with the aircraft in ``own``; returns telemetry to send.
+
+        ``traffic`` is every aircraft of the simulation (this one is skipped by system id)
+        for the ADS-B-in reports.
+        """
+        self._state = own
+        self._update_failsafe(now_s)
+        for message_id in self._streams.due(now_s):
+            message = self._build_message(message_id, now_s)
+            if message is not None:
+                self._emit(message)
+        for report in self._adsb.due_reports(
+            now_s,
+            self.system_id,
+            own,
+            traffic,
+            radius_m=self.params["ADSB_LIST_RADIUS"],
+            rate_hz=self.params["ADSB_RATE_HZ"],
+            max_targets=int(self.params["ADSB_LIST_MAX"]),
+        ):
+            self._emit(self._encoder.adsb_vehicle_encode(*report))
+        return self._take_pending()
+
+    def command(self, now_s: float) -> AutopilotCommand:
+        """What the aircraft should hold at ``now_s`` given mode and steering."""
+        airspeed = self._airspeed_target_m_s
+        altitude = self._altitude_target_m
+        if self._mode == PlaneMode.GUIDED:
+            lateral = self._lateral
+            if lateral is not None and now_s < lateral.expires_s:
+                return AutopilotCommand(
+                    airspeed, altitude, lateral.turn_rate_rad_s, lateral.bank_rad
+                )
+            if now_s - self._last_steering_s < self.config.guided_timeout_s:
+                return AutopilotCommand(airspeed, altitude, turn_rate_rad_s=0.0)
+            return AutopilotCommand(airspeed, altitude, turn_rate_rad_s=self._loiter_rate())
+        if self._mode == PlaneMode.LOITER:
+            return AutopilotCommand(airspeed, altitude, turn_rate_rad_s=self._loiter_rate())
+        return AutopilotCommand(airspeed, altitude, turn_rate_rad_s=0.0)
+
+    def status_text(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> list[bytes]:
+        """Queue a STATUSTEXT (an event from outside, e.g. the runner) and return it."""
+        self._text(text, severity)
+        return self._take_pending()
+
+    # ------------------------------------------------------------------ internals
+
+    def _loiter_rate(self) -> float:
+        rate = self._airspeed_target_m_s / self.params["WP_LOITER_RAD"]
+        return min(rate, self.config.omega_max_rad_s)
+
+    def _take_pending(self) -> list[bytes]:
+        out, self._pending = self._pending, []
+        return out
+
+    def _emit(self, message: Message) -> None:
+        if self._deferred is not None:
+            self._deferred.append(message)
+            return
+        packet = message.pack(self._encoder)
+        self._encoder.seq = (self._encoder.seq + 1) % 256
+        if self._verifier is not None:
+            # Our signing timestamps never fall behind the newest one we accepted.
+            stamp = max(self._encoder.signing.timestamp, self._verifier.timestamp + 1)
+            self._encoder.signing.timestamp = stamp
+        self._pending.append(packet)
+
+    def _text(self, text: str, severity: int) -> None:
+        logger.info("sysid %d: %s", self.system_id, text)
+        self._emit(self._encoder.statustext_encode(severity, text.encode("ascii")[:50]))
+
+    def _time_boot_ms(self, now_s: float) -> int:
+        return units.s_to_ms(now_s - self._boot_s)
+
+    def _addressed_elsewhere(self, message: Message) -> bool:
+        target_system = getattr(message, "target_system", 0)
+        target_component = getattr(message, "target_component", 0)
+        if target_system not in (0, self.system_id):
+            return True
+        return target_component not in (0, self.config.component_id)
+
+    def _handle(self, message: Message, now_s: float) -> None:
+        if self._addressed_elsewhere(message):
+            self._counts.other_system += 1
+            return
+        self._counts.messages_handled += 1
+        handler = self._handlers.get(message.get_msgId())
+        if handler is not None:
+            handler(message, now_s)
+
+    def _update_failsafe(self, now_s: float) -> None:
+        lateral_live = self._lateral is not None and now_s < self._lateral.expires_s
+        silent_s = now_s - self._last_steering_s
+        should = (
+            self._mode == PlaneMode.GUIDED
+            and not lateral_live
+            and silent_s >= self.config.guided_timeout_s
+        )
+        if should and not self._failsafe:
+            self._failsafe = True
+            self._text(
+                f"GUIDED: no steering for {self.config.guided_timeout_s:.0f}s, loitering",
+                mavlink.MAV_SEVERITY_WARNING,
+            )
+        elif not should and self._failsafe:
+            self._failsafe = False
+            if self._mode == PlaneMode.GUIDED:
+                self._text("GUIDED: steering resumed", mavlink.MAV_SEVERITY_INFO)
+
+    # ---- modes and arming
+
+    def _set_mode(self, mode_number: float, now_s: float) -> int:
+        if not float(mode_number).is_integer():
+            return mavlink.MAV_RESULT_DENIED
+        try:
+            mode = PlaneMode(int(mode_number))
+        except ValueError:
+            return mavlink.MAV_RESULT_FAILED
+        if mode not in IMPLEMENTED_MODES:
+            return mavlink.MAV_RESULT_FAILED
+        # As ArduPlane, every mode change (re-entering GUIDED too) drops forced axes and
+        # the speed target, and the altitude target becomes the current altitude.
+        self._mode = mode
+        self._mode_entered_s = now_s
+        self._lateral = None
+        self._last_steering_s = now_s
+        self._airspeed_target_m_s = self.params["AIRSPEED_CRUISE"]
+        self._altitude_target_m = self._state.altitude_msl_m
+        self._update_failsafe(now_s)
+        self._text(f"Mode {mode.name}", mavlink.MAV_SEVERITY_INFO)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _on_set_mode(self, message: Message, now_s: float) -> None:
+        if message.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            result = self._set_mode(float(message.custom_mode), now_s)
+        else:
+            result = mavlink.MAV_RESULT_UNSUPPORTED
+        self._ack(mavlink.MAVLINK_MSG_ID_SET_MODE, result, message)
+
+    def _arm_disarm(self, cmd: _Command) -> int:
+        arm, force = cmd.params[0], cmd.params[1]
+        if arm == 1.0:
+            if not self._armed:
+                self._armed = True
+                self._text("Throttle armed", mavlink.MAV_SEVERITY_INFO)
+            return mavlink.MAV_RESULT_ACCEPTED
+        if arm == 0.0:
+            if not self._armed:
+                return mavlink.MAV_RESULT_ACCEPTED
+            if force != FORCE_DISARM_MAGIC:
+                # ArduPlane refuses to disarm while flying unless forced.
+                self._text("Arm: cannot disarm in flight", mavlink.MAV_SEVERITY_CRITICAL)
+                return mavlink.MAV_RESULT_FAILED
+            self._armed = False
+            self._text("Throttle disarmed", mavlink.MAV_SEVERITY_INFO)
+            return mavlink.MAV_RESULT_ACCEPTED
+        return mavlink.MAV_RESULT_DENIED
+
+    # ---- commands
+
+    def _on_command_long(self, message: Message, now_s: float) -> None:
+        cmd = _Command(
+            command=message.command,
+            params=(message.param1, message.param2, message.param3, message.param4),
+            x=message.param5,
+            y=message.param6,
+            z=message.param7,
+            frame=None,
+        )
+        self._answer_command(cmd, message, now_s)
+
+    def _on_command_int(self, message: Message, now_s: float) -> None:
+        cmd = _Command(
+            command=message.command,
+            params=(message.param1, message.param2, message.param3, message.param4),
+            x=float(message.x),
+            y=float(message.y),
+            z=message.z,
+            frame=message.frame,
+        )
+        self._answer_command(cmd, message, now_s)
+
+    def _answer_command(self, cmd: _Command, request: Message, now_s: float) -> None:
+        # The ACK precedes any message the command asked for (MAVLink command protocol),
+        # so what the command emits is held back and encoded after the ACK.
+        self._deferred = []
+        try:
+            result = self._run_command(cmd, now_s)
+        finally:
+            replies, self._deferred = self._deferred, None
+        self._ack(cmd.command, result, request)
+        for reply in replies:
+            self._emit(reply)
+
+    def _ack(self, command: int, result: int, request: Message) -> None:
+        if result == mavlink.MAV_RESULT_ACCEPTED:
+            self._counts.commands_accepted += 1
+        else:
+            self._counts.commands_refused += 1
+        ack = self._encoder.command_ack_encode(
+            command,
+            result,
+            0,
+            0,
+            request.get_srcSystem(),
+            request.get_srcComponent(),
+        )
+        self._emit(ack)
+
+    def _run_command(self, cmd: _Command, now_s: float) -> int:
+        handler = {
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm_disarm,
+            mavlink.MAV_CMD_DO_SET_MODE: self._cmd_do_set_mode,
+            MAV_CMD_GUIDED_CHANGE_SPEED: self._cmd_guided_change_speed,
+            MAV_CMD_GUIDED_CHANGE_ALTITUDE: self._cmd_guided_change_altitude,
+            mavlink.MAV_CMD_DO_CHANGE_SPEED: self._cmd_do_change_speed,
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_set_message_interval,
+            mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: self._cmd_get_message_interval,
+            mavlink.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
+            mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_request_capabilities,
+            mavlink.MAV_CMD_GET_HOME_POSITION: self._cmd_get_home_position,
+        }.get(cmd.command)
+        if handler is None:
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        return handler(cmd, now_s)
+
+    @staticmethod
+    def _finite(*values: float) -> bool:
+        return all(math.isfinite(v) for v in values)
+
+    def _cmd_arm_disarm(self, cmd: _Command, now_s: float) -> int:
+        if not self._finite(cmd.params[0], cmd.params[1]):
+            return mavlink.MAV_RESULT_DENIED
+        return self._arm_disarm(cmd)
+
+    def _cmd_do_set_mode(self, cmd: _Command, now_s: float) -> int:
+        base_mode, custom_mode = cmd.params[0], cmd.params[1]
+        if not self._finite(base_mode, custom_mode):
+            return mavlink.MAV_RESULT_DENIED
+        if not int(base_mode) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        return self._set_mode(custom_mode, now_s)
+
+    def _airspeed_in_limits(self, speed_m_s: float) -> bool:
+        return self.params["AIRSPEED_MIN"] <= speed_m_s <= self.params["AIRSPEED_MAX"]
+
+    def _cmd_guided_change_speed(self, cmd: _Command, now_s: float) -> int:
+        speed_type, speed_m_s, accel_m_s2 = cmd.params[0], cmd.params[1], cmd.params[2]
+        if not self._finite(speed_type, speed_m_s, accel_m_s2) or accel_m_s2 < 0:
+            return mavlink.MAV_RESULT_DENIED
+        if self._mode != PlaneMode.GUIDED:
+            return mavlink.MAV_RESULT_FAILED
+        if speed_type != 0.0:
+            return mavlink.MAV_RESULT_DENIED  # only airspeed (0); groundspeed is refused
+        if not self._airspeed_in_limits(speed_m_s):
+            return mavlink.MAV_RESULT_FAILED  # ArduPlane 4.5+ answers FAILED, not DENIED
+        self._airspeed_target_m_s = speed_m_s
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _cmd_guided_change_altitude(self, cmd: _Command, now_s: float) -> int:
+        altitude = cmd.z
+        if not self._finite(altitude):
+            return mavlink.MAV_RESULT_DENIED
+        if self._mode != PlaneMode.GUIDED:
+            return mavlink.MAV_RESULT_FAILED
+        if altitude in (0.0, -1.0):
+            return mavlink.MAV_RESULT_DENIED
+        frame = cmd.frame
+        if frame is None or frame in (
+            mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        ):
+            altitude_msl_m = self._home[2] + altitude
+        elif frame in (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT):
+            altitude_msl_m = altitude
+        else:
+            return mavlink.MAV_RESULT_DENIED  # terrain frames: no terrain model here
+        if not _SANE_ALTITUDE_MSL_M[0] <= altitude_msl_m <= _SANE_ALTITUDE_MSL_M[1]:
+            return mavlink.MAV_RESULT_DENIED
+        self._altitude_target_m = altitude_msl_m
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _cmd_do_change_speed(self, cmd: _Command, now_s: float) -> int:
+        speed_type, speed_m_s = cmd.params[0], cmd.params[1]
+        if not self._finite(speed_type, speed_m_s):
+            return mavlink.MAV_RESULT_DENIED
+        if speed_type != 0.0:
+            return mavlink.MAV_RESULT_FAILED  # ground speed and climb speed are not modelled
+        if not self._airspeed_in_limits(speed_m_s):
+            return mavlink.MAV_RESULT_FAILED
+        self._airspeed_target_m_s = speed_m_s
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _message_id_param(self, value: float) -> int | None:
+        if not self._finite(value) or not value.is_integer() or not 0 <= value < 2**24:
+            return None
+        return int(value)
+
+    def _cmd_set_message_interval(self, cmd: _Command, now_s: float) -> int:
+        message_id = self._message_id_param(cmd.params[0])
+        interval_us = cmd.params[1]
+        if message_id is None or not self._finite(interval_us):
+            return mavlink.MAV_RESULT_DENIED
+        if message_id not in STREAMABLE_MESSAGE_IDS and message_id != 0:
+            return mavlink.MAV_RESULT_FAILED
+        if interval_us == -1.0:
+            self._streams.set_rate(message_id, 0.0, now_s)
+        elif interval_us == 0.0:
+            self._streams.set_rate(message_id, DEFAULT_MESSAGE_RATE_HZ, now_s)
+        elif interval_us > 0:
+            self._streams.set_rate(message_id, 1e6 / interval_us, now_s)
+        else:
+            return mavlink.MAV_RESULT_DENIED
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _cmd_get_message_interval(self, cmd: _Command, now_s: float) -> int:
+        message_id = self._message_id_param(cmd.params[0])
+        if message_id is None:
+            return mavlink.MAV_RESULT_DENIED
+        rate_hz = self._streams.rate_hz(message_id)
+        interval_us = round(1e6 / rate_hz) if rate_hz > 0 else -1
+        if message_id not in STREAMABLE_MESSAGE_IDS and message_id != 0:
+            interval_us = 0
+        self._emit(self._encoder.message_interval_encode(message_id, interval_us))
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _cmd_request_message(self, cmd: _Command, now_s: float) -> int:
+        message_id = self._message_id_param(cmd.params[0])
+        if message_id is None:
+            return mavlink.MAV_RESULT_DENIED
+        message = self._build_message(message_id, now_s)
+        if message is None:
+            return mavlink.MAV_RESULT_FAILED
+        self._emit(message)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _cmd_request_capabilities(self, cmd: _Command, now_s: float) -> int:
+        if cmd.params[0] != 1.0:
+            return mavlink.MAV_RESULT_ACCEPTED
+        self._emit(self._autopilot_version())
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _cmd_get_home_position(self, cmd: _Command, now_s: float) -> int:
+        self._emit(self._home_position(now_s))
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    # ---- steering messages
+
+    def _steer(self, lateral: _Lateral, now_s: float) -> None:
+        self._lateral = lateral
+        self._last_steering_s = now_s
+        self._update_failsafe(now_s)
+
+    def _on_set_attitude_target(self, message: Message, now_s: float) -> None:
+        if self._mode != PlaneMode.GUIDED:
+            self._counts.steering_ignored += 1
+            return
+        mask = message.type_mask
+        attitude_used = not mask & mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+        roll_forced = (
+            attitude_used or not mask & mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+        )
+        if not roll_forced:
+            self._counts.steering_ignored += 1
+            return
+        q = tuple(float(v) for v in message.q)
+        if len(q) != 4 or not self._finite(*q):
+            self._counts.steering_rejected += 1
+            return
+        norm = math.sqrt(sum(v * v for v in q))
+        if not 0.9 <= norm <= 1.1:
+            self._counts.steering_rejected += 1
+            return
+        w, x, y, z = (v / norm for v in q)
+        roll_rad, _, _ = units.quaternion_to_euler_rad((w, x, y, z))
+        limit_rad = math.radians(self.params["ROLL_LIMIT_DEG"])
+        roll_rad = max(-limit_rad, min(limit_rad, roll_rad))
+        # Pitch, yaw (a rudder deflection on Plane) and thrust overrides are not passed on:
+        # the vehicle interface carries bank, airspeed and altitude only; TECS keeps them.
+        self._steer(_Lateral(now_s + GUIDED_STEERING_TIMEOUT_S, bank_rad=roll_rad), now_s)
+
+    def _on_set_position_target(self, message: Message, now_s: float) -> None:
+        if self._mode != PlaneMode.GUIDED:
+            self._counts.steering_ignored += 1
+            return
+        if message.coordinate_frame not in _LOCAL_FRAMES:
+            self._counts.steering_ignored += 1
+            return
+        mask = message.type_mask
+        velocity_form = (
+            mask & SET_POSITION_TARGET_VELOCITY_YAW_RATE_MASK
+            == SET_POSITION_TARGET_VELOCITY_YAW_RATE_MASK
+            and not mask & (8 | 16 | 32 | 2048)
+        )
+        if velocity_form:
+            vx, vy, vz, yaw_rate = message.vx, message.vy, message.vz, message.yaw_rate
+            if not self._finite(vx, vy, vz, yaw_rate) or abs(yaw_rate) > _SANE_YAW_RATE_RAD_S:
+                self._counts.steering_rejected += 1
+                return
+            speed_m_s = math.sqrt(vx * vx + vy * vy + vz * vz)
+            if not self._airspeed_in_limits(speed_m_s):
+                self._counts.steering_rejected += 1
+                return
+            omega = self.config.omega_max_rad_s
+            turn_rate = max(-omega, min(omega, yaw_rate))
+            self._airspeed_target_m_s = speed_m_s
+            self._steer(
+                _Lateral(now_s + GUIDED_STEERING_TIMEOUT_S, turn_rate_rad_s=turn_rate), now_s
+            )
+            return
+        if not mask & 4 and message.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED:
+            # ArduPlane's own use of this message: the z (down) field moves the altitude target.
+            altitude_msl_m = self._home[2] - message.z
+            if not self._finite(altitude_msl_m) or not (
+                _SANE_ALTITUDE_MSL_M[0] <= altitude_msl_m <= _SANE_ALTITUDE_MSL_M[1]
+            ):
+                self._counts.steering_rejected += 1
+                return
+            self._altitude_target_m = altitude_msl_m
+            return
+        self._counts.steering_ignored += 1
+
+    # ---- streams, time, parameters, mission
+
+    def _on_request_data_stream(self, message: Message, now_s: float) -> None:
+        group = DATA_STREAM_GROUPS.get(message.req_stream_id)
+        if group is None:
+            return
+        rate_hz = float(message.req_message_rate) if message.start_stop else 0.0
+        for message_id in group:
+            self._streams.set_rate(message_id, rate_hz, now_s)
+
+    def _on_timesync(self, message: Message, now_s: float) -> None:
+        if message.tc1 == 0:
+            self._emit(
+                self._encoder.timesync_encode(units.s_to_ns(now_s - self._boot_s), message.ts1)
+            )
+
+    def _param_value(self, name: str) -> Message:
+        spec = self.params.spec(name)
+        return self._encoder.param_value_encode(
+            name.encode("ascii"),
+            float(self.params[name]),
+            spec.param_type,
+            len(self.params),
+            self.params.index(name),
+        )
+
+    def _on_param_request_list(self, message: Message, now_s: float) -> None:
+        for name in self.params.names():
+            self._emit(self._param_value(name))
+
+    def _on_param_request_read(self, message: Message, now_s: float) -> None:
+        names = self.params.names()
+        if 0 <= message.param_index < len(names):
+            self._emit(self._param_value(names[message.param_index]))
+        elif message.param_id in names:
+            self._emit(self._param_value(message.param_id))
+
+    def _on_param_set(self, message: Message, now_s: float) -> None:
+        name = message.param_id
+        if name not in self.params.names():
+            self._counts.params_refused += 1
+            return  # ArduPilot ignores unknown names
+        try:
+            self.params.set(name, float(message.param_value))
+        except ParameterError as exc:
+            self._counts.params_refused += 1
+            self._text(f"Param {exc!s}"[:50], mavlink.MAV_SEVERITY_WARNING)
+        # The current value goes back either way, so the client sees what holds.
+        self._emit(self._param_value(name))
+
+    def _on_mission_request_list(self, message: Message, now_s: float) -> None:
+        self._emit(
+            self._encoder.mission_count_encode(
+                message.get_srcSystem(), message.get_srcComponent(), 0, message.mission_type
+            )
+        )
+
+    def _mission_ack(self, message: Message, result: int) -> None:
+        self._emit(
+            self._encoder.mission_ack_encode(
+                message.get_srcSystem(), message.get_srcComponent(), result, message.mission_type
+            )
+        )
+
+    def _on_mission_count(self, message: Message, now_s: float) -> None:
+        result = (
+            mavlink.MAV_MISSION_ACCEPTED if message.count == 0 else mavlink.MAV_MISSION_UNSUPPORTED
+        )
+        self._mission_ack(message, result)
+
+    def _on_mission_clear_all(self, message: Message, now_s: float) -> None:
+        self._mission_ack(message, mavlink.MAV_MISSION_ACCEPTED)
+
+    def _on_mission_request_item(self, message: Message, now_s: float) -> None:
+        self._mission_ack(message, mavlink.MAV_MISSION_INVALID_SEQUENCE)
+
+    # ---- telemetry messages
+
+    def _build_message(self, message_id: int, now_s: float) -> Message | None:
+        builder = {
+            mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
+            mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
+            mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: self._system_time,
+            mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: self._gps_raw_int,
+            mavlink.MAVLINK_MSG_ID_ATTITUDE: self._attitude,
+            mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: self._attitude_quaternion,
+            mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position_int,
+            mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._local_position_ned,
+            mavlink.MAVLINK_MSG_ID_VFR_HUD: self._vfr_hud,
+            mavlink.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
+            mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
+            mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: lambda now_s: self._autopilot_version(),
+        }.get(message_id)
+        return None if builder is None else builder(now_s)
+
+    def _heartbeat(self, now_s: float) -> Message:
+        base_mode = (
+            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+        )
+        if self._mode in (PlaneMode.GUIDED, PlaneMode.LOITER):
+            base_mode |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self._armed:
+            base_mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if self._failsafe:
+            status = mavlink.MAV_STATE_CRITICAL
+        elif self._armed:
+            status = mavlink.MAV_STATE_ACTIVE
+        else:
+            status = mavlink.MAV_STATE_STANDBY
+        return self._encoder.heartbeat_encode(
+            mavlink.MAV_TYPE_FIXED_WING,
+            mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode,
+            int(self._mode),
+            status,
+            3,
+        )
+
+    def _sys_status(self, now_s: float) -> Message:
+        sensors = (
+            mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+            | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
+            | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | mavlink.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
+            | mavlink.MAV_SYS_STATUS_SENSOR_GPS
+            | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+            | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+            | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+            | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+            | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+            | mavlink.MAV_SYS_STATUS_AHRS
+        )
+        return self._encoder.sys_status_encode(
+            sensors, sensors, sensors, 100, 12_600, -1, -1, 0, 0, 0, 0, 0, 0
+        )
+
+    def _system_time(self, now_s: float) -> Message:
+        unix_s = self.config.unix_time_at_start_s + (now_s - self._boot_s)
+        return self._encoder.system_time_encode(units.s_to_us(unix_s), self._time_boot_ms(now_s))
+
+    def _gps_raw_int(self, now_s: float) -> Message:
+        s = self._state
+        return self._encoder.gps_raw_int_encode(
+            units.s_to_us(now_s - self._boot_s),
+            mavlink.GPS_FIX_TYPE_3D_FIX,
+            units.rad_to_degE7(s.latitude_rad),
+            units.rad_to_degE7(s.longitude_rad),
+            units.m_to_mm(s.altitude_msl_m),
+            80,
+            120,
+            units.m_s_to_cm_s_uint16(s.groundspeed_m_s),
+            units.heading_rad_to_cdeg(s.course_rad),
+            12,
+        )
+
+    def _attitude(self, now_s: float) -> Message:
+        s = self._state
+        p, q, r = s.body_rates_rad_s
+        return self._encoder.attitude_encode(
+            self._time_boot_ms(now_s), s.roll_rad, s.pitch_rad, units.wrap_pi(s.yaw_rad), p, q, r
+        )
+
+    def _attitude_quaternion(self, now_s: float) -> Message:
+        s = self._state
+        p, q, r = s.body_rates_rad_s
+        quat = units.euler_to_quaternion(s.roll_rad, s.pitch_rad, s.yaw_rad)
+        return self._encoder.attitude_quaternion_encode(self._time_boot_ms(now_s), *quat, p, q, r)
+
+    def _global_position_int(self, now_s: float) -> Message:
+        s = self._state
+        vn, ve, vd = s.velocity_ned_m_s
+        return self._encoder.global_position_int_encode(
+            self._time_boot_ms(now_s),
+            units.rad_to_degE7(s.latitude_rad),
+            units.rad_to_degE7(s.longitude_rad),
+            units.m_to_mm(s.altitude_msl_m),
+            units.m_to_mm(s.altitude_msl_m - self._home[2]),
+            units.m_s_to_cm_s_int16(vn),
+            units.m_s_to_cm_s_int16(ve),
+            units.m_s_to_cm_s_int16(vd),
+            units.heading_rad_to_cdeg(s.yaw_rad),
+        )
+
+    def _local_position_ned(self, now_s: float) -> Message:
+        s = self._state
+        north, east, down = units.geodetic_to_ned_m(
+            s.latitude_rad, s.longitude_rad, s.altitude_msl_m, *self._home
+        )
+        vn, ve, vd = s.velocity_ned_m_s
+        return self._encoder.local_position_ned_encode(
+            self._time_boot_ms(now_s), north, east, down, vn, ve, vd
+        )
+
+    def _vfr_hud(self, now_s: float) -> Message:
+        s = self._state
+        return self._encoder.vfr_hud_encode(
+            s.airspeed_m_s,
+            s.groundspeed_m_s,
+            units.heading_rad_to_deg_int(s.yaw_rad),
+            round(100.0 * min(max(s.throttle, 0.0), 1.0)),
+            s.altitude_msl_m,
+            s.climb_rate_m_s,
+        )
+
+    def _home_position(self, now_s: float) -> Message:
+        lat, lon, alt = self._home
+        return self._encoder.home_position_encode(
+            units.rad_to_degE7(lat),
+            units.rad_to_degE7(lon),
+            units.m_to_mm(alt),
+            0.0,
+            0.0,
+            0.0,
+            [1.0, 0.0, 0.0, 0.0],
+            0.0,
+            0.0,
+            0.0,
+            units.s_to_us(now_s - self._boot_s),
+        )
+
+    def _extended_sys_state(self, now_s: float) -> Message:
+        return self._encoder.extended_sys_state_encode(
+            mavlink.MAV_VTOL_STATE_UNDEFINED, mavlink.MAV_LANDED_STATE_IN_AIR
+        )
+
+    def _autopilot_version(self) -> Message:
+        major, minor, patch = ARDUPILOT_VERSION
+        version = (
+            (major << 24) | (minor << 16) | (patch << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL
+        )
+        return self._encoder.autopilot_version_encode(
+            _CAPABILITIES,
+            version,
+            0,
+            0,
+            0,
+            [0] * 8,
+            [0] * 8,
+            [0] * 8,
+            0,
+            0,
+            self.system_id,
+            [0] * 18,
+        )
