@@ -264,7 +264,7 @@ class AutopilotEndpoint:
         self._adsb = AdsbTraffic(config.adsb, rng)
         self._pending: list[bytes] = []
         self._deferred: list[Message] | None = None
-        self._text("ArduPlane SITL endpoint (kinematic bridge) ready", mavlink.MAV_SEVERITY_INFO)
+        self._announced = False
         self._handlers: dict[int, Callable[[Message, float], None]] = {
             mavlink.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
             mavlink.MAVLINK_MSG_ID_COMMAND_INT: self._on_command_int,
@@ -331,6 +331,9 @@ class AutopilotEndpoint:
         for the ADS-B-in reports.
         """
         self._state = own
+        if not self._announced:
+            self._announced = True
+            self._text(f"ArduPlane SITL endpoint sysid {self.system_id}", mavlink.MAV_SEVERITY_INFO)
         self._update_failsafe(now_s)
         for message_id in self._streams.due(now_s):
             message = self._build_message(message_id, now_s)

@@ -1,0 +1,304 @@
+"""The SITL runner: a whole fleet behind one UDP MAVLink endpoint per aircraft.
+
+Ports and identities: aircraft ``i`` (0-based agent index) has system id ``i + 1``,
+component 1, and listens on UDP ``base_port + i`` of ``host``. The default base port,
+:data:`DEFAULT_BASE_PORT` = 15500, stays clear of the ports ground stations and
+simulators use by default (QGroundControl/MAVProxy 14550, PX4 offboard 14540-14549 and
+14580+, PX4 SITL 18570+, ArduPilot TCP 5760+). A client connects with
+``udpout:HOST:PORT`` (pymavlink, MAVProxy) or ``udpout://HOST:PORT`` (MAVSDK) and must
+send first (any message, e.g. its HEARTBEAT): the endpoint answers to whoever last sent.
+
+Everything runs in one process and one event loop. The fleet is stepped at ``step_s`` of
+simulated time, paced to real time times ``speedup`` (``math.inf``: as fast as possible).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mavlink_bridge import units
+from mavlink_bridge.adsb import AdsbConfig, TrafficTarget
+from mavlink_bridge.endpoint import AutopilotEndpoint, EndpointConfig, EndpointCounters
+from mavlink_bridge.modes import PlaneMode
+from mavlink_bridge.signing import SigningConfig, current_signing_timestamp, load_key
+from mavlink_bridge.tlog import TlogWriter
+from mavlink_bridge.udp import EndpointProtocol
+from mavlink_bridge.vehicle import AircraftState, AutopilotCommand, VehicleFleet, aircraft_states
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_BASE_PORT = 15500
+"""UDP port of system id 1; system id s listens on DEFAULT_BASE_PORT + s - 1."""
+TLOG_FLUSH_INTERVAL_S = 0.5
+"""Wall-clock seconds between tlog flushes (a crash loses at most about this much)."""
+
+
+class SitlConfigError(ValueError):
+    """A SITL runner setting is out of range."""
+
+
+@dataclass(frozen=True)
+class SitlConfig:
+    """How the fleet is served."""
+
+    base_port: int = DEFAULT_BASE_PORT
+    """UDP port of system id 1; aircraft i listens on base_port + i."""
+    host: str = "127.0.0.1"
+    """Address the endpoints bind."""
+    speedup: float = 1.0
+    """Simulated seconds per wall-clock second (math.inf: as fast as possible)."""
+    step_s: float = 0.02
+    """Simulated time between fleet steps and endpoint ticks, s."""
+    tlog_dir: Path | None = None
+    """Directory for one .tlog per aircraft (sysid<N>.tlog); None: no logs."""
+    signing_key_file: Path | None = None
+    """MAVLink 2 signing key (see signing.load_key); None: signing off."""
+    start_mode: PlaneMode = PlaneMode.CRUISE
+    """Mode every aircraft starts in."""
+    start_armed: bool = True
+    """Whether every aircraft starts armed (they start airborne)."""
+    adsb: AdsbConfig = field(default_factory=AdsbConfig)
+    """ADS-B-in settings of every endpoint."""
+    initial_stream_rate_hz: float = 0.0
+    """Telemetry rate before a client asks (0: HEARTBEAT only, as ArduPlane SITL)."""
+    unix_time_at_start_s: float | None = None
+    """Unix time that simulated time 0 stands for; None: the wall clock at start."""
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.base_port <= 65535:
+            raise SitlConfigError(f"base_port must be 1..65535, got {self.base_port}")
+        if not self.speedup > 0:
+            raise SitlConfigError(f"speedup must be > 0, got {self.speedup}")
+        if not 0 < self.step_s <= 0.1:
+            raise SitlConfigError(f"step_s must be in (0, 0.1], got {self.step_s}")
+
+
+@dataclass(frozen=True)
+class SitlStats:
+    """What a run did."""
+
+    sim_time_s: float
+    wall_time_s: float
+    steps: int
+    datagrams_sent: int
+    bytes_sent: int
+    counters: tuple[EndpointCounters, ...]
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per wall-clock second."""
+        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else math.inf
+
+
+class SitlRunner:
+    """Serves a fleet over MAVLink: bind with :meth:`start`, run with :meth:`run`."""
+
+    def __init__(
+        self, fleet: VehicleFleet, config: SitlConfig, rng: np.random.Generator | None = None
+    ) -> None:
+        """``rng`` draws ADS-B noise; one child generator per aircraft is spawned from it."""
+        self.fleet = fleet
+        self.config = config
+        self._stop = asyncio.Event()
+        self._protocols: list[EndpointProtocol] = []
+        self._tlogs: list[TlogWriter] = []
+        self._last_commands: list[AutopilotCommand | None] = []
+        self._rng = rng
+        self._steps = 0
+        self._sim_start_s = fleet.time_s
+        self._unix_start_s = (
+            config.unix_time_at_start_s if config.unix_time_at_start_s is not None else time.time()
+        )
+        self._signing: SigningConfig | None = None
+        if config.signing_key_file is not None:
+            self._signing = SigningConfig(
+                load_key(config.signing_key_file), initial_timestamp=current_signing_timestamp()
+            )
+
+    @property
+    def endpoints(self) -> list[AutopilotEndpoint]:
+        """The endpoints, index = agent index."""
+        return [p.endpoint for p in self._protocols]
+
+    @property
+    def protocols(self) -> list[EndpointProtocol]:
+        """The UDP adapters, index = agent index."""
+        return list(self._protocols)
+
+    @property
+    def ports(self) -> list[int]:
+        """Bound UDP port of each aircraft."""
+        ports = [p.port for p in self._protocols]
+        if any(port is None for port in ports):
+            raise RuntimeError("SitlRunner.ports read before start() or after close()")
+        return [int(port) for port in ports if port is not None]
+
+    def connection_strings(self) -> list[str]:
+        """One pymavlink/MAVProxy connection string per aircraft (MAVSDK: udpout://)."""
+        return [f"udpout:{self.config.host}:{port}" for port in self.ports]
+
+    def _log_time_us(self, sim_time_s: float) -> int:
+        return units.s_to_us(self._unix_start_s + sim_time_s - self._sim_start_s)
+
+    async def start(self) -> list[str]:
+        """Create the endpoints and bind their ports; returns the connection strings."""
+        loop = asyncio.get_running_loop()
+        states = aircraft_states(self.fleet.state())
+        envelope = self.fleet.envelope
+        rngs: Sequence[np.random.Generator | None]
+        rngs = self._rng.spawn(len(states)) if self._rng is not None else [None] * len(states)
+        try:
+            for index, state in enumerate(states):
+                system_id = index + 1
+                config = EndpointConfig(
+                    system_id=system_id,
+                    v_min_m_s=envelope.v_min_m_s,
+                    v_max_m_s=envelope.v_max_m_s,
+                    omega_max_rad_s=envelope.omega_max_rad_s,
+                    bank_limit_rad=envelope.bank_limit_rad,
+                    start_mode=self.config.start_mode,
+                    start_armed=self.config.start_armed,
+                    adsb=self.config.adsb,
+                    initial_stream_rate_hz=self.config.initial_stream_rate_hz,
+                    unix_time_at_start_s=self._unix_start_s,
+                    signing=self._signing,
+                )
+                endpoint = AutopilotEndpoint(config, state, self.fleet.time_s, rngs[index])
+                tlog = None
+                if self.config.tlog_dir is not None:
+                    tlog = TlogWriter(self.config.tlog_dir / f"sysid{system_id}.tlog")
+                    self._tlogs.append(tlog)
+                protocol = EndpointProtocol(
+                    endpoint, lambda: self.fleet.time_s, self._log_time_us, tlog
+                )
+                port = 0 if self.config.base_port == 0 else self.config.base_port + index
+                await loop.create_datagram_endpoint(
+                    lambda p=protocol: p,  # type: ignore[misc]
+                    local_addr=(self.config.host, port),
+                )
+                self._protocols.append(protocol)
+                self._last_commands.append(None)
+        except OSError:
+            self.close()
+            raise
+        strings = self.connection_strings()
+        for system_id, text in enumerate(strings, start=1):
+            logger.info("sysid %d: %s", system_id, text)
+        return strings
+
+    def stop(self) -> None:
+        """Ask :meth:`run` to return after the current step (safe from any callback)."""
+        self._stop.set()
+
+    def close(self) -> None:
+        """Close sockets and tlogs (idempotent)."""
+        for protocol in self._protocols:
+            protocol.close()
+        for tlog in self._tlogs:
+            tlog.close()
+
+    def _step_once(self) -> None:
+        fleet = self.fleet
+        now_s = fleet.time_s
+        for index, protocol in enumerate(self._protocols):
+            command = protocol.endpoint.command(now_s)
+            if command != self._last_commands[index]:
+                fleet.set_command(index, command)
+                self._last_commands[index] = command
+        fleet.step(self.config.step_s)
+        self._steps += 1
+        now_s = fleet.time_s
+        states: list[AircraftState] = aircraft_states(fleet.state())
+        traffic = [TrafficTarget(i + 1, s) for i, s in enumerate(states)]
+        for index, protocol in enumerate(self._protocols):
+            protocol.send(protocol.endpoint.tick(now_s, states[index], traffic), now_s)
+
+    async def run(self, duration_s: float | None = None) -> SitlStats:
+        """Step and serve until :meth:`stop` or ``duration_s`` of simulated time."""
+        if not self._protocols:
+            await self.start()
+        loop = asyncio.get_running_loop()
+        wall0 = loop.time()
+        sim0 = self.fleet.time_s
+        last_flush = wall0
+        speedup = self.config.speedup
+        try:
+            while not self._stop.is_set():
+                if duration_s is not None and self.fleet.time_s - sim0 >= duration_s - 1e-9:
+                    break
+                self._step_once()
+                wall = loop.time()
+                if wall - last_flush >= TLOG_FLUSH_INTERVAL_S:
+                    for tlog in self._tlogs:
+                        tlog.flush()
+                    last_flush = wall
+                delay = 0.0
+                if math.isfinite(speedup):
+                    delay = wall0 + (self.fleet.time_s - sim0) / speedup - wall
+                # Always yield, so datagrams are served even when running behind.
+                await asyncio.sleep(max(0.0, delay))
+        finally:
+            for tlog in self._tlogs:
+                tlog.flush()
+        return SitlStats(
+            sim_time_s=self.fleet.time_s - sim0,
+            wall_time_s=loop.time() - wall0,
+            steps=self._steps,
+            datagrams_sent=sum(p.datagrams_sent for p in self._protocols),
+            bytes_sent=sum(p.bytes_sent for p in self._protocols),
+            counters=tuple(e.counters for e in self.endpoints),
+        )
+
+
+async def run_sitl(
+    fleet: VehicleFleet,
+    base_port: int = DEFAULT_BASE_PORT,
+    speedup: float = 1.0,
+    tlog_dir: Path | None = None,
+    signing_key_file: Path | None = None,
+    adsb: AdsbConfig | None = None,
+    rng: np.random.Generator | None = None,
+    duration_s: float | None = None,
+    stop_event: asyncio.Event | None = None,
+    host: str = "127.0.0.1",
+) -> SitlStats:
+    """Serve ``fleet`` until ``stop_event`` is set (or ``duration_s`` simulated seconds).
+
+    What ``formation sitl MISSION`` calls: build the fleet from the mission, then
+    ``asyncio.run(run_sitl(fleet, ...))``; the connection strings are logged at INFO.
+    """
+    config = SitlConfig(
+        base_port=base_port,
+        host=host,
+        speedup=speedup,
+        tlog_dir=tlog_dir,
+        signing_key_file=signing_key_file,
+        adsb=adsb or AdsbConfig(),
+    )
+    runner = SitlRunner(fleet, config, rng)
+    await runner.start()
+    watcher: asyncio.Task[None] | None = None
+    if stop_event is not None:
+
+        async def _watch() -> None:
+            await stop_event.wait()
+            runner.stop()
+
+        watcher = asyncio.create_task(_watch())
+    try:
+        return await runner.run(duration_s)
+    finally:
+        if watcher is not None:
+            watcher.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await watcher
+        runner.close()

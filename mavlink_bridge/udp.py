@@ -1,0 +1,86 @@
+"""Asyncio UDP adapter: moves datagrams between a socket and one sans-I/O endpoint.
+
+Like ArduPilot SITL's "udp in" ports, the endpoint binds a port and answers to whatever
+address last sent to it; until a client has sent something, telemetry is dropped.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Callable, Iterable
+from typing import cast
+
+from mavlink_bridge.endpoint import AutopilotEndpoint
+from mavlink_bridge.tlog import TlogWriter
+
+logger = logging.getLogger(__name__)
+
+Address = tuple[str, int]
+
+
+class EndpointProtocol(asyncio.DatagramProtocol):
+    """One UDP socket in front of one :class:`AutopilotEndpoint`."""
+
+    def __init__(
+        self,
+        endpoint: AutopilotEndpoint,
+        sim_time_s: Callable[[], float],
+        log_time_us: Callable[[float], int],
+        tlog: TlogWriter | None = None,
+    ) -> None:
+        """``sim_time_s`` reads the simulation clock; ``log_time_us`` maps it to tlog time."""
+        self.endpoint = endpoint
+        self._sim_time_s = sim_time_s
+        self._log_time_us = log_time_us
+        self._tlog = tlog
+        self._transport: asyncio.DatagramTransport | None = None
+        self.peer: Address | None = None
+        self.datagrams_sent = 0
+        self.bytes_sent = 0
+        self.send_errors = 0
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self._transport = cast(asyncio.DatagramTransport, transport)
+
+    def datagram_received(self, data: bytes, addr: Address) -> None:
+        if addr != self.peer:
+            logger.info("sysid %d: client at %s:%d", self.endpoint.system_id, *addr[:2])
+        self.peer = (addr[0], addr[1])
+        now_s = self._sim_time_s()
+        if self._tlog is not None:
+            self._tlog.write(self._log_time_us(now_s), data)
+        self.send(self.endpoint.receive_datagram(data, now_s), now_s)
+
+    def error_received(self, exc: Exception) -> None:
+        # ICMP port unreachable after a client went away: keep serving, it may come back.
+        self.send_errors += 1
+        logger.debug("sysid %d: UDP error %s", self.endpoint.system_id, exc)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._transport = None
+
+    def send(self, packets: Iterable[bytes], now_s: float) -> None:
+        """Send packets to the current peer (dropped while there is none)."""
+        transport, peer = self._transport, self.peer
+        if transport is None or peer is None:
+            return
+        stamp_us = self._log_time_us(now_s)
+        for packet in packets:
+            transport.sendto(packet, peer)
+            self.datagrams_sent += 1
+            self.bytes_sent += len(packet)
+            if self._tlog is not None:
+                self._tlog.write(stamp_us, packet)
+
+    @property
+    def port(self) -> int | None:
+        """Bound UDP port (None before the socket exists)."""
+        if self._transport is None:
+            return None
+        return int(self._transport.get_extra_info("sockname")[1])
+
+    def close(self) -> None:
+        """Close the socket."""
+        if self._transport is not None:
+            self._transport.close()
