@@ -310,7 +310,7 @@ def test_parameter_protocol() -> None:
 
     def param_set(name: bytes, value: float) -> float:
         replies = h.send(h.gcs.param_set_encode(1, 1, name, value, mavlink.MAV_PARAM_TYPE_REAL32))
-        return float([m for m in replies if m.get_type() == "PARAM_VALUE"][0].param_value)
+        return float(next(m for m in replies if m.get_type() == "PARAM_VALUE").param_value)
 
     assert param_set(b"AIRSPEED_MAX", 28) == 28
     assert param_set(b"AIRSPEED_MAX", 45) == 28  # beyond the airframe: refused, value kept
