@@ -414,6 +414,8 @@ class AutopilotEndpoint:
             self._counts.other_system += 1
             return
         self._counts.messages_handled += 1
+        if logger.isEnabledFor(logging.DEBUG):
+            logger.debug("sysid %d: got %s", self.system_id, message)
         handler = self._handlers.get(message.get_msgId())
         if handler is not None:
             handler(message, now_s)
@@ -523,6 +525,7 @@ class AutopilotEndpoint:
             self._emit(reply)
 
     def _ack(self, command: int, result: int, request: Message) -> None:
+        logger.debug("sysid %d: command %d -> result %d", self.system_id, command, result)
         if result == mavlink.MAV_RESULT_ACCEPTED:
             self._counts.commands_accepted += 1
         else:

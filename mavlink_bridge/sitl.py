@@ -51,7 +51,7 @@ class SitlConfig:
     """How the fleet is served."""
 
     base_port: int = DEFAULT_BASE_PORT
-    """UDP port of system id 1; aircraft i listens on base_port + i."""
+    """UDP port of system id 1; aircraft i listens on base_port + i (0: any free ports)."""
     host: str = "127.0.0.1"
     """Address the endpoints bind."""
     speedup: float = 1.0
@@ -74,8 +74,8 @@ class SitlConfig:
     """Unix time that simulated time 0 stands for; None: the wall clock at start."""
 
     def __post_init__(self) -> None:
-        if not 1 <= self.base_port <= 65535:
-            raise SitlConfigError(f"base_port must be 1..65535, got {self.base_port}")
+        if not 0 <= self.base_port <= 65535:
+            raise SitlConfigError(f"base_port must be 0..65535, got {self.base_port}")
         if not self.speedup > 0:
             raise SitlConfigError(f"speedup must be > 0, got {self.speedup}")
         if not 0 < self.step_s <= 0.1:
