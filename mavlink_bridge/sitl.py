@@ -18,8 +18,9 @@ import asyncio
 import contextlib
 import logging
 import math
+import signal
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -270,11 +271,12 @@ async def run_sitl(
     duration_s: float | None = None,
     stop_event: asyncio.Event | None = None,
     host: str = "127.0.0.1",
+    on_started: Callable[[list[str]], None] | None = None,
 ) -> SitlStats:
     """Serve ``fleet`` until ``stop_event`` is set (or ``duration_s`` simulated seconds).
 
-    What ``formation sitl MISSION`` calls: build the fleet from the mission, then
-    ``asyncio.run(run_sitl(fleet, ...))``; the connection strings are logged at INFO.
+    ``on_started`` receives one connection string per aircraft (index = agent index) once
+    every port is bound, e.g. to print them. Sockets and tlogs are closed on return.
     """
     config = SitlConfig(
         base_port=base_port,
@@ -285,7 +287,9 @@ async def run_sitl(
         adsb=adsb or AdsbConfig(),
     )
     runner = SitlRunner(fleet, config, rng)
-    await runner.start()
+    strings = await runner.start()
+    if on_started is not None:
+        on_started(strings)
     watcher: asyncio.Task[None] | None = None
     if stop_event is not None:
 
@@ -302,3 +306,47 @@ async def run_sitl(
             with contextlib.suppress(asyncio.CancelledError):
                 await watcher
         runner.close()
+
+
+def serve_sitl(
+    fleet: VehicleFleet,
+    base_port: int = DEFAULT_BASE_PORT,
+    speedup: float = 1.0,
+    tlog_dir: Path | None = None,
+    signing_key_file: Path | None = None,
+    adsb: AdsbConfig | None = None,
+    rng: np.random.Generator | None = None,
+    duration_s: float | None = None,
+    host: str = "127.0.0.1",
+    on_started: Callable[[list[str]], None] | None = None,
+) -> SitlStats:
+    """Blocking form for the command line: serve until SIGINT/SIGTERM (or ``duration_s``).
+
+    ``formation sitl MISSION`` builds the fleet of the mission and calls this, printing
+    the connection strings from ``on_started``. Ctrl-C stops it cleanly (tlogs flushed).
+    """
+
+    async def _main() -> SitlStats:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        try:
+            return await run_sitl(
+                fleet,
+                base_port=base_port,
+                speedup=speedup,
+                tlog_dir=tlog_dir,
+                signing_key_file=signing_key_file,
+                adsb=adsb,
+                rng=rng,
+                duration_s=duration_s,
+                stop_event=stop,
+                host=host,
+                on_started=on_started,
+            )
+        finally:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.remove_signal_handler(sig)
+
+    return asyncio.run(_main())

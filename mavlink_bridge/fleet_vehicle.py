@@ -1,0 +1,68 @@
+"""Adapter from ``fdm``'s JSBSim fleet to :class:`mavlink_bridge.vehicle.VehicleFleet`.
+
+The fleet already has the agreed shape (``step``, ``time_s``, ``state()``, ``envelope``,
+``set_command``); only the command type differs, since ``fdm`` has its own
+``AutopilotCommand`` with the same fields. ``fdm`` is imported on first use only, so this
+package works (with the stand-in fleet) where ``fdm`` or JSBSim is absent.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from mavlink_bridge.vehicle import (
+    AutopilotCommand,
+    FleetState,
+    FlightEnvelope,
+    VehicleInterfaceError,
+)
+
+
+class FdmFleetVehicle:
+    """Wraps an ``fdm`` fleet so the SITL runner can serve it."""
+
+    def __init__(self, fleet: Any, command_type: Any | None = None) -> None:
+        """``command_type``: fdm's AutopilotCommand class (found in ``fdm`` when None)."""
+        for name in ("step", "time_s", "state", "envelope", "set_command"):
+            if not hasattr(fleet, name):
+                raise VehicleInterfaceError(f"fleet {type(fleet).__name__} has no {name!r}")
+        self._fleet = fleet
+        if command_type is None:
+            fdm = importlib.import_module("fdm")
+            command_type = getattr(fdm, "AutopilotCommand", None)
+            if command_type is None:
+                raise VehicleInterfaceError("module fdm has no AutopilotCommand")
+        self._command_type = command_type
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time of the fleet, s."""
+        return float(self._fleet.time_s)
+
+    @property
+    def envelope(self) -> FlightEnvelope:
+        """The airframe limits (fdm's envelope object, read as is)."""
+        envelope: FlightEnvelope = self._fleet.envelope
+        return envelope
+
+    def step(self, dt_s: float) -> None:
+        """Advance the JSBSim fleet by ``dt_s`` simulated seconds."""
+        self._fleet.step(dt_s)
+
+    def set_command(self, index: int, command: AutopilotCommand) -> None:
+        """Pass a command on as fdm's AutopilotCommand (same fields, same units)."""
+        self._fleet.set_command(
+            index,
+            self._command_type(
+                airspeed_m_s=command.airspeed_m_s,
+                altitude_msl_m=command.altitude_msl_m,
+                turn_rate_rad_s=command.turn_rate_rad_s,
+                bank_rad=command.bank_rad,
+            ),
+        )
+
+    def state(self) -> FleetState:
+        """fdm's fleet state (a frozen dataclass of (n, ...) arrays), read as is."""
+        state: FleetState = self._fleet.state()
+        return state
