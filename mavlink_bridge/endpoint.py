@@ -153,6 +153,17 @@ class EndpointCounters:
 
 
 @dataclass(frozen=True)
+class Received:
+    """Outcome of one received datagram."""
+
+    replies: list[bytes]
+    """Datagrams to send back, one MAVLink packet each."""
+    packets: list[bytes]
+    """The datagram's packets whose frame and CRC held (what a .tlog can record; garbage
+    and corrupted bytes are only counted)."""
+
+
+@dataclass(frozen=True)
 class _Lateral:
     """A lateral steering target held until ``expires_s`` (simulated s)."""
 
@@ -313,6 +324,10 @@ class AutopilotEndpoint:
 
     def receive_datagram(self, data: bytes, now_s: float) -> list[bytes]:
         """Handle one received datagram at simulated time ``now_s``; returns replies."""
+        return self.receive(data, now_s).replies
+
+    def receive(self, data: bytes, now_s: float) -> Received:
+        """As :meth:`receive_datagram`, also returning the well-formed packets received."""
         self._counts.datagrams_received += 1
         result = decode_datagram(self._decoder, data, self._verifier)
         for reason in result.drops:
@@ -320,7 +335,7 @@ class AutopilotEndpoint:
             setattr(self._counts, name, getattr(self._counts, name) + 1)
         for message in result.messages:
             self._handle(message, now_s)
-        return self._take_pending()
+        return Received(replies=self._take_pending(), packets=result.packets)
 
     def tick(
         self, now_s: float, own: AircraftState, traffic: Sequence[TrafficTarget] = ()

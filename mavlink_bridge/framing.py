@@ -47,6 +47,8 @@ class DecodeResult:
 
     messages: list[mavlink.MAVLink_message] = field(default_factory=list)
     drops: list[DropReason] = field(default_factory=list)
+    packets: list[bytes] = field(default_factory=list)
+    """Bytes of every packet whose frame and CRC held (signature failures included)."""
 
 
 def _message_id(packet: bytes) -> int:
@@ -108,6 +110,7 @@ def decode_datagram(
             i += 1
             continue
         i += total
+        result.packets.append(packet)
         if verifier is not None and not (
             verifier.verify(packet) or _message_id(packet) in UNSIGNED_ALLOWED_MESSAGE_IDS
         ):

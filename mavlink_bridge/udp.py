@@ -48,9 +48,14 @@ class EndpointProtocol(asyncio.DatagramProtocol):
             logger.info("sysid %d: client at %s:%d", self.endpoint.system_id, *addr[:2])
         self.peer = (addr[0], addr[1])
         now_s = self._sim_time_s()
+        received = self.endpoint.receive(data, now_s)
         if self._tlog is not None:
-            self._tlog.write(self._log_time_us(now_s), data)
-        self.send(self.endpoint.receive_datagram(data, now_s), now_s)
+            # A .tlog holds packets, not raw datagrams: garbage would desynchronise its
+            # readers, so only well-formed packets are recorded (the rest is counted).
+            stamp_us = self._log_time_us(now_s)
+            for packet in received.packets:
+                self._tlog.write(stamp_us, packet)
+        self.send(received.replies, now_s)
 
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable after a client went away: keep serving, it may come back.

@@ -66,6 +66,7 @@ def test_pymavlink_ground_station_over_udp(tmp_path: Path) -> None:
     config = SitlConfig(base_port=0, speedup=speedup, tlog_dir=tmp_path)
     with SitlThread(line_abreast(3), config) as sitl:
         conn = _connect(sitl.ports[1])
+        conn.write(b"\x01\x02garbage\xfd\x09")  # counted, never logged (it would break readers)
         hb = _recv(conn, "HEARTBEAT")
         assert hb.get_srcSystem() == 2 and hb.custom_mode == PlaneMode.CRUISE
         assert hb.type == mavutil.mavlink.MAV_TYPE_FIXED_WING
@@ -124,6 +125,17 @@ def test_pymavlink_ground_station_over_udp(tmp_path: Path) -> None:
     )
     assert dump.stdout.count("COMMAND_ACK") >= 4
     assert "SET_ATTITUDE_TARGET" in dump.stdout
+    # mavlogdump stays in step with the log: it sees every record our reader sees
+    every = subprocess.run(
+        [sys.executable, "-m", "pymavlink.tools.mavlogdump", str(log)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
+    dumped = [line for line in every.stdout.splitlines() if line.strip()]
+    assert len(dumped) == len(records)
+    assert not any("UNKNOWN" in line or "BAD_DATA" in line for line in dumped)
 
 
 def _mavproxy_script() -> str | None:
