@@ -4,6 +4,8 @@ This is the neighbour sensing that needs no communication between the UAVs: each
 endpoint tells its own ground station (or guidance node) where the others are, as an
 ADS-B receiver on board would. Targets within ``radius_m`` (horizontal), nearest first
 and at most ``max_targets`` of them, are each reported at ``rate_hz`` of simulated time.
+A report carries the target's state at the tick it is sent (no latency model); a
+target's own endpoint never reports it.
 """
 
 from __future__ import annotations
@@ -82,7 +84,7 @@ class AdsbTraffic:
             raise AdsbConfigError("ADS-B position noise needs a numpy Generator (rng)")
         self._config = config
         self._rng = rng
-        self._next_s: dict[int, float] = {}
+        self._next_cycle_s = -math.inf
 
     def due_reports(
         self,
@@ -94,9 +96,17 @@ class AdsbTraffic:
         rate_hz: float,
         max_targets: int,
     ) -> list[AdsbReport]:
-        """Reports to send at ``now_s`` (each target at most once per 1/rate_hz)."""
-        if not self._config.enabled or not traffic:
+        """Reports to send at ``now_s``: every listed target once per 1/rate_hz.
+
+        Like a receiver's update cycle, the traffic list (range and nearest
+        ``max_targets``) is rebuilt once per cycle, so each target is reported at
+        ``rate_hz`` and the n^2 range checks run at that rate, not at the tick rate.
+        """
+        if not self._config.enabled or not traffic or now_s < self._next_cycle_s:
             return []
+        interval_s = 1.0 / rate_hz
+        next_s = self._next_cycle_s + interval_s
+        self._next_cycle_s = next_s if next_s > now_s else now_s + interval_s
         in_range: list[tuple[float, TrafficTarget]] = []
         for target in traffic:
             if target.system_id == own_system_id:
@@ -110,20 +120,7 @@ class AdsbTraffic:
             if distance_m <= radius_m:
                 in_range.append((distance_m, target))
         in_range.sort(key=lambda item: item[0])
-        listed = {target.system_id for _, target in in_range[:max_targets]}
-        for system_id in list(self._next_s):
-            if system_id not in listed:
-                del self._next_s[system_id]
-        interval_s = 1.0 / rate_hz
-        reports: list[AdsbReport] = []
-        for _, target in in_range[:max_targets]:
-            next_s = self._next_s.get(target.system_id, now_s)
-            if next_s > now_s:
-                continue
-            next_s += interval_s
-            self._next_s[target.system_id] = next_s if next_s > now_s else now_s + interval_s
-            reports.append(self._report(target))
-        return reports
+        return [self._report(target) for _, target in in_range[:max_targets]]
 
     def _report(self, target: TrafficTarget) -> AdsbReport:
         s = target.state

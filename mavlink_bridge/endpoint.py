@@ -276,6 +276,8 @@ class AutopilotEndpoint:
         self._pending: list[bytes] = []
         self._deferred: list[Message] | None = None
         self._announced = False
+        self._builders = self._message_builders()
+        self._command_handlers = self._command_table()
         self._handlers: dict[int, Callable[[Message, float], None]] = {
             mavlink.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
             mavlink.MAVLINK_MSG_ID_COMMAND_INT: self._on_command_int,
@@ -556,7 +558,13 @@ class AutopilotEndpoint:
         self._emit(ack)
 
     def _run_command(self, cmd: _Command, now_s: float) -> int:
-        handler = {
+        handler = self._command_handlers.get(cmd.command)
+        if handler is None:
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        return handler(cmd, now_s)
+
+    def _command_table(self) -> dict[int, Callable[[_Command, float], int]]:
+        return {
             mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm_disarm,
             mavlink.MAV_CMD_DO_SET_MODE: self._cmd_do_set_mode,
             MAV_CMD_GUIDED_CHANGE_SPEED: self._cmd_guided_change_speed,
@@ -567,10 +575,7 @@ class AutopilotEndpoint:
             mavlink.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
             mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_request_capabilities,
             mavlink.MAV_CMD_GET_HOME_POSITION: self._cmd_get_home_position,
-        }.get(cmd.command)
-        if handler is None:
-            return mavlink.MAV_RESULT_UNSUPPORTED
-        return handler(cmd, now_s)
+        }
 
     @staticmethod
     def _finite(*values: float) -> bool:
@@ -847,7 +852,11 @@ class AutopilotEndpoint:
     # ---- telemetry messages
 
     def _build_message(self, message_id: int, now_s: float) -> Message | None:
-        builder = {
+        builder = self._builders.get(message_id)
+        return None if builder is None else builder(now_s)
+
+    def _message_builders(self) -> dict[int, Callable[[float], Message]]:
+        return {
             mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
             mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
             mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: self._system_time,
@@ -860,8 +869,7 @@ class AutopilotEndpoint:
             mavlink.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
             mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
             mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: lambda now_s: self._autopilot_version(),
-        }.get(message_id)
-        return None if builder is None else builder(now_s)
+        }
 
     def _heartbeat(self, now_s: float) -> Message:
         base_mode = (
