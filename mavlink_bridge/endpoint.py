@@ -11,6 +11,37 @@ It behaves like ArduPlane in the subset a formation guidance needs (see
 SET_ATTITUDE_TARGET and the GUIDED_CHANGE_* commands, plus the direct form of the design,
 SET_POSITION_TARGET_LOCAL_NED velocity + yaw rate (ArduPlane itself uses only the altitude
 of that message). Results of refused commands are those ArduPlane gives.
+
+Commands (COMMAND_LONG and COMMAND_INT alike; a NaN or infinity in a parameter the command
+uses is DENIED before anything else, so it never reaches the aircraft):
+
+- COMPONENT_ARM_DISARM: arm ACCEPTED (also when armed); disarm in flight FAILED unless
+  forced with param2 = 21196.
+- DO_SET_MODE (and the SET_MODE message, acknowledged with command = 11): CRUISE, LOITER,
+  GUIDED ACCEPTED; other Plane modes FAILED (not flown here); no custom-mode flag
+  UNSUPPORTED. A mode change drops steering and resets the speed target to
+  AIRSPEED_CRUISE and the altitude target to the current altitude, as ArduPlane.
+- GUIDED_CHANGE_SPEED (43000): outside GUIDED FAILED; param1 != 0 DENIED; speed outside
+  AIRSPEED_MIN..AIRSPEED_MAX FAILED (ArduPlane 4.5+); no timeout.
+- GUIDED_CHANGE_ALTITUDE (43001): outside GUIDED FAILED; z of 0 or -1 DENIED; frames
+  GLOBAL (MSL) and GLOBAL_RELATIVE_ALT (COMMAND_LONG: relative to home); terrain DENIED.
+- DO_CHANGE_SPEED: airspeed (param1 0) within limits, any mode; otherwise FAILED.
+- SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_MESSAGE (unknown id FAILED),
+  REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION. Anything else UNSUPPORTED
+  (GUIDED_CHANGE_HEADING included: heading hold is not implemented).
+
+Steering messages (acted on in GUIDED only; elsewhere ignored silently and counted):
+
+- SET_ATTITUDE_TARGET forcing roll (type_mask 198, or any mask using the quaternion):
+  the quaternion's roll, clamped to ROLL_LIMIT_DEG, is the bank target for 3 s. Pitch,
+  yaw and thrust overrides are not passed on (the vehicle interface has none).
+- SET_POSITION_TARGET_LOCAL_NED with only velocity and yaw rate used (type_mask 1479):
+  |velocity| is the airspeed target (outside AIRSPEED_MIN..AIRSPEED_MAX the message is
+  dropped and counted), yaw_rate, clamped to the airframe's turn-rate limit, is the
+  turn-rate target for 3 s. With z used instead, z moves the altitude target (ArduPlane).
+- No steering for 3 s in GUIDED: the aircraft holds altitude and airspeed and loiters
+  (a turn at airspeed / WP_LOITER_RAD), says so in a STATUSTEXT and reports
+  MAV_STATE_CRITICAL, until steering returns.
 """
 
 from __future__ import annotations
@@ -414,7 +445,7 @@ class AutopilotEndpoint:
 
     def _text(self, text: str, severity: int) -> None:
         logger.info("sysid %d: %s", self.system_id, text)
-        self._emit(self._encoder.statustext_encode(severity, text.encode("ascii")[:50]))
+        self._emit(self._encoder.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
 
     def _time_boot_ms(self, now_s: float) -> int:
         return units.s_to_ms(now_s - self._boot_s)

@@ -200,6 +200,8 @@ def test_mavproxy_connects_reads_mode_arms_and_switches_mode(tmp_path: Path) -> 
             out = _Lines(proc)
             out.wait_for("Detected vehicle 1:1", 20)
             out.wait_for("Mode CRUISE", 20)  # MAVProxy read the mode from the HEARTBEAT
+            count = len(sitl.runner.endpoints[0].params)
+            out.wait_for(f"Received {count} parameters", 30)  # the parameter download
             assert proc.stdin is not None
             proc.stdin.write("arm throttle\n")
             proc.stdin.flush()
