@@ -73,6 +73,9 @@ class SitlConfig:
     """Telemetry rate before a client asks (0: HEARTBEAT only, as ArduPlane SITL)."""
     unix_time_at_start_s: float | None = None
     """Unix time that simulated time 0 stands for; None: the wall clock at start."""
+    offload_fleet_step: bool = False
+    """Step the fleet in a worker thread (for a JSBSim fleet whose step takes
+    milliseconds), so datagrams are served meanwhile; off for cheap fleets."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.base_port <= 65535:
@@ -207,15 +210,28 @@ class SitlRunner:
         for tlog in self._tlogs:
             tlog.close()
 
-    def _step_once(self) -> None:
-        fleet = self.fleet
-        now_s = fleet.time_s
+    def _apply_commands(self) -> None:
+        now_s = self.fleet.time_s
         for index, protocol in enumerate(self._protocols):
             command = protocol.endpoint.command(now_s)
             if command != self._last_commands[index]:
-                fleet.set_command(index, command)
+                self.fleet.set_command(index, command)
                 self._last_commands[index] = command
-        fleet.step(self.config.step_s)
+
+    def _step_once(self) -> None:
+        self._apply_commands()
+        self.fleet.step(self.config.step_s)
+        self._publish()
+
+    async def _step_offloaded(self, loop: asyncio.AbstractEventLoop) -> None:
+        # Only this coroutine touches the fleet, so while the step runs in a worker
+        # thread the loop may serve datagrams (which touch endpoints only).
+        self._apply_commands()
+        await loop.run_in_executor(None, self.fleet.step, self.config.step_s)
+        self._publish()
+
+    def _publish(self) -> None:
+        fleet = self.fleet
         self._steps += 1
         now_s = fleet.time_s
         states: list[AircraftState] = aircraft_states(fleet.state())
@@ -236,7 +252,10 @@ class SitlRunner:
             while not self._stop.is_set():
                 if duration_s is not None and self.fleet.time_s - sim0 >= duration_s - 1e-9:
                     break
-                self._step_once()
+                if self.config.offload_fleet_step:
+                    await self._step_offloaded(loop)
+                else:
+                    self._step_once()
                 wall = loop.time()
                 if wall - last_flush >= TLOG_FLUSH_INTERVAL_S:
                     for tlog in self._tlogs:
@@ -272,6 +291,7 @@ async def run_sitl(
     stop_event: asyncio.Event | None = None,
     host: str = "127.0.0.1",
     on_started: Callable[[list[str]], None] | None = None,
+    offload_fleet_step: bool = False,
 ) -> SitlStats:
     """Serve ``fleet`` until ``stop_event`` is set (or ``duration_s`` simulated seconds).
 
@@ -285,6 +305,7 @@ async def run_sitl(
         tlog_dir=tlog_dir,
         signing_key_file=signing_key_file,
         adsb=adsb or AdsbConfig(),
+        offload_fleet_step=offload_fleet_step,
     )
     runner = SitlRunner(fleet, config, rng)
     strings = await runner.start()
@@ -319,6 +340,7 @@ def serve_sitl(
     duration_s: float | None = None,
     host: str = "127.0.0.1",
     on_started: Callable[[list[str]], None] | None = None,
+    offload_fleet_step: bool = False,
 ) -> SitlStats:
     """Blocking form for the command line: serve until SIGINT/SIGTERM (or ``duration_s``).
 
@@ -344,6 +366,7 @@ def serve_sitl(
                 stop_event=stop,
                 host=host,
                 on_started=on_started,
+                offload_fleet_step=offload_fleet_step,
             )
         finally:
             for sig in (signal.SIGINT, signal.SIGTERM):

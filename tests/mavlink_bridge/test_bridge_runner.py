@@ -28,7 +28,10 @@ WORKTREE = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.network
-def test_run_sitl_paces_to_the_speedup_and_stops_on_the_event(tmp_path: Path) -> None:
+@pytest.mark.parametrize("offload", [False, True])
+def test_run_sitl_paces_to_the_speedup_and_stops_on_the_event(
+    tmp_path: Path, offload: bool
+) -> None:
     started: list[list[str]] = []
 
     async def scenario() -> tuple[float, float]:
@@ -42,6 +45,7 @@ def test_run_sitl_paces_to_the_speedup_and_stops_on_the_event(tmp_path: Path) ->
                 tlog_dir=tmp_path,
                 stop_event=stop,
                 on_started=started.append,
+                offload_fleet_step=offload,
             )
         )
         t0 = time.monotonic()
