@@ -292,7 +292,6 @@ class AutopilotEndpoint:
         self._counts = _Counts()
         self._armed = config.start_armed
         self._mode = config.start_mode
-        self._mode_entered_s = now_s
         self._airspeed_target_m_s = initial_state.airspeed_m_s
         self._altitude_target_m = initial_state.altitude_msl_m
         self._lateral: _Lateral | None = None
@@ -501,7 +500,6 @@ class AutopilotEndpoint:
         # As ArduPlane, every mode change (re-entering GUIDED too) drops forced axes and
         # the speed target, and the altitude target becomes the current altitude.
         self._mode = mode
-        self._mode_entered_s = now_s
         self._lateral = None
         self._last_steering_s = now_s
         self._airspeed_target_m_s = self.params["AIRSPEED_CRUISE"]

@@ -377,3 +377,33 @@ def test_adsb_position_noise_comes_from_the_generator() -> None:
     assert len(errors) == pytest.approx(100, abs=1)
     assert np.std(errors) == pytest.approx(5.0, rel=0.25)
     assert abs(np.mean(errors)) < 1.5
+
+
+def test_position_target_z_moves_only_the_altitude_target_as_arduplane() -> None:
+    h = make_harness()
+    h.set_mode(PlaneMode.GUIDED)
+    mask = 0b1111_1111_1111 & ~4  # everything ignored but z
+    h.send(
+        h.gcs.set_position_target_local_ned_encode(
+            0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, mask, 0, 0, -60.0, 0, 0, 0, 0, 0, 0, 0, 0
+        )
+    )
+    command = h.endpoints[0].command(h.now_s)
+    assert command.altitude_msl_m == pytest.approx(760.0)  # home 700 m, z = -60 m (down)
+    assert command.turn_rate_rad_s == 0.0 and command.airspeed_m_s == 20.0
+
+
+def test_get_message_interval_reports_the_current_rate() -> None:
+    h = make_harness()
+    h.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 40_000)
+    ack_and_reply = h.send(
+        h.gcs.command_long_encode(
+            1, 1, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, 0, 30, 0, 0, 0, 0, 0, 0
+        )
+    )
+    kinds = [m.get_type() for m in ack_and_reply if m.get_type() != "STATUSTEXT"]
+    assert kinds == ["COMMAND_ACK", "MESSAGE_INTERVAL"]
+    interval = next(m for m in ack_and_reply if m.get_type() == "MESSAGE_INTERVAL")
+    assert interval.message_id == 30 and interval.interval_us == 40_000
+    assert h.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 246, 1e5).result == FAILED
+    assert h.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 30.5, 1e5).result == DENIED
