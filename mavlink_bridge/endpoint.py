@@ -1006,7 +1006,7 @@ class AutopilotEndpoint:
             s.airspeed_m_s,
             s.groundspeed_m_s,
             units.heading_rad_to_deg_int(s.yaw_rad),
-            round(100.0 * min(max(s.throttle, 0.0), 1.0)),
+            units.fraction_to_percent(s.throttle),
             s.altitude_msl_m,
             s.climb_rate_m_s,
         )

@@ -68,6 +68,11 @@ def heading_rad_to_deg_int(heading_rad: float) -> int:
     return 0 if deg >= 360 else deg
 
 
+def fraction_to_percent(fraction: float) -> int:
+    """A 0..1 fraction (throttle) to the integer percent of VFR_HUD, clamped."""
+    return round(100.0 * min(max(fraction, 0.0), 1.0))
+
+
 def wrap_pi(angle_rad: float) -> float:
     """Wrap an angle to [-pi, pi)."""
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
