@@ -26,9 +26,14 @@ uses is DENIED before anything else, so it never reaches the aircraft):
 - GUIDED_CHANGE_ALTITUDE (43001): outside GUIDED FAILED; z of 0 or -1 DENIED; frames
   GLOBAL (MSL) and GLOBAL_RELATIVE_ALT (COMMAND_LONG: relative to home); terrain DENIED.
 - DO_CHANGE_SPEED: airspeed (param1 0) within limits, any mode; otherwise FAILED.
+- GUIDED_CHANGE_HEADING (43002): outside GUIDED FAILED; param1 0 (course) or 1
+  (heading), else DENIED; param2 in [0, 360) degrees, else DENIED; param3 the lateral
+  acceleration limit (m/s^2), turned into a turn-rate limit param3 / airspeed (with 0 it
+  is accepted and does not turn; ArduPlane barely turns). Unlike ArduPlane, whose heading
+  hold has no timeout, it is a steering form like the others here: it lapses after 3 s
+  unless repeated, so one guidance profile (stream at 1 Hz or more) flies both.
 - SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_MESSAGE (unknown id FAILED),
-  REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION. Anything else UNSUPPORTED
-  (GUIDED_CHANGE_HEADING included: heading hold is not implemented).
+  REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION. Anything else UNSUPPORTED.
 
 Steering messages (acted on in GUIDED only; elsewhere ignored silently and counted):
 
@@ -84,6 +89,8 @@ ARDUPILOT_VERSION = (4, 5, 7)
 MAV_CMD_GUIDED_CHANGE_SPEED = 43000
 MAV_CMD_GUIDED_CHANGE_ALTITUDE = 43001
 MAV_CMD_GUIDED_CHANGE_HEADING = 43002
+HEADING_HOLD_GAIN_1_S = 0.8
+"""Turn rate per radian of heading error in GUIDED_CHANGE_HEADING, 1/s."""
 SET_POSITION_TARGET_VELOCITY_YAW_RATE_MASK = 1 | 2 | 4 | 64 | 128 | 256 | 1024
 """type_mask of SET_POSITION_TARGET_LOCAL_NED with only velocity and yaw rate used."""
 _SANE_ALTITUDE_MSL_M = (-500.0, 20_000.0)
@@ -201,6 +208,11 @@ class _Lateral:
     expires_s: float
     bank_rad: float | None = None
     turn_rate_rad_s: float | None = None
+    heading_rad: float | None = None
+    """Heading (or course, with ``use_course``) to turn to, rad."""
+    use_course: bool = False
+    turn_rate_limit_rad_s: float = 0.0
+    """Largest turn rate while turning to ``heading_rad``, rad/s."""
 
 
 @dataclass
@@ -405,6 +417,10 @@ class AutopilotEndpoint:
         if self._mode == PlaneMode.GUIDED:
             lateral = self._lateral
             if lateral is not None and now_s < lateral.expires_s:
+                if lateral.heading_rad is not None:
+                    return AutopilotCommand(
+                        airspeed, altitude, turn_rate_rad_s=self._heading_hold_rate(lateral)
+                    )
                 return AutopilotCommand(
                     airspeed, altitude, lateral.turn_rate_rad_s, lateral.bank_rad
                 )
@@ -421,6 +437,12 @@ class AutopilotEndpoint:
         return self._take_pending()
 
     # ------------------------------------------------------------------ internals
+
+    def _heading_hold_rate(self, lateral: _Lateral) -> float:
+        current = self._state.course_rad if lateral.use_course else self._state.yaw_rad
+        error_rad = units.wrap_pi((lateral.heading_rad or 0.0) - current)
+        limit = lateral.turn_rate_limit_rad_s
+        return max(-limit, min(limit, HEADING_HOLD_GAIN_1_S * error_rad))
 
     def _loiter_rate(self) -> float:
         rate = self._airspeed_target_m_s / self.params["WP_LOITER_RAD"]
@@ -598,6 +620,7 @@ class AutopilotEndpoint:
             mavlink.MAV_CMD_DO_SET_MODE: self._cmd_do_set_mode,
             MAV_CMD_GUIDED_CHANGE_SPEED: self._cmd_guided_change_speed,
             MAV_CMD_GUIDED_CHANGE_ALTITUDE: self._cmd_guided_change_altitude,
+            MAV_CMD_GUIDED_CHANGE_HEADING: self._cmd_guided_change_heading,
             mavlink.MAV_CMD_DO_CHANGE_SPEED: self._cmd_do_change_speed,
             mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_set_message_interval,
             mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: self._cmd_get_message_interval,
@@ -660,6 +683,25 @@ class AutopilotEndpoint:
         if not _SANE_ALTITUDE_MSL_M[0] <= altitude_msl_m <= _SANE_ALTITUDE_MSL_M[1]:
             return mavlink.MAV_RESULT_DENIED
         self._altitude_target_m = altitude_msl_m
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _cmd_guided_change_heading(self, cmd: _Command, now_s: float) -> int:
+        heading_type, heading_deg, accel_m_s2 = cmd.params[0], cmd.params[1], cmd.params[2]
+        if not self._finite(heading_type, heading_deg, accel_m_s2):
+            return mavlink.MAV_RESULT_DENIED
+        if self._mode != PlaneMode.GUIDED:
+            return mavlink.MAV_RESULT_FAILED
+        if heading_type not in (0.0, 1.0) or not 0.0 <= heading_deg < 360.0 or accel_m_s2 < 0:
+            return mavlink.MAV_RESULT_DENIED
+        airspeed_m_s = max(self._airspeed_target_m_s, 1.0)
+        limit = min(self.config.omega_max_rad_s, accel_m_s2 / airspeed_m_s)
+        lateral = _Lateral(
+            now_s + GUIDED_STEERING_TIMEOUT_S,
+            heading_rad=math.radians(heading_deg),
+            use_course=heading_type == 0.0,
+            turn_rate_limit_rad_s=limit,
+        )
+        self._steer(lateral, now_s)
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _cmd_do_change_speed(self, cmd: _Command, now_s: float) -> int:

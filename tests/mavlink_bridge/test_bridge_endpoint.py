@@ -407,3 +407,24 @@ def test_get_message_interval_reports_the_current_rate() -> None:
     assert interval.message_id == 30 and interval.interval_us == 40_000
     assert h.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 246, 1e5).result == FAILED
     assert h.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 30.5, 1e5).result == DENIED
+
+
+def test_guided_change_heading_turns_to_the_course_at_the_lateral_acceleration_limit() -> None:
+    h = make_harness()
+    heading = 43002
+    assert h.command_long(heading, 0, 90, 5).result == FAILED  # not in GUIDED
+    h.set_mode(PlaneMode.GUIDED)
+    assert h.command_long(heading, 0, 360, 5).result == DENIED  # range is [0, 360)
+    assert h.command_long(heading, 2, 90, 5).result == DENIED
+    assert h.command_long(heading, 0, math.nan, 5).result == DENIED
+
+    def steer() -> None:
+        if round(h.now_s / h.step_s) % 50 == 0:  # repeated at 1 Hz
+            assert h.command_long(heading, 0, 90, 4.0).result == ACCEPTED
+
+    h.run_for(2.0, every_step=steer)
+    # turning at the limit a_lat / V = 4 / 20 rad/s while far from the target
+    assert h.fleet.turn_rate_rad_s[0] == pytest.approx(0.2, rel=0.02)
+    h.run_for(20.0, every_step=steer)
+    assert math.degrees(h.states()[0].course_rad) == pytest.approx(90.0, abs=0.5)
+    assert not h.endpoints[0].failsafe_active
