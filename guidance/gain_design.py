@@ -39,6 +39,12 @@ DESIGN_FORMS: tuple[DesignForm, ...] = ("complex", "real")
 # The default solver order: Clarabel first, SCS if Clarabel is missing or fails.
 DEFAULT_SOLVERS: tuple[str, ...] = ("CLARABEL", "SCS")
 
+# Above this many agents SCS goes first. An interior-point solver forms a dense
+# block of side d(d+1)/2 per PSD cone (d = 2n - 4): for n = 50 Clarabel took
+# 277 s (14 iterations) where SCS took 11 s to the same gamma (1e-7 tolerances),
+# measured by benchmarks/bench_guidance.py's formations on a 2-core machine.
+LARGE_FORMATION_AGENTS = 30
+
 # Clarabel's defaults (1e-8) sit at the edge of what these problems reach: the
 # optimum is degenerate (a multiple eigenvalue), Clarabel stalls near a 1e-7
 # relative gap and reports "almost solved". 1e-6 is still far tighter than the
@@ -244,10 +250,13 @@ def design_gains(
     *,
     norm_bound: float = 10.0,
     form: DesignForm = "complex",
-    solvers: tuple[str, ...] = DEFAULT_SOLVERS,
+    solvers: tuple[str, ...] | None = None,
     gamma_tolerance: float | None = None,
 ) -> GainDesign:
     """Solve Algorithm 1 and verify the result; raise GainDesignError if it cannot stabilise.
+
+    ``solvers`` are tried in order until one returns an optimum; by default
+    Clarabel then SCS, or SCS first above LARGE_FORMATION_AGENTS agents.
 
     ``gamma_tolerance`` defaults to 1e-5 times the norm bound: below it the
     formation is taken as not stabilisable by this graph.
@@ -261,6 +270,9 @@ def design_gains(
     if problems:
         raise GainDesignError("cannot stabilise this formation: " + "; ".join(problems))
 
+    if solvers is None:
+        large = formation.agent_count > LARGE_FORMATION_AGENTS
+        solvers = tuple(reversed(DEFAULT_SOLVERS)) if large else DEFAULT_SOLVERS
     failures: list[str] = []
     m = len(graph.edges)
     for solver in solvers:

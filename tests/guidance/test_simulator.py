@@ -43,7 +43,7 @@ def test_the_four_paper_runs_converge(paper_mission: Mission) -> None:
     if m.scale_term is not None:
         # Fixed scale: every edge reaches its own desired length within 1 %.
         assert metrics.max_edge_length_error_fraction < 0.01
-        assert metrics.fitted_scale == 1.0
+        assert metrics.fitted_scale == pytest.approx(1.0)
 
 
 def test_commanded_values_respect_15_throughout(grid: Mission) -> None:
