@@ -18,8 +18,8 @@ demo: $(STAMP)
 	$(BIN)/formation sim missions/triangle.yaml
 
 lint: $(STAMP)
-	$(BIN)/ruff check guidance fdm mavlink_bridge formation_cli tests benchmarks
-	$(BIN)/ruff format --check guidance fdm mavlink_bridge formation_cli tests benchmarks
+	$(BIN)/ruff check guidance fdm mavlink_bridge closed_loop formation_cli tests benchmarks
+	$(BIN)/ruff format --check guidance fdm mavlink_bridge closed_loop formation_cli tests benchmarks
 	$(BIN)/mypy
 
 test: lint
