@@ -30,6 +30,8 @@ test-fast: lint
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_guidance.py
+	$(BIN)/python benchmarks/bench_fdm.py
+	$(BIN)/python benchmarks/bench_sitl.py
 
 clean:
 	rm -rf $(VENV) runs .formation-cache

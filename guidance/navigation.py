@@ -62,7 +62,8 @@ class DirectionPlan:
     def leg_directions(self) -> FloatArray:
         """(legs, 2) unit direction of each leg."""
         if self.waypoints_m is None:
-            assert self.constant_direction is not None  # invariant of the constructors
+            if self.constant_direction is None:
+                raise RouteError("a plan needs a direction or waypoints (use the constructors)")
             return self.constant_direction[None, :]
         d = np.diff(self.waypoints_m, axis=0)
         return np.asarray(d / np.linalg.norm(d, axis=1, keepdims=True))
