@@ -36,11 +36,15 @@ _MIN_RECORD_LEN = _STAMP.size + 3
 
 PLAUSIBLE_UNIX_TIME_US = (946_684_800_000_000, 4_102_444_800_000_000)
 """Timestamps a record may carry (2000-01-01 to 2100-01-01, Unix us); others are damage."""
-MAX_BACKWARD_STEP_US = 3_600_000_000
-"""Largest step back in time between consecutive records before the later one is suspect."""
-MAX_FORWARD_STEP_US = 86_400_000_000
-"""Largest step forward in time between consecutive records before the later one is
-suspect (a day: logs of a ground station left running across a pause stay readable)."""
+MAX_TIMESTAMP_SPIKE_US = 60_000_000
+"""A record whose time is this far from the median of its neighbours' (two either side)
+has a corrupted timestamp: it is damage even though its packet holds. Steps (a ground
+station paused, a clock set) move the median with them and are kept."""
+RESYNC_WINDOW_US = (-3_600_000_000, 86_400_000_000)
+"""While resynchronising, a candidate record's time must lie this close (back, forward)
+to the recent records' median: bytes of a packet that happen to frame as a record rarely
+do."""
+_NEIGHBOURS = 2
 
 
 class TlogFormatError(ValueError):
@@ -154,13 +158,12 @@ class TlogWriter:
         self.close()
 
 
-def _check_record(
-    data: bytes, offset: int, previous_us: int | None, resynchronising: bool
-) -> tuple[int, int] | str:
+def _check_record(data: bytes, offset: int, recent_us: int | None) -> tuple[int, int] | str:
     """(timestamp_us, record length) of the record at ``offset``, or why it does not hold.
 
-    While resynchronising, a packet of an id the dialect does not know is refused too: its
-    CRC cannot be checked, so it is no evidence of a record boundary.
+    ``recent_us``: the median time of the last records read, given while resynchronising.
+    Then a packet of an id the dialect does not know is refused too: its CRC cannot be
+    checked, so it is no evidence of a record boundary.
     """
     n = len(data)
     if n - offset < _MIN_RECORD_LEN:
@@ -192,13 +195,13 @@ def _check_record(
     low, high = PLAUSIBLE_UNIX_TIME_US
     if not low <= timestamp_us <= high:
         return f"implausible timestamp {timestamp_us} us"
-    if previous_us is not None and not (
-        previous_us - MAX_BACKWARD_STEP_US <= timestamp_us <= previous_us + MAX_FORWARD_STEP_US
+    if recent_us is not None and not (
+        RESYNC_WINDOW_US[0] <= timestamp_us - recent_us <= RESYNC_WINDOW_US[1]
     ):
-        return f"timestamp jumps by {(timestamp_us - previous_us) / 1e6:.6g} s"
+        return f"timestamp {(timestamp_us - recent_us) / 1e6:.6g} s from the records before"
     spec = mavlink.mavlink_map.get(message_id)
     if spec is None:
-        if resynchronising:
+        if recent_us is not None:
             return f"unknown message id {message_id}"
         return (timestamp_us, _STAMP.size + length)
     crc_end = start + header + payload
@@ -209,10 +212,11 @@ def _check_record(
     return (timestamp_us, _STAMP.size + length)
 
 
-def _resynchronise(data: bytes, offset: int, previous_us: int | None) -> int:
+def _resynchronise(data: bytes, offset: int, recent_us: int | None) -> int:
     """Offset of the next plausible record after ``offset`` (len(data) if none)."""
     n = len(data)
     search = offset + _STAMP.size + 1
+    reference = recent_us if recent_us is not None else PLAUSIBLE_UNIX_TIME_US[0]
     while True:
         v2 = data.find(bytes([_V2_MARKER]), search)
         v1 = data.find(bytes([_V1_MARKER]), search)
@@ -221,26 +225,82 @@ def _resynchronise(data: bytes, offset: int, previous_us: int | None) -> int:
             return n
         marker = min(found)
         candidate = marker - _STAMP.size
-        if not isinstance(_check_record(data, candidate, previous_us, True), str):
+        if recent_us is None:
+            # Nothing read yet: only the absolute window and the CRC vouch for it.
+            checked = _check_record(data, candidate, None)
+            plausible = not isinstance(checked, str) and (
+                mavlink.mavlink_map.get(_message_id(data, candidate)) is not None
+            )
+        else:
+            plausible = not isinstance(_check_record(data, candidate, reference), str)
+        if plausible:
             return candidate
         search = marker + 1
 
 
-def _scan(data: bytes, path: Path) -> Iterator[TlogRecord | TlogDamage]:
+def _message_id(data: bytes, offset: int) -> int:
+    start = offset + _STAMP.size
+    if data[start] == _V2_MARKER:
+        return data[start + 7] | (data[start + 8] << 8) | (data[start + 9] << 16)
+    return data[start + 5]
+
+
+def _median(values: list[int]) -> int:
+    ordered = sorted(values)
+    return ordered[len(ordered) // 2]
+
+
+def _framed(data: bytes, path: Path) -> tuple[list[TlogRecord], list[TlogDamage]]:
+    """Records whose framing and CRC hold, and the spans between them that do not."""
+    records: list[TlogRecord] = []
+    damage: list[TlogDamage] = []
     offset = 0
-    previous_us: int | None = None
     n = len(data)
     while offset < n:
-        checked = _check_record(data, offset, previous_us, False)
+        checked = _check_record(data, offset, None)
         if isinstance(checked, str):
-            resume = _resynchronise(data, offset, previous_us)
-            yield TlogDamage(path, offset, resume - offset, checked)
+            recent = [r.timestamp_us for r in records[-2 * _NEIGHBOURS - 1 :]]
+            resume = _resynchronise(data, offset, _median(recent) if recent else None)
+            damage.append(TlogDamage(path, offset, resume - offset, checked))
             offset = resume
             continue
         timestamp_us, length = checked
-        yield TlogRecord(timestamp_us, offset, data[offset + _STAMP.size : offset + length])
-        previous_us = timestamp_us
+        records.append(
+            TlogRecord(timestamp_us, offset, data[offset + _STAMP.size : offset + length])
+        )
         offset += length
+    return records, damage
+
+
+def _timestamp_spikes(
+    records: list[TlogRecord], path: Path
+) -> tuple[list[TlogRecord], list[TlogDamage]]:
+    """Split off records whose time is far from their neighbours' median."""
+    kept: list[TlogRecord] = []
+    damage: list[TlogDamage] = []
+    stamps = [r.timestamp_us for r in records]
+    for k, record in enumerate(records):
+        window = stamps[max(0, k - _NEIGHBOURS) : k + _NEIGHBOURS + 1]
+        step_us = record.timestamp_us - _median(window)
+        if len(window) >= 3 and abs(step_us) > MAX_TIMESTAMP_SPIKE_US:
+            damage.append(
+                TlogDamage(
+                    path,
+                    record.offset_bytes,
+                    _STAMP.size + len(record.packet),
+                    f"timestamp {step_us / 1e6:.6g} s out of step with its neighbours",
+                )
+            )
+        else:
+            kept.append(record)
+    return kept, damage
+
+
+def _scan(data: bytes, path: Path) -> TlogScan:
+    records, damage = _framed(data, path)
+    records, spikes = _timestamp_spikes(records, path)
+    damage = sorted(damage + spikes, key=lambda d: d.offset_bytes)
+    return TlogScan(path, len(data), tuple(records), tuple(damage))
 
 
 def scan_tlog(path: Path) -> TlogScan:
@@ -249,16 +309,10 @@ def scan_tlog(path: Path) -> TlogScan:
     Never raises for content (an unreadable file is an ``OSError``); each damaged span is
     logged as a warning naming the file and the byte offset.
     """
-    data = path.read_bytes()
-    records: list[TlogRecord] = []
-    damage: list[TlogDamage] = []
-    for item in _scan(data, path):
-        if isinstance(item, TlogDamage):
-            logger.warning("%s", item)
-            damage.append(item)
-        else:
-            records.append(item)
-    return TlogScan(path, len(data), tuple(records), tuple(damage))
+    scan = _scan(path.read_bytes(), path)
+    for damage in scan.damage:
+        logger.warning("%s", damage)
+    return scan
 
 
 def read_tlog(path: Path, strict: bool = True) -> Iterator[tuple[int, bytes]]:
@@ -268,10 +322,14 @@ def read_tlog(path: Path, strict: bool = True) -> Iterator[tuple[int, bytes]]:
     that does not hold, after yielding the ones before it. Otherwise skip damaged spans,
     logging each as a warning, and carry on with the next readable record.
     """
-    for item in _scan(path.read_bytes(), path):
-        if isinstance(item, TlogDamage):
-            if strict:
-                raise item.error()
-            logger.warning("%s", item)
-            continue
-        yield item.timestamp_us, item.packet
+    scan = _scan(path.read_bytes(), path)
+    first_bad = scan.damage[0].offset_bytes if scan.damage else scan.size_bytes
+    for record in scan.records:
+        if strict and record.offset_bytes >= first_bad:
+            break
+        yield record.timestamp_us, record.packet
+    if scan.damage:
+        if strict:
+            raise scan.damage[0].error()
+        for damage in scan.damage:
+            logger.warning("%s", damage)
