@@ -1,0 +1,214 @@
+"""The flight-log decoder against the recorded flight and what its script did.
+
+tests/data/j3cub-flight/ holds the logs of 6 JSBSim J3Cub behind the SITL endpoints, the
+script's record of every command it sent (script.json) and the flight dynamics' own state
+at 1 Hz (truth.json); see tests/data/record_flight.py.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from guidance.mission import load_mission
+from mavlink_bridge.flight_log import (
+    MAV_CMD_GUIDED_CHANGE_SPEED,
+    FlightLog,
+    FlightLogError,
+    decode_flight_log,
+)
+from mavlink_bridge.modes import PlaneMode
+from mavlink_bridge.tlog import TlogFormatError, scan_tlog
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "j3cub-flight"
+TLOGS = sorted(DATA.glob("sysid*.tlog"))
+SCRIPT: dict[str, Any] = json.loads((DATA / "script.json").read_text())
+TRUTH: dict[str, Any] = json.loads((DATA / "truth.json").read_text())
+DO_CHANGE_SPEED = 178
+
+
+@pytest.fixture(scope="module")
+def flight() -> FlightLog:
+    return decode_flight_log(TLOGS)
+
+
+def _sent(system_id: int, kind: str) -> list[dict[str, Any]]:
+    return [s for s in SCRIPT["sent"] if s["sysid"] == system_id and s["kind"] == kind]
+
+
+@pytest.mark.parametrize("path", TLOGS, ids=[p.name for p in TLOGS])
+def test_mavlogdump_sees_what_the_decoder_sees(path: Path, flight: FlightLog) -> None:
+    # pymavlink's own tool over each recorded link: the same message counts per type.
+    dump = subprocess.run(
+        [sys.executable, "-m", "pymavlink.tools.mavlogdump", "--no-bad-data", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
+    counts = Counter(line.split()[2] for line in dump.stdout.splitlines() if line.strip())
+    system_id = int(path.stem.removeprefix("sysid"))
+    a = flight.aircraft[system_id]
+    assert counts["GLOBAL_POSITION_INT"] == a.position.time_s.size > 300
+    assert counts["ATTITUDE"] == a.attitude.time_s.size > 300
+    assert counts["VFR_HUD"] == a.air_data.time_s.size > 150
+    assert counts["SET_ATTITUDE_TARGET"] == a.bank_commands.time_s.size
+    assert counts["SET_POSITION_TARGET_LOCAL_NED"] == a.velocity_commands.time_s.size
+    assert counts["COMMAND_LONG"] + counts["COMMAND_INT"] >= a.speed_commands.time_s.size
+    assert sum(counts.values()) == len(scan_tlog(path).records)
+
+
+def test_one_aircraft_per_link_and_the_clocks_agree(flight: FlightLog) -> None:
+    assert flight.system_ids == (1, 2, 3, 4, 5, 6)
+    assert flight.damage == ()
+    for system_id, a in flight.aircraft.items():
+        assert a.sources == (DATA / f"sysid{system_id}.tlog",)
+        # The SITL runner stamps its tlogs with Unix time = start + simulated time, and the
+        # autopilot's boot clock is simulated time: the offset is the start, to the 1 ms
+        # of time_boot_ms.
+        offset = a.clock.offset_s - SCRIPT["unix_time_at_start_s"]
+        assert np.all((offset >= -1e-6) & (offset <= 1.001e-3))
+        boot = a.clock.to_boot_s(a.clock.log_time_s)
+        np.testing.assert_allclose(a.clock.to_log_s(boot), a.clock.log_time_s, atol=1e-6)
+
+
+def test_positions_match_the_flight_dynamics(flight: FlightLog) -> None:
+    mission = load_mission(DATA / "mission.yaml")
+    assert mission.aircraft is not None
+    times = np.array([s["time_s"] for s in TRUTH["samples"]])
+    truth = np.array([s["position_enu_m"] for s in TRUTH["samples"]])  # (T, n, 3)
+    for system_id, a in flight.aircraft.items():
+        enu = a.position.enu_m(mission.aircraft.origin)
+        inside = (times > a.position.time_s[0]) & (times < a.position.time_s[-1])
+        assert inside.sum() > 80
+        for axis in range(3):
+            decoded = np.interp(times[inside], a.position.time_s, enu[:, axis])
+            # degE7 is 1 cm; time_boot_ms truncation 1 ms at 30 m/s is 3 cm
+            np.testing.assert_allclose(decoded, truth[inside, system_id - 1, axis], atol=0.06)
+
+
+@pytest.mark.parametrize("system_id", [1, 2, 3])
+def test_commanded_banks_are_decoded_and_flown(flight: FlightLog, system_id: int) -> None:
+    sent = _sent(system_id, "bank")
+    a = flight.aircraft[system_id]
+    cmd = a.bank_commands
+    assert cmd.time_s.size == len(sent) > 100
+    np.testing.assert_allclose(cmd.bank_rad, [s["bank_rad"] for s in sent], atol=1e-6)
+    # received within a few 20 ms steps of being sent (simulated time)
+    np.testing.assert_allclose(cmd.time_s, [s["time_s"] for s in sent], atol=0.05)
+    # each bank held for > 8 s appears in roll within 1 deg once settled (8 s in)
+    changes = [
+        0,
+        *(k for k in range(1, len(sent)) if sent[k]["bank_rad"] != sent[k - 1]["bank_rad"]),
+    ]
+    assert len(changes) == 3
+    for k in changes:
+        settled_s = cmd.time_s[k] + 8.0
+        roll = np.interp(settled_s, a.attitude.time_s, a.attitude.roll_rad)
+        assert roll == pytest.approx(cmd.bank_rad[k], abs=math.radians(1.0))
+    assert a.velocity_commands.time_s.size == 0
+
+
+@pytest.mark.parametrize("system_id", [4, 5, 6])
+def test_velocity_commands_are_decoded_and_flown(flight: FlightLog, system_id: int) -> None:
+    sent = _sent(system_id, "velocity")
+    a = flight.aircraft[system_id]
+    cmd = a.velocity_commands
+    assert cmd.time_s.size == len(sent) > 100
+    np.testing.assert_allclose(cmd.speed_m_s, [s["speed_m_s"] for s in sent], rtol=1e-6)
+    np.testing.assert_allclose(cmd.yaw_rate_rad_s, [s["yaw_rate_rad_s"] for s in sent], atol=1e-7)
+    np.testing.assert_allclose(cmd.time_s, [s["time_s"] for s in sent], atol=0.05)
+    # the commanded yaw rate is the heading rate 10 s into each leg (< 0.005 rad/s off),
+    # and the airspeed 12 s in (< 0.3 m/s)
+    yaw = np.unwrap(a.attitude.yaw_rad)
+    heading_rate = np.gradient(yaw, a.attitude.time_s)
+    changes = [
+        0,
+        *(
+            k
+            for k in range(1, len(sent))
+            if sent[k] != sent[k - 1] and sent[k]["yaw_rate_rad_s"] != sent[k - 1]["yaw_rate_rad_s"]
+        ),
+    ]
+    assert len(changes) == 3
+    for k in changes:
+        t = cmd.time_s[k]
+        rate = np.interp(t + 10.0, a.attitude.time_s, heading_rate)
+        assert rate == pytest.approx(cmd.yaw_rate_rad_s[k], abs=0.005)
+        airspeed = np.interp(t + 12.0, a.air_data.time_s, a.air_data.airspeed_m_s)
+        assert airspeed == pytest.approx(cmd.speed_m_s[k], abs=0.3)
+    assert a.bank_commands.time_s.size == 0
+
+
+def test_speed_commands_and_their_results(flight: FlightLog) -> None:
+    for system_id, kind, command in [
+        (1, "guided_change_speed", MAV_CMD_GUIDED_CHANGE_SPEED),  # COMMAND_INT
+        (2, "do_change_speed", DO_CHANGE_SPEED),  # COMMAND_LONG
+        (3, "guided_change_speed", MAV_CMD_GUIDED_CHANGE_SPEED),
+    ]:
+        (sent,) = _sent(system_id, kind)
+        cmd = flight.aircraft[system_id].speed_commands
+        assert cmd.command.tolist() == [command]
+        assert cmd.speed_m_s.tolist() == [sent["speed_m_s"]]
+        assert cmd.accepted.tolist() == [True]
+        assert cmd.time_s[0] == pytest.approx(sent["time_s"], abs=0.05)
+        air = flight.aircraft[system_id].air_data
+        later = np.interp(cmd.time_s[0] + 15.0, air.time_s, air.airspeed_m_s)
+        assert later == pytest.approx(sent["speed_m_s"], abs=0.3)
+    for system_id in (4, 5, 6):
+        assert flight.aircraft[system_id].speed_commands.time_s.size == 0
+
+
+def test_mode_changes(flight: FlightLog) -> None:
+    for system_id, a in flight.aircraft.items():
+        expected = [PlaneMode.CRUISE, PlaneMode.GUIDED]
+        if system_id == 6:
+            expected.append(PlaneMode.LOITER)
+        assert a.modes.custom_mode.tolist() == [int(m) for m in expected]
+        for entry in _sent(system_id, "mode"):
+            # HEARTBEAT is 1 Hz: the change shows within a second of the command
+            k = expected.index(PlaneMode[entry["mode"]])
+            assert 0.0 <= a.modes.time_s[k] - entry["time_s"] <= 1.05
+            assert a.modes.mode_at(entry["time_s"] + 1.05) == expected[k]
+
+
+def test_decoding_a_damaged_copy_keeps_the_rest(tmp_path: Path) -> None:
+    for path in TLOGS:
+        shutil.copyfile(path, tmp_path / path.name)
+    victim = tmp_path / "sysid4.tlog"
+    records = scan_tlog(victim).records
+    k = len(records) // 2
+    data = bytearray(victim.read_bytes())
+    data[records[k].offset_bytes + 20] ^= 0xFF
+    victim.write_bytes(bytes(data[: records[-10].offset_bytes + 3]))
+    copies = sorted(tmp_path.glob("*.tlog"))
+    log = decode_flight_log(copies)
+    assert [(d.path, d.offset_bytes) for d in log.damage] == [
+        (victim, records[k].offset_bytes),
+        (victim, records[-10].offset_bytes),
+    ]
+    golden = decode_flight_log(TLOGS)
+    assert log.records == golden.records - 11
+    lost = log.aircraft[4].position.time_s.size - golden.aircraft[4].position.time_s.size
+    assert -3 <= lost <= 0
+    assert log.aircraft[1].position.time_s.size == golden.aircraft[1].position.time_s.size
+    with pytest.raises(TlogFormatError, match=rf"sysid4.tlog: byte {records[k].offset_bytes}:"):
+        decode_flight_log(copies, strict=True)
+
+
+def test_logs_without_telemetry_are_an_error(tmp_path: Path) -> None:
+    empty = tmp_path / "sysid1.tlog"
+    empty.write_bytes(b"")
+    with pytest.raises(FlightLogError, match="no GLOBAL_POSITION_INT or ATTITUDE"):
+        decode_flight_log([empty])
+    with pytest.raises(FlightLogError, match="cannot read"):
+        decode_flight_log([tmp_path / "missing.tlog"])
