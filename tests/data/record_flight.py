@@ -66,6 +66,8 @@ GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = 190
 MAV_CMD_GUIDED_CHANGE_SPEED = 43000
 SPEED_TYPE_AIRSPEED = 0.0
+TAIL_S = 8.0
+"""Simulated time logged after the steering ends (the others lapse to a loiter after 3 s)."""
 POLL_TIMEOUT_S = 20.0
 """Wall-clock limit on waiting for any one reply."""
 
@@ -337,7 +339,7 @@ def record(
             PlaneMode.LOITER,
         )
         sent.append({"sysid": n, "time_s": fleet.time_s, "kind": "mode", "mode": "LOITER"})
-        loiter_until = fleet.time_s + 3.0
+        loiter_until = fleet.time_s + TAIL_S
         while fleet.time_s < loiter_until:
             for conn in conns:
                 while conn.recv_match(blocking=False) is not None:
