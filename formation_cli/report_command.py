@@ -403,6 +403,7 @@ def _print_summary(report: FlightReport, out: Path, log: FlightLog) -> None:
             f"rms {fmt(s['turn_rate_tracking_rms_rad_s'], 'rad/s')}, "
             f"max {fmt(s['turn_rate_tracking_max_rad_s'], 'rad/s')}",
         ),
+        *(("damaged, skipped", str(d)) for d in log.damage),
         ("results", str(out)),
     ]
     width = max(len(k) for k, _ in rows)
@@ -469,8 +470,6 @@ def report_command(args: argparse.Namespace) -> int:
         s.commanded_bank_rad,
         title,
     )
-    for damage in log.damage:
-        logger.warning("damaged log, skipped: %s", damage)
     _print_summary(report, out, log)
     return 0
 

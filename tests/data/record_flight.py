@@ -318,7 +318,8 @@ def record(
                     conn.mav.set_attitude_target_send(0, sysid, 1, 198, q, 0, 0, 0, 0.5)
                     sent.append({"sysid": sysid, "time_s": now_s, "kind": "bank", "bank_rad": bank})
                 else:
-                    assert leg.speed_m_s is not None and leg.yaw_rate_rad_s is not None
+                    if leg.speed_m_s is None or leg.yaw_rate_rad_s is None:
+                        raise ValueError(f"leg {leg} has neither a bank nor a velocity")
                     track = math.radians(90.0)
                     vn, ve = leg.speed_m_s * math.cos(track), leg.speed_m_s * math.sin(track)
                     conn.mav.set_position_target_local_ned_send(
