@@ -351,7 +351,7 @@ def _inputs(paths: list[Path]) -> tuple[list[Path], Path | None]:
     mission: Path | None = None
     for path in paths:
         if path.is_dir():
-            found = sorted(path.glob("*.tlog"))
+            found = sorted(path.glob("*.tlog")) or sorted(path.rglob("*.tlog"))
             if not found:
                 raise ReportError(f"{path}: no .tlog files in this directory")
             tlogs.extend(found)

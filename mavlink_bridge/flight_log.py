@@ -51,6 +51,18 @@ SPEED_COMMAND_IDS = frozenset({MAV_CMD_GUIDED_CHANGE_SPEED, mavlink.MAV_CMD_DO_C
 _VELOCITY_YAW_RATE_USED = 8 | 16 | 32 | 2048
 """SET_POSITION_TARGET type_mask bits of vx, vy, vz and yaw_rate (clear when used)."""
 _POSITION_ACCELERATION_YAW_IGNORED = 1 | 2 | 4 | 64 | 128 | 256 | 1024
+_LOCAL_FRAMES = frozenset(
+    {
+        mavlink.MAV_FRAME_LOCAL_NED,
+        mavlink.MAV_FRAME_LOCAL_OFFSET_NED,
+        mavlink.MAV_FRAME_BODY_NED,
+        mavlink.MAV_FRAME_BODY_OFFSET_NED,
+        mavlink.MAV_FRAME_BODY_FRD,
+    }
+)
+"""Frames in which the autopilot takes the velocity form (as the endpoint does)."""
+_MODE_COMMAND_IDS = frozenset({mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAVLINK_MSG_ID_SET_MODE})
+"""COMMAND_ACK.command of a mode change: DO_SET_MODE, or 11 for the SET_MODE message."""
 _AIRSPEED_SPEED_TYPES = frozenset({0.0, 2.0})
 """DO_CHANGE_SPEED param1 values that set an airspeed (0 airspeed, 2 climb speed)."""
 _MS_PER_UINT32 = 2**32
@@ -221,7 +233,9 @@ class ModeChanges:
     """The flight mode (HEARTBEAT custom_mode) each time it changed, first one included."""
 
     time_s: FloatArray
-    """(k,) boot time of the first HEARTBEAT in the new mode, s."""
+    """(k,) boot time of the change, s: of the ACCEPTED mode command (DO_SET_MODE or
+    SET_MODE) logged since the last HEARTBEAT in the old mode, or else of the first
+    HEARTBEAT in the new mode (which comes at 1 Hz)."""
     custom_mode: IntArray
     """(k,) ArduPilot custom_mode (see mavlink_bridge.modes.PlaneMode)."""
 
@@ -282,7 +296,11 @@ class _Builder:
     velocity: list[tuple[float, ...]] = field(default_factory=list)
     speed: list[list[float]] = field(default_factory=list)
     """[log time, speed, command id, result]; the result is filled by COMMAND_ACK."""
-    modes: list[tuple[float, int]] = field(default_factory=list)
+    modes: list[tuple[float, int, float]] = field(default_factory=list)
+    """(log time, mode, log time of the last HEARTBEAT in the mode before)."""
+    mode_requests: list[list[float]] = field(default_factory=list)
+    """[log time, custom mode, log time of its ACCEPTED ack or -1]."""
+    last_heartbeat_s: float = -math.inf
     boot_wraps: int = 0
     last_boot_ms: int | None = None
 
@@ -372,8 +390,18 @@ def _read_file(
                 b = builder(source)
                 autopilots.add(source)
                 if not b.modes or b.modes[-1][1] != message.custom_mode:
-                    b.modes.append((log_s, int(message.custom_mode)))
+                    b.modes.append((log_s, int(message.custom_mode), b.last_heartbeat_s))
+                b.last_heartbeat_s = log_s
         elif kind == mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
+            if (
+                message.command in _MODE_COMMAND_IDS
+                and message.result == mavlink.MAV_RESULT_ACCEPTED
+                and source in builders
+            ):
+                for request in builders[source].mode_requests:
+                    if request[2] < 0 and request[0] <= log_s:
+                        request[2] = log_s
+                        break
             if message.command in SPEED_COMMAND_IDS and source in builders:
                 for pending in builders[source].speed:
                     if pending[2] == message.command and pending[3] < 0 and pending[0] <= log_s:
@@ -384,6 +412,7 @@ def _read_file(
             mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
             mavlink.MAVLINK_MSG_ID_COMMAND_LONG,
             mavlink.MAVLINK_MSG_ID_COMMAND_INT,
+            mavlink.MAVLINK_MSG_ID_SET_MODE,
         ):
             _add_command(message, log_s, source, autopilots, builder)
     return len(scan.records), scan.damage
@@ -421,14 +450,30 @@ def _add_command(
         elif kind == mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
             mask = message.type_mask
             if (
-                mask & _POSITION_ACCELERATION_YAW_IGNORED == _POSITION_ACCELERATION_YAW_IGNORED
+                message.coordinate_frame in _LOCAL_FRAMES
+                and mask & _POSITION_ACCELERATION_YAW_IGNORED == _POSITION_ACCELERATION_YAW_IGNORED
                 and not mask & _VELOCITY_YAW_RATE_USED
             ):
                 b.velocity.append((log_s, message.vx, message.vy, message.vz, message.yaw_rate))
+        elif kind == mavlink.MAVLINK_MSG_ID_SET_MODE:
+            b.mode_requests.append([log_s, float(message.custom_mode), -1.0])
+        elif message.command == mavlink.MAV_CMD_DO_SET_MODE:
+            b.mode_requests.append([log_s, float(message.param2), -1.0])
         elif message.command in SPEED_COMMAND_IDS:
             speed = _command_speed(message)
             if speed is not None:
                 b.speed.append([log_s, speed, float(message.command), -1.0])
+
+
+def _mode_change_log_s(b: _Builder, k: int) -> float:
+    """Log time of mode change ``k``: its accepted command's ack if one came in time."""
+    heartbeat_s, mode, before_s = b.modes[k]
+    acks = [
+        ack_s
+        for _, requested, ack_s in b.mode_requests
+        if requested == mode and before_s < ack_s <= heartbeat_s
+    ]
+    return max(acks) if acks and k > 0 else heartbeat_s
 
 
 def _build(system_id: int, b: _Builder) -> AircraftLog:
@@ -447,7 +492,8 @@ def _build(system_id: int, b: _Builder) -> AircraftLog:
     bank = on_boot(b.bank, 2)
     velocity = on_boot(b.velocity, 5)
     speed = on_boot(b.speed, 4)
-    modes = on_boot([(t, float(m)) for t, m in b.modes], 2)
+    changes = [(_mode_change_log_s(b, k), float(m)) for k, (_, m, _) in enumerate(b.modes)]
+    modes = on_boot(changes, 2)
     return AircraftLog(
         system_id=system_id,
         clock=clock,

@@ -175,10 +175,12 @@ def test_mode_changes(flight: FlightLog) -> None:
             expected.append(PlaneMode.LOITER)
         assert a.modes.custom_mode.tolist() == [int(m) for m in expected]
         for entry in _sent(system_id, "mode"):
-            # HEARTBEAT is 1 Hz: the change shows within a second of the command
+            # at the accepted command's ack (the script notes the time once it has the ack),
+            # not at the next 1 Hz HEARTBEAT
             k = expected.index(PlaneMode[entry["mode"]])
-            assert 0.0 <= a.modes.time_s[k] - entry["time_s"] <= 1.05
-            assert a.modes.mode_at(entry["time_s"] + 1.05) == expected[k]
+            assert a.modes.time_s[k] == pytest.approx(entry["time_s"], abs=0.1)
+            assert a.modes.mode_at(entry["time_s"] + 0.1) == expected[k]
+            assert a.modes.mode_at(entry["time_s"] - 0.1) == expected[k - 1]
 
 
 def test_decoding_a_damaged_copy_keeps_the_rest(tmp_path: Path) -> None:

@@ -23,6 +23,7 @@ from mavlink_bridge.tlog import TlogFormatError, TlogRecord, read_tlog, scan_tlo
 DATA = Path(__file__).resolve().parents[1] / "data" / "j3cub-flight"
 GOLDEN = sorted(DATA.glob("sysid*.tlog"))
 STAMP_LEN = 8
+GOLDEN_RECORDS = scan_tlog(GOLDEN[0]).records
 
 
 def _message_id(packet: bytes) -> int:
@@ -181,9 +182,10 @@ def test_zeroed_block_loses_only_the_records_it_touches(
 )
 @given(flips=st.lists(st.tuples(st.floats(0, 1), st.integers(1, 255)), min_size=1, max_size=5))
 def test_random_bit_damage_never_invents_records(
-    golden: tuple[Path, tuple[TlogRecord, ...]], flips: list[tuple[float, int]]
+    tmp_path: Path, flips: list[tuple[float, int]]
 ) -> None:
-    path, records = golden
+    path = tmp_path / "sysid1.tlog"
+    records = GOLDEN_RECORDS
     original = GOLDEN[0].read_bytes()
     data = bytearray(original)
     for fraction, mask in flips:
