@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from guidance.mission import load_mission
 from mavlink_bridge.flight_log import (
@@ -27,7 +28,7 @@ from mavlink_bridge.flight_log import (
     decode_flight_log,
 )
 from mavlink_bridge.modes import PlaneMode
-from mavlink_bridge.tlog import TlogFormatError, scan_tlog
+from mavlink_bridge.tlog import TlogFormatError, TlogWriter, scan_tlog
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "j3cub-flight"
 TLOGS = sorted(DATA.glob("sysid*.tlog"))
@@ -214,3 +215,69 @@ def test_logs_without_telemetry_are_an_error(tmp_path: Path) -> None:
         decode_flight_log([empty])
     with pytest.raises(FlightLogError, match="cannot read"):
         decode_flight_log([tmp_path / "missing.tlog"])
+
+
+def _synthetic_log(path: Path) -> None:
+    """A log written packet by packet with known values (autopilot 7, ground station 255)."""
+    ap = mavlink.MAVLink(None, 7, 1)
+    gcs = mavlink.MAVLink(None, 255, 190)
+    unix_us = 1_767_225_600_000_000
+    boot_ms = 2**32 - 1_500  # time_boot_ms wraps 1.5 s in
+    with TlogWriter(path) as log:
+        for k in range(5):
+            t_ms = (boot_ms + 1000 * k) % 2**32
+            stamp = unix_us + 1000 * (1000 * k + 3 * k)  # the log clock drifts 3 ms/s
+            log.write(stamp, ap.heartbeat_encode(1, 3, 0, 15 if k >= 3 else 7, 4, 3).pack(ap))
+            hdg = 65535 if k == 4 else 9000
+            packet = ap.global_position_int_encode(
+                t_ms, -353632610, 1491652300, 400_000, 0, 123, -250, 10, hdg
+            ).pack(ap)
+            log.write(stamp, packet)
+            log.write(stamp, ap.attitude_encode(t_ms, 0.1, 0.0, -3.0, 0, 0, 0.05).pack(ap))
+            q = [math.cos(0.2), math.sin(0.2), 0.0, 0.0]  # roll 0.4 rad
+            # roll forced through the roll rate (198), and one using neither (ignored)
+            bank = gcs.set_attitude_target_encode(0, 7, 1, 198, q, 0, 0, 0, 0.5).pack(gcs)
+            log.write(stamp + 500_000, bank)
+            ignored = gcs.set_attitude_target_encode(0, 7, 1, 129, q, 0, 0, 0, 0.5).pack(gcs)
+            log.write(stamp + 500_000, ignored)
+        # broadcast velocity form; one in a global frame (not taken by the autopilot)
+        vel = gcs.set_position_target_local_ned_encode(
+            0, 0, 0, mavlink.MAV_FRAME_LOCAL_NED, 1479, 0, 0, 0, 0, 30, 0, 0, 0, 0, 0, -0.1
+        ).pack(gcs)
+        log.write(unix_us + 4_000_000, vel)
+        glob = gcs.set_position_target_local_ned_encode(
+            0, 7, 1, mavlink.MAV_FRAME_GLOBAL, 1479, 0, 0, 0, 0, 30, 0, 0, 0, 0, 0, -0.1
+        ).pack(gcs)
+        log.write(unix_us + 4_000_000, glob)
+
+
+def test_synthetic_log_decodes_to_si_on_the_boot_clock(tmp_path: Path) -> None:
+    path = tmp_path / "synthetic.tlog"
+    _synthetic_log(path)
+    (a,) = decode_flight_log([path]).aircraft.values()
+    assert a.system_id == 7
+    p = a.position
+    # the boot clock is unwrapped: 1 s steps across the uint32 wrap
+    np.testing.assert_allclose(np.diff(p.time_s), 1.0)
+    assert p.time_s[0] == pytest.approx((2**32 - 1_500) / 1000.0)
+    np.testing.assert_allclose(p.latitude_rad, math.radians(-35.363261), rtol=1e-12)
+    np.testing.assert_allclose(p.altitude_msl_m, 400.0)
+    np.testing.assert_allclose(p.velocity_ned_m_s, [[1.23, -2.5, 0.1]] * 5)
+    np.testing.assert_allclose(p.heading_rad[:4], math.pi / 2)
+    assert math.isnan(p.heading_rad[4])
+    np.testing.assert_allclose(a.attitude.yaw_rate_rad_s, 0.05, rtol=1e-6)
+    # commands half-way between telemetry: boot time from the drifting offset, interpolated
+    b = a.bank_commands
+    assert b.time_s.size == 5
+    np.testing.assert_allclose(b.bank_rad, 0.4, atol=1e-6)
+    # telemetry k is logged at 1.003 k s, boot k s: 0.5 s after it the offset has moved
+    # 0.5 / 1.003 of 3 ms, so the command is 0.5 - 0.0015 / 1.003 s after it on boot time
+    expected = 0.5 - 0.0015 / 1.003
+    np.testing.assert_allclose(b.time_s[:4] - p.time_s[:4], expected, atol=1e-6)
+    # beyond the last telemetry, the last offset holds
+    assert b.time_s[4] - p.time_s[4] == pytest.approx(0.5, abs=1e-6)
+    v = a.velocity_commands
+    assert v.time_s.size == 1
+    np.testing.assert_allclose(v.speed_m_s, 30.0, rtol=1e-6)
+    assert a.modes.custom_mode.tolist() == [7, 15]
+    assert a.modes.time_s[1] == pytest.approx(p.time_s[3])
