@@ -42,6 +42,7 @@ from guidance.metrics import FormationFit, RunMetrics, neighbour_distances_m, ru
 from guidance.mission import Mission, load_mission
 from mavlink_bridge.endpoint import GUIDED_STEERING_TIMEOUT_S
 from mavlink_bridge.flight_log import AircraftLog, FlightLog, FlightLogError, decode_flight_log
+from mavlink_bridge.modes import PlaneMode
 from mavlink_bridge.tlog import TlogFormatError
 
 logger = logging.getLogger(__name__)
@@ -214,12 +215,14 @@ def flight_series(
     step_s: float | None = None,
     start_s: float = 0.0,
     end_s: float | None = None,
+    from_mode: PlaneMode | None = None,
 ) -> FlightSeries:
     """Sample the flight of ``mission``'s agents (system ids 1..n) on one time grid.
 
     The grid spans the time every aircraft has position telemetry for, at ``step_s``
     (default: the median GLOBAL_POSITION_INT interval), cut to [start_s, end_s] s after
-    its first instant.
+    its first instant. With ``from_mode`` the first instant is when the last aircraft
+    entered that mode (GUIDED: when guidance had them all).
     """
     n = mission.agent_count
     missing = [s for s in range(1, n + 1) if s not in log.aircraft]
@@ -242,6 +245,14 @@ def flight_series(
         intervals.append(np.diff(a.position.time_s))
     first = max(s[0] for s in spans)
     last = min(s[1] for s in spans)
+    if from_mode is not None:
+        entered = []
+        for a in aircraft:
+            k = np.nonzero(a.modes.custom_mode == int(from_mode))[0]
+            if k.size == 0:
+                raise ReportError(f"system id {a.system_id} never reported mode {from_mode.name}")
+            entered.append(float(a.clock.to_log_s(a.modes.time_s[k[0]])))
+        first = max(first, *entered)
     if step_s is None:
         step_s = float(np.median(np.concatenate(intervals)))
     if not step_s > 0:
@@ -422,7 +433,8 @@ def report_command(args: argparse.Namespace) -> int:
             )
         mission = load_mission(mission_path)
         log = decode_flight_log(tlogs, strict=args.strict)
-        series = flight_series(log, mission, args.step_s, args.start_s, args.end_s)
+        from_mode = PlaneMode.GUIDED if args.from_guided else None
+        series = flight_series(log, mission, args.step_s, args.start_s, args.end_s, from_mode)
         report = analyse_flight(series, mission)
     except (ReportError, FlightLogError, TlogFormatError) as err:
         logger.error("%s", err)
@@ -511,6 +523,11 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument(
         "--end-s", type=float, default=None, help="stop this long after the common start, s"
+    )
+    parser.add_argument(
+        "--from-guided",
+        action="store_true",
+        help="start when the last aircraft entered GUIDED (the guidance's start)",
     )
     parser.add_argument("--strict", action="store_true", help="a damaged log is an error (exit 2)")
     parser.set_defaults(handler=report_command)

@@ -23,6 +23,7 @@ from formation_cli.main import main
 from formation_cli.report_command import (
     STANDARD_GRAVITY_M_S2,
     FlightReport,
+    ReportError,
     analyse_flight,
     flight_series,
 )
@@ -30,6 +31,7 @@ from guidance.frames import enu_m_to_geodetic
 from guidance.metrics import fit_formation
 from guidance.mission import Mission, load_mission
 from mavlink_bridge.flight_log import decode_flight_log
+from mavlink_bridge.modes import PlaneMode
 from mavlink_bridge.tlog import scan_tlog
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -253,3 +255,15 @@ def test_recording_script_records_a_flight_the_report_reads(tmp_path: Path) -> N
     assert metrics["duration_s"] > 10.0
     assert metrics["steered_fraction"] > 0.5
     assert metrics["turn_rate_tracking_rms_rad_s"] < 0.05
+
+
+def test_from_guided_starts_when_the_last_aircraft_entered_guided(mission: Mission) -> None:
+    log = decode_flight_log(TLOGS)
+    series = flight_series(log, mission, from_mode=PlaneMode.GUIDED)
+    guided = [e["time_s"] for e in SCRIPT["sent"] if e["kind"] == "mode" and e["mode"] == "GUIDED"]
+    start_sim_s = series.log_time_s[0] - SCRIPT["unix_time_at_start_s"]
+    assert start_sim_s == pytest.approx(max(guided), abs=0.05)
+    # nothing of the CRUISE part is left, and steering is in force from the start
+    assert np.isfinite(series.commanded_turn_rate_rad_s[2:]).all(axis=1)[:100].all()
+    with pytest.raises(ReportError, match="never reported mode AUTO"):
+        flight_series(log, mission, from_mode=PlaneMode.AUTO)
