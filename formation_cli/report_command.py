@@ -175,14 +175,20 @@ def _agent_series(
     bank_turn_enu = (
         -STANDARD_GRAVITY_M_S2 * np.tan(bank_cmd.bank_rad) / np.maximum(bank_airspeed, 1.0)
     )
-    steer_t = np.concatenate([bank_cmd.time_s, vel_cmd.time_s])
-    steer_turn = np.concatenate([bank_turn_enu, -vel_cmd.yaw_rate_rad_s])
-    steer_bank = np.concatenate([bank_cmd.bank_rad, np.full(vel_cmd.time_s.shape, np.nan)])
+
+    # Steering outside GUIDED is ignored by the autopilot, so it commands nothing.
+    def guided(times_s: FloatArray) -> NDArray[np.bool_]:
+        return np.array([aircraft.modes.mode_at(t) == PlaneMode.GUIDED for t in times_s], bool)
+
+    bank_ok, vel_ok = guided(bank_cmd.time_s), guided(vel_cmd.time_s)
+    steer_t = np.concatenate([bank_cmd.time_s[bank_ok], vel_cmd.time_s[vel_ok]])
+    steer_turn = np.concatenate([bank_turn_enu[bank_ok], -vel_cmd.yaw_rate_rad_s[vel_ok]])
+    steer_bank = np.concatenate([bank_cmd.bank_rad[bank_ok], np.full(vel_ok.sum(), np.nan)])
     hold = GUIDED_STEERING_TIMEOUT_S
     speed_cmd = aircraft.speed_commands
     accepted = speed_cmd.accepted
-    speed_t = np.concatenate([vel_cmd.time_s, speed_cmd.time_s[accepted]])
-    speed_v = np.concatenate([vel_cmd.speed_m_s, speed_cmd.speed_m_s[accepted]])
+    speed_t = np.concatenate([vel_cmd.time_s[vel_ok], speed_cmd.time_s[accepted]])
+    speed_v = np.concatenate([vel_cmd.speed_m_s[vel_ok], speed_cmd.speed_m_s[accepted]])
     return {
         "east": east,
         "north": north,

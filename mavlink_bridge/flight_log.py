@@ -465,6 +465,13 @@ def _add_command(
                 b.speed.append([log_s, speed, float(message.command), -1.0])
 
 
+def _unique_times(rows: FloatArray) -> FloatArray:
+    """Rows sorted by time (column 0) with one row per time: the same message logged twice
+    (requested on two links, or repeated) would make time derivatives infinite."""
+    _, first = np.unique(rows[:, 0], return_index=True)
+    return rows[first]
+
+
 def _mode_change_log_s(b: _Builder, k: int) -> float:
     """Log time of mode change ``k``: its accepted command's ack if one came in time."""
     heartbeat_s, mode, before_s = b.modes[k]
@@ -486,8 +493,8 @@ def _build(system_id: int, b: _Builder) -> AircraftLog:
             table[:, 0] = clock.to_boot_s(table[:, 0])
         return table
 
-    position = np.array(sorted(b.position), dtype=float).reshape(-1, 9)
-    attitude = np.array(sorted(b.attitude), dtype=float).reshape(-1, 5)
+    position = _unique_times(np.array(sorted(b.position), dtype=float).reshape(-1, 9))
+    attitude = _unique_times(np.array(sorted(b.attitude), dtype=float).reshape(-1, 5))
     air = on_boot(b.air_data, 4)
     bank = on_boot(b.bank, 2)
     velocity = on_boot(b.velocity, 5)
