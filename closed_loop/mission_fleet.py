@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,7 +17,8 @@ from guidance.frames import (
     geodetic_to_enu_m,
     ned_to_enu,
 )
-from guidance.mission import AircraftConfig, Mission
+from guidance.mission import AircraftConfig, Mission, TurbulenceConfig
+from guidance.mission import WindConfig as MissionWindConfig
 
 FloatArray = NDArray[np.float64]
 
@@ -85,3 +86,52 @@ def enu_state(state: FleetState, origin: GeodeticOrigin) -> EnuFleetState:
     yaw = compass_rad_to_enu_yaw_rad(state.attitude_rad[:, 2])
     course = np.arctan2(velocity[:, 1], velocity[:, 0])
     return EnuFleetState(position, velocity, yaw, course)
+
+
+DEFAULT_TURBULENCE_WINDSPEED_20FT_M_S = 7.7
+"""Wind at 20 ft that sets low-altitude turbulence when a severity is given without one, m/s
+(JSBSim's milspec table: moderate turbulence at severity 3)."""
+
+
+def mission_with_wind(
+    mission: Mission,
+    north_m_s: float | None = None,
+    east_m_s: float | None = None,
+    turbulence_severity: int | None = None,
+    turbulence_windspeed_20ft_m_s: float | None = None,
+) -> Mission:
+    """``mission`` with its wind section overridden field by field (None keeps the mission's).
+
+    A severity of 0 removes the turbulence. The content hash is left as the
+    file's: callers record the override next to it.
+    """
+    base = mission.wind
+    north = north_m_s if north_m_s is not None else (base.north_m_s if base else 0.0)
+    east = east_m_s if east_m_s is not None else (base.east_m_s if base else 0.0)
+    down = base.down_m_s if base else 0.0
+    turbulence = base.turbulence if base else None
+    if turbulence_severity is not None or turbulence_windspeed_20ft_m_s is not None:
+        severity = (
+            turbulence_severity
+            if turbulence_severity is not None
+            else (turbulence.severity if turbulence else 0)
+        )
+        if isinstance(severity, bool) or not 0 <= severity <= 7:
+            raise MissionError(f"turbulence severity must be an integer in 0..7, got {severity!r}")
+        windspeed = (
+            turbulence_windspeed_20ft_m_s
+            if turbulence_windspeed_20ft_m_s is not None
+            else (
+                turbulence.windspeed_20ft_m_s
+                if turbulence
+                else DEFAULT_TURBULENCE_WINDSPEED_20FT_M_S
+            )
+        )
+        if not (np.isfinite(windspeed) and windspeed >= 0.0):
+            raise MissionError(f"turbulence wind speed must be >= 0 m/s, got {windspeed!r}")
+        turbulence = TurbulenceConfig(severity, float(windspeed)) if severity > 0 else None
+    for name, value in (("north", north), ("east", east)):
+        if not np.isfinite(value):
+            raise MissionError(f"wind {name} component must be finite, got {value!r}")
+    wind = MissionWindConfig(float(north), float(east), float(down), turbulence)
+    return replace(mission, wind=wind)
