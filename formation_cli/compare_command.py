@@ -19,6 +19,7 @@ from closed_loop.compare import (
 from closed_loop.mission_fleet import mission_with_wind
 from closed_loop.runner import TRACK_ANGLES, ClosedLoopConfig
 from formation_cli.compare_figures import (
+    in_moving_frame,
     plot_altitude_and_bank,
     plot_command_tracking,
     plot_formation_error,
@@ -217,7 +218,15 @@ def _write_figures(out: Path, c: Comparison) -> None:
     graph = m.graph
     plot_trajectories(out / "trajectories_unicycle.png", r.times_s, r.poses, graph, title)
     plot_trajectories(out / "trajectories_jsbsim.png", h.times_s, h.poses, graph, title)
-    plot_trajectory_overlay(out / "trajectories_overlay.png", r.poses, h.poses, graph, title)
+    c_m_s = m.law.speed_m_s
+    plot_trajectory_overlay(
+        out / "trajectories_overlay.png",
+        in_moving_frame(r.times_s, r.poses, r.directions, c_m_s),
+        in_moving_frame(h.times_s, h.poses, h.directions, c_m_s),
+        graph,
+        title,
+        frame_label=f"east (m), relative to a point moving at c = {c_m_s:g} m/s along p",
+    )
     instants = snapshot_instants_s(m.duration_s, c.flight.metrics.convergence_time_s)
     plot_snapshots(out / "snapshots_jsbsim.png", h.times_s, h.poses, graph, title, instants)
     plot_formation_error(

@@ -23,29 +23,50 @@ from guidance.graph import SensingGraph
 FloatArray = NDArray[np.float64]
 
 
+def in_moving_frame(
+    times_s: FloatArray, poses: FloatArray, directions: FloatArray, speed_m_s: float
+) -> FloatArray:
+    """Poses (T, n, 3) relative to a point that starts at the origin and moves at c along p.
+
+    directions: (T, n, 2) unit p of each agent; the point follows their mean. Along p the
+    whole run is a few kilometres of straight line; in this frame the formation forming
+    is what remains. Yaw is unchanged.
+    """
+    mean_p = directions.mean(axis=1)  # (T, 2)
+    dt = np.diff(times_s, prepend=times_s[0])
+    offset = np.cumsum(speed_m_s * mean_p * dt[:, None], axis=0)
+    moved = poses.copy()
+    moved[..., :2] -= offset[:, None, :]
+    return moved
+
+
 def plot_trajectory_overlay(
     path: Path,
     unicycle_poses: FloatArray,
     flight_poses: FloatArray,
     graph: SensingGraph,
     title: str,
+    frame_label: str = "east (m)",
 ) -> None:
-    """Both runs' paths (T, n, 3) on one map: unicycle dashed, JSBSim solid, graph at the end."""
+    """Both runs' paths (T, n, 3) on one map: unicycle dashed, JSBSim solid, graph at the end.
+
+    Pass poses in_moving_frame for a readable figure (and a frame_label that says so).
+    """
     n = flight_poses.shape[1]
     colours = _colours(n)
-    fig, ax = plt.subplots(figsize=(10, 5))
+    fig, ax = plt.subplots(figsize=(10, 6))
     both = np.concatenate([unicycle_poses[..., :2], flight_poses[..., :2]], axis=0)
     extent = float(np.ptp(both.reshape(-1, 2), axis=0).max())
     for k in range(n):
         ax.plot(*unicycle_poses[:, k, :2].T, color=colours[k], lw=0.8, ls="--")
         ax.plot(*flight_poses[:, k, :2].T, color=colours[k], lw=0.9, label=f"agent {k}")
-    _draw_aircraft(ax, flight_poses[0], 0.012 * extent, colours)
-    _draw_aircraft(ax, flight_poses[-1], 0.012 * extent, colours)
-    _draw_aircraft(ax, unicycle_poses[-1], 0.012 * extent, colours)
+    _draw_aircraft(ax, flight_poses[0], 0.015 * extent, colours)
+    _draw_aircraft(ax, flight_poses[-1], 0.015 * extent, colours)
+    _draw_aircraft(ax, unicycle_poses[-1], 0.015 * extent, colours)
     _draw_graph(ax, flight_poses[-1, :, :2], graph)
     _draw_graph(ax, unicycle_poses[-1, :, :2], graph)
     ax.set_aspect("equal")
-    ax.set_xlabel("east (m)")
+    ax.set_xlabel(frame_label)
     ax.set_ylabel("north (m)")
     ax.set_title(f"{title}\nunicycle dashed, JSBSim solid", fontsize=10)
     ax.legend(fontsize=7, loc="best", ncol=2)

@@ -1,8 +1,11 @@
 # Square grid of 9 J3Cub aircraft: the paper's grid scaled by 10 (edges 100 m), sized for
 # turn radii of about 200 m (c = 30 m/s at omega_max = 0.15 rad/s). Free scale.
 # Starts: the paper's grid starts scaled by 10, headings as the paper's (three aircraft
-# start flying west or south and must turn round). Gains as j3cub-triangle's, with the
-# gain scale raised for this design's smaller margin (gamma 0.72 against 1.43 1/s).
+# start flying west or south and must turn round). Free scale: from these starts the grid
+# settles at scale 0.95 (edges 95 m) on the unicycle and 1.31 (131 m) on JSBSim, whose
+# lagging airspeed and turn rate stretch the turn-rounds (formation compare).
+# Gains as j3cub-triangle's: gain_scale 0.16 converged on the unicycle in 60 s but on JSBSim
+# only in 105 s with a slow residual oscillation; 0.25 did not converge on JSBSim.
 # Frame: ENU metres from the aircraft origin; headings in compass degrees; agents from 0.
 name: j3cub-grid
 description: "Square grid of 9 J3Cub, free scale, saturated law (21), flight-dynamics envelope"
@@ -27,7 +30,7 @@ guidance:
   speed_m_s: 30.0
   heading_deg: 90.0
   law: saturated
-  gain_scale: 0.16
+  gain_scale: 0.08
   turn_gain_rad_per_m: 0.02
   scale_term: none
 design:
