@@ -1,0 +1,112 @@
+"""The J3Cub formations converge on JSBSim with the autopilot, as on the unicycle.
+
+The issue's criteria for each flight: formation error below 2 % of the formation's
+size within the mission's duration (and to its end), altitude within 5 m of its
+command throughout, track angle within 2 deg of p at the end. Each case flies the
+whole mission (300 s simulated, a few seconds of wall time).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from closed_loop.compare import (
+    ALTITUDE_BAND_M,
+    FORMATION_BAND,
+    HEADING_BAND_DEG,
+    Comparison,
+    compare_mission,
+)
+from guidance.gain_cache import designed_gains
+from guidance.mission import load_mission
+from tests.conftest import MISSIONS_DIR
+
+
+@pytest.fixture(scope="module")
+def gains_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("gains")
+
+
+def _compare(name: str, gains_dir: Path) -> Comparison:
+    mission = load_mission(MISSIONS_DIR / f"{name}.yaml")
+    return compare_mission(
+        mission, designed_gains(mission, gains_dir), rng=np.random.default_rng(0)
+    )
+
+
+def _assert_accepted(c: Comparison) -> None:
+    s = c.flight_summary
+    duration = c.mission.duration_s
+    assert s.convergence_time_band_s is not None, "formation error never stayed below 2 %"
+    assert s.convergence_time_band_s < duration
+    assert c.flight.metrics.formation_error_fraction < FORMATION_BAND
+    assert s.max_altitude_error_m <= ALTITUDE_BAND_M
+    assert s.final_max_track_error_deg <= HEADING_BAND_DEG
+    assert c.acceptance.all_met
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "name",
+    [
+        "j3cub-triangle",  # free scale, law (2) saturated by (21)
+        "j3cub-grid",  # free scale; three aircraft start flying away from p
+        "j3cub-triangle-fixed-scale",  # law (9): the edge lengths are held
+        "j3cub-grid-fixed-scale",
+    ],
+)
+def test_j3cub_formation_converges_in_calm_air(name: str, gains_dir: Path) -> None:
+    c = _compare(name, gains_dir)
+    _assert_accepted(c)
+    # Calm air holds the formation far tighter than the 2 % band: to 1 %, and the
+    # unicycle too; the flight takes longer than the unicycle but not twice as long.
+    u, f = c.unicycle.metrics, c.flight.metrics
+    assert u.convergence_time_s is not None and f.convergence_time_s is not None
+    assert f.convergence_time_s < 2.0 * u.convergence_time_s
+    assert f.formation_error_fraction < 1e-3
+    assert c.flight_summary.max_altitude_error_m < 1.0
+    # Nose and track agree without wind (up to sideslip).
+    assert c.flight_summary.final_max_nose_heading_error_deg < 0.1
+    if c.mission.scale_term is not None:
+        assert f.fitted_scale == 1.0
+        assert f.max_edge_length_error_fraction < 1e-3
+
+
+@pytest.mark.slow
+def test_j3cub_triangle_converges_in_steady_wind_and_crabs_by_the_crosswind(
+    gains_dir: Path,
+) -> None:
+    """5 m/s wind, 4 m/s of it across the eastbound track: the ground track follows p,
+    the nose is turned into the wind by the crab angle asin(4 / 30)."""
+    c = _compare("j3cub-triangle-wind", gains_dir)
+    _assert_accepted(c)
+    assert c.flight.metrics.formation_error_fraction < 1e-3
+    wind = c.mission.wind
+    assert wind is not None
+    p = c.flight.history.directions[-1, 0]
+    crosswind_m_s = abs(-p[1] * wind.east_m_s + p[0] * wind.north_m_s)
+    crab_deg = np.rad2deg(np.arcsin(crosswind_m_s / c.mission.law.speed_m_s))
+    assert crab_deg == pytest.approx(7.66, abs=0.01)
+    assert c.flight_summary.final_max_nose_heading_error_deg == pytest.approx(crab_deg, abs=0.3)
+
+
+@pytest.mark.slow
+def test_j3cub_triangle_in_moderate_turbulence_holds_altitude_and_track_but_not_2_percent(
+    gains_dir: Path,
+) -> None:
+    """Severity 3 with independent gusts per aircraft: what holds and what does not.
+
+    Measured (seed 0): the formation error stays between about 1 and 3 % of the size
+    over the last minute; it does not stay below 2 %. Altitude stays within 5 m, the
+    track within 2 deg of p. This test checks what holds, with the bands the
+    measurements allow (the issue's 2 % band is not met here: see docs/compare.md).
+    """
+    c = _compare("j3cub-triangle-turbulence", gains_dir)
+    s = c.flight_summary
+    assert s.max_altitude_error_m <= ALTITUDE_BAND_M
+    assert s.final_max_track_error_deg <= HEADING_BAND_DEG
+    assert s.max_relative_error_last_fifth < 0.05
+    assert s.mean_relative_error_last_fifth < 0.03
