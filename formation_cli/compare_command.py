@@ -16,7 +16,7 @@ from closed_loop.compare import (
     Comparison,
     compare_mission,
 )
-from closed_loop.mission_fleet import mission_with_wind
+from closed_loop.mission_fleet import aircraft_config, mission_with_wind
 from closed_loop.runner import TRACK_ANGLES, ClosedLoopConfig
 from formation_cli.compare_figures import (
     in_moving_frame,
@@ -125,6 +125,7 @@ def _wind_dict(mission: Mission) -> dict[str, Any] | None:
 def compare_command(args: argparse.Namespace) -> int:
     """Fly both, print the table, write runs/<mission>-compare-<time>/."""
     mission = load_mission(args.mission)
+    aircraft_config(mission)  # a kinematic-only mission fails here, before any flying
     if _overridden(args):
         mission = mission_with_wind(
             mission,
