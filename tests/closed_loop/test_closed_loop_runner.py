@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from closed_loop.compare import FlightSummary, acceptance
 from closed_loop.mission_fleet import mission_with_wind
 from closed_loop.runner import ClosedLoopConfig, fly_mission
 from guidance.errors import MissionError
@@ -106,3 +107,37 @@ def test_wind_override_replaces_fields_and_keeps_the_rest(triangle_j3cub: Missio
         mission_with_wind(triangle_j3cub, turbulence_severity=8)
     with pytest.raises(MissionError, match="finite"):
         mission_with_wind(triangle_j3cub, east_m_s=float("inf"))
+
+
+@pytest.mark.parametrize(
+    ("converged_at_s", "altitude_m", "track_deg", "expected"),
+    [
+        (100.0, 0.6, 0.001, (True, True, True)),
+        (None, 0.6, 0.001, (False, True, True)),  # never stayed below 2 %
+        (100.0, 5.01, 0.001, (True, False, True)),  # 1 cm outside the altitude band
+        (100.0, 5.0, 2.0, (True, True, True)),  # both bands are inclusive
+        (100.0, 0.6, 2.01, (True, True, False)),
+    ],
+)
+def test_acceptance_applies_the_issue_bands(
+    converged_at_s: float | None,
+    altitude_m: float,
+    track_deg: float,
+    expected: tuple[bool, bool, bool],
+) -> None:
+    summary = FlightSummary(
+        convergence_time_band_s=converged_at_s,
+        max_altitude_error_m=altitude_m,
+        rms_altitude_error_m=0.1,
+        max_bank_deg=20.0,
+        rms_airspeed_error_m_s=1.0,
+        rms_turn_rate_error_rad_s=0.01,
+        final_max_track_error_deg=track_deg,
+        final_max_nose_heading_error_deg=track_deg,
+        final_max_course_error_deg=track_deg,
+        mean_relative_error_last_fifth=0.001,
+        max_relative_error_last_fifth=0.001,
+    )
+    a = acceptance(summary)
+    assert (a.formation_converged, a.altitude_held, a.heading_aligned) == expected
+    assert a.all_met == all(expected)
