@@ -24,8 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from closed_loop.mission_fleet import EnuFleetState, aircraft_config, build_fleet, enu_state
-from fdm import AutopilotCommand, Fleet, FleetState
-from guidance.control_laws import FormationLaw
+from fdm import AutopilotCommand, Fleet, FleetState, SimulationDivergedError
 from guidance.gain_design import GainDesign
 from guidance.kinematic_run import formation_law
 from guidance.metrics import FormationFit, RunMetrics, fit_formation, run_metrics
@@ -41,7 +40,7 @@ TRACK_ANGLES: tuple[TrackAngle, ...] = ("course", "heading")
 
 
 class ClosedLoopError(RuntimeError):
-    """A closed-loop run could not be flown (bad rate, diverged aircraft)."""
+    """A closed-loop flight diverged (an aircraft's state became non-finite)."""
 
 
 @dataclass(frozen=True)
@@ -179,7 +178,10 @@ def fly_mission(
     legs: NDArray[np.int64] | None = None
     report_every = max(1, round(cfg.progress_fraction * steps))
     for k in range(steps + 1):
-        state = fleet.state()
+        try:
+            state = fleet.state()
+        except SimulationDivergedError as err:
+            raise ClosedLoopError(f"{mission.source}: the flight diverged: {err}") from err
         enu = enu_state(state, aircraft.origin)
         heading = enu.yaw_rad
         theta = enu.course_rad if cfg.track_angle == "course" else heading
@@ -192,7 +194,7 @@ def fly_mission(
         commands = law.commands(poses, directions)
         recorder.record(k, state.time_s, poses, enu, directions, commands, state, aircraft)
         if k % report_every == 0 or k == steps:
-            _report(mission, law, poses, state.time_s, progress)
+            _report(mission, aircraft, poses, state.time_s, progress)
         if k == steps:
             break
         fleet.set_commands(
@@ -203,7 +205,7 @@ def fly_mission(
         )
         try:
             fleet.step(dt)
-        except RuntimeError as err:  # SimulationDivergedError
+        except SimulationDivergedError as err:
             raise ClosedLoopError(
                 f"{mission.source}: the flight diverged at t = {fleet.time_s:.2f} s: {err}"
             ) from err
@@ -214,7 +216,7 @@ def fly_mission(
 
 def _report(
     mission: Mission,
-    law: FormationLaw,
+    aircraft: AircraftConfig,
     poses: FloatArray,
     time_s: float,
     progress: Callable[[float, float], None] | None,
@@ -224,7 +226,7 @@ def _report(
     logger.info(
         "%s on %s: flown %.0f / %.0f s, formation error %.3g %% of %.0f m",
         mission.name,
-        mission.aircraft.model if mission.aircraft is not None else "?",
+        aircraft.model,
         time_s,
         mission.duration_s,
         100.0 * relative,
