@@ -129,3 +129,21 @@ def test_j3cub_fixed_scale_triangle_in_light_turbulence_holds_altitude_and_track
     assert c.flight.metrics.mean_edge_length_m == pytest.approx(desired_mean_edge_m, rel=0.03)
     gust = c.flight.history.wind_ned_m_s - c.flight.history.wind_ned_m_s.mean(axis=0)
     assert 0.3 < float(np.std(gust[..., :2])) < 1.2  # the turbulence is on, and light
+
+
+@pytest.mark.slow
+def test_j3cub_triangle_follows_a_route_round_a_corner_and_forms_again(gains_dir: Path) -> None:
+    """East for 3.3 km, then north: every aircraft moves to the second leg from its own
+    position, the formation breaks at the corner and forms again on the new leg."""
+    c = _compare("j3cub-triangle-route", gains_dir)
+    h = c.flight.history
+    np.testing.assert_allclose(h.directions[0], np.broadcast_to([1.0, 0.0], (6, 2)))
+    np.testing.assert_allclose(h.directions[-1], np.broadcast_to([0.0, 1.0], (6, 2)), atol=1e-12)
+    on_second_leg = h.directions[..., 1] > 0.5
+    turned_s = h.times_s[np.argmax(on_second_leg, axis=0)]  # (n,) when each took the corner
+    assert 90.0 < turned_s.min() < turned_s.max() < 115.0
+    after = h.times_s > turned_s.min()
+    assert np.max(c.flight.fit.relative_error[after]) > 0.3  # the corner breaks the formation
+    _assert_accepted(c)  # and it forms again, heading north
+    assert c.flight_summary.convergence_time_band_s is not None
+    assert c.flight_summary.convergence_time_band_s > turned_s.max()
