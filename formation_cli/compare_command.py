@@ -17,7 +17,8 @@ from closed_loop.compare import (
     compare_mission,
 )
 from closed_loop.mission_fleet import aircraft_config, mission_with_wind
-from closed_loop.runner import TRACK_ANGLES, ClosedLoopConfig
+from closed_loop.runner import TRACK_ANGLES, ClosedLoopConfig, ClosedLoopError
+from fdm import FdmError
 from formation_cli.compare_figures import (
     in_moving_frame,
     plot_altitude_and_bank,
@@ -149,13 +150,20 @@ def compare_command(args: argparse.Namespace) -> int:
             logger.info("unicycle: simulated %.0f / %.0f s", t_s, mission.duration_s)
             next_report[0] += mission.duration_s / 10.0
 
-    comparison = compare_mission(
-        mission,
-        design,
-        config,
-        rng=np.random.default_rng(args.seed),
-        kinematic_progress=kinematic_progress,
-    )
+    try:
+        comparison = compare_mission(
+            mission,
+            design,
+            config,
+            rng=np.random.default_rng(args.seed),
+            kinematic_progress=kinematic_progress,
+        )
+    except ClosedLoopError as err:  # the flight diverged: a failed flight
+        logger.error("%s", err)
+        return 1
+    except FdmError as err:  # the aircraft could not be built or trimmed: a setup error
+        logger.error("%s", err)
+        return 2
     out = new_run_directory(args.runs_dir, f"{mission.name}-compare")
     write_metrics(out, _metrics(comparison, args, design.gamma))
     _write_histories(out, comparison)

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 import yaml
 
+from closed_loop.runner import ClosedLoopError
+from formation_cli import compare_command
 from formation_cli.main import main
 from tests.conftest import MISSIONS_DIR
 
@@ -162,3 +164,25 @@ def test_compare_of_a_kinematic_only_mission_exits_2_naming_the_key(
     )
     assert status == 2
     assert "aircraft: missing" in caplog.text
+
+
+def test_a_diverged_flight_exits_1_and_writes_no_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    def diverge(*_args: object, **_kwargs: object) -> None:
+        raise ClosedLoopError("j3cub-triangle.yaml: the flight diverged at t = 12.30 s")
+
+    monkeypatch.setattr(compare_command, "compare_mission", diverge)
+    status = main(
+        [
+            "compare",
+            str(MISSIONS_DIR / "j3cub-triangle.yaml"),
+            "--cache-dir",
+            str(tmp_path),
+            "--runs-dir",
+            str(tmp_path / "runs"),
+        ]
+    )
+    assert status == 1
+    assert "diverged at t = 12.30 s" in caplog.text
+    assert not (tmp_path / "runs").exists()
