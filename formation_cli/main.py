@@ -8,8 +8,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from formation_cli import kinematic_commands
-from formation_cli.compare_command import register as register_compare
+from formation_cli import compare_command, kinematic_commands
 from guidance.errors import GainDesignError, MissionError
 
 logger = logging.getLogger("formation")
@@ -51,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     kinematic_commands.add_common_arguments(sim)
     sim.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run directories go")
     sim.set_defaults(handler=kinematic_commands.sim_command)
-    register_compare(sub)
+    compare_command.register(sub)
     return parser
 
 
