@@ -62,6 +62,20 @@ class FdmFleetVehicle:
             ),
         )
 
+    def release_thread(self) -> None:
+        """Hand JSBSim its default logger back in the calling thread, before it ends.
+
+        ``fdm`` routes JSBSim's output to ``logging`` through a per-thread JSBSim logger
+        that holds a Python object; when a thread that stepped the fleet ends with it
+        installed, its C++ destructor runs without the GIL and the interpreter aborts
+        (jsbsim 1.3.3: "PyThreadState_Get: the function must be called with the GIL
+        held", or a segfault). The SITL runner calls this in its worker thread before
+        ending it. Not needed in the thread that built the fleet, which lives as long as
+        the process.
+        """
+        jsbsim = importlib.import_module("jsbsim")
+        jsbsim.set_logger(jsbsim.DefaultLogger())
+
     def state(self) -> FleetState:
         """fdm's fleet state (a frozen dataclass of (n, ...) arrays), read as is."""
         state: FleetState = self._fleet.state()

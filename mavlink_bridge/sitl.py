@@ -21,6 +21,7 @@ import math
 import signal
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -74,8 +75,11 @@ class SitlConfig:
     unix_time_at_start_s: float | None = None
     """Unix time that simulated time 0 stands for; None: the wall clock at start."""
     offload_fleet_step: bool = False
-    """Step the fleet in a worker thread (for a JSBSim fleet whose step takes
-    milliseconds), so datagrams are served meanwhile; off for cheap fleets."""
+    """Step the fleet in one worker thread owned by the runner, so datagrams are served
+    meanwhile. Off by default: under the GIL it gains nothing unless the fleet's step
+    releases it (JSBSim's does not), and it costs a thread hop per step. When the worker
+    ends, the fleet's optional ``release_thread()`` is called in it (see
+    :meth:`mavlink_bridge.fleet_vehicle.FdmFleetVehicle.release_thread`)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.base_port <= 65535:
@@ -122,6 +126,7 @@ class SitlRunner:
         self._unix_start_s = (
             config.unix_time_at_start_s if config.unix_time_at_start_s is not None else time.time()
         )
+        self._executor: ThreadPoolExecutor | None = None
         self._signing: SigningConfig | None = None
         if config.signing_key_file is not None:
             self._signing = SigningConfig(
@@ -204,11 +209,17 @@ class SitlRunner:
         self._stop.set()
 
     def close(self) -> None:
-        """Close sockets and tlogs (idempotent)."""
+        """Close sockets and tlogs, and end the fleet-step worker (idempotent)."""
         for protocol in self._protocols:
             protocol.close()
         for tlog in self._tlogs:
             tlog.close()
+        executor, self._executor = self._executor, None
+        if executor is not None:
+            release = getattr(self.fleet, "release_thread", None)
+            if callable(release):
+                executor.submit(release).result()
+            executor.shutdown(wait=True)
 
     def _apply_commands(self) -> None:
         now_s = self.fleet.time_s
@@ -227,7 +238,9 @@ class SitlRunner:
         # Only this coroutine touches the fleet, so while the step runs in a worker
         # thread the loop may serve datagrams (which touch endpoints only).
         self._apply_commands()
-        await loop.run_in_executor(None, self.fleet.step, self.config.step_s)
+        if self._executor is None:
+            self._executor = ThreadPoolExecutor(1, thread_name_prefix="fleet-step")
+        await loop.run_in_executor(self._executor, self.fleet.step, self.config.step_s)
         self._publish()
 
     def _publish(self) -> None:
