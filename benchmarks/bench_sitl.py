@@ -46,7 +46,6 @@ ORIGIN_LONGITUDE_RAD = math.radians(149.165230)
 def jsbsim_fleet(n: int, spacing_m: float = 60.0) -> VehicleFleet:
     """n trimmed J3Cub side by side (east of each other) heading north at 30 m/s."""
     from fdm import Fleet, Pose
-
     from mavlink_bridge.fleet_vehicle import FdmFleetVehicle
     from mavlink_bridge.units import ned_offset_to_geodetic_rad
 
@@ -107,9 +106,7 @@ def main() -> None:
     parser.add_argument("--counts", type=int, nargs="+", default=[1, 6, 10, 20])
     parser.add_argument("--fleets", nargs="+", choices=FLEETS, default=list(FLEETS))
     parser.add_argument("--repeat", type=int, default=1, help="runs per row; the best is shown")
-    parser.add_argument(
-        "--offload", action="store_true", help="step the fleet in a worker thread (as formation sitl)"
-    )
+    parser.add_argument("--offload", action="store_true", help="step the fleet in a worker thread")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     rows = []

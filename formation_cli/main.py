@@ -8,6 +8,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+import formation_cli.sitl_command
 from formation_cli import kinematic_commands
 from guidance.errors import GainDesignError, MissionError
 
@@ -50,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     kinematic_commands.add_common_arguments(sim)
     sim.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run directories go")
     sim.set_defaults(handler=kinematic_commands.sim_command)
+    formation_cli.sitl_command.register(sub)
     return parser
 
 

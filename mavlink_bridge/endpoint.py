@@ -12,6 +12,9 @@ SET_ATTITUDE_TARGET and the GUIDED_CHANGE_* commands, plus the direct form of th
 SET_POSITION_TARGET_LOCAL_NED velocity + yaw rate (ArduPlane itself uses only the altitude
 of that message). Results of refused commands are those ArduPlane gives.
 
+Modes: CRUISE (the start mode) holds the ground course, altitude and airspeed it was entered
+with; LOITER circles; GUIDED obeys the steering below.
+
 Commands (COMMAND_LONG and COMMAND_INT alike; a NaN or infinity in a parameter the command
 uses is DENIED before anything else, so it never reaches the aircraft):
 
@@ -91,6 +94,8 @@ MAV_CMD_GUIDED_CHANGE_ALTITUDE = 43001
 MAV_CMD_GUIDED_CHANGE_HEADING = 43002
 HEADING_HOLD_GAIN_1_S = 0.8
 """Turn rate per radian of heading error in GUIDED_CHANGE_HEADING, 1/s."""
+CRUISE_COURSE_GAIN_1_S = 0.5
+"""Turn rate per radian of course error in CRUISE (which locks the ground course), 1/s."""
 SET_POSITION_TARGET_VELOCITY_YAW_RATE_MASK = 1 | 2 | 4 | 64 | 128 | 256 | 1024
 """type_mask of SET_POSITION_TARGET_LOCAL_NED with only velocity and yaw rate used."""
 _SANE_ALTITUDE_MSL_M = (-500.0, 20_000.0)
@@ -307,6 +312,7 @@ class AutopilotEndpoint:
         self._airspeed_target_m_s = initial_state.airspeed_m_s
         self._altitude_target_m = initial_state.altitude_msl_m
         self._lateral: _Lateral | None = None
+        self._cruise_course_rad = initial_state.course_rad
         self._last_steering_s = now_s
         self._failsafe = False
         self._streams = StreamScheduler(now_s)
@@ -429,7 +435,7 @@ class AutopilotEndpoint:
             return AutopilotCommand(airspeed, altitude, turn_rate_rad_s=self._loiter_rate())
         if self._mode == PlaneMode.LOITER:
             return AutopilotCommand(airspeed, altitude, turn_rate_rad_s=self._loiter_rate())
-        return AutopilotCommand(airspeed, altitude, turn_rate_rad_s=0.0)
+        return AutopilotCommand(airspeed, altitude, turn_rate_rad_s=self._cruise_rate())
 
     def status_text(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> list[bytes]:
         """Queue a STATUSTEXT (an event from outside, e.g. the runner) and return it."""
@@ -443,6 +449,13 @@ class AutopilotEndpoint:
         error_rad = units.wrap_pi((lateral.heading_rad or 0.0) - current)
         limit = lateral.turn_rate_limit_rad_s
         return max(-limit, min(limit, HEADING_HOLD_GAIN_1_S * error_rad))
+
+    def _cruise_rate(self) -> float:
+        # CRUISE holds the ground course it was entered on (the start course at boot), so
+        # an aircraft that is never steered keeps its heading in wind and turbulence.
+        error_rad = units.wrap_pi(self._cruise_course_rad - self._state.course_rad)
+        omega = self.config.omega_max_rad_s
+        return max(-omega, min(omega, CRUISE_COURSE_GAIN_1_S * error_rad))
 
     def _loiter_rate(self) -> float:
         rate = self._airspeed_target_m_s / self.params["WP_LOITER_RAD"]
@@ -526,6 +539,7 @@ class AutopilotEndpoint:
         self._last_steering_s = now_s
         self._airspeed_target_m_s = self.params["AIRSPEED_CRUISE"]
         self._altitude_target_m = self._state.altitude_msl_m
+        self._cruise_course_rad = self._state.course_rad
         self._update_failsafe(now_s)
         self._text(f"Mode {mode.name}", mavlink.MAV_SEVERITY_INFO)
         return mavlink.MAV_RESULT_ACCEPTED

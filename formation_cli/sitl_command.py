@@ -1,0 +1,179 @@
+"""``formation sitl MISSION``: the mission's JSBSim fleet, one MAVLink 2 endpoint per aircraft.
+
+One process serves every aircraft of the mission (see docs/sitl.md). Once every port is
+bound it prints, on stdout and nothing else, one line per aircraft and then ``ready``::
+
+    agent 0 sysid 1 udpout:127.0.0.1:15500
+    agent 1 sysid 2 udpout:127.0.0.1:15501
+    ready
+
+(``formation run`` parses these lines; logging goes to stderr.) It runs until SIGINT or
+SIGTERM, or until ``--duration-s`` of simulated time, and exits 0 with the tlogs flushed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from closed_loop.mission_fleet import build_fleet
+from formation_cli.run_directory import new_run_directory
+from guidance.mission import load_mission
+from mavlink_bridge.adsb import AdsbConfig, AdsbConfigError
+from mavlink_bridge.fleet_vehicle import FdmFleetVehicle
+from mavlink_bridge.signing import SigningKeyError
+from mavlink_bridge.sitl import DEFAULT_BASE_PORT, SitlConfigError, serve_sitl
+
+logger = logging.getLogger(__name__)
+
+READY_LINE = "ready"
+"""Last line printed once every aircraft's port is bound."""
+
+
+def agent_line(index: int, connection: str) -> str:
+    """The announcement of agent ``index`` (0-based): ``agent i sysid i+1 CONNECTION``."""
+    return f"agent {index} sysid {index + 1} {connection}"
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``sitl`` subcommand to ``formation``'s subparsers."""
+    adsb_defaults = AdsbConfig()
+    parser: argparse.ArgumentParser = subparsers.add_parser(
+        "sitl",
+        help="serve the mission's JSBSim fleet, one MAVLink 2 UDP endpoint per aircraft",
+        description="Start every aircraft of the mission in JSBSim (trimmed at its start pose "
+        "and the mission's speed, CRUISE: holding course, altitude and airspeed until steered), "
+        "each behind an ArduPlane-like MAVLink 2 endpoint on UDP base-port + agent index, "
+        "system id agent index + 1. Prints 'agent <i> sysid <i+1> udpout:127.0.0.1:<port>' per "
+        "aircraft, then 'ready', and serves until SIGINT/SIGTERM or --duration-s.",
+    )
+    parser.add_argument("mission", type=Path, help="mission YAML file with an aircraft section")
+    parser.add_argument(
+        "--base-port",
+        type=int,
+        default=DEFAULT_BASE_PORT,
+        help="UDP port of agent 0 (sysid 1); agent i gets base-port + i; 0 takes any free "
+        "ports (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--speedup",
+        type=float,
+        default=1.0,
+        help="simulated seconds per wall-clock second; 0 = as fast as possible "
+        "(default: %(default)s)",
+    )
+    parser.add_argument(
+        "--tlog-dir",
+        type=Path,
+        default=None,
+        help="where sysid<N>.tlog go (default: a new runs/<mission>-sitl-<time>/)",
+    )
+    parser.add_argument(
+        "--signing-key",
+        type=Path,
+        default=None,
+        help="MAVLink 2 signing key file (32 raw bytes, 64 hex digits, or a passphrase "
+        "hashed with SHA-256 as MAVProxy does); commands must then be signed",
+    )
+    parser.add_argument(
+        "--adsb-rate-hz",
+        type=float,
+        default=adsb_defaults.rate_hz,
+        help="ADSB_VEHICLE reports per second per other aircraft; 1 reproduces ArduPilot "
+        "(default: %(default)s)",
+    )
+    parser.add_argument(
+        "--adsb-radius-m",
+        type=float,
+        default=adsb_defaults.radius_m,
+        help="horizontal range of the reported traffic, m (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--adsb-noise-m",
+        type=float,
+        default=adsb_defaults.position_noise_m,
+        help="standard deviation of the ADS-B horizontal position noise per axis, m "
+        "(default: %(default)s)",
+    )
+    parser.add_argument(
+        "--duration-s",
+        type=float,
+        default=None,
+        help="stop after this much simulated time, s (default: run until stopped)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the turbulence and ADS-B noise generators (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--runs-dir", type=Path, default=Path("runs"), help="where the default tlog directory goes"
+    )
+    parser.set_defaults(handler=sitl_command)
+
+
+def _usage_error(message: str) -> int:
+    logger.error("%s", message)
+    return 2
+
+
+def sitl_command(args: argparse.Namespace) -> int:
+    """Build the mission's fleet and serve it; returns the exit status."""
+    if args.speedup < 0 or not math.isfinite(args.speedup):
+        return _usage_error(f"--speedup must be >= 0 (0: as fast as possible), got {args.speedup}")
+    if args.duration_s is not None and not args.duration_s > 0:
+        return _usage_error(f"--duration-s must be > 0, got {args.duration_s}")
+    try:
+        adsb = AdsbConfig(
+            radius_m=args.adsb_radius_m,
+            rate_hz=args.adsb_rate_hz,
+            position_noise_m=args.adsb_noise_m,
+        )
+    except AdsbConfigError as exc:
+        return _usage_error(f"--adsb-*: {exc}")
+    mission = load_mission(args.mission)
+    rng = np.random.default_rng(args.seed)
+    fleet_rng, adsb_rng = rng.spawn(2)
+    logger.info("trimming %d aircraft of %s", mission.agent_count, mission.name)
+    fleet = FdmFleetVehicle(build_fleet(mission, rng=fleet_rng))
+    tlog_dir = args.tlog_dir
+    if tlog_dir is None:
+        tlog_dir = new_run_directory(args.runs_dir, f"{mission.name}-sitl")
+    logger.info("tlogs in %s", tlog_dir)
+
+    def announce(connections: list[str]) -> None:
+        for index, connection in enumerate(connections):
+            sys.stdout.write(agent_line(index, connection) + "\n")
+        sys.stdout.write(READY_LINE + "\n")
+        sys.stdout.flush()
+
+    try:
+        stats = serve_sitl(
+            fleet,
+            base_port=args.base_port,
+            speedup=args.speedup if args.speedup > 0 else math.inf,
+            tlog_dir=tlog_dir,
+            signing_key_file=args.signing_key,
+            adsb=adsb,
+            rng=adsb_rng,
+            duration_s=args.duration_s,
+            on_started=announce,
+        )
+    except (SitlConfigError, SigningKeyError) as exc:
+        return _usage_error(str(exc))
+    except OSError as exc:  # a port taken, typically
+        return _usage_error(f"cannot serve on base port {args.base_port}: {exc}")
+    logger.info(
+        "served %.1f s simulated in %.1f s (%.1fx real time)",
+        stats.sim_time_s,
+        stats.wall_time_s,
+        stats.real_time_factor,
+    )
+    return 0
