@@ -9,17 +9,13 @@ from __future__ import annotations
 
 import importlib.util
 import math
-import os
-import queue
-import shutil
 import subprocess
 import sys
-import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from client_helpers import Lines, mavproxy_script, poll, stop_process
 from pymavlink import mavutil
 from sitl_thread import SitlThread
 
@@ -30,14 +26,6 @@ from mavlink_bridge.tlog import read_tlog
 
 pytestmark = pytest.mark.network
 HERE = Path(__file__).parent
-
-
-def _poll(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.02)
 
 
 def _connect(port: int) -> mavutil.mavfile:
@@ -82,7 +70,7 @@ def test_pymavlink_ground_station_over_udp(tmp_path: Path) -> None:
         assert len(stamps) - 1 == pytest.approx(200, rel=0.10)
         # steer: GUIDED, roll-only attitude target, speed change
         conn.mav.command_long_send(2, 1, 176, 0, 1, PlaneMode.GUIDED, 0, 0, 0, 0, 0)
-        _poll(lambda: sitl.runner.endpoints[1].mode == PlaneMode.GUIDED, 5, "GUIDED")
+        poll(lambda: sitl.runner.endpoints[1].mode == PlaneMode.GUIDED, 5, "GUIDED")
         conn.mav.command_int_send(2, 1, 0, 43000, 0, 0, 0, 24.0, 0, 0, 0, 0, 0)
         conn.mav.command_long_send(2, 1, 511, 0, 74, 100_000, 0, 0, 0, 0, 0)
         bank = math.radians(25)
@@ -138,45 +126,9 @@ def test_pymavlink_ground_station_over_udp(tmp_path: Path) -> None:
     assert not any("UNKNOWN" in line or "BAD_DATA" in line for line in dumped)
 
 
-def _mavproxy_script() -> str | None:
-    found = shutil.which("mavproxy.py", path=os.path.dirname(sys.executable)) or shutil.which(
-        "mavproxy.py"
-    )
-    return found
-
-
-class _Lines:
-    """Collects a subprocess's output lines on a thread, for polling without blocking."""
-
-    def __init__(self, proc: subprocess.Popen[str]) -> None:
-        self.lines: queue.Queue[str] = queue.Queue()
-        self.seen: list[str] = []
-        assert proc.stdout is not None
-        self._thread = threading.Thread(target=self._pump, args=(proc,), daemon=True)
-        self._thread.start()
-
-    def _pump(self, proc: subprocess.Popen[str]) -> None:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            self.lines.put(line)
-
-    def wait_for(self, text: str, timeout_s: float) -> None:
-        deadline = time.monotonic() + timeout_s
-        while not any(text in line for line in self.seen):
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                raise AssertionError(
-                    f"MAVProxy never printed {text!r}; output:\n{''.join(self.seen)}"
-                )
-            try:
-                self.seen.append(self.lines.get(timeout=min(remaining, 0.2)))
-            except queue.Empty:
-                pass
-
-
 @pytest.mark.slow
 def test_mavproxy_connects_reads_mode_arms_and_switches_mode(tmp_path: Path) -> None:
-    script = _mavproxy_script()
+    script = mavproxy_script()
     if script is None:
         pytest.skip("MAVProxy is not installed (pip install MAVProxy): real-client test skipped")
     config = SitlConfig(base_port=0, speedup=2.0, start_armed=False)
@@ -197,7 +149,7 @@ def test_mavproxy_connects_reads_mode_arms_and_switches_mode(tmp_path: Path) -> 
             cwd=tmp_path,
         )
         try:
-            out = _Lines(proc)
+            out = Lines(proc)
             out.wait_for("Detected vehicle 1:1", 20)
             out.wait_for("Mode CRUISE", 20)  # MAVProxy read the mode from the HEARTBEAT
             count = len(sitl.runner.endpoints[0].params)
@@ -206,26 +158,21 @@ def test_mavproxy_connects_reads_mode_arms_and_switches_mode(tmp_path: Path) -> 
             proc.stdin.write("arm throttle\n")
             proc.stdin.flush()
             out.wait_for("COMPONENT_ARM_DISARM: ACCEPTED", 20)
-            _poll(lambda: sitl.runner.endpoints[0].armed, 5, "armed")
+            poll(lambda: sitl.runner.endpoints[0].armed, 5, "armed")
             proc.stdin.write("mode GUIDED\n")
             proc.stdin.flush()
             out.wait_for("DO_SET_MODE: ACCEPTED", 20)
-            _poll(lambda: sitl.runner.endpoints[0].mode == PlaneMode.GUIDED, 5, "GUIDED")
+            poll(lambda: sitl.runner.endpoints[0].mode == PlaneMode.GUIDED, 5, "GUIDED")
             proc.stdin.write("mode LOITER\n")
             proc.stdin.flush()
-            _poll(lambda: sitl.runner.endpoints[0].mode == PlaneMode.LOITER, 20, "LOITER")
+            poll(lambda: sitl.runner.endpoints[0].mode == PlaneMode.LOITER, 20, "LOITER")
             out.wait_for("Mode LOITER", 20)
             assert sitl.runner.endpoints[1].mode == PlaneMode.CRUISE
             assert not sitl.runner.endpoints[1].armed
         finally:
             if proc.stdin is not None:
                 proc.stdin.close()
-            proc.terminate()
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=10)
+            stop_process(proc)
 
 
 @pytest.mark.slow
