@@ -5,6 +5,7 @@ The aircraft is the kinematic stand-in fleet, not JSBSim.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -428,3 +429,24 @@ def test_guided_change_heading_turns_to_the_course_at_the_lateral_acceleration_l
     h.run_for(20.0, every_step=steer)
     assert math.degrees(h.states()[0].course_rad) == pytest.approx(90.0, abs=0.5)
     assert not h.endpoints[0].failsafe_active
+
+
+def test_cruise_turns_back_to_the_course_it_was_entered_on() -> None:
+    # Bug covered: CRUISE commanded a zero turn rate, so a gust's heading change stayed.
+    h = make_harness()
+    h.run_for(1.0)
+    endpoint = h.endpoints[0]
+    blown = dataclasses.replace(
+        h.states()[0], yaw_rad=math.radians(10.0), velocity_ned_m_s=(
+            20.0 * math.cos(math.radians(10.0)), 20.0 * math.sin(math.radians(10.0)), 0.0
+        )
+    )  # fmt: skip
+    endpoint.tick(h.now_s, blown)
+    # course 10 deg right of the start course (north): turn left at 0.5/s of the error
+    turn = endpoint.command(h.now_s).turn_rate_rad_s
+    assert turn == pytest.approx(-0.5 * math.radians(10.0))
+    # re-entering CRUISE locks the course of the moment
+    assert h.set_mode(PlaneMode.GUIDED) == ACCEPTED
+    endpoint.tick(h.now_s, blown)
+    assert h.set_mode(PlaneMode.CRUISE) == ACCEPTED
+    assert endpoint.command(h.now_s).turn_rate_rad_s == pytest.approx(0.0, abs=1e-12)
