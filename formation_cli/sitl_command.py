@@ -9,6 +9,8 @@ bound it prints, on stdout and nothing else, one line per aircraft and then ``re
 
 (``formation run`` parses these lines; logging goes to stderr.) It runs until SIGINT or
 SIGTERM, or until ``--duration-s`` of simulated time, and exits 0 with the tlogs flushed.
+Base port, signing key and ADS-B settings come from the flags, else from the mission's
+optional ``links`` section, else from the defaults.
 """
 
 from __future__ import annotations
@@ -18,19 +20,21 @@ import logging
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from closed_loop.mission_fleet import build_fleet
 from formation_cli.run_directory import new_run_directory
-from guidance.mission import load_mission
+from guidance.mission import LinksConfig, load_mission
 from mavlink_bridge.adsb import AdsbConfig, AdsbConfigError
 from mavlink_bridge.fleet_vehicle import FdmFleetVehicle
 from mavlink_bridge.signing import SigningKeyError
 from mavlink_bridge.sitl import DEFAULT_BASE_PORT, SitlConfigError, serve_sitl
 
 logger = logging.getLogger(__name__)
+
+T = TypeVar("T")
 
 READY_LINE = "ready"
 """Last line printed once every aircraft's port is bound."""
@@ -57,9 +61,9 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--base-port",
         type=int,
-        default=DEFAULT_BASE_PORT,
+        default=None,
         help="UDP port of agent 0 (sysid 1); agent i gets base-port + i; 0 takes any free "
-        "ports (default: %(default)s)",
+        f"ports (default: the mission's links.base_port, else {DEFAULT_BASE_PORT})",
     )
     parser.add_argument(
         "--speedup",
@@ -78,28 +82,31 @@ def register(subparsers: Any) -> None:
         "--signing-key",
         type=Path,
         default=None,
-        help="MAVLink 2 signing key file (32 raw bytes, 64 hex digits, or a passphrase "
-        "hashed with SHA-256 as MAVProxy does); commands must then be signed",
+        help="MAVLink 2 signing key file (32 raw bytes, or a passphrase hashed with SHA-256 "
+        "as MAVProxy does); commands must then be signed (default: the mission's "
+        "links.signing_key_file, else signing off)",
     )
     parser.add_argument(
         "--adsb-rate-hz",
         type=float,
-        default=adsb_defaults.rate_hz,
+        default=None,
         help="ADSB_VEHICLE reports per second per other aircraft; 1 reproduces ArduPilot "
-        "(default: %(default)s)",
+        f"(default: the mission's links.adsb_rate_hz, else {adsb_defaults.rate_hz:g})",
     )
     parser.add_argument(
         "--adsb-radius-m",
         type=float,
-        default=adsb_defaults.radius_m,
-        help="horizontal range of the reported traffic, m (default: %(default)s)",
+        default=None,
+        help="horizontal range of the reported traffic, m "
+        f"(default: the mission's links.adsb_radius_m, else {adsb_defaults.radius_m:g})",
     )
     parser.add_argument(
         "--adsb-noise-m",
         type=float,
-        default=adsb_defaults.position_noise_m,
+        default=None,
         help="standard deviation of the ADS-B horizontal position noise per axis, m "
-        "(default: %(default)s)",
+        "(default: the mission's links.adsb_noise_m, else "
+        f"{adsb_defaults.position_noise_m:g})",
     )
     parser.add_argument(
         "--duration-s",
@@ -119,6 +126,13 @@ def register(subparsers: Any) -> None:
     parser.set_defaults(handler=sitl_command)
 
 
+def _first(flag: T | None, mission_value: T | None, default: T) -> T:
+    """The command-line flag if given, else the mission's links value, else the default."""
+    if flag is not None:
+        return flag
+    return mission_value if mission_value is not None else default
+
+
 def _usage_error(message: str) -> int:
     logger.error("%s", message)
     return 2
@@ -130,15 +144,21 @@ def sitl_command(args: argparse.Namespace) -> int:
         return _usage_error(f"--speedup must be >= 0 (0: as fast as possible), got {args.speedup}")
     if args.duration_s is not None and not args.duration_s > 0:
         return _usage_error(f"--duration-s must be > 0, got {args.duration_s}")
+    mission = load_mission(args.mission)
+    links = mission.links or LinksConfig()
+    defaults = AdsbConfig()
+    base_port = _first(args.base_port, links.base_port, DEFAULT_BASE_PORT)
+    signing_key = _first(args.signing_key, links.signing_key_file, None)
     try:
         adsb = AdsbConfig(
-            radius_m=args.adsb_radius_m,
-            rate_hz=args.adsb_rate_hz,
-            position_noise_m=args.adsb_noise_m,
+            radius_m=_first(args.adsb_radius_m, links.adsb_radius_m, defaults.radius_m),
+            rate_hz=_first(args.adsb_rate_hz, links.adsb_rate_hz, defaults.rate_hz),
+            position_noise_m=_first(
+                args.adsb_noise_m, links.adsb_noise_m, defaults.position_noise_m
+            ),
         )
     except AdsbConfigError as exc:
         return _usage_error(f"--adsb-*: {exc}")
-    mission = load_mission(args.mission)
     rng = np.random.default_rng(args.seed)
     fleet_rng, adsb_rng = rng.spawn(2)
     logger.info("trimming %d aircraft of %s", mission.agent_count, mission.name)
@@ -157,10 +177,10 @@ def sitl_command(args: argparse.Namespace) -> int:
     try:
         stats = serve_sitl(
             fleet,
-            base_port=args.base_port,
+            base_port=base_port,
             speedup=args.speedup if args.speedup > 0 else math.inf,
             tlog_dir=tlog_dir,
-            signing_key_file=args.signing_key,
+            signing_key_file=signing_key,
             adsb=adsb,
             rng=adsb_rng,
             duration_s=args.duration_s,
@@ -169,7 +189,7 @@ def sitl_command(args: argparse.Namespace) -> int:
     except (SitlConfigError, SigningKeyError) as exc:
         return _usage_error(str(exc))
     except OSError as exc:  # a port taken, typically
-        return _usage_error(f"cannot serve on base port {args.base_port}: {exc}")
+        return _usage_error(f"cannot serve on base port {base_port}: {exc}")
     logger.info(
         "served %.1f s simulated in %.1f s (%.1fx real time)",
         stats.sim_time_s,

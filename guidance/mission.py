@@ -89,6 +89,26 @@ class WindConfig:
     """Turbulence, or None for steady air."""
 
 
+@dataclass(frozen=True)
+class LinksConfig:
+    """The MAVLink links of the flight runs (``formation sitl``, ``formation run``).
+
+    Every field is optional; None leaves the tool's default (and a command-line flag
+    overrides the file).
+    """
+
+    base_port: int | None = None
+    """UDP port of agent 0 (system id 1); agent i uses base_port + i."""
+    signing_key_file: Path | None = None
+    """MAVLink 2 signing key file (a relative path is from the mission file's folder)."""
+    adsb_rate_hz: float | None = None
+    """ADSB_VEHICLE reports per second per other aircraft, Hz."""
+    adsb_radius_m: float | None = None
+    """Horizontal range of the ADS-B traffic reported, m."""
+    adsb_noise_m: float | None = None
+    """Standard deviation of the ADS-B horizontal position noise per axis, m."""
+
+
 @dataclass(frozen=True, eq=False)
 class Mission:
     """A complete mission: formation, graph, law, design, start and run length."""
@@ -129,6 +149,8 @@ class Mission:
     """Wind, or None for calm air."""
     content_hash: str
     """SHA-256 of the mission's content (not of its formatting)."""
+    links: LinksConfig | None = None
+    """MAVLink link settings of the flight runs, or None for the tools' defaults."""
 
     @property
     def agent_count(self) -> int:
@@ -366,6 +388,10 @@ def parse_mission(data: Any, source: str) -> Mission:
     root.used.add("aircraft")
     wind = _wind(root.section("wind")) if root.has("wind") else None
     root.used.add("wind")
+    links = (
+        _links(root.section("links"), source, formation.agent_count) if root.has("links") else None
+    )
+    root.used.add("links")
     root.close()
 
     content_hash = hashlib.sha256(
@@ -390,6 +416,7 @@ def parse_mission(data: Any, source: str) -> Mission:
         aircraft=aircraft,
         wind=wind,
         content_hash=content_hash,
+        links=links,
     )
 
 
@@ -489,3 +516,29 @@ def _wind(section: _Section) -> WindConfig:
         section.used.add("turbulence")
     section.close()
     return WindConfig(north, east, down, turbulence)
+
+
+def _links(section: _Section, source: str, agent_count: int) -> LinksConfig:
+    base_port = None
+    if section.has("base_port"):
+        base_port = section.integer("base_port")
+        if not 1024 <= base_port <= 65536 - agent_count:
+            section.fail(
+                section.key("base_port"),
+                f"expected 1024..{65536 - agent_count} (one port per agent), got {base_port}",
+            )
+    key_file = None
+    if section.has("signing_key_file"):
+        key_file = Path(section.text("signing_key_file")).expanduser()
+        if not key_file.is_absolute():
+            key_file = Path(source).parent / key_file
+    rate = section.number("adsb_rate_hz", positive=True) if section.has("adsb_rate_hz") else None
+    radius = section.number("adsb_radius_m") if section.has("adsb_radius_m") else None
+    noise = section.number("adsb_noise_m") if section.has("adsb_noise_m") else None
+    for name, value in (("adsb_radius_m", radius), ("adsb_noise_m", noise)):
+        if value is not None and value < 0:
+            section.fail(section.key(name), f"must be >= 0, got {value}")
+    for name in ("base_port", "signing_key_file", "adsb_rate_hz", "adsb_radius_m", "adsb_noise_m"):
+        section.used.add(name)
+    section.close()
+    return LinksConfig(base_port, key_file, rate, radius, noise)

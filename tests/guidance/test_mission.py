@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from guidance.errors import MissionError
-from guidance.mission import load_mission
+from guidance.mission import LinksConfig, load_mission
 from tests.conftest import MISSIONS_DIR, PAPER_MISSIONS
 
 
@@ -102,6 +102,14 @@ CASES = [
     ("simulation.step_s", 500.0, "simulation.step_s: step 500.0 s exceeds duration"),
     ("simulation.duration_s", float("nan"), "simulation.duration_s: expected a finite number"),
     ("wind", {"north_m_s": 1, "east_m_s": 0, "down_m_s": 0, "gust": 3}, "wind.gust: unknown key"),
+    ("links", {"base_prot": 15600}, "links.base_prot: unknown key"),
+    ("links", {"base_port": 80}, "links.base_port: expected 1024..65530"),
+    ("links", {"base_port": 15600.5}, "links.base_port: expected an integer"),
+    ("links", {"adsb_rate_hz": 0}, "links.adsb_rate_hz: must be positive"),
+    ("links", {"adsb_radius_m": -1.0}, "links.adsb_radius_m: must be >= 0"),
+    ("links", {"adsb_noise_m": "big"}, "links.adsb_noise_m: expected a number"),
+    ("links", {"signing_key_file": 7}, "links.signing_key_file: expected a string"),
+    ("links", [15600], "links: expected a mapping"),
 ]
 
 
@@ -116,6 +124,22 @@ def test_malformed_missions_name_file_and_key(
         load_mission(path)
     assert str(path) in str(info.value)
     assert message in str(info.value)
+
+
+def test_links_section_is_optional_and_keys_its_units(tmp_path: Path) -> None:
+    data = base_mission()
+    assert load_mission(write(tmp_path, data)).links is None
+    data["links"] = {
+        "base_port": 15600,
+        "signing_key_file": "keys/fleet.key",
+        "adsb_rate_hz": 1,
+        "adsb_radius_m": 2000,
+        "adsb_noise_m": 1.5,
+    }
+    links = load_mission(write(tmp_path, data)).links
+    assert links == LinksConfig(15600, tmp_path / "keys" / "fleet.key", 1.0, 2000.0, 1.5)
+    data["links"] = {"adsb_rate_hz": 2}
+    assert load_mission(write(tmp_path, data)).links == LinksConfig(adsb_rate_hz=2.0)
 
 
 def test_not_yaml_and_missing_files(tmp_path: Path) -> None:

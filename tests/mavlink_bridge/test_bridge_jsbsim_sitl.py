@@ -530,3 +530,51 @@ def test_a_kinematic_mission_is_refused_naming_the_aircraft_section(tmp_path: Pa
     assert result.returncode == 2
     assert "aircraft" in result.stderr and "triangle.yaml" in result.stderr
     assert result.stdout == ""
+
+
+def test_mission_links_section_sets_signing_and_adsb_rate_and_flags_override(
+    tmp_path: Path,
+) -> None:
+    import hashlib
+
+    import yaml
+
+    data = yaml.safe_load(MISSION.read_text())
+    data["links"] = {"signing_key_file": "fleet.key", "adsb_rate_hz": 1, "base_port": 15500}
+    (tmp_path / "fleet.key").write_text("formation secret\n")
+    mission = tmp_path / "signed.yaml"
+    mission.write_text(yaml.safe_dump(data))
+    command = _sitl_command("--base-port", "0", "--speedup", "8", "--tlog-dir", str(tmp_path))
+    command[4] = str(mission)
+    proc = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=REPO, env=_env()
+    )
+    try:
+        out = Lines(proc, name="formation sitl")
+        out.wait_for("ready", 90)
+        # --base-port 0 overrode links.base_port
+        ports = [int(m.group(3)) for m in map(ANNOUNCEMENT.match, out.seen) if m is not None]
+        assert len(ports) == 6 and 15500 not in ports
+        conn = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{ports[0]}", source_system=255, dialect="ardupilotmega"
+        )
+        gcs = GroundStation(conn, 1, keep=("COMMAND_ACK", "ADSB_VEHICLE", "HEARTBEAT"))
+        conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+        gcs.wait(lambda m: m.get_type() == "HEARTBEAT", "HEARTBEAT")  # type: ignore[attr-defined]
+        gcs.messages.clear()
+        conn.mav.command_long_send(1, 1, 176, 0, 1, PlaneMode.GUIDED, 0, 0, 0, 0, 0)
+        # telemetry flows to an unsigned client for 4 heartbeats (4 s simulated)...
+        gcs.wait(
+            lambda m: sum(x.get_type() == "HEARTBEAT" for x in gcs.messages) >= 5,  # type: ignore[attr-defined]
+            "5 heartbeats",
+        )
+        kinds = [m.get_type() for m in gcs.messages]  # type: ignore[attr-defined]
+        first, last = kinds.index("HEARTBEAT"), len(kinds) - 1
+        assert "COMMAND_ACK" not in kinds  # ...its unsigned command is dropped...
+        # ...and ADS-B comes at the file's 1 Hz per target (5 targets over 4 s)
+        assert kinds[first:last].count("ADSB_VEHICLE") == pytest.approx(20, abs=5)
+        conn.setup_signing(hashlib.sha256(b"formation secret").digest(), sign_outgoing=True)
+        assert gcs.command_long(176, 1, PlaneMode.GUIDED) == 0  # signed: accepted
+        gcs.conn.close()
+    finally:
+        stop_process(proc)
