@@ -65,7 +65,7 @@ def make_fleet(kind: str, n: int) -> VehicleFleet:
 
 
 async def _measure(
-    kind: str, n: int, sim_seconds: float, tlog_dir: Path, offload: bool
+    kind: str, n: int, sim_seconds: float, tlog_dir: Path, offload: bool, step_s: float
 ) -> tuple[float, float, float]:
     fleet = make_fleet(kind, n)
     config = SitlConfig(
@@ -74,6 +74,7 @@ async def _measure(
         tlog_dir=tlog_dir,
         adsb=AdsbConfig(radius_m=5000.0, rate_hz=5.0),
         offload_fleet_step=offload,
+        step_s=step_s,
     )
     runner = SitlRunner(fleet, config)
     await runner.start()
@@ -100,6 +101,17 @@ async def _measure(
     return stats.real_time_factor, sent / stats.wall_time_s, per_aircraft
 
 
+def step_s(kind: str, given: float | None) -> float:
+    """The fleet step of a row: as given, else what formation sitl (jsbsim) or tests use."""
+    if given is not None:
+        return given
+    if kind == "jsbsim":
+        from formation_cli.sitl_command import FLEET_STEP_S
+
+        return FLEET_STEP_S
+    return SitlConfig.step_s
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sim-seconds", type=float, default=30.0)
@@ -107,6 +119,13 @@ def main() -> None:
     parser.add_argument("--fleets", nargs="+", choices=FLEETS, default=list(FLEETS))
     parser.add_argument("--repeat", type=int, default=1, help="runs per row; the best is shown")
     parser.add_argument("--offload", action="store_true", help="step the fleet in a worker thread")
+    parser.add_argument(
+        "--step-s",
+        type=float,
+        default=None,
+        help="simulated time per fleet step (default: as formation sitl for jsbsim, "
+        f"{SitlConfig.step_s:g} s for the stand-in)",
+    )
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     rows = []
@@ -117,7 +136,12 @@ def main() -> None:
                 for k in range(args.repeat):
                     result = asyncio.run(
                         _measure(
-                            kind, n, args.sim_seconds, Path(tmp) / f"{kind}-n{n}-{k}", args.offload
+                            kind,
+                            n,
+                            args.sim_seconds,
+                            Path(tmp) / f"{kind}-n{n}-{k}",
+                            args.offload,
+                            step_s(kind, args.step_s),
                         )
                     )
                     if best is None or result[0] > best[0]:
@@ -131,12 +155,16 @@ def main() -> None:
         f"fleet step {'in a worker thread' if args.offload else 'on the event loop'}"
     )
     print(
-        f"{'fleet':>8} {'aircraft':>8} {'real-time factor':>17} {'datagrams/s (wall)':>19} "
-        f"{'per aircraft':>13}"
+        f"{'fleet':>8} {'step s':>7} {'aircraft':>8} {'real-time factor':>17} "
+        f"{'datagrams/s (wall)':>19} {'per aircraft':>13}"
     )
     for kind, n, rtf, rate, per_aircraft in rows:
         expected = 101 + 5 * (n - 1)
-        print(f"{kind:>8} {n:>8} {rtf:>16.1f}x {rate:>19.0f} {per_aircraft:>7.1f}/{expected:<5}")
+        step = step_s(kind, args.step_s)
+        print(
+            f"{kind:>8} {step:>7.4f} {n:>8} {rtf:>16.1f}x {rate:>19.0f} "
+            f"{per_aircraft:>7.1f}/{expected:<5}"
+        )
 
 
 if __name__ == "__main__":

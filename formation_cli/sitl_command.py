@@ -38,6 +38,10 @@ T = TypeVar("T")
 
 READY_LINE = "ready"
 """Last line printed once every aircraft's port is bound."""
+FLEET_STEP_S = 1.0 / 30.0
+"""Simulated time per fleet step and endpoint tick, s: one cycle of fdm's 30 Hz autopilot
+(4 JSBSim steps), so a new command meets the next autopilot cycle; measured about 20 %
+faster than the runner's default 0.02 s with 10 aircraft (benchmarks/bench_sitl.py)."""
 
 
 def agent_line(index: int, connection: str) -> str:
@@ -185,6 +189,7 @@ def sitl_command(args: argparse.Namespace) -> int:
             rng=adsb_rng,
             duration_s=args.duration_s,
             on_started=announce,
+            step_s=FLEET_STEP_S,
         )
     except (SitlConfigError, SigningKeyError) as exc:
         return _usage_error(str(exc))

@@ -96,6 +96,9 @@ HEADING_HOLD_GAIN_1_S = 0.8
 """Turn rate per radian of heading error in GUIDED_CHANGE_HEADING, 1/s."""
 CRUISE_COURSE_GAIN_1_S = 0.5
 """Turn rate per radian of course error in CRUISE (which locks the ground course), 1/s."""
+CRUISE_TURN_RATE_STEP_RAD_S = 5e-4
+"""CRUISE's turn-rate command is rounded to this step (a 0.06 deg course error), so that
+the command stays the same from tick to tick in steady air and is not sent down anew."""
 SET_POSITION_TARGET_VELOCITY_YAW_RATE_MASK = 1 | 2 | 4 | 64 | 128 | 256 | 1024
 """type_mask of SET_POSITION_TARGET_LOCAL_NED with only velocity and yaw rate used."""
 _SANE_ALTITUDE_MSL_M = (-500.0, 20_000.0)
@@ -455,7 +458,9 @@ class AutopilotEndpoint:
         # an aircraft that is never steered keeps its heading in wind and turbulence.
         error_rad = units.wrap_pi(self._cruise_course_rad - self._state.course_rad)
         omega = self.config.omega_max_rad_s
-        return max(-omega, min(omega, CRUISE_COURSE_GAIN_1_S * error_rad))
+        step = CRUISE_TURN_RATE_STEP_RAD_S
+        rate = round(CRUISE_COURSE_GAIN_1_S * error_rad / step) * step
+        return max(-omega, min(omega, rate))
 
     def _loiter_rate(self) -> float:
         rate = self._airspeed_target_m_s / self.params["WP_LOITER_RAD"]

@@ -305,6 +305,7 @@ async def run_sitl(
     host: str = "127.0.0.1",
     on_started: Callable[[list[str]], None] | None = None,
     offload_fleet_step: bool = False,
+    step_s: float = SitlConfig.step_s,
 ) -> SitlStats:
     """Serve ``fleet`` until ``stop_event`` is set (or ``duration_s`` simulated seconds).
 
@@ -319,6 +320,7 @@ async def run_sitl(
         signing_key_file=signing_key_file,
         adsb=adsb or AdsbConfig(),
         offload_fleet_step=offload_fleet_step,
+        step_s=step_s,
     )
     runner = SitlRunner(fleet, config, rng)
     strings = await runner.start()
@@ -354,6 +356,7 @@ def serve_sitl(
     host: str = "127.0.0.1",
     on_started: Callable[[list[str]], None] | None = None,
     offload_fleet_step: bool = False,
+    step_s: float = SitlConfig.step_s,
 ) -> SitlStats:
     """Blocking form for the command line: serve until SIGINT/SIGTERM (or ``duration_s``).
 
@@ -380,6 +383,7 @@ def serve_sitl(
                 host=host,
                 on_started=on_started,
                 offload_fleet_step=offload_fleet_step,
+                step_s=step_s,
             )
         finally:
             for sig in (signal.SIGINT, signal.SIGTERM):

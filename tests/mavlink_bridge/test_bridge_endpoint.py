@@ -444,7 +444,7 @@ def test_cruise_turns_back_to_the_course_it_was_entered_on() -> None:
     endpoint.tick(h.now_s, blown)
     # course 10 deg right of the start course (north): turn left at 0.5/s of the error
     turn = endpoint.command(h.now_s).turn_rate_rad_s
-    assert turn == pytest.approx(-0.5 * math.radians(10.0))
+    assert turn == pytest.approx(-0.5 * math.radians(10.0), abs=2.5e-4)
     # re-entering CRUISE locks the course of the moment
     assert h.set_mode(PlaneMode.GUIDED) == ACCEPTED
     endpoint.tick(h.now_s, blown)

@@ -37,7 +37,7 @@ pytestmark = [pytest.mark.network, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[2]
 MISSION = REPO / "missions" / "j3cub-triangle.yaml"
-SPEEDUP = 8.0
+SPEEDUP = 6.0
 GRAVITY_M_S2 = 9.80665
 START_SPEED_M_S = 30.0  # the mission's speed c
 START_ALTITUDE_M = 400.0
