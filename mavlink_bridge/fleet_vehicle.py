@@ -66,12 +66,12 @@ class FdmFleetVehicle:
         """Hand JSBSim its default logger back in the calling thread, before it ends.
 
         ``fdm`` routes JSBSim's output to ``logging`` through a per-thread JSBSim logger
-        that holds a Python object; when a thread that stepped the fleet ends with it
-        installed, its C++ destructor runs without the GIL and the interpreter aborts
-        (jsbsim 1.3.3: "PyThreadState_Get: the function must be called with the GIL
-        held", or a segfault). The SITL runner calls this in its worker thread before
-        ending it. Not needed in the thread that built the fleet, which lives as long as
-        the process.
+        that holds a Python object, and thread exit is where that goes wrong (jsbsim
+        1.3.3): a bare thread that installed fdm's bridge and ended segfaulted, and
+        stepping the fleet through asyncio's default executor aborted the interpreter at
+        loop shutdown ("PyThreadState_Get: the function must be called with the GIL
+        held"). The SITL runner therefore steps in one worker thread of its own and calls
+        this in it before ending it. Not needed in the thread that built the fleet.
         """
         jsbsim = importlib.import_module("jsbsim")
         jsbsim.set_logger(jsbsim.DefaultLogger())

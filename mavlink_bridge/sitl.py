@@ -77,9 +77,10 @@ class SitlConfig:
     offload_fleet_step: bool = False
     """Step the fleet in one worker thread owned by the runner, so datagrams are served
     meanwhile. Off by default: under the GIL it gains nothing unless the fleet's step
-    releases it (JSBSim's does not), and it costs a thread hop per step. When the worker
-    ends, the fleet's optional ``release_thread()`` is called in it (see
-    :meth:`mavlink_bridge.fleet_vehicle.FdmFleetVehicle.release_thread`)."""
+    releases it (JSBSim's does not), and it costs a thread hop per step. One thread, not
+    asyncio's default executor (whose threads aborted the interpreter at loop shutdown
+    after stepping JSBSim); before it ends, the fleet's optional ``release_thread()`` is
+    called in it (see :meth:`mavlink_bridge.fleet_vehicle.FdmFleetVehicle.release_thread`)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.base_port <= 65535:
