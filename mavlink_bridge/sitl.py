@@ -169,8 +169,15 @@ class SitlRunner:
         try:
             for index, state in enumerate(states):
                 system_id = index + 1
+                # The loiter circle the airframe can fly at its start speed, so that
+                # WP_LOITER_RAD reports the circle actually flown (J3Cub: 200 m at 30 m/s).
+                loiter_radius_m = max(
+                    EndpointConfig.loiter_radius_m,
+                    float(round(state.airspeed_m_s / envelope.omega_max_rad_s)),
+                )
                 config = EndpointConfig(
                     system_id=system_id,
+                    loiter_radius_m=loiter_radius_m,
                     v_min_m_s=envelope.v_min_m_s,
                     v_max_m_s=envelope.v_max_m_s,
                     omega_max_rad_s=envelope.omega_max_rad_s,

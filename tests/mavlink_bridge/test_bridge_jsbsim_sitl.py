@@ -369,8 +369,15 @@ def test_three_seconds_without_steering_in_guided_loiter_then_steering_resumes(
     assert hb.custom_mode == PlaneMode.GUIDED  # type: ignore[attr-defined]
     gcs.fly(12.0)
     steady = gcs.since(gcs.now_s - 4.0)
-    # the loiter: a turn at WP_LOITER_RAD, limited to the J3Cub's 0.15 rad/s
-    assert _turn_rate_rad_s(steady) == pytest.approx(0.15, rel=0.08)
+    # the loiter: a turn at WP_LOITER_RAD, which is the circle the J3Cub can fly
+    # (its 0.15 rad/s at 30 m/s: 200 m)
+    gcs.conn.mav.param_request_read_send(4, 1, b"WP_LOITER_RAD", -1)
+    radius = gcs.wait(
+        lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "WP_LOITER_RAD",  # type: ignore[attr-defined]
+        "PARAM_VALUE WP_LOITER_RAD",
+    ).param_value  # type: ignore[attr-defined]
+    assert radius == 200.0
+    assert _turn_rate_rad_s(steady) == pytest.approx(START_SPEED_M_S / radius, rel=0.08)
     airspeed = [s.airspeed_m_s for s in steady]
     assert airspeed == pytest.approx([START_SPEED_M_S] * len(steady), abs=1.0)
     assert [s.altitude_m for s in steady] == pytest.approx(
