@@ -18,6 +18,10 @@ Layers, each in its own module:
   :mod:`~mavlink_bridge.tlog`, :mod:`~mavlink_bridge.adsb`, :mod:`~mavlink_bridge.params`,
   :mod:`~mavlink_bridge.streams`, :mod:`~mavlink_bridge.modes`.
 
+``formation sitl MISSION`` (formation_cli/sitl_command.py, docs/sitl.md) serves a
+mission's JSBSim fleet through :class:`~mavlink_bridge.fleet_vehicle.FdmFleetVehicle`;
+``python -m mavlink_bridge`` serves the stand-in.
+
 Ports and identities: aircraft ``i`` (agent index) is system id ``i + 1``, component 1, on
 UDP ``base_port + i``; the default base port is 15500 (clear of 14550, 14540-14549, 14580+,
 18570+ and 5760+). Connect with ``udpout:127.0.0.1:15500`` (pymavlink, MAVProxy) or
