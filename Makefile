@@ -12,8 +12,8 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[dev]'
-	# MAVProxy for the real-client tests, without its GUI dependencies (opencv-python, vtk:
-	# ~700 MB); run non-interactively it needs only pyserial (in the dev extras) beyond ours.
+	@# MAVProxy for the real-client tests, without its GUI dependencies (opencv-python, vtk:
+	@# ~700 MB); run non-interactively it needs only pyserial (in the dev extras) beyond ours.
 	$(BIN)/pip install --quiet --no-deps 'MAVProxy==1.8.75'
 	touch $(STAMP)
 
