@@ -15,7 +15,7 @@ fast as it can; "per aircraft" counts what each endpoint sent per simulated seco
 (100 telemetry + 1 HEARTBEAT + 5 ADS-B per other aircraft expected).
 
 Usage: PYTHONPATH=. python benchmarks/bench_sitl.py [--sim-seconds 30] [--counts 1 6 10 20]
-       [--fleets stand-in jsbsim] [--repeat 1]
+       [--fleets stand-in jsbsim] [--repeat 1] [--step-s S] [--offload]
 """
 
 from __future__ import annotations
