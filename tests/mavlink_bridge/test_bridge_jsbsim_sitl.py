@@ -23,6 +23,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -115,7 +116,7 @@ class GroundStation:
     system_id: int
     samples: list[Sample] = field(default_factory=list)
     texts: list[tuple[float, str]] = field(default_factory=list)
-    messages: list[object] = field(default_factory=list)
+    messages: list[Any] = field(default_factory=list)
     keep: tuple[str, ...] = ()
     _airspeed_m_s: float = math.nan
     _altitude_m: float = math.nan
@@ -124,27 +125,27 @@ class GroundStation:
     def now_s(self) -> float:
         return self.samples[-1].time_s if self.samples else math.nan
 
-    def _handle(self, msg: object) -> None:
-        kind = msg.get_type()  # type: ignore[attr-defined]
+    def _handle(self, msg: Any) -> None:
+        kind = msg.get_type()
         if kind == "ATTITUDE":
             self.samples.append(
                 Sample(
-                    msg.time_boot_ms / 1000.0,  # type: ignore[attr-defined]
-                    msg.roll,  # type: ignore[attr-defined]
-                    msg.yaw,  # type: ignore[attr-defined]
+                    msg.time_boot_ms / 1000.0,
+                    msg.roll,
+                    msg.yaw,
                     self._airspeed_m_s,
                     self._altitude_m,
                 )
             )
         elif kind == "VFR_HUD":
-            self._airspeed_m_s = msg.airspeed  # type: ignore[attr-defined]
-            self._altitude_m = msg.alt  # type: ignore[attr-defined]
+            self._airspeed_m_s = msg.airspeed
+            self._altitude_m = msg.alt
         elif kind == "STATUSTEXT":
-            self.texts.append((self.now_s, msg.text))  # type: ignore[attr-defined]
+            self.texts.append((self.now_s, msg.text))
         if kind in self.keep:
             self.messages.append(msg)
 
-    def pump(self, timeout_s: float = 0.05) -> object | None:
+    def pump(self, timeout_s: float = 0.05) -> Any:
         # (recv_match with timeout 0 returns before reading anything: no timeout then)
         if timeout_s > 0:
             msg = self.conn.recv_match(blocking=True, timeout=timeout_s)
@@ -155,9 +156,7 @@ class GroundStation:
             return msg
         return None
 
-    def wait(
-        self, condition: Callable[[object], bool], what: str, timeout_s: float = 20.0
-    ) -> object:
+    def wait(self, condition: Callable[[Any], bool], what: str, timeout_s: float = 20.0) -> Any:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             msg = self.pump()
@@ -169,19 +168,19 @@ class GroundStation:
         padded = [float(p) for p in params] + [0.0] * (7 - len(params))
         self.conn.mav.command_long_send(self.system_id, 1, command, 0, *padded)
         ack = self.wait(
-            lambda m: m.get_type() == "COMMAND_ACK" and m.command == command,  # type: ignore[attr-defined]
+            lambda m: m.get_type() == "COMMAND_ACK" and m.command == command,
             f"COMMAND_ACK for {command}",
         )
-        return int(ack.result)  # type: ignore[attr-defined]
+        return int(ack.result)
 
     def command_int(self, command: int, *params: float) -> int:
         p = [float(v) for v in params] + [0.0] * (4 - len(params))
         self.conn.mav.command_int_send(self.system_id, 1, 0, command, 0, 0, *p, 0, 0, 0.0)
         ack = self.wait(
-            lambda m: m.get_type() == "COMMAND_ACK" and m.command == command,  # type: ignore[attr-defined]
+            lambda m: m.get_type() == "COMMAND_ACK" and m.command == command,
             f"COMMAND_ACK for {command}",
         )
-        return int(ack.result)  # type: ignore[attr-defined]
+        return int(ack.result)
 
     def fly(
         self,
@@ -191,7 +190,7 @@ class GroundStation:
         wall_timeout_s: float = 60.0,
     ) -> None:
         """Receive for ``duration_s`` simulated seconds, calling ``steer`` at ``rate_hz``."""
-        self.wait(lambda m: m.get_type() == "ATTITUDE", "ATTITUDE")  # type: ignore[attr-defined]
+        self.wait(lambda m: m.get_type() == "ATTITUDE", "ATTITUDE")
         end_s = self.now_s + duration_s
         next_s = self.now_s
         deadline = time.monotonic() + wall_timeout_s
@@ -224,7 +223,7 @@ def _ground_station(port: int, system_id: int, keep: tuple[str, ...] = ()) -> Gr
     )
     gcs = GroundStation(conn, system_id, keep=keep)
     conn.mav.heartbeat_send(6, 8, 0, 0, 0)  # the endpoint answers whoever sent last
-    gcs.wait(lambda m: m.get_type() == "HEARTBEAT", "HEARTBEAT")  # type: ignore[attr-defined]
+    gcs.wait(lambda m: m.get_type() == "HEARTBEAT", "HEARTBEAT")
     for message_id, rate_hz in ((30, 20.0), (74, 10.0)):  # ATTITUDE, VFR_HUD
         assert gcs.command_long(511, message_id, 1e6 / rate_hz) == 0  # SET_MESSAGE_INTERVAL
     return gcs
@@ -261,8 +260,8 @@ def test_starts_airborne_in_cruise_holding_heading_altitude_and_speed(
 ) -> None:
     gcs = _ground_station(sitl.ports[0], 1)
     hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT", "HEARTBEAT")
-    assert hb.custom_mode == PlaneMode.CRUISE  # type: ignore[attr-defined]
-    assert hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # type: ignore[attr-defined]
+    assert hb.custom_mode == PlaneMode.CRUISE
+    assert hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     gcs.fly(3.0)
     held = gcs.since(gcs.now_s - 3.0)
     assert [s.airspeed_m_s for s in held] == pytest.approx([START_SPEED_M_S] * len(held), abs=0.5)
@@ -359,23 +358,23 @@ def test_three_seconds_without_steering_in_guided_loiter_then_steering_resumes(
     gcs.bank_rad(math.radians(10.0))
     last_command_s = gcs.now_s
     gcs.wait(
-        lambda m: m.get_type() == "STATUSTEXT" and "loitering" in m.text,  # type: ignore[attr-defined]
+        lambda m: m.get_type() == "STATUSTEXT" and "loitering" in m.text,
         "failsafe STATUSTEXT",
     )
     # 3 s of simulated time (time_boot_ms comes at 20 Hz, the command 1 step after sending)
     assert gcs.now_s - last_command_s == pytest.approx(3.0, abs=0.2)
     hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT", "HEARTBEAT")
-    assert hb.system_status == mavutil.mavlink.MAV_STATE_CRITICAL  # type: ignore[attr-defined]
-    assert hb.custom_mode == PlaneMode.GUIDED  # type: ignore[attr-defined]
+    assert hb.system_status == mavutil.mavlink.MAV_STATE_CRITICAL
+    assert hb.custom_mode == PlaneMode.GUIDED
     gcs.fly(12.0)
     steady = gcs.since(gcs.now_s - 4.0)
     # the loiter: a turn at WP_LOITER_RAD, which is the circle the J3Cub can fly
     # (its 0.15 rad/s at 30 m/s: 200 m)
     gcs.conn.mav.param_request_read_send(4, 1, b"WP_LOITER_RAD", -1)
     radius = gcs.wait(
-        lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "WP_LOITER_RAD",  # type: ignore[attr-defined]
+        lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "WP_LOITER_RAD",
         "PARAM_VALUE WP_LOITER_RAD",
-    ).param_value  # type: ignore[attr-defined]
+    ).param_value
     assert radius == 200.0
     assert _turn_rate_rad_s(steady) == pytest.approx(START_SPEED_M_S / radius, rel=0.08)
     airspeed = [s.airspeed_m_s for s in steady]
@@ -403,29 +402,29 @@ def test_adsb_reports_every_other_aircraft_where_it_is(sitl: FormationSitl) -> N
         listener.pump(0.005)
         while witness.pump(0.0) is not None:
             pass
-    by_icao: dict[int, list[object]] = {}
+    by_icao: dict[int, list[Any]] = {}
     for report in listener.messages:
-        by_icao.setdefault(report.ICAO_address, []).append(report)  # type: ignore[attr-defined]
+        by_icao.setdefault(report.ICAO_address, []).append(report)
     assert sorted(by_icao) == [ICAO_ADDRESS_BASE + s for s in (1, 2, 3, 4, 5)]
     elapsed_s = listener.now_s - start_s
     for icao, seen in by_icao.items():
         # 5 Hz per target, counted over simulated time
         assert len(seen) / elapsed_s == pytest.approx(5.0, rel=0.2), hex(icao)
         last = seen[-1]
-        assert last.emitter_type == mavutil.mavlink.ADSB_EMITTER_TYPE_UAV  # type: ignore[attr-defined]
-        assert last.altitude / 1000 == pytest.approx(START_ALTITUDE_M, abs=5.0)  # type: ignore[attr-defined]
-        assert last.hor_velocity / 100 == pytest.approx(30.0, abs=5.0)  # type: ignore[attr-defined]
+        assert last.emitter_type == mavutil.mavlink.ADSB_EMITTER_TYPE_UAV
+        assert last.altitude / 1000 == pytest.approx(START_ALTITUDE_M, abs=5.0)
+        assert last.hor_velocity / 100 == pytest.approx(30.0, abs=5.0)
     # agent 4 (sysid 5, untouched, in CRUISE) is reported on the track its own telemetry
     # gives (GLOBAL_POSITION_INT at 10 Hz: points 3 m apart), whatever the delivery delays
-    track = np.array([(m.lat, m.lon) for m in witness.messages], dtype=float) * 1e-7  # type: ignore[attr-defined]
+    track = np.array([(m.lat, m.lon) for m in witness.messages], dtype=float) * 1e-7
     assert len(track) >= 20
     metres_per_deg = math.pi / 180 * 6_378_137.0
     scale = np.array([metres_per_deg, metres_per_deg * math.cos(math.radians(ORIGIN_DEG[0]))])
     for report in by_icao[ICAO_ADDRESS_BASE + 5][-10:]:
-        point = np.array([report.lat, report.lon], dtype=float) * 1e-7  # type: ignore[attr-defined]
+        point = np.array([report.lat, report.lon], dtype=float) * 1e-7
         miss_m = np.min(np.hypot(*((track - point) * scale).T))
         assert miss_m < 5.0
-        assert report.heading / 100 == pytest.approx(START_HEADINGS_DEG[4], abs=2.0)  # type: ignore[attr-defined]
+        assert report.heading / 100 == pytest.approx(START_HEADINGS_DEG[4], abs=2.0)
     listener.conn.close()
     witness.conn.close()
 
@@ -470,7 +469,7 @@ def test_mavproxy_reads_the_mode_refuses_disarm_in_flight_and_switches_modes(
         proc.stdin.write("mode LOITER\n")
         proc.stdin.flush()
         out.wait_for("Mode LOITER", 20)
-        count = int(re.search(r"Received (\d+) parameters", received).group(1))  # type: ignore[union-attr]
+        count = int(re.search(r"Received (\d+) parameters", received).group(1))
         assert count >= 9  # AIRSPEED_MIN/MAX/CRUISE, ROLL_LIMIT_DEG, SYSID_THISMAV, ADS-B, ...
     finally:
         if proc.stdin is not None:
@@ -515,11 +514,11 @@ def test_sigterm_stops_it_cleanly_with_every_session_in_the_tlogs(sitl: Formatio
 
 @pytest.mark.parametrize("speedup", ["0", "4"])
 def test_duration_ends_the_run_by_itself(tmp_path: Path, speedup: str) -> None:
+    command = _sitl_command("--base-port", "0", "--speedup", speedup, "--duration-s", "2")
+    command += ["--runs-dir", str(tmp_path)]
     result = subprocess.run(
-        _sitl_command("--base-port", "0", "--speedup", speedup, "--duration-s", "2",
-                      "--runs-dir", str(tmp_path)),
-        capture_output=True, text=True, timeout=120, cwd=REPO, env=_env(), check=False,
-    )  # fmt: skip
+        command, capture_output=True, text=True, timeout=120, cwd=REPO, env=_env(), check=False
+    )
     assert result.returncode == 0, result.stderr
     assert result.stdout.splitlines()[-1] == "ready"
     # the default tlog directory: runs/<mission>-sitl-<time>/
@@ -567,15 +566,15 @@ def test_mission_links_section_sets_signing_and_adsb_rate_and_flags_override(
         )
         gcs = GroundStation(conn, 1, keep=("COMMAND_ACK", "ADSB_VEHICLE", "HEARTBEAT"))
         conn.mav.heartbeat_send(6, 8, 0, 0, 0)
-        gcs.wait(lambda m: m.get_type() == "HEARTBEAT", "HEARTBEAT")  # type: ignore[attr-defined]
+        gcs.wait(lambda m: m.get_type() == "HEARTBEAT", "HEARTBEAT")
         gcs.messages.clear()
         conn.mav.command_long_send(1, 1, 176, 0, 1, PlaneMode.GUIDED, 0, 0, 0, 0, 0)
         # telemetry flows to an unsigned client for 4 heartbeats (4 s simulated)...
         gcs.wait(
-            lambda m: sum(x.get_type() == "HEARTBEAT" for x in gcs.messages) >= 5,  # type: ignore[attr-defined]
+            lambda m: sum(x.get_type() == "HEARTBEAT" for x in gcs.messages) >= 5,
             "5 heartbeats",
         )
-        kinds = [m.get_type() for m in gcs.messages]  # type: ignore[attr-defined]
+        kinds = [m.get_type() for m in gcs.messages]
         first, last = kinds.index("HEARTBEAT"), len(kinds) - 1
         assert "COMMAND_ACK" not in kinds  # ...its unsigned command is dropped...
         # ...and ADS-B comes at the file's 1 Hz per target (5 targets over 4 s)
