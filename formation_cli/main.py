@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from formation_cli import compare_command, kinematic_commands, report_command
+from formation_cli import compare_command, kinematic_commands, report_command, sitl_command
 from guidance.errors import GainDesignError, MissionError
 
 logger = logging.getLogger("formation")
@@ -52,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(handler=kinematic_commands.sim_command)
     compare_command.register(sub)
     report_command.register(sub)
+    sitl_command.register(sub)
     return parser
 
 

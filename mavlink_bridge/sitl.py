@@ -21,6 +21,7 @@ import math
 import signal
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -74,8 +75,12 @@ class SitlConfig:
     unix_time_at_start_s: float | None = None
     """Unix time that simulated time 0 stands for; None: the wall clock at start."""
     offload_fleet_step: bool = False
-    """Step the fleet in a worker thread (for a JSBSim fleet whose step takes
-    milliseconds), so datagrams are served meanwhile; off for cheap fleets."""
+    """Step the fleet in one worker thread owned by the runner, so datagrams are served
+    meanwhile. Off by default: under the GIL it gains nothing unless the fleet's step
+    releases it (JSBSim's does not), and it costs a thread hop per step. One thread, not
+    asyncio's default executor (whose threads aborted the interpreter at loop shutdown
+    after stepping JSBSim); before it ends, the fleet's optional ``release_thread()`` is
+    called in it (see :meth:`mavlink_bridge.fleet_vehicle.FdmFleetVehicle.release_thread`)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.base_port <= 65535:
@@ -122,6 +127,7 @@ class SitlRunner:
         self._unix_start_s = (
             config.unix_time_at_start_s if config.unix_time_at_start_s is not None else time.time()
         )
+        self._executor: ThreadPoolExecutor | None = None
         self._signing: SigningConfig | None = None
         if config.signing_key_file is not None:
             self._signing = SigningConfig(
@@ -163,8 +169,15 @@ class SitlRunner:
         try:
             for index, state in enumerate(states):
                 system_id = index + 1
+                # The loiter circle the airframe can fly at its start speed, so that
+                # WP_LOITER_RAD reports the circle actually flown (J3Cub: 200 m at 30 m/s).
+                loiter_radius_m = max(
+                    EndpointConfig.loiter_radius_m,
+                    float(round(state.airspeed_m_s / envelope.omega_max_rad_s)),
+                )
                 config = EndpointConfig(
                     system_id=system_id,
+                    loiter_radius_m=loiter_radius_m,
                     v_min_m_s=envelope.v_min_m_s,
                     v_max_m_s=envelope.v_max_m_s,
                     omega_max_rad_s=envelope.omega_max_rad_s,
@@ -204,11 +217,17 @@ class SitlRunner:
         self._stop.set()
 
     def close(self) -> None:
-        """Close sockets and tlogs (idempotent)."""
+        """Close sockets and tlogs, and end the fleet-step worker (idempotent)."""
         for protocol in self._protocols:
             protocol.close()
         for tlog in self._tlogs:
             tlog.close()
+        executor, self._executor = self._executor, None
+        if executor is not None:
+            release = getattr(self.fleet, "release_thread", None)
+            if callable(release):
+                executor.submit(release).result()
+            executor.shutdown(wait=True)
 
     def _apply_commands(self) -> None:
         now_s = self.fleet.time_s
@@ -227,7 +246,9 @@ class SitlRunner:
         # Only this coroutine touches the fleet, so while the step runs in a worker
         # thread the loop may serve datagrams (which touch endpoints only).
         self._apply_commands()
-        await loop.run_in_executor(None, self.fleet.step, self.config.step_s)
+        if self._executor is None:
+            self._executor = ThreadPoolExecutor(1, thread_name_prefix="fleet-step")
+        await loop.run_in_executor(self._executor, self.fleet.step, self.config.step_s)
         self._publish()
 
     def _publish(self) -> None:
@@ -292,6 +313,7 @@ async def run_sitl(
     host: str = "127.0.0.1",
     on_started: Callable[[list[str]], None] | None = None,
     offload_fleet_step: bool = False,
+    step_s: float = SitlConfig.step_s,
 ) -> SitlStats:
     """Serve ``fleet`` until ``stop_event`` is set (or ``duration_s`` simulated seconds).
 
@@ -306,6 +328,7 @@ async def run_sitl(
         signing_key_file=signing_key_file,
         adsb=adsb or AdsbConfig(),
         offload_fleet_step=offload_fleet_step,
+        step_s=step_s,
     )
     runner = SitlRunner(fleet, config, rng)
     strings = await runner.start()
@@ -341,6 +364,7 @@ def serve_sitl(
     host: str = "127.0.0.1",
     on_started: Callable[[list[str]], None] | None = None,
     offload_fleet_step: bool = False,
+    step_s: float = SitlConfig.step_s,
 ) -> SitlStats:
     """Blocking form for the command line: serve until SIGINT/SIGTERM (or ``duration_s``).
 
@@ -367,6 +391,7 @@ def serve_sitl(
                 host=host,
                 on_started=on_started,
                 offload_fleet_step=offload_fleet_step,
+                step_s=step_s,
             )
         finally:
             for sig in (signal.SIGINT, signal.SIGTERM):
