@@ -2,7 +2,7 @@
 
 The flight-dynamics side (``fdm``) knows nothing of MAVLink. It exposes a fleet that is
 stepped together; this module names the structural interface the MAVLink side relies
-on (:class:`VehicleFleet`), the command it sends down (:class:`AutopilotCommand`) and the
+on (:class:`VehicleFleet`), the command it sends down (``fdm``'s :class:`AutopilotCommand`) and the
 per-aircraft snapshot the endpoints read (:class:`AircraftState`). ``fdm``'s fleet
 satisfies :class:`VehicleFleet` through the few lines of
 :mod:`mavlink_bridge.fleet_vehicle`; tests use :mod:`mavlink_bridge.standin_fleet`.
@@ -17,39 +17,17 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
+# The command is fdm's own: one definition of what an autopilot is asked to hold (and
+# of its validation), used by the flight dynamics and by the endpoint that feeds them.
+from fdm.autopilot import AutopilotCommand
+
+__all__ = ["AutopilotCommand"]
+
 FloatArray = npt.NDArray[np.float64]
 
 
 class VehicleInterfaceError(ValueError):
     """A fleet or a command does not have the shape or content the endpoint expects."""
-
-
-@dataclass(frozen=True)
-class AutopilotCommand:
-    """What the low-level autopilot of one aircraft is asked to hold.
-
-    Exactly one of ``turn_rate_rad_s`` and ``bank_rad`` is set.
-    """
-
-    airspeed_m_s: float
-    """Indicated (= true, in this simulation) airspeed target, m/s."""
-    altitude_msl_m: float
-    """Altitude target above mean sea level, m."""
-    turn_rate_rad_s: float | None = None
-    """Heading rate target, rad/s, positive turning right (clockwise seen from above)."""
-    bank_rad: float | None = None
-    """Bank angle target, rad, positive right wing down."""
-
-    def __post_init__(self) -> None:
-        if (self.turn_rate_rad_s is None) == (self.bank_rad is None):
-            raise VehicleInterfaceError(
-                "AutopilotCommand needs exactly one of turn_rate_rad_s and bank_rad, got "
-                f"turn_rate_rad_s={self.turn_rate_rad_s}, bank_rad={self.bank_rad}"
-            )
-        values = [self.airspeed_m_s, self.altitude_msl_m]
-        values += [v for v in (self.turn_rate_rad_s, self.bank_rad) if v is not None]
-        if not all(math.isfinite(v) for v in values):
-            raise VehicleInterfaceError(f"AutopilotCommand with a non-finite value: {self}")
 
 
 class FlightEnvelope(Protocol):

@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 
 from mavlink_bridge.standin_fleet import GRAVITY_M_S2, line_abreast
-from mavlink_bridge.vehicle import AutopilotCommand, VehicleInterfaceError, aircraft_states
+from mavlink_bridge.vehicle import AutopilotCommand, aircraft_states
 
 
 def test_command_needs_exactly_one_lateral_target_and_finite_values() -> None:
-    with pytest.raises(VehicleInterfaceError, match="exactly one"):
+    with pytest.raises(ValueError, match="exactly one"):
         AutopilotCommand(20.0, 700.0)
-    with pytest.raises(VehicleInterfaceError, match="exactly one"):
+    with pytest.raises(ValueError, match="exactly one"):
         AutopilotCommand(20.0, 700.0, turn_rate_rad_s=0.1, bank_rad=0.1)
-    with pytest.raises(ValueError, match="non-finite"):
+    with pytest.raises(ValueError, match="must be finite"):
         AutopilotCommand(math.nan, 700.0, bank_rad=0.0)
 
 
