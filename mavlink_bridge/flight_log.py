@@ -73,20 +73,6 @@ class FlightLogError(ValueError):
     """The logs of a run hold no usable telemetry, or a strict read met damage."""
 
 
-# units.py holds the conversions to the wire; the three from it that decoding needs are
-# not there yet, so they live here until they are moved next to their inverses.
-def _cm_s_to_m_s(speed_cm_s: float) -> float:
-    return speed_cm_s / 100.0
-
-
-def _cdeg_to_rad(angle_cdeg: float) -> float:
-    return math.radians(angle_cdeg / 100.0)
-
-
-def _ms_to_s(time_ms: float) -> float:
-    return time_ms / 1000.0
-
-
 def _array(values: ArrayLike, width: int = 0) -> FloatArray:
     out = np.asarray(values, dtype=float)
     if out.size == 0:
@@ -309,7 +295,7 @@ class _Builder:
         if self.last_boot_ms is not None and time_boot_ms < self.last_boot_ms - 2**31:
             self.boot_wraps += 1
         self.last_boot_ms = time_boot_ms
-        return _ms_to_s(time_boot_ms + self.boot_wraps * _MS_PER_UINT32)
+        return units.ms_to_s(time_boot_ms + self.boot_wraps * _MS_PER_UINT32)
 
 
 def _is_autopilot_heartbeat(message: mavlink.MAVLink_heartbeat_message) -> bool:
@@ -359,7 +345,7 @@ def _read_file(
             heading = (
                 math.nan
                 if message.hdg == _HEADING_UNKNOWN_CDEG
-                else _cdeg_to_rad(float(message.hdg))
+                else units.cdeg_to_rad(float(message.hdg))
             )
             b.position.append(
                 (
@@ -368,9 +354,9 @@ def _read_file(
                     units.degE7_to_rad(message.lon),
                     units.mm_to_m(message.alt),
                     units.mm_to_m(message.relative_alt),
-                    _cm_s_to_m_s(message.vx),
-                    _cm_s_to_m_s(message.vy),
-                    _cm_s_to_m_s(message.vz),
+                    units.cm_s_to_m_s(message.vx),
+                    units.cm_s_to_m_s(message.vy),
+                    units.cm_s_to_m_s(message.vz),
                     heading,
                 )
             )

@@ -56,6 +56,16 @@ def m_s_to_cm_s_uint16(speed_m_s: float) -> int:
     return _clamp_int(speed_m_s * 100.0, 0, _UINT16_MAX - 1)
 
 
+def cm_s_to_m_s(speed_cm_s: float) -> float:
+    """MAVLink cm/s to metres per second."""
+    return speed_cm_s / 100.0
+
+
+def cdeg_to_rad(angle_cdeg: float) -> float:
+    """MAVLink centidegrees to radians."""
+    return math.radians(angle_cdeg / 100.0)
+
+
 def heading_rad_to_cdeg(heading_rad: float) -> int:
     """Compass heading or course (rad, clockwise from north) to cdeg in [0, 36000)."""
     cdeg = round((math.degrees(heading_rad) % 360.0) * 100.0)
@@ -81,6 +91,11 @@ def wrap_pi(angle_rad: float) -> float:
 def s_to_ms(time_s: float) -> int:
     """Seconds to an unsigned 32-bit millisecond counter (time_boot_ms wraps)."""
     return int(time_s * 1000.0) % (2**32)
+
+
+def ms_to_s(time_ms: float) -> float:
+    """Milliseconds (time_boot_ms) to seconds."""
+    return time_ms / 1000.0
 
 
 def s_to_us(time_s: float) -> int:
