@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from formation_cli import kinematic_commands
+from formation_cli import guide_command, kinematic_commands, run_command
 from guidance.errors import GainDesignError, MissionError
 
 logger = logging.getLogger("formation")
@@ -50,6 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
     kinematic_commands.add_common_arguments(sim)
     sim.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run directories go")
     sim.set_defaults(handler=kinematic_commands.sim_command)
+    guide_command.register(sub)
+    run_command.register(sub)
     return parser
 
 

@@ -1,0 +1,172 @@
+"""``formation guide``: the guidance node of one UAV, one OS process per UAV.
+
+What would run on the companion computer: it loads the mission and its designed gains,
+keeps only this agent's share, and flies the law over MAVLink to its autopilot through
+:mod:`mavlink_bridge.guidance_link` (sans-I/O) and its asyncio UDP adapter.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import math
+import signal
+import time
+from pathlib import Path
+
+from guidance.gain_cache import designed_gains
+from guidance.kinematic_run import formation_law
+from guidance.mission import Mission, load_mission
+from guidance.node import GuidanceNode, NodeConfig
+from mavlink_bridge.guidance_link import (
+    AutopilotNotFoundError,
+    GuidanceLink,
+    GuidanceLinkError,
+    LinkConfig,
+)
+from mavlink_bridge.guidance_link_udp import ConnectionStringError, run_link
+from mavlink_bridge.neighbours import NEIGHBOUR_SOURCES
+from mavlink_bridge.profiles import PROFILES, STANDARD_GRAVITY_M_S2, VehicleLimits
+from mavlink_bridge.signing import SigningConfig, current_signing_timestamp, load_key
+
+logger = logging.getLogger(__name__)
+
+EXIT_NO_AUTOPILOT = 3
+"""Exit status when the autopilot's HEARTBEAT never came."""
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``guide`` to the ``formation`` command."""
+    parser = subparsers.add_parser(
+        "guide",
+        help="fly one UAV's guidance over MAVLink (one process per UAV)",
+        description="The on-board guidance node of agent I: reads its own state from its "
+        "autopilot and its neighbours from ADS-B traffic (or their telemetry on a shared "
+        "network), evaluates the law (21) at --rate-hz of the autopilot's clock and sends the "
+        "command by the chosen profile. Ctrl-C stops steering; the autopilot's failsafe then "
+        "takes over (GUIDED: loiter after 3 s).",
+    )
+    parser.add_argument("--mission", type=Path, required=True, help="mission YAML file")
+    parser.add_argument("--agent", type=int, required=True, help="agent index (sysid - 1)")
+    parser.add_argument(
+        "--link",
+        required=True,
+        help="connection to the autopilot: udpout:HOST:PORT or udpin:HOST:PORT",
+    )
+    parser.add_argument("--profile", choices=PROFILES, default="ardupilot")
+    parser.add_argument("--neighbours", choices=NEIGHBOUR_SOURCES, default="adsb")
+    parser.add_argument(
+        "--shared",
+        default=None,
+        help="shared network for --neighbours telemetry (udpout:HOST:PORT of a relay)",
+    )
+    parser.add_argument(
+        "--rate-hz", type=float, default=10.0, help="decision rate (autopilot clock)"
+    )
+    parser.add_argument("--neighbour-timeout-s", type=float, default=3.0)
+    parser.add_argument("--heartbeat-timeout-s", type=float, default=10.0, help="wall seconds")
+    parser.add_argument("--speed-threshold-m-s", type=float, default=0.5)
+    parser.add_argument("--tlog", type=Path, default=None, help="write this link's .tlog")
+    parser.add_argument("--command-log", type=Path, default=None, help="CSV of the decisions")
+    parser.add_argument("--signing-key", type=Path, default=None, help="MAVLink 2 signing key")
+    parser.add_argument(
+        "--cache-dir", type=Path, default=Path(".formation-cache/gains"), help="designed gains"
+    )
+    parser.set_defaults(handler=guide_command)
+
+
+def mission_limits(mission: Mission) -> VehicleLimits:
+    """The limits the mission itself implies: its airspeed range and the bank of its
+    largest turn rate at its largest speed."""
+    limits = mission.law.limits
+    roll = math.atan(limits.v_max_m_s * limits.omega_max_rad_s / STANDARD_GRAVITY_M_S2)
+    return VehicleLimits(roll, limits.v_min_m_s, limits.v_max_m_s)
+
+
+def node_config(
+    mission: Mission, agent: int, cache_dir: Path, rate_hz: float, timeout_s: float
+) -> NodeConfig:
+    """The on-board configuration of ``agent``: its gains and the mission's law and plan."""
+    if not 0 <= agent < mission.agent_count:
+        raise GuidanceLinkError(
+            f"--agent {agent}: the mission has agents 0..{mission.agent_count - 1}"
+        )
+    law = formation_law(mission, designed_gains(mission, cache_dir))
+    origin = mission.aircraft.origin if mission.aircraft is not None else None
+    return NodeConfig(
+        agent=agent,
+        gains=law.agent_gains(agent),
+        law=mission.law,
+        plan=mission.plan,
+        origin=origin,
+        rate_hz=rate_hz,
+        neighbour_timeout_s=timeout_s,
+    )
+
+
+def guide_command(args: argparse.Namespace) -> int:
+    """Run one node until SIGINT/SIGTERM."""
+    mission = load_mission(args.mission)
+    try:
+        config = node_config(
+            mission, args.agent, args.cache_dir, args.rate_hz, args.neighbour_timeout_s
+        )
+    except GuidanceLinkError as err:
+        logger.error("%s", err)
+        return 2
+    if args.neighbours == "telemetry" and args.shared is None:
+        logger.error("--neighbours telemetry needs --shared CONNECTION (the shared network)")
+        return 2
+    signing = None
+    if args.signing_key is not None:
+        signing = SigningConfig(
+            load_key(args.signing_key), initial_timestamp=current_signing_timestamp()
+        )
+    link_config = LinkConfig(
+        target_system=args.agent + 1,
+        profile=args.profile,
+        neighbours=args.neighbours,
+        fallback_limits=mission_limits(mission),
+        heartbeat_timeout_s=args.heartbeat_timeout_s,
+        speed_threshold_m_s=args.speed_threshold_m_s,
+        signing=signing,
+    )
+
+    async def _main() -> None:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        link = GuidanceLink(link_config, GuidanceNode(config), time.time())
+        logger.info(
+            "agent %d: %s profile, %s neighbours %s, link %s",
+            args.agent,
+            args.profile,
+            args.neighbours,
+            list(config.gains.neighbours),
+            args.link,
+        )
+        try:
+            await run_link(link, args.link, stop, args.shared, args.tlog, args.command_log)
+        finally:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.remove_signal_handler(sig)
+            c = link.counters
+            logger.info(
+                "agent %d: stopped; %d packets in, %d steering messages, %d refused ACKs",
+                args.agent,
+                c.packets_received,
+                c.steering_messages,
+                c.acks_refused,
+            )
+
+    try:
+        asyncio.run(_main())
+    except AutopilotNotFoundError as err:
+        logger.error("agent %d: %s", args.agent, err)
+        return EXIT_NO_AUTOPILOT
+    except (ConnectionStringError, GuidanceLinkError) as err:
+        logger.error("agent %d: %s", args.agent, err)
+        return 2
+    return 0

@@ -1,0 +1,86 @@
+"""Figures of a MAVLink run (``formation run``) that the kinematic figures do not cover:
+formation error, commanded against achieved airspeed and turn rate per UAV, altitude."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+from numpy.typing import NDArray
+
+from guidance.metrics import CONVERGENCE_FRACTION
+
+FloatArray = NDArray[np.float64]
+
+
+def _colours(n: int) -> list[str]:
+    cmap = plt.get_cmap("tab10")
+    return [matplotlib.colors.to_hex(cmap(k % 10)) for k in range(n)]
+
+
+def plot_formation_error(
+    path: Path, times_s: FloatArray, relative_error: FloatArray, title: str
+) -> None:
+    """Formation error (fraction of the fitted size) over time (T,)."""
+    fig, ax = plt.subplots(figsize=(9, 3.5))
+    ax.semilogy(times_s, np.maximum(relative_error, 1e-6), color="k")
+    ax.axhline(CONVERGENCE_FRACTION, color="r", ls="--", lw=0.8, label="1 % of size")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("formation error / size")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_tracking(
+    path: Path, times_s: FloatArray, commanded: FloatArray, achieved: FloatArray, title: str
+) -> None:
+    """Commanded (solid) and achieved (dotted) airspeed and turn rate, one row per UAV.
+
+    commanded, achieved: (T, n, 2) [v_m_s, omega_rad_s]; NaN where not steering.
+    """
+    n = commanded.shape[1]
+    colours = _colours(n)
+    fig, axes = plt.subplots(n, 2, figsize=(10, 1.6 * n + 1), sharex=True, squeeze=False)
+    for k in range(n):
+        for col, label in ((0, "v (m/s)"), (1, "omega (rad/s)")):
+            ax = axes[k, col]
+            ax.plot(times_s, commanded[:, k, col], color=colours[k], lw=0.9)
+            ax.plot(times_s, achieved[:, k, col], color="k", lw=0.7, ls=":")
+            ax.set_ylabel(f"{k}: {label}", fontsize=7)
+            ax.tick_params(labelsize=7)
+    axes[0, 0].set_title("airspeed: commanded (colour), achieved (dotted)", fontsize=8)
+    axes[0, 1].set_title("turn rate (ENU, left positive)", fontsize=8)
+    axes[-1, 0].set_xlabel("time (s)")
+    axes[-1, 1].set_xlabel("time (s)")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_altitude(
+    path: Path, times_s: FloatArray, altitude_m: FloatArray, target_m: float | None, title: str
+) -> None:
+    """Altitude (T, n) of each UAV, with the mission's altitude."""
+    n = altitude_m.shape[1]
+    colours = _colours(n)
+    fig, ax = plt.subplots(figsize=(9, 3.5))
+    for k in range(n):
+        ax.plot(times_s, altitude_m[:, k], color=colours[k], lw=0.8, label=f"agent {k}")
+    if target_m is not None:
+        ax.axhline(target_m, color="0.4", ls="--", lw=0.8, label="mission altitude")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("altitude MSL (m)")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7, ncol=4)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,510 @@
+"""The guidance node's MAVLink side, sans-I/O: datagrams and local time in, datagrams out.
+
+A :class:`GuidanceLink` sits between one :class:`guidance.node.GuidanceNode` and one
+autopilot. It is fed the datagrams that arrive from the autopilot (and, with telemetry
+neighbours, from the shared network) with the local time of their arrival (the wall
+clock live; a .tlog's timestamps in replay), and a periodic :meth:`GuidanceLink.poll`;
+each call returns what to send. It never reads a clock and never touches a socket.
+
+Sequence: announce itself with HEARTBEAT (the autopilot's UDP port answers whoever sent
+last), wait for the autopilot's HEARTBEAT (:class:`AutopilotNotFoundError` after
+``heartbeat_timeout_s``), ask for telemetry (SET_MESSAGE_INTERVAL) and the parameters
+that bound the commands (roll limit, airspeed limits; the mission's limits after
+``param_timeout_s``), engage the profile's mode and check the ACK, then steer: every own
+GLOBAL_POSITION_INT that finds a decision due (at the node's rate of the autopilot clock)
+becomes a command at once, so a command follows the telemetry that caused it with no
+waiting. If someone else changes the mode while steering, the link stops steering and
+does not fight back; it resumes only when the steering mode is selected again.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
+
+from guidance.node import AutopilotClock, Decision, GuidanceNode
+from mavlink_bridge.framing import decode_datagram
+from mavlink_bridge.neighbours import (
+    NeighbourSource,
+    neighbour_from_adsb,
+    neighbour_from_global_position,
+    own_state_from_global_position,
+)
+from mavlink_bridge.profiles import (
+    ACK_TIMEOUT_S,
+    ProfileName,
+    SteeringProfile,
+    VehicleLimits,
+    VehicleView,
+    mode_engaged,
+    set_mode_command,
+)
+from mavlink_bridge.signing import SignatureVerifier, SigningConfig
+
+logger = logging.getLogger(__name__)
+
+COMPANION_COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+"""Component id of the guidance node (191); it uses its vehicle's system id."""
+_TIME_BOOT_MESSAGES = frozenset(
+    {"GLOBAL_POSITION_INT", "ATTITUDE", "LOCAL_POSITION_NED", "SYSTEM_TIME"}
+)
+_ROLL_PARAMS = {"ROLL_LIMIT_DEG": 1.0, "LIM_ROLL_CD": 0.01}
+"""Roll-limit parameter names (ArduPlane 4.5+, older) and their factor to degrees."""
+_AIRSPEED_MIN_PARAMS = ("AIRSPEED_MIN", "ARSPD_FBW_MIN")
+_AIRSPEED_MAX_PARAMS = ("AIRSPEED_MAX", "ARSPD_FBW_MAX")
+_ENGAGE_GRACE_S = 2.0
+"""After engaging, heartbeats may still show the previous mode for this long, s."""
+
+
+class GuidanceLinkError(RuntimeError):
+    """The link cannot do its job."""
+
+
+class AutopilotNotFoundError(GuidanceLinkError, TimeoutError):
+    """No HEARTBEAT from the autopilot within the start-up timeout."""
+
+
+class LinkPhase(Enum):
+    """Where the link is in its sequence."""
+
+    WAIT_HEARTBEAT = "wait_heartbeat"
+    CONFIGURE = "configure"
+    ENGAGE = "engage"
+    STEERING = "steering"
+    PAUSED = "paused"
+    """Someone else changed the mode: not steering, not re-engaging."""
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """How one node talks to its autopilot."""
+
+    target_system: int
+    """The autopilot's system id (agent + 1)."""
+    profile: ProfileName = "ardupilot"
+    """ardupilot, velocity or px4."""
+    neighbours: NeighbourSource = "adsb"
+    """Where neighbour positions come from: adsb (own autopilot) or telemetry (shared)."""
+    fallback_limits: VehicleLimits | None = None
+    """Limits used when the autopilot does not report its parameters (the mission's)."""
+    telemetry_rate_hz: float = 20.0
+    """Rate asked for GLOBAL_POSITION_INT (and LOCAL_POSITION_NED for px4), Hz."""
+    share_rate_hz: float = 5.0
+    """With telemetry neighbours: own positions forwarded to the shared network, Hz."""
+    heartbeat_timeout_s: float = 10.0
+    """Local time to wait for the autopilot's first HEARTBEAT, s."""
+    param_timeout_s: float = 5.0
+    """Local time to wait for the parameters before using fallback_limits, s."""
+    pre_stream_s: float = 1.0
+    """px4: setpoints streamed this long (autopilot clock) before OFFBOARD is asked, s."""
+    speed_threshold_m_s: float = 0.5
+    """ardupilot: speed change that triggers a new GUIDED_CHANGE_SPEED, m/s."""
+    signing: SigningConfig | None = None
+    """MAVLink 2 signing of outgoing packets and checking of incoming ones; None: off."""
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.target_system <= 255:
+            raise GuidanceLinkError(f"target_system must be 1..255, got {self.target_system}")
+        if not self.telemetry_rate_hz > 0 or not self.share_rate_hz > 0:
+            raise GuidanceLinkError("telemetry_rate_hz and share_rate_hz must be positive")
+
+
+@dataclass
+class LinkOutput:
+    """What one call of the link produced."""
+
+    to_autopilot: list[bytes] = field(default_factory=list)
+    """Datagrams for the autopilot, one packet each."""
+    to_shared: list[bytes] = field(default_factory=list)
+    """Datagrams for the shared network (own positions, telemetry neighbours only)."""
+    decisions: list[Decision] = field(default_factory=list)
+    """Decisions the node took during the call."""
+    received_packets: list[bytes] = field(default_factory=list)
+    """Well-formed packets that arrived (what a .tlog records)."""
+
+    def extend(self, other: LinkOutput) -> None:
+        """Append another output's content."""
+        self.to_autopilot += other.to_autopilot
+        self.to_shared += other.to_shared
+        self.decisions += other.decisions
+        self.received_packets += other.received_packets
+
+
+@dataclass
+class LinkCounters:
+    """What the link did since start."""
+
+    packets_received: int = 0
+    dropped: int = 0
+    commands_sent: int = 0
+    steering_messages: int = 0
+    neighbour_reports: int = 0
+    acks_refused: int = 0
+    stop_decisions: int = 0
+
+
+class GuidanceLink:
+    """One node's link to its autopilot (sans-I/O)."""
+
+    def __init__(self, config: LinkConfig, node: GuidanceNode, local_s: float) -> None:
+        """Start at local time ``local_s``."""
+        self.config = config
+        self.node = node
+        self.clock = AutopilotClock()
+        self.phase = LinkPhase.WAIT_HEARTBEAT
+        self.counters = LinkCounters()
+        sysid = config.target_system
+        self._encoder = mavlink.MAVLink(None, sysid, COMPANION_COMPONENT_ID)
+        self._parser = mavlink.MAVLink(None, sysid, COMPANION_COMPONENT_ID)
+        self._shared_parser = mavlink.MAVLink(None, sysid, COMPANION_COMPONENT_ID)
+        self._verifier: SignatureVerifier | None = None
+        self._shared_verifier: SignatureVerifier | None = None
+        if config.signing is not None:
+            self._encoder.signing.secret_key = config.signing.key
+            self._encoder.signing.link_id = config.signing.link_id
+            self._encoder.signing.timestamp = config.signing.initial_timestamp
+            self._encoder.signing.sign_outgoing = True
+            self._verifier = SignatureVerifier(config.signing)
+            self._shared_verifier = SignatureVerifier(config.signing)
+        self._start_local_s = local_s
+        self._next_heartbeat_local_s = local_s
+        self._params: dict[str, float] = {}
+        self._configure_started_local_s: float | None = None
+        self._next_request_local_s = local_s
+        self._engage_sent_s: float | None = None
+        self._engaged_at_s: float | None = None
+        self._pre_stream_from_s: float | None = None
+        self._custom_mode: int | None = None
+        self._airspeed_m_s: float | None = None
+        self._local_ned_m: tuple[float, float, float] | None = None
+        self._next_share_s = -math.inf
+        self.profile: SteeringProfile | None = None
+        self.last_decision: Decision | None = None
+
+    # ---- inputs
+
+    def start(self, local_s: float) -> LinkOutput:
+        """The first packets to send (the node's HEARTBEAT)."""
+        return self.poll(local_s)
+
+    def receive(self, data: bytes, local_s: float) -> LinkOutput:
+        """A datagram from the autopilot arrived at local time ``local_s``."""
+        out = LinkOutput()
+        result = decode_datagram(self._parser, data, self._verifier)
+        self.counters.dropped += len(result.drops)
+        out.received_packets += result.packets
+        for message in result.messages:
+            self.counters.packets_received += 1
+            self._handle(message, local_s, out)
+        return out
+
+    def receive_shared(self, data: bytes, local_s: float) -> LinkOutput:
+        """A datagram from the shared network (other vehicles' telemetry)."""
+        out = LinkOutput()
+        result = decode_datagram(self._shared_parser, data, self._shared_verifier)
+        self.counters.dropped += len(result.drops)
+        out.received_packets += result.packets
+        now_s = self.clock.now(local_s)
+        if self.config.neighbours != "telemetry" or now_s is None:
+            return out
+        for message in result.messages:
+            if (
+                message.get_type() == "GLOBAL_POSITION_INT"
+                and message.get_srcSystem() != self.config.target_system
+                and message.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1
+            ):
+                report = neighbour_from_global_position(message, now_s)
+                if report is not None:
+                    self.node.observe_neighbour(report)
+                    self.counters.neighbour_reports += 1
+        return out
+
+    def poll(self, local_s: float) -> LinkOutput:
+        """Timers: heartbeats, retries, start-up timeouts, staleness. Call at >= 10 Hz."""
+        out = LinkOutput()
+        if local_s >= self._next_heartbeat_local_s:
+            self._send(
+                out,
+                self._encoder.heartbeat_encode(
+                    mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                    mavlink.MAV_AUTOPILOT_INVALID,
+                    0,
+                    0,
+                    mavlink.MAV_STATE_ACTIVE,
+                ),
+            )
+            self._next_heartbeat_local_s = local_s + 1.0
+        if self.phase is LinkPhase.WAIT_HEARTBEAT:
+            if local_s - self._start_local_s > self.config.heartbeat_timeout_s:
+                raise AutopilotNotFoundError(
+                    f"no HEARTBEAT from system {self.config.target_system} (component 1) within "
+                    f"{self.config.heartbeat_timeout_s:.0f} s: is the autopilot running, is the "
+                    "connection string right, and does the autopilot send to this address?"
+                )
+            return out
+        if self.phase is LinkPhase.CONFIGURE:
+            self._configure(local_s, out)
+        now_s = self.clock.now(local_s)
+        if now_s is None:
+            return out
+        if self.phase is LinkPhase.ENGAGE:
+            self._engage(now_s, out)
+        if (
+            self.phase in (LinkPhase.STEERING, LinkPhase.ENGAGE)
+            and self.node.due(now_s)
+            and (
+                self.node.own is None
+                or now_s - self.node.own.time_s > self.node.config.own_state_timeout_s
+            )
+        ):
+            # No fresh own state to trigger the tick: the node decides to stop steering.
+            self._decide(now_s, out)
+        return out
+
+    # ---- handling
+
+    def _send(self, out: LinkOutput, message: Message) -> None:
+        packet = message.pack(self._encoder)
+        self._encoder.seq = (self._encoder.seq + 1) % 256
+        if self._verifier is not None:
+            stamp = max(self._encoder.signing.timestamp, self._verifier.timestamp + 1)
+            self._encoder.signing.timestamp = stamp
+        out.to_autopilot.append(packet)
+
+    def _handle(self, message: Message, local_s: float, out: LinkOutput) -> None:
+        if message.get_srcSystem() != self.config.target_system:
+            return
+        kind = message.get_type()
+        if message.get_srcComponent() != mavlink.MAV_COMP_ID_AUTOPILOT1:
+            return
+        if kind in _TIME_BOOT_MESSAGES:
+            self.clock.observe(message.time_boot_ms / 1000.0, local_s)
+        if kind == "HEARTBEAT":
+            self._on_heartbeat(message, local_s, out)
+        elif kind == "GLOBAL_POSITION_INT":
+            self._on_own_position(message, out)
+        elif kind == "ADSB_VEHICLE" and self.config.neighbours == "adsb":
+            now_s = self.clock.now(local_s)
+            if now_s is not None:
+                report = neighbour_from_adsb(message, now_s)
+                if report is not None:
+                    self.node.observe_neighbour(report)
+                    self.counters.neighbour_reports += 1
+        elif kind == "VFR_HUD":
+            self._airspeed_m_s = float(message.airspeed)
+        elif kind == "LOCAL_POSITION_NED":
+            self._local_ned_m = (float(message.x), float(message.y), float(message.z))
+        elif kind == "PARAM_VALUE":
+            self._params[message.param_id] = float(message.param_value)
+        elif kind == "COMMAND_ACK":
+            self._on_ack(message, local_s)
+        elif kind == "STATUSTEXT":
+            logger.info("sysid %d says: %s", self.config.target_system, message.text)
+
+    def _on_heartbeat(self, message: Message, local_s: float, out: LinkOutput) -> None:
+        if (
+            message.type == mavlink.MAV_TYPE_GCS
+            or message.autopilot == mavlink.MAV_AUTOPILOT_INVALID
+        ):
+            return
+        self._custom_mode = int(message.custom_mode)
+        engaged = mode_engaged(self._custom_mode, self.config.profile)
+        if self.phase is LinkPhase.WAIT_HEARTBEAT:
+            logger.info(
+                "sysid %d: autopilot found (custom mode %d)",
+                self.config.target_system,
+                self._custom_mode,
+            )
+            self.phase = LinkPhase.CONFIGURE
+            self._configure_started_local_s = local_s
+            self._next_request_local_s = local_s
+            self._configure(local_s, out)
+            return
+        now_s = self.clock.now(local_s)
+        if self.phase is LinkPhase.ENGAGE and engaged and self.profile is not None:
+            self._enter_steering(now_s)
+        elif self.phase is LinkPhase.STEERING and not engaged:
+            grace = (
+                self._engaged_at_s is not None
+                and now_s is not None
+                and now_s - self._engaged_at_s < _ENGAGE_GRACE_S
+            )
+            if not grace:
+                logger.warning(
+                    "sysid %d: mode changed to %d by someone else: guidance stops steering and "
+                    "will not re-engage (select the steering mode again to resume)",
+                    self.config.target_system,
+                    self._custom_mode,
+                )
+                self.phase = LinkPhase.PAUSED
+        elif self.phase is LinkPhase.PAUSED and engaged:
+            logger.warning(
+                "sysid %d: steering mode selected again: resuming", self.config.target_system
+            )
+            self._enter_steering(now_s)
+
+    def _enter_steering(self, now_s: float | None) -> None:
+        assert self.profile is not None  # set when configuring ends
+        self.phase = LinkPhase.STEERING
+        self._engaged_at_s = now_s
+        self.profile.mode_changed()
+        logger.info("sysid %d: steering (%s profile)", self.config.target_system, self.profile.name)
+
+    def _request_streams(self, out: LinkOutput) -> None:
+        rate = self.config.telemetry_rate_hz
+        wanted = [(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, rate)]
+        wanted.append((mavlink.MAVLINK_MSG_ID_VFR_HUD, rate / 2.0))
+        if self.config.profile == "px4":
+            wanted.append((mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, rate))
+        for message_id, hz in wanted:
+            self._send(
+                out,
+                self._encoder.command_long_encode(
+                    self.config.target_system,
+                    mavlink.MAV_COMP_ID_AUTOPILOT1,
+                    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                    0,
+                    message_id,
+                    1e6 / hz,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                ),
+            )
+
+    def _limits_from_params(self) -> VehicleLimits | None:
+        roll_deg = next(
+            (self._params[n] * f for n, f in _ROLL_PARAMS.items() if n in self._params), None
+        )
+        v_min = next((self._params[n] for n in _AIRSPEED_MIN_PARAMS if n in self._params), None)
+        v_max = next((self._params[n] for n in _AIRSPEED_MAX_PARAMS if n in self._params), None)
+        if roll_deg is None or v_min is None or v_max is None:
+            return None
+        return VehicleLimits(math.radians(roll_deg), v_min, v_max)
+
+    def _configure(self, local_s: float, out: LinkOutput) -> None:
+        if local_s >= self._next_request_local_s:
+            self._request_streams(out)
+            if self.config.profile != "px4":
+                names = [*_ROLL_PARAMS, *_AIRSPEED_MIN_PARAMS, *_AIRSPEED_MAX_PARAMS]
+                for name in names:
+                    self._send(
+                        out,
+                        self._encoder.param_request_read_encode(
+                            self.config.target_system,
+                            mavlink.MAV_COMP_ID_AUTOPILOT1,
+                            name.encode("ascii"),
+                            -1,
+                        ),
+                    )
+            self._next_request_local_s = local_s + 1.0
+        limits = self._limits_from_params() if self.config.profile != "px4" else None
+        started = self._configure_started_local_s or local_s
+        timed_out = local_s - started > self.config.param_timeout_s or self.config.profile == "px4"
+        if limits is None and timed_out:
+            limits = self.config.fallback_limits
+            if limits is None:
+                raise GuidanceLinkError(
+                    f"sysid {self.config.target_system}: the autopilot did not report its roll "
+                    "and airspeed limits and no fallback limits were given"
+                )
+            if self.config.profile != "px4":
+                logger.warning(
+                    "sysid %d: roll/airspeed limits not reported; using the mission's",
+                    self.config.target_system,
+                )
+        if limits is None:
+            return
+        fallback = self.config.fallback_limits
+        if fallback is not None:
+            # Never command beyond what the mission itself allows.
+            limits = VehicleLimits(
+                min(limits.roll_limit_rad, fallback.roll_limit_rad),
+                max(limits.airspeed_min_m_s, fallback.airspeed_min_m_s),
+                min(limits.airspeed_max_m_s, fallback.airspeed_max_m_s),
+            )
+        logger.info(
+            "sysid %d: roll limit %.1f deg, airspeed %.1f..%.1f m/s",
+            self.config.target_system,
+            math.degrees(limits.roll_limit_rad),
+            limits.airspeed_min_m_s,
+            limits.airspeed_max_m_s,
+        )
+        self.profile = SteeringProfile(
+            self.config.profile,
+            self.config.target_system,
+            limits,
+            self.config.speed_threshold_m_s,
+        )
+        self.phase = LinkPhase.ENGAGE
+        if self._custom_mode is not None and mode_engaged(self._custom_mode, self.config.profile):
+            # Already in the steering mode (a restarted node): steer at once.
+            self._enter_steering(self.clock.now(local_s))
+
+    def _engage(self, now_s: float, out: LinkOutput) -> None:
+        if self.config.profile == "px4":
+            if (
+                self._pre_stream_from_s is None
+                or now_s - self._pre_stream_from_s < self.config.pre_stream_s
+            ):
+                return  # setpoints are streaming from _decide meanwhile
+        if self._engage_sent_s is None or now_s - self._engage_sent_s > ACK_TIMEOUT_S:
+            self._send(
+                out, set_mode_command(self._encoder, self.config.target_system, self.config.profile)
+            )
+            self._engage_sent_s = now_s
+
+    def _on_ack(self, ack: Message, local_s: float) -> None:
+        if ack.command == mavlink.MAV_CMD_DO_SET_MODE and self.phase is LinkPhase.ENGAGE:
+            if ack.result == mavlink.MAV_RESULT_ACCEPTED:
+                self._enter_steering(self.clock.now(local_s))
+            else:
+                self.counters.acks_refused += 1
+                logger.warning(
+                    "sysid %d: mode change refused (result %d); retrying",
+                    self.config.target_system,
+                    ack.result,
+                )
+            return
+        if self.profile is not None:
+            before = self.profile.speed_commands_refused
+            self.profile.on_ack(ack, self.clock.now(local_s) or 0.0)
+            self.counters.acks_refused += self.profile.speed_commands_refused - before
+
+    def _on_own_position(self, message: Message, out: LinkOutput) -> None:
+        state = own_state_from_global_position(message)
+        self.node.observe_own(state)
+        if self.config.neighbours == "telemetry" and state.time_s >= self._next_share_s:
+            # Forward the autopilot's own packet unchanged (its signature stays valid).
+            out.to_shared.append(bytes(message.get_msgbuf()))
+            self._next_share_s = state.time_s + 1.0 / self.config.share_rate_hz
+        if self.phase in (LinkPhase.STEERING, LinkPhase.ENGAGE) and self.node.due(state.time_s):
+            self._decide(state.time_s, out)
+
+    def _decide(self, now_s: float, out: LinkOutput) -> None:
+        decision = self.node.tick(now_s)
+        if decision is None or self.profile is None:
+            return
+        self.last_decision = decision
+        out.decisions.append(decision)
+        if not decision.steering:
+            self.counters.stop_decisions += 1
+            return
+        steer_now = self.phase is LinkPhase.STEERING or (
+            self.phase is LinkPhase.ENGAGE and self.config.profile == "px4"
+        )
+        if not steer_now:
+            return
+        if self.config.profile == "px4" and self._pre_stream_from_s is None:
+            self._pre_stream_from_s = now_s
+        view = VehicleView(self._airspeed_m_s, self._local_ned_m)
+        for message in self.profile.steer(self._encoder, decision, view, now_s):
+            self._send(out, message)
+            self.counters.steering_messages += 1
