@@ -1,0 +1,172 @@
+"""The sans-I/O guidance link against the real sans-I/O autopilot endpoint, no sockets.
+
+Three STAND-IN aircraft (mavlink_bridge.standin_fleet) behind AutopilotEndpoints; the
+link of agent 0 is fed the endpoint's datagrams on the simulated clock (local time =
+simulated time, as a replay on the log's clock would be) and its output goes back.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+from bridge_harness import Harness, make_harness
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from guidance.gain_cache import designed_gains
+from guidance.kinematic_run import formation_law
+from guidance.mission import load_mission
+from guidance.node import GuidanceNode, NodeConfig, SteeringMode
+from mavlink_bridge.adsb import TrafficTarget
+from mavlink_bridge.guidance_link import (
+    AutopilotNotFoundError,
+    GuidanceLink,
+    LinkConfig,
+    LinkOutput,
+    LinkPhase,
+)
+from mavlink_bridge.modes import PlaneMode
+from mavlink_bridge.profiles import ProfileName, VehicleLimits
+from mavlink_bridge.vehicle import aircraft_states
+
+MISSION = Path(__file__).resolve().parents[2] / "missions" / "j3cub-triangle.yaml"
+CACHE = Path(__file__).resolve().parents[2] / ".formation-cache" / "gains"
+FALLBACK = VehicleLimits(math.radians(33.0), 24.0, 38.0)
+
+
+@dataclass
+class Loop:
+    harness: Harness
+    link: GuidanceLink
+    connected: bool = True
+    """False: the link's packets are dropped (a dead guidance process)."""
+    sent: list[mavlink.MAVLink_message] = field(default_factory=list)
+    rx: mavlink.MAVLink = field(default_factory=lambda: mavlink.MAVLink(None, 255, 0))
+
+    def deliver(self, out: LinkOutput) -> None:
+        pending = list(out.to_autopilot)
+        while pending and self.connected:
+            packet = pending.pop(0)
+            self.sent.append(self.rx.decode(bytearray(packet)))
+            endpoint = self.harness.endpoints[0]
+            for reply in endpoint.receive_datagram(packet, self.harness.now_s):
+                pending += self.link.receive(reply, self.harness.now_s).to_autopilot
+
+    def step(self) -> None:
+        h = self.harness
+        for i, endpoint in enumerate(h.endpoints):
+            command = endpoint.command(h.now_s)
+            if command != h.applied[i]:
+                h.fleet.set_command(i, command)
+                h.applied[i] = command
+        h.fleet.step(h.step_s)
+        states = aircraft_states(h.fleet.state())
+        traffic = [TrafficTarget(i + 1, s) for i, s in enumerate(states)]
+        for i, endpoint in enumerate(h.endpoints):
+            datagrams = endpoint.tick(h.now_s, states[i], traffic)
+            if i == 0:
+                for datagram in datagrams:
+                    self.deliver(self.link.receive(datagram, h.now_s))
+        self.deliver(self.link.poll(h.now_s))
+
+    def run_for(self, duration_s: float) -> None:
+        for _ in range(round(duration_s / self.harness.step_s)):
+            self.step()
+
+    def count(self, kind: str, since: int = 0) -> int:
+        return sum(1 for m in self.sent[since:] if m.get_type() == kind)
+
+
+def _loop(profile: ProfileName = "ardupilot", roll_limit_deg: float | None = None) -> Loop:
+    mission = load_mission(MISSION)
+    law = formation_law(mission, designed_gains(mission, CACHE))
+    harness = make_harness(3, spacing_m=100.0)
+    if roll_limit_deg is not None:
+        harness.endpoints[0].params.set("ROLL_LIMIT_DEG", roll_limit_deg)
+    node = GuidanceNode(NodeConfig(0, law.agent_gains(0), mission.law, mission.plan))
+    config = LinkConfig(target_system=1, profile=profile, fallback_limits=FALLBACK)
+    link = GuidanceLink(config, node, harness.now_s)
+    loop = Loop(harness, link)
+    loop.deliver(link.start(harness.now_s))
+    return loop
+
+
+def test_ardupilot_link_engages_guided_and_streams_roll_at_the_node_rate() -> None:
+    loop = _loop(roll_limit_deg=20.0)
+    loop.run_for(3.0)
+    endpoint = loop.harness.endpoints[0]
+    assert endpoint.mode == PlaneMode.GUIDED
+    assert loop.link.phase is LinkPhase.STEERING
+    # The roll limit came from the autopilot's parameter, not the mission's fallback.
+    assert loop.link.profile is not None
+    assert loop.link.profile.limits.roll_limit_rad == pytest.approx(math.radians(20.0))
+    # The stand-in's AIRSPEED_MAX (30) bounds the mission's v_max (38).
+    assert loop.link.profile.limits.airspeed_max_m_s == 30.0
+    mark = len(loop.sent)
+    loop.run_for(5.0)
+    attitude = loop.count("SET_ATTITUDE_TARGET", mark)
+    assert 48 <= attitude <= 52  # 10 Hz of the autopilot clock
+    speed = [m for m in loop.sent[mark:] if m.get_type() == "COMMAND_LONG" and m.command == 43000]
+    assert len(speed) < 10  # only when the command moves by more than the threshold
+    command = endpoint.command(loop.harness.now_s)
+    assert command.bank_rad is not None and abs(command.bank_rad) <= math.radians(20.0) + 1e-6
+    assert not endpoint.failsafe_active
+    # Neighbours come from ADS-B: the formation term is on.
+    assert loop.link.last_decision is not None
+    assert loop.link.last_decision.mode is SteeringMode.FORMATION
+
+
+def test_velocity_link_turn_sign_reaches_the_aircraft() -> None:
+    loop = _loop("velocity")
+    loop.run_for(4.0)
+    decision = loop.link.last_decision
+    assert decision is not None and decision.steering
+    command = loop.harness.endpoints[0].command(loop.harness.now_s)
+    # The endpoint's turn rate is positive to the right; the node's omega to the left.
+    assert command.turn_rate_rad_s is not None
+    assert command.turn_rate_rad_s == pytest.approx(-decision.turn_rate_rad_s, abs=1e-6)
+    assert command.airspeed_m_s == pytest.approx(min(30.0, decision.speed_m_s), rel=1e-6)
+
+
+def test_dead_link_lets_the_endpoint_failsafe_and_a_new_link_resumes() -> None:
+    loop = _loop()
+    loop.run_for(3.0)
+    endpoint = loop.harness.endpoints[0]
+    loop.connected = False
+    loop.run_for(3.5)
+    assert endpoint.failsafe_active  # GUIDED without steering for 3 s: loiter
+    # A restarted node finds GUIDED already selected and steers at once.
+    fresh = _loop()
+    fresh.harness = loop.harness
+    fresh.link = GuidanceLink(fresh.link.config, fresh.link.node, loop.harness.now_s)
+    fresh.deliver(fresh.link.start(loop.harness.now_s))
+    fresh.run_for(2.0)
+    assert fresh.link.phase is LinkPhase.STEERING
+    assert not endpoint.failsafe_active
+
+
+def test_mode_changed_by_someone_else_stops_steering() -> None:
+    loop = _loop()
+    loop.run_for(5.0)
+    assert loop.harness.set_mode(PlaneMode.LOITER) == mavlink.MAV_RESULT_ACCEPTED
+    loop.run_for(2.5)
+    assert loop.link.phase is LinkPhase.PAUSED
+    mark = len(loop.sent)
+    loop.run_for(2.0)
+    assert loop.count("SET_ATTITUDE_TARGET", mark) == 0
+    assert loop.count("COMMAND_LONG", mark) == 0  # no attempt to take GUIDED back
+    assert loop.harness.endpoints[0].mode == PlaneMode.LOITER
+
+
+def test_no_heartbeat_is_a_clear_error() -> None:
+    mission = load_mission(MISSION)
+    law = formation_law(mission, designed_gains(mission, CACHE))
+    node = GuidanceNode(NodeConfig(0, law.agent_gains(0), mission.law, mission.plan))
+    link = GuidanceLink(LinkConfig(target_system=1, heartbeat_timeout_s=5.0), node, 100.0)
+    out = link.start(100.0)
+    assert len(out.to_autopilot) == 1  # our HEARTBEAT
+    link.poll(104.0)
+    with pytest.raises(AutopilotNotFoundError, match="no HEARTBEAT from system 1"):
+        link.poll(105.5)

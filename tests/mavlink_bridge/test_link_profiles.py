@@ -1,0 +1,185 @@
+"""Profile message content: ardupilot roll and speed, velocity, px4 (content only)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from guidance.node import Decision, OwnState, SteeringMode
+from mavlink_bridge import units
+from mavlink_bridge.modes import PlaneMode
+from mavlink_bridge.profiles import (
+    MAV_CMD_GUIDED_CHANGE_SPEED,
+    POSITION_VELOCITY_ACCEL_TYPE_MASK,
+    PX4_MAIN_MODE_OFFBOARD,
+    ROLL_ONLY_TYPE_MASK,
+    STANDARD_GRAVITY_M_S2,
+    VELOCITY_YAW_RATE_TYPE_MASK,
+    ProfileError,
+    SteeringProfile,
+    VehicleLimits,
+    VehicleView,
+    bank_for_turn_rad,
+    mode_engaged,
+    set_mode_command,
+)
+
+LIMITS = VehicleLimits(math.radians(35.0), 24.0, 38.0)
+NO_VIEW = VehicleView(None, None)
+
+
+def _encoder() -> mavlink.MAVLink:
+    return mavlink.MAVLink(None, 1, 191)
+
+
+def _decision(v: float, omega: float, heading_rad: float = 0.3, time_s: float = 5.0) -> Decision:
+    own = OwnState(time_s, -0.6, 2.6, 400.0, 25.0, 8.0, heading_rad)
+    return Decision(time_s, SteeringMode.FORMATION, v, omega, own)
+
+
+def _roundtrip(message: mavlink.MAVLink_message) -> mavlink.MAVLink_message:
+    """Pack and decode, so the test sees what goes on the wire (float32, scaled ints)."""
+    encoder = _encoder()
+    return mavlink.MAVLink(None, 255, 0).decode(bytearray(message.pack(encoder)))
+
+
+@pytest.mark.parametrize(
+    ("v", "omega", "expected_deg"),
+    [
+        (30.0, 0.1, -math.degrees(math.atan(3.0 / STANDARD_GRAVITY_M_S2))),  # left: roll left
+        (30.0, -0.1, math.degrees(math.atan(3.0 / STANDARD_GRAVITY_M_S2))),
+        (30.0, 0.0, 0.0),
+        (38.0, -0.5, 35.0),  # atan(19 / g) = 62.7 deg: clipped to the roll limit
+        (38.0, 0.5, -35.0),
+    ],
+)
+def test_ardupilot_roll_only_attitude_target(v: float, omega: float, expected_deg: float) -> None:
+    profile = SteeringProfile("ardupilot", 1, LIMITS)
+    messages = profile.steer(_encoder(), _decision(v, omega), NO_VIEW, 5.0)
+    attitude = _roundtrip(messages[0])
+    assert attitude.get_type() == "SET_ATTITUDE_TARGET"
+    assert attitude.type_mask == ROLL_ONLY_TYPE_MASK == 198
+    assert (attitude.target_system, attitude.target_component) == (1, 1)
+    roll, pitch, yaw = units.quaternion_to_euler_rad(tuple(attitude.q))
+    assert math.degrees(roll) == pytest.approx(expected_deg, abs=1e-4)
+    assert pitch == pytest.approx(0.0, abs=1e-6) and yaw == pytest.approx(0.0, abs=1e-6)
+
+
+def test_ardupilot_bank_uses_the_measured_airspeed() -> None:
+    """A coordinated turn rate is g tan(phi) / V_air: the bank follows the actual speed."""
+    profile = SteeringProfile("ardupilot", 1, LIMITS)
+    view = VehicleView(airspeed_m_s=25.0, local_ned_m=None)
+    attitude = _roundtrip(profile.steer(_encoder(), _decision(30.0, -0.1), view, 5.0)[0])
+    roll, _, _ = units.quaternion_to_euler_rad(tuple(attitude.q))
+    assert roll == pytest.approx(math.atan(2.5 / STANDARD_GRAVITY_M_S2), abs=1e-5)
+    assert bank_for_turn_rad(30.0, -0.1, 1.0) == pytest.approx(math.atan(3.0 / 9.80665))
+
+
+def _speed_commands(messages: list[mavlink.MAVLink_message]) -> list[mavlink.MAVLink_message]:
+    return [
+        m
+        for m in messages
+        if m.get_type() == "COMMAND_LONG" and m.command == MAV_CMD_GUIDED_CHANGE_SPEED
+    ]
+
+
+def _ack(result: int) -> mavlink.MAVLink_message:
+    return _encoder().command_ack_encode(MAV_CMD_GUIDED_CHANGE_SPEED, result)
+
+
+def test_speed_change_only_beyond_the_threshold_and_acked() -> None:
+    profile = SteeringProfile("ardupilot", 1, LIMITS, speed_threshold_m_s=0.5)
+    enc = _encoder()
+    first = _speed_commands(profile.steer(enc, _decision(30.0, 0.0), NO_VIEW, 0.0))
+    assert len(first) == 1
+    assert (first[0].param1, first[0].param2, first[0].param3) == (0, 30.0, 0)
+    # Awaiting the ACK: no second command even for a large change.
+    assert not _speed_commands(profile.steer(enc, _decision(33.0, 0.0), NO_VIEW, 0.1))
+    profile.on_ack(_ack(mavlink.MAV_RESULT_ACCEPTED), 0.15)
+    # Within the threshold of the acknowledged 30 m/s: nothing.
+    assert not _speed_commands(profile.steer(enc, _decision(30.4, 0.0), NO_VIEW, 0.2))
+    moved = _speed_commands(profile.steer(enc, _decision(30.6, 0.0), NO_VIEW, 0.3))
+    assert len(moved) == 1 and moved[0].param2 == pytest.approx(30.6)
+    # Refused: counted, and sent again on the next decision.
+    profile.on_ack(_ack(mavlink.MAV_RESULT_FAILED), 0.35)
+    assert profile.speed_commands_refused == 1
+    assert len(_speed_commands(profile.steer(enc, _decision(30.6, 0.0), NO_VIEW, 0.4))) == 1
+
+
+def test_speed_change_resent_when_no_ack_comes() -> None:
+    profile = SteeringProfile("ardupilot", 1, LIMITS)
+    enc = _encoder()
+    assert _speed_commands(profile.steer(enc, _decision(30.0, 0.0), NO_VIEW, 0.0))
+    assert not _speed_commands(profile.steer(enc, _decision(30.0, 0.0), NO_VIEW, 0.9))
+    assert _speed_commands(profile.steer(enc, _decision(30.0, 0.0), NO_VIEW, 1.1))
+
+
+def test_speed_clipped_to_the_airspeed_parameters() -> None:
+    profile = SteeringProfile("ardupilot", 1, VehicleLimits(0.6, 25.0, 30.0))
+    sent = _speed_commands(profile.steer(_encoder(), _decision(37.0, 0.0), NO_VIEW, 0.0))
+    assert sent[0].param2 == 30.0
+
+
+def test_mode_change_resets_the_speed_target() -> None:
+    profile = SteeringProfile("ardupilot", 1, LIMITS)
+    enc = _encoder()
+    profile.steer(enc, _decision(30.0, 0.0), NO_VIEW, 0.0)
+    profile.on_ack(_ack(mavlink.MAV_RESULT_ACCEPTED), 0.1)
+    assert not _speed_commands(profile.steer(enc, _decision(30.0, 0.0), NO_VIEW, 0.2))
+    profile.mode_changed()
+    assert _speed_commands(profile.steer(enc, _decision(30.0, 0.0), NO_VIEW, 0.3))
+
+
+def test_velocity_profile_velocity_and_yaw_rate() -> None:
+    profile = SteeringProfile("velocity", 3, LIMITS)
+    heading = math.radians(60.0)
+    message = _roundtrip(profile.steer(_encoder(), _decision(30.0, 0.1, heading), NO_VIEW, 5.0)[0])
+    assert message.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
+    assert message.type_mask == VELOCITY_YAW_RATE_TYPE_MASK == 1479
+    assert message.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED
+    assert message.target_system == 3
+    assert message.vx == pytest.approx(30.0 * math.cos(heading), rel=1e-6)
+    assert message.vy == pytest.approx(30.0 * math.sin(heading), rel=1e-6)
+    assert message.vz == 0.0
+    # ENU omega > 0 turns left; NED yaw rate > 0 turns right.
+    assert message.yaw_rate == pytest.approx(-0.1, rel=1e-6)
+    assert message.time_boot_ms == 5000
+
+
+def test_px4_position_velocity_and_normal_acceleration() -> None:
+    """Heading east at 30 m/s turning left at 0.1 rad/s: a = 3 m/s^2 towards north."""
+    profile = SteeringProfile("px4", 2, LIMITS)
+    view = VehicleView(None, (100.0, -50.0, -400.0))
+    decision = _decision(30.0, 0.1, heading_rad=math.pi / 2)
+    message = _roundtrip(profile.steer(_encoder(), decision, view, 5.0)[0])
+    assert message.type_mask == POSITION_VELOCITY_ACCEL_TYPE_MASK == 3072
+    assert (message.x, message.y, message.z) == pytest.approx((100.0, -20.0, -400.0), abs=1e-3)
+    assert (message.vx, message.vy, message.vz) == pytest.approx((0.0, 30.0, 0.0), abs=1e-5)
+    assert (message.afx, message.afy, message.afz) == pytest.approx((3.0, 0.0, 0.0), abs=1e-5)
+    # |v|^2 / |a| is the curvature radius v / omega.
+    assert 30.0**2 / 3.0 == pytest.approx(30.0 / 0.1)
+    # The altitude of the first setpoint is held even when the aircraft moves.
+    later = profile.steer(_encoder(), decision, VehicleView(None, (0.0, 0.0, -380.0)), 5.1)
+    assert _roundtrip(later[0]).z == pytest.approx(-400.0)
+
+
+def test_mode_commands_and_engaged_modes() -> None:
+    enc = _encoder()
+    guided = set_mode_command(enc, 4, "ardupilot")
+    assert guided.command == mavlink.MAV_CMD_DO_SET_MODE
+    assert (guided.param1, guided.param2) == (1, int(PlaneMode.GUIDED))
+    offboard = set_mode_command(enc, 4, "px4")
+    assert (offboard.param1, offboard.param2, offboard.param3) == (1, PX4_MAIN_MODE_OFFBOARD, 0)
+    assert mode_engaged(15, "ardupilot") and not mode_engaged(12, "ardupilot")
+    assert mode_engaged(PX4_MAIN_MODE_OFFBOARD << 16, "px4")
+    assert not mode_engaged(4 << 16 | 4 << 24, "px4")  # AUTO.LOITER
+
+
+def test_stop_decision_sends_nothing_and_unknown_profile_fails() -> None:
+    profile = SteeringProfile("ardupilot", 1, LIMITS)
+    stop = Decision(1.0, SteeringMode.STOP, math.nan, math.nan, None)
+    assert profile.steer(_encoder(), stop, NO_VIEW, 1.0) == []
+    with pytest.raises(ProfileError, match="unknown profile"):
+        SteeringProfile("inav", 1, LIMITS)  # type: ignore[arg-type]
