@@ -185,6 +185,7 @@ def start_child(name: str, argv: list[str], log_path: Path, stdout_pipe: bool = 
         stderr=log,
         start_new_session=True,  # Ctrl-C reaches us only; we stop the children in order
     )
+    logger.info("started %s (pid %d)", name, process.pid)
     return Child(name, process, log)
 
 

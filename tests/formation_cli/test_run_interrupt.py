@@ -1,0 +1,74 @@
+"""Ctrl-C during `formation run` ends every process it started and keeps the results."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+TRIANGLE = REPO / "missions" / "j3cub-triangle.yaml"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.slow
+@pytest.mark.network
+def test_ctrl_c_stops_every_process_and_writes_the_run(tmp_path: Path) -> None:
+    stderr_path = tmp_path / "stderr.txt"
+    with stderr_path.open("w") as stderr:
+        process = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "formation_cli.main",
+                "run",
+                str(TRIANGLE),
+                "--runs-dir",
+                str(tmp_path / "runs"),
+                "--speedup",
+                "10",
+                "--cache-dir",
+                str(REPO / ".formation-cache" / "gains"),
+            ],
+            cwd=REPO,
+            stdout=subprocess.PIPE,
+            stderr=stderr,
+            text=True,
+            env={**os.environ, "PYTHONPATH": str(REPO)},
+        )
+        try:
+            deadline = time.monotonic() + 90.0
+            while "formation error" not in stderr_path.read_text():
+                assert time.monotonic() < deadline, stderr_path.read_text()[-2000:]
+                assert process.poll() is None, stderr_path.read_text()[-2000:]
+                time.sleep(0.2)
+            process.send_signal(signal.SIGINT)
+            stdout, _ = process.communicate(timeout=60)
+        finally:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    text = stderr_path.read_text()
+    assert process.returncode == 130, text[-2000:]
+    pids = [int(p) for p in re.findall(r"started .+? \(pid (\d+)\)", text)]
+    assert len(pids) == 7  # the SITL and six guidance processes
+    assert not [pid for pid in pids if _alive(pid)]
+    assert "interrupted (Ctrl-C)" in stdout
+    run = next((tmp_path / "runs").iterdir())
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["stopped"] == "interrupted (Ctrl-C)"
+    assert (run / "tlogs" / "sysid1.tlog").stat().st_size > 0
