@@ -704,6 +704,8 @@ def evaluate_run(
         "gamma_per_s": gamma,
         "stopped": outcome.reason,
         "wall_time_s": outcome.wall_time_s,
+        "time_origin": "convergence_time_s and the figures count from sim_start_s, the "
+        "first telemetry in the logs (when the guidance asked for its streams)",
         "sim_start_s": float(series.times_s[0]),
         "sim_end_s": float(series.times_s[-1]),
         **metrics.as_dict(),

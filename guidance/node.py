@@ -214,6 +214,8 @@ class GuidanceNode:
         self._leg = 0
         self._last_mode: SteeringMode | None = None
         self._last_stale: tuple[int, ...] = ()
+        self._first_decision_s: float | None = None
+        self._waiting_reported = False
 
     @property
     def own(self) -> OwnState | None:
@@ -301,6 +303,25 @@ class GuidanceNode:
 
     def _report_transition(self, decision: Decision) -> None:
         mode = decision.mode
+        if self._first_decision_s is None and mode is not SteeringMode.STOP:
+            self._first_decision_s = decision.time_s
+        starting = (
+            mode is SteeringMode.DIRECTION_ONLY
+            and self._first_decision_s is not None
+            and decision.time_s - self._first_decision_s <= self.config.neighbour_timeout_s
+            and not any(j in self._neighbours for j in decision.stale_neighbours)
+        )
+        if starting:
+            # Nothing heard yet from those neighbours, and the node has just started: the
+            # same fallback, but not yet a loss of data worth a warning.
+            if not self._waiting_reported:
+                logger.info(
+                    "agent %d: waiting for neighbours %s: flying along p at c meanwhile",
+                    self.config.agent,
+                    list(decision.stale_neighbours),
+                )
+                self._waiting_reported = True
+            return
         if mode is self._last_mode and decision.stale_neighbours == self._last_stale:
             return
         agent = self.config.agent
@@ -320,7 +341,7 @@ class GuidanceNode:
                 self.config.neighbour_timeout_s,
                 decision.time_s,
             )
-        elif self._last_mode is not None:
+        elif self._last_mode is SteeringMode.DIRECTION_ONLY:
             logger.warning(
                 "agent %d: neighbour data back at t = %.2f s: formation term on",
                 agent,

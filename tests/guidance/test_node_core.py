@@ -176,7 +176,7 @@ def test_stale_neighbours_fly_along_p_at_c_and_resume(
     states = _states(mission.initial.poses, np.zeros((6, 2)), 0.0, ORIGIN)
     p_yaw = math.atan2(*mission.plan.directions(np.zeros(1, dtype=np.int64))[0][::-1])
     aligned = _states(np.array([[0.0, 0.0, p_yaw]]), np.zeros((1, 2)), 0.0, ORIGIN)[0]
-    caplog.set_level(logging.WARNING, logger="guidance.node")
+    caplog.set_level(logging.INFO, logger="guidance.node")
     node.observe_own(aligned)
     first = node.tick(0.0)
     assert first is not None and first.mode is SteeringMode.DIRECTION_ONLY
@@ -184,17 +184,31 @@ def test_stale_neighbours_fly_along_p_at_c_and_resume(
     # Heading along p: v = c, no turn (the formation term is off).
     assert first.speed_m_s == pytest.approx(mission.law.speed_m_s)
     assert first.turn_rate_rad_s == pytest.approx(0.0, abs=1e-12)
-    assert "formation term off" in caplog.text
+    # Just started, nothing heard yet: the fallback, announced without a warning.
+    assert "waiting for neighbours" in caplog.text
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
     for j in node.config.gains.neighbours:
         node.observe_neighbour(_report(j, states[j]))
-    node.observe_own(OwnState(**{**aligned.__dict__, "time_s": 0.1}))
+
+    def at(t: float) -> OwnState:
+        return OwnState(**{**aligned.__dict__, "time_s": t})
+
+    node.observe_own(at(0.1))
     resumed = node.tick(0.1)
     assert resumed is not None and resumed.mode is SteeringMode.FORMATION
-    assert "formation term on" in caplog.text
-    # 3.05 s after the reports (timeout 3 s): stale again.
-    node.observe_own(OwnState(**{**aligned.__dict__, "time_s": 3.1}))
+    # 3.05 s after the reports (timeout 3 s): stale again, with a warning.
+    node.observe_own(at(3.1))
     stale = node.tick(3.1)
     assert stale is not None and stale.mode is SteeringMode.DIRECTION_ONLY
+    assert "flying along p at c with the formation term off" in caplog.text
+    for j in node.config.gains.neighbours:
+        node.observe_neighbour(
+            NeighbourReport(**{**_report(j, states[j]).__dict__, "time_s": 3.15})
+        )
+    node.observe_own(at(3.2))
+    back = node.tick(3.2)
+    assert back is not None and back.mode is SteeringMode.FORMATION
+    assert "formation term on" in caplog.text
 
 
 def test_own_state_stale_stops_steering(mission: Mission, law: FormationLaw) -> None:
