@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import logging
 import math
 import signal
@@ -161,6 +162,10 @@ def guide_command(args: argparse.Namespace) -> int:
                 c.acks_refused,
             )
 
+    # Everything loaded so far lives as long as the process: keep it out of the cyclic
+    # collector's generations, so its pauses stay short while flying.
+    gc.collect()
+    gc.freeze()
     try:
         asyncio.run(_main())
     except AutopilotNotFoundError as err:
