@@ -244,6 +244,21 @@ def read_sitl_announcement(child: Child, n: int, timeout_s: float) -> list[str]:
         selector.close()
 
 
+def wait_for_guides(children: list[Child], logs: list[Path], timeout_s: float = 90.0) -> None:
+    """Wait until every guidance process has loaded its mission and opened its link."""
+    deadline = time.monotonic() + timeout_s
+    pending = list(zip(children, logs, strict=True))
+    while pending:
+        if time.monotonic() > deadline:
+            raise RunError(f"{pending[0][0].name} did not start within {timeout_s:.0f} s")
+        for child, log in list(pending):
+            if child.process.poll() is not None:
+                raise RunError(f"{child.name} exited with status {child.process.returncode}")
+            if log.exists() and "neighbours" in log.read_text(errors="replace"):
+                pending.remove((child, log))
+        time.sleep(0.1)
+
+
 class HubThread:
     """The shared network relay (telemetry neighbours) on its own event loop."""
 
@@ -290,6 +305,7 @@ def guide_argv(
     out: Path,
     cache_dir: Path,
     shared: str | None,
+    heartbeat_timeout_s: float = 10.0,
 ) -> list[str]:
     """Command line of agent ``agent``'s guidance process."""
     argv = python_command(
@@ -314,6 +330,8 @@ def guide_argv(
         str(out / f"commands-agent{agent}.csv"),
         "--cache-dir",
         str(cache_dir),
+        "--heartbeat-timeout-s",
+        f"{heartbeat_timeout_s:g}",
     )
     if shared is not None:
         argv += ["--shared", shared]
@@ -563,11 +581,36 @@ def run_command(args: argparse.Namespace) -> int:
     outcome = RunOutcome("not started", 0.0, 0.0, None)
     interrupted = False
     try:
+        # The guidance processes start first and wait for their autopilots, so the fleet
+        # flies its first simulated second under guidance, from the mission's start poses
+        # (started the other way round, it would cruise while the nodes load).
+        base_port = free_base_port(n)
+        expected = [f"udpout:127.0.0.1:{base_port + i}" for i in range(n)]
+        shared = None
+        if args.neighbours == "telemetry":
+            hub = HubThread()
+            shared = f"udpout:127.0.0.1:{hub.start()}"
+        for i, link in enumerate(expected):
+            argv = guide_argv(
+                mission_path,
+                i,
+                link,
+                args.profile,
+                args.neighbours,
+                out,
+                cache_dir,
+                shared,
+                heartbeat_timeout_s=120.0,
+            )
+            children.append(
+                start_child(f"guide agent {i}", argv, out / "logs" / f"guide-agent{i}.log")
+            )
+        wait_for_guides(children, [out / "logs" / f"guide-agent{i}.log" for i in range(n)])
         sitl = start_child(
             "sitl",
             sitl_argv(
                 mission_path,
-                free_base_port(n),
+                base_port,
                 args.speedup,
                 out / "tlogs",
                 args.adsb_rate_hz,
@@ -578,17 +621,8 @@ def run_command(args: argparse.Namespace) -> int:
         )
         children.append(sitl)
         links = read_sitl_announcement(sitl, n, timeout_s=60.0)
-        shared = None
-        if args.neighbours == "telemetry":
-            hub = HubThread()
-            shared = f"udpout:127.0.0.1:{hub.start()}"
-        for i, link in enumerate(links):
-            argv = guide_argv(
-                mission_path, i, link, args.profile, args.neighbours, out, cache_dir, shared
-            )
-            children.append(
-                start_child(f"guide agent {i}", argv, out / "logs" / f"guide-agent{i}.log")
-            )
+        if links != expected:
+            raise RunError(f"the SITL serves {links}, the guidance expected {expected}")
         logger.info("%d guidance processes started; logs in %s", n, out / "logs")
         followers = [TlogFollower(out / "tlogs" / f"sysid{i + 1}.tlog", i + 1) for i in range(n)]
         outcome = _monitor(
@@ -608,7 +642,8 @@ def run_command(args: argparse.Namespace) -> int:
         outcome = RunOutcome("interrupted (Ctrl-C)", outcome.sim_time_s, outcome.wall_time_s, None)
     finally:
         # Guidance first (so steering stops while the fleet is still served), then the SITL.
-        guides, sitls = children[1:], children[:1]
+        sitls = [c for c in children if c.name == "sitl"]
+        guides = [c for c in children if c.name != "sitl"]
         for group in (guides, sitls):
             for child in group:
                 if child.process.poll() is None:

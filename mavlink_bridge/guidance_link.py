@@ -238,7 +238,10 @@ class GuidanceLink:
                     mavlink.MAV_STATE_ACTIVE,
                 ),
             )
-            self._next_heartbeat_local_s = local_s + 1.0
+            # Often while looking for the autopilot, so a sped-up simulator that starts
+            # after the node loses little simulated time; 1 Hz once found.
+            searching = self.phase is LinkPhase.WAIT_HEARTBEAT
+            self._next_heartbeat_local_s = local_s + (0.1 if searching else 1.0)
         if self.phase is LinkPhase.WAIT_HEARTBEAT:
             if local_s - self._start_local_s > self.config.heartbeat_timeout_s:
                 raise AutopilotNotFoundError(
