@@ -106,11 +106,12 @@ def test_triangle_converges_with_velocity_profile_and_telemetry(tmp_path: Path) 
 
 def fixed_scale_variant(tmp_path: Path) -> Path:
     """The J3Cub triangle with the fixed-scale law (9): edges 6x the triangle's (600 m and
-    537 m, near the scale the free law settles at over JSBSim), arctan gain 0.002 1/s.
+    537 m), arctan gain 0.002 1/s. (No fixed-scale J3Cub mission exists on main yet.)
 
-    A stiffer scale term (0.01 1/s at 400 m edges) drives the real airframes into a
-    bang-bang limit cycle of turn rate and airspeed (measured: 9.5 % edge error at 240 s),
-    which the lag-free unicycle does not show.
+    Measured over MAVLink: a stiffer scale term (0.01 1/s at 400 m edges) drives the
+    airframes into a bang-bang limit cycle of turn rate and airspeed (9.5 % edge error at
+    240 s), and 200 m edges with 0.005 1/s keep a residual oscillation (2.4 % edge error,
+    1.4 % formation error at 300 s); the lag-free unicycle converges in all three.
     """
     data = yaml.safe_load(TRIANGLE.read_text())
     data["name"] = "j3cub-triangle-fixed-scale-test"
