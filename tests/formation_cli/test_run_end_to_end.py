@@ -18,6 +18,9 @@ import pytest
 import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from guidance.gain_cache import designed_gains
+from guidance.kinematic_run import run_kinematic
+from guidance.mission import load_mission
 from mavlink_bridge.tlog import read_tlog
 
 REPO = Path(__file__).resolve().parents[2]
@@ -89,6 +92,16 @@ def test_triangle_converges_with_ardupilot_profile_and_adsb(tmp_path: Path) -> N
     steady = np.diff(np.array(times))
     assert len(times) > 500
     assert np.median(steady) == pytest.approx(0.1, abs=0.01)
+    # The same law on the lag-free unicycle from the same start: the airframes' roll and
+    # speed lags (seconds) against a convergence of ~80 s allow a few percent; measured
+    # 84.0 s against 82.5 s and scale 1.925 against 1.848.
+    mission = load_mission(TRIANGLE)
+    kinematic = run_kinematic(mission, designed_gains(mission, REPO / ".formation-cache" / "gains"))
+    assert kinematic.metrics.convergence_time_s is not None
+    assert metrics["convergence_time_s"] == pytest.approx(
+        kinematic.metrics.convergence_time_s, rel=0.3
+    )
+    assert metrics["fitted_scale"] == pytest.approx(kinematic.metrics.fitted_scale, rel=0.15)
 
 
 @pytest.mark.slow
