@@ -48,6 +48,9 @@ POSITION_VELOCITY_ACCEL_TYPE_MASK = 1024 | 2048
 """SET_POSITION_TARGET_LOCAL_NED: position, velocity and acceleration used, yaw ignored."""
 PX4_MAIN_MODE_OFFBOARD = 6
 """PX4 custom main mode of OFFBOARD (custom_mode bits 16..23)."""
+VELOCITY_MARGIN_M_S = 0.01
+"""A velocity setpoint's speed stays this far inside the airspeed limits: its float32
+components could otherwise put |v| a hair outside them, and the autopilot drops it."""
 ACK_TIMEOUT_S = 1.0
 """A command with no COMMAND_ACK after this long (autopilot clock) is sent again, s."""
 
@@ -241,7 +244,10 @@ class SteeringProfile:
 
     def _velocity(self, encoder: mavlink.MAVLink, decision: Decision) -> Message:
         assert decision.own is not None  # checked by steer()
-        speed = self.clip_speed(decision.speed_m_s)
+        speed = max(
+            self.limits.airspeed_min_m_s + VELOCITY_MARGIN_M_S,
+            min(self.limits.airspeed_max_m_s - VELOCITY_MARGIN_M_S, decision.speed_m_s),
+        )
         psi = decision.own.heading_rad
         return encoder.set_position_target_local_ned_encode(
             units.s_to_ms(decision.time_s),

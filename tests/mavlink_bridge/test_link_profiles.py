@@ -148,6 +148,18 @@ def test_velocity_profile_velocity_and_yaw_rate() -> None:
     assert message.time_boot_ms == 5000
 
 
+@pytest.mark.parametrize("speed_m_s", [24.0, 38.0, 10.0, 50.0])
+def test_velocity_setpoint_stays_inside_the_airspeed_limits_on_the_wire(speed_m_s: float) -> None:
+    """At v_min or v_max, the float32 components must not put |v| outside the limits (the
+    endpoint, like an autopilot, drops such a setpoint: measured as a 3 s failsafe)."""
+    profile = SteeringProfile("velocity", 1, LIMITS)
+    for heading_deg in range(0, 360, 7):
+        decision = _decision(speed_m_s, 0.0, math.radians(heading_deg))
+        message = _roundtrip(profile.steer(_encoder(), decision, NO_VIEW, 5.0)[0])
+        magnitude = math.sqrt(message.vx**2 + message.vy**2 + message.vz**2)
+        assert LIMITS.airspeed_min_m_s <= magnitude <= LIMITS.airspeed_max_m_s
+
+
 def test_px4_position_velocity_and_normal_acceleration() -> None:
     """Heading east at 30 m/s turning left at 0.1 rad/s: a = 3 m/s^2 towards north."""
     profile = SteeringProfile("px4", 2, LIMITS)
