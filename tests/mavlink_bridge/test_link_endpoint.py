@@ -127,8 +127,9 @@ def test_velocity_link_turn_sign_reaches_the_aircraft() -> None:
     # The endpoint's turn rate is positive to the right; the node's omega to the left.
     assert command.turn_rate_rad_s is not None
     assert command.turn_rate_rad_s == pytest.approx(-decision.turn_rate_rad_s, abs=1e-6)
-    # Kept 1 cm/s inside AIRSPEED_MAX (30 on the stand-in), see VELOCITY_MARGIN_M_S.
-    assert command.airspeed_m_s == pytest.approx(min(29.99, decision.speed_m_s), rel=1e-6)
+    # Kept 1 cm/s inside 24..30 m/s (mission v_min, stand-in AIRSPEED_MAX): VELOCITY_MARGIN_M_S.
+    expected = min(29.99, max(24.01, decision.speed_m_s))
+    assert command.airspeed_m_s == pytest.approx(expected, rel=1e-6)
 
 
 def test_dead_link_lets_the_endpoint_failsafe_and_a_new_link_resumes() -> None:
