@@ -8,7 +8,14 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from formation_cli import compare_command, kinematic_commands, report_command, sitl_command
+from formation_cli import (
+    compare_command,
+    guide_command,
+    kinematic_commands,
+    report_command,
+    run_command,
+    sitl_command,
+)
 from guidance.errors import GainDesignError, MissionError
 
 logger = logging.getLogger("formation")
@@ -51,8 +58,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run directories go")
     sim.set_defaults(handler=kinematic_commands.sim_command)
     compare_command.register(sub)
-    report_command.register(sub)
     sitl_command.register(sub)
+    guide_command.register(sub)
+    run_command.register(sub)
+    report_command.register(sub)
     return parser
 
 
