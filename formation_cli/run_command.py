@@ -1,8 +1,7 @@
 """``formation run MISSION``: the SITL fleet and one guidance process per UAV, end to end.
 
-Starts the JSBSim fleet behind its MAVLink endpoints (``formation sitl`` when that command
-exists; until then the same thing in a child process of this module, with the agreed
-flags and output), then one ``formation guide`` process per UAV, follows the endpoints'
+Starts the JSBSim fleet behind its MAVLink endpoints (``formation sitl`` in a child
+process), then one ``formation guide`` process per UAV, follows the endpoints'
 .tlogs to show progress (simulated time, formation error, worst neighbour-distance
 error), stops at convergence plus a margin or at the mission's duration, ends every
 process (Ctrl-C included), and writes runs/<mission>-<time>/ with every link's .tlog,
@@ -16,7 +15,6 @@ import asyncio
 import contextlib
 import csv
 import logging
-import math
 import os
 import selectors
 import signal
@@ -127,17 +125,6 @@ def free_base_port(count: int, host: str = "127.0.0.1") -> int:
     raise RunError(f"no {count} consecutive free UDP ports found")
 
 
-def sitl_command_available() -> bool:
-    """Whether ``formation sitl`` is registered (the other engineer's command)."""
-    from formation_cli.main import build_parser
-
-    parser = build_parser()
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            return "sitl" in action.choices
-    return False
-
-
 def sitl_argv(
     mission: Path,
     base_port: int,
@@ -146,7 +133,7 @@ def sitl_argv(
     adsb_rate_hz: float,
     duration_s: float,
 ) -> list[str]:
-    """Command line of the SITL fleet (``formation sitl`` or this module's stand-in)."""
+    """Command line of the SITL fleet: ``formation sitl`` in a child process."""
     flags = [
         "--base-port",
         str(base_port),
@@ -159,9 +146,7 @@ def sitl_argv(
         "--duration-s",
         f"{duration_s:g}",
     ]
-    if sitl_command_available():
-        return python_command("-m", "formation_cli.main", "sitl", str(mission), *flags)
-    return python_command("-m", "formation_cli.run_command", "sitl", str(mission), *flags)
+    return python_command("-m", "formation_cli.main", "sitl", str(mission), *flags)
 
 
 @dataclass
@@ -454,48 +439,6 @@ def read_command_log(path: Path, times_s: FloatArray) -> FloatArray:
 
 
 # ---------------------------------------------------------------- the command
-
-
-def fallback_sitl_main(argv: list[str]) -> int:
-    """``python -m formation_cli.run_command sitl MISSION``: the JSBSim fleet served over
-    MAVLink with ``formation sitl``'s agreed flags and output, until that command lands."""
-    parser = argparse.ArgumentParser(prog="python -m formation_cli.run_command sitl")
-    parser.add_argument("mission", type=Path)
-    parser.add_argument("--base-port", type=int, default=15500)
-    parser.add_argument("--speedup", type=float, default=1.0)
-    parser.add_argument("--tlog-dir", type=Path, default=None)
-    parser.add_argument("--signing-key", type=Path, default=None)
-    parser.add_argument("--adsb-rate-hz", type=float, default=5.0)
-    parser.add_argument("--duration-s", type=float, default=None)
-    args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
-    )
-    from closed_loop.mission_fleet import build_fleet
-    from mavlink_bridge.adsb import AdsbConfig
-    from mavlink_bridge.fleet_vehicle import FdmFleetVehicle
-    from mavlink_bridge.sitl import serve_sitl
-
-    mission = load_mission(args.mission)
-    fleet = FdmFleetVehicle(build_fleet(mission, np.random.default_rng(0)))
-
-    def announce(strings: list[str]) -> None:
-        for i, text in enumerate(strings):
-            sys.stdout.write(f"agent {i} sysid {i + 1} {text}\n")
-        sys.stdout.write("ready\n")
-        sys.stdout.flush()
-
-    serve_sitl(
-        fleet,
-        base_port=args.base_port,
-        speedup=args.speedup if args.speedup > 0 else math.inf,
-        tlog_dir=args.tlog_dir,
-        signing_key_file=args.signing_key,
-        adsb=AdsbConfig(rate_hz=args.adsb_rate_hz),
-        duration_s=args.duration_s,
-        on_started=announce,
-    )
-    return 0
 
 
 @dataclass
@@ -792,9 +735,3 @@ def print_summary(mission: Mission, metrics: dict[str, Any], out: Path) -> None:
         a = metrics["airspeed_rms_m_s"][i]
         w = metrics["turn_rate_rms_rad_s"][i]
         print(f"{i:<6}{'-' if a is None else f'{a:.3f}':>20}{'-' if w is None else f'{w:.4f}':>24}")
-
-
-if __name__ == "__main__":
-    if len(sys.argv) > 1 and sys.argv[1] == "sitl":
-        sys.exit(fallback_sitl_main(sys.argv[2:]))
-    sys.exit("usage: python -m formation_cli.run_command sitl MISSION [flags] (or: formation run)")
