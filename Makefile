@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/formation sim missions/triangle.yaml
+	$(BIN)/formation run missions/j3cub-triangle.yaml
 
 lint: $(STAMP)
 	$(BIN)/ruff check guidance fdm mavlink_bridge closed_loop formation_cli tests benchmarks
@@ -35,6 +35,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_guidance.py
 	$(BIN)/python benchmarks/bench_fdm.py
 	$(BIN)/python benchmarks/bench_sitl.py
+	$(BIN)/python benchmarks/bench_node.py
 
 clean:
 	rm -rf $(VENV) runs .formation-cache
