@@ -15,7 +15,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from guidance.gain_cache import designed_gains
@@ -25,6 +24,7 @@ from mavlink_bridge.tlog import read_tlog
 
 REPO = Path(__file__).resolve().parents[2]
 TRIANGLE = REPO / "missions" / "j3cub-triangle.yaml"
+FIXED_SCALE_TRIANGLE = REPO / "missions" / "j3cub-triangle-fixed-scale.yaml"
 SPEEDUP = "12"
 
 
@@ -119,34 +119,14 @@ def test_triangle_converges_with_velocity_profile_and_telemetry(tmp_path: Path) 
     _check_artefacts(out, 6)
 
 
-def fixed_scale_variant(tmp_path: Path) -> Path:
-    """The J3Cub triangle with the fixed-scale law (9): edges 6x the triangle's (600 m and
-    537 m), arctan gain 0.002 1/s. (No fixed-scale J3Cub mission exists on main yet.)
-
-    Measured over MAVLink: a stiffer scale term (0.01 1/s at 400 m edges) drives the
-    airframes into a bang-bang limit cycle of turn rate and airspeed (9.5 % edge error at
-    240 s), and 200 m edges with 0.005 1/s keep a residual oscillation (2.4 % edge error,
-    1.4 % formation error at 300 s); the lag-free unicycle converges in all three.
-    """
-    data = yaml.safe_load(TRIANGLE.read_text())
-    data["name"] = "j3cub-triangle-fixed-scale-test"
-    data["formation"]["positions_m"] = (np.array(data["formation"]["positions_m"]) * 6).tolist()
-    data["guidance"]["scale_term"] = {
-        "shaping": "arctan",
-        "gain_per_s": 0.002,
-        "distances_m": "formation",
-    }
-    path = tmp_path / "j3cub-triangle-fixed-scale-test.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
-
-
 @pytest.mark.slow
 @pytest.mark.network
 def test_fixed_scale_reaches_its_edge_lengths_within_3_percent(tmp_path: Path) -> None:
-    mission = fixed_scale_variant(tmp_path)
-    metrics, _, output = _run(tmp_path, str(mission))
+    # The shipped fixed-scale J3Cub triangle (law (9), edges 100 m and 89.4 m).
+    metrics, _, output = _run(tmp_path, str(FIXED_SCALE_TRIANGLE))
     assert metrics["fitted_scale"] == pytest.approx(1.0)
     assert metrics["max_edge_length_error_fraction"] < 0.03, output[-3000:]
-    desired = np.array([600.0, 600.0, 536.66, 600.0, 600.0, 600.0, 600.0, 536.66, 536.66])
-    assert np.max(np.abs(np.array(metrics["edge_lengths_m"]) / desired - 1)) < 0.05
+    mission = load_mission(FIXED_SCALE_TRIANGLE)
+    assert mission.scale_term is not None
+    desired = np.array(mission.scale_term.edge_distances_m)
+    assert np.max(np.abs(np.array(metrics["edge_lengths_m"]) / desired - 1)) < 0.03
