@@ -28,7 +28,12 @@ from mavlink_bridge.guidance_link import (
 )
 from mavlink_bridge.guidance_link_udp import ConnectionStringError, run_link
 from mavlink_bridge.neighbours import NEIGHBOUR_SOURCES
-from mavlink_bridge.profiles import PROFILES, STANDARD_GRAVITY_M_S2, VehicleLimits
+from mavlink_bridge.profiles import (
+    DEFAULT_SPEED_THRESHOLD_M_S,
+    PROFILES,
+    STANDARD_GRAVITY_M_S2,
+    VehicleLimits,
+)
 from mavlink_bridge.signing import SigningConfig, current_signing_timestamp, load_key
 
 logger = logging.getLogger(__name__)
@@ -67,7 +72,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     parser.add_argument("--neighbour-timeout-s", type=float, default=3.0)
     parser.add_argument("--heartbeat-timeout-s", type=float, default=10.0, help="wall seconds")
-    parser.add_argument("--speed-threshold-m-s", type=float, default=0.5)
+    parser.add_argument(
+        "--speed-threshold-m-s",
+        type=float,
+        default=DEFAULT_SPEED_THRESHOLD_M_S,
+        help="speed change that triggers a new GUIDED_CHANGE_SPEED (default: %(default)s)",
+    )
     parser.add_argument("--tlog", type=Path, default=None, help="write this link's .tlog")
     parser.add_argument("--command-log", type=Path, default=None, help="CSV of the decisions")
     parser.add_argument("--signing-key", type=Path, default=None, help="MAVLink 2 signing key")

@@ -55,6 +55,13 @@ ACK_TIMEOUT_S = 1.0
 """A command with no COMMAND_ACK after this long (autopilot clock) is sent again, s."""
 
 
+DEFAULT_SPEED_THRESHOLD_M_S = 0.1
+"""Speed change that triggers a new GUIDED_CHANGE_SPEED, m/s. The threshold is a deadband
+on the law's speed: with the J3Cub gains a 0.5 m/s band let along-track errors of metres
+stand (the fixed-scale triangle hovered at 1-1.3 % formation error and 3-4 % edge error
+over MAVLink); 0.1 m/s is still at most a few commands a second while converging."""
+
+
 class ProfileError(ValueError):
     """A profile setting is out of range, or an unknown profile was named."""
 
@@ -133,7 +140,7 @@ class SteeringProfile:
         name: ProfileName,
         target_system: int,
         limits: VehicleLimits,
-        speed_threshold_m_s: float = 0.5,
+        speed_threshold_m_s: float = DEFAULT_SPEED_THRESHOLD_M_S,
     ) -> None:
         """``speed_threshold_m_s``: change of the speed command that triggers a new
         MAV_CMD_GUIDED_CHANGE_SPEED (ardupilot), m/s."""

@@ -17,8 +17,10 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from closed_loop.runner import fly_mission
 from guidance.gain_cache import designed_gains
 from guidance.kinematic_run import run_kinematic
+from guidance.metrics import neighbour_distances_m
 from guidance.mission import load_mission
 from mavlink_bridge.tlog import read_tlog
 
@@ -129,4 +131,20 @@ def test_fixed_scale_reaches_its_edge_lengths_within_3_percent(tmp_path: Path) -
     mission = load_mission(FIXED_SCALE_TRIANGLE)
     assert mission.scale_term is not None
     desired = np.array(mission.scale_term.edge_distances_m)
-    assert np.max(np.abs(np.array(metrics["edge_lengths_m"]) / desired - 1)) < 0.03
+    over_mavlink = np.array(metrics["edge_lengths_m"])
+    assert np.max(np.abs(over_mavlink / desired - 1)) < 0.03
+    # The same guidance on the same JSBSim aircraft without MAVLink (formation compare's
+    # closed loop) reaches the same formation: every edge within 3 % of the MAVLink run's.
+    # Convergence over MAVLink lags and varies: neighbours come from 5 Hz ADS-B reports
+    # predicted forward, steering is a bank angle rather than a turn rate, the speed command
+    # moves only past a threshold, and at 12x on two shared cores seven processes jitter.
+    # Measured: 64.6 s direct; over MAVLink 62-120 s across runs. Allowed: a factor 2.5.
+    design = designed_gains(mission, REPO / ".formation-cache" / "gains")
+    direct = fly_mission(mission, design)
+    assert direct.metrics.convergence_time_s is not None
+    direct_lengths = neighbour_distances_m(direct.history.poses[-1, :, :2], mission.graph)
+    assert np.max(np.abs(over_mavlink / direct_lengths - 1)) < 0.03
+    assert metrics["formation_error_fraction"] < 0.01
+    assert direct.metrics.formation_error_fraction < 0.01
+    ratio = metrics["convergence_time_s"] / direct.metrics.convergence_time_s
+    assert 0.67 < ratio < 2.5, (metrics["convergence_time_s"], direct.metrics.convergence_time_s)
