@@ -138,7 +138,8 @@ def test_fixed_scale_reaches_its_edge_lengths_within_3_percent(tmp_path: Path) -
     # Convergence over MAVLink lags and varies: neighbours come from 5 Hz ADS-B reports
     # predicted forward, steering is a bank angle rather than a turn rate, the speed command
     # moves only past a threshold, and at 12x on two shared cores seven processes jitter.
-    # Measured: 64.6 s direct; over MAVLink 62-120 s across runs. Allowed: a factor 2.5.
+    # Measured: 64.6 s direct; over MAVLink within 1.5x in two runs, 120 s in a third.
+    # Allowed: a factor 2.5.
     design = designed_gains(mission, REPO / ".formation-cache" / "gains")
     direct = fly_mission(mission, design)
     assert direct.metrics.convergence_time_s is not None
