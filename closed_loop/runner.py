@@ -27,7 +27,7 @@ from closed_loop.mission_fleet import EnuFleetState, aircraft_config, build_flee
 from fdm import AutopilotCommand, Fleet, FleetState, SimulationDivergedError
 from guidance.gain_design import GainDesign
 from guidance.kinematic_run import formation_law
-from guidance.metrics import FormationFit, RunMetrics, fit_formation, run_metrics
+from guidance.metrics import FormationFit, RunMetrics, fit_formation, mission_run_metrics
 from guidance.mission import AircraftConfig, Mission
 
 logger = logging.getLogger(__name__)
@@ -132,19 +132,8 @@ def flight_metrics(mission: Mission, history: FlightHistory) -> tuple[RunMetrics
     with the measured airspeeds in place of the commanded ones, and the poses
     the law was fed (so the heading metric is of the track angle).
     """
-    distances = (
-        None if mission.scale_term is None else np.array(mission.scale_term.edge_distances_m)
-    )
-    return run_metrics(
-        history.times_s,
-        history.poses,
-        history.achieved[..., 0],
-        history.directions,
-        mission.formation,
-        mission.graph,
-        mission.law.speed_m_s,
-        fit_scale=mission.scale_term is None,
-        edge_distances_m=distances,
+    return mission_run_metrics(
+        mission, history.times_s, history.poses, history.achieved[..., 0], history.directions
     )
 
 

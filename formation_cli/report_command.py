@@ -38,7 +38,7 @@ from formation_cli.report_figures import plot_flight
 from formation_cli.run_directory import new_run_directory, write_metrics
 from guidance.errors import MissionError
 from guidance.frames import compass_rad_to_enu_yaw_rad
-from guidance.metrics import FormationFit, RunMetrics, neighbour_distances_m, run_metrics
+from guidance.metrics import FormationFit, RunMetrics, mission_run_metrics, neighbour_distances_m
 from guidance.mission import Mission, load_mission
 from mavlink_bridge.endpoint import GUIDED_STEERING_TIMEOUT_S
 from mavlink_bridge.flight_log import AircraftLog, FlightLog, FlightLogError, decode_flight_log
@@ -309,16 +309,8 @@ def analyse_flight(series: FlightSeries, mission: Mission) -> FlightReport:
     distances = (
         None if mission.scale_term is None else np.array(mission.scale_term.edge_distances_m)
     )
-    metrics, fit = run_metrics(
-        series.times_s,
-        series.poses,
-        series.airspeed_m_s,
-        series.directions,
-        mission.formation,
-        mission.graph,
-        mission.law.speed_m_s,
-        fit_scale=mission.scale_term is None,
-        edge_distances_m=distances,
+    metrics, fit = mission_run_metrics(
+        mission, series.times_s, series.poses, series.airspeed_m_s, series.directions
     )
     lengths = neighbour_distances_m(series.poses[..., :2], mission.graph)
     desired = (

@@ -38,8 +38,8 @@ from guidance.gain_cache import designed_gains
 from guidance.metrics import (
     CONVERGENCE_FRACTION,
     fit_formation,
+    mission_run_metrics,
     neighbour_distances_m,
-    run_metrics,
 )
 from guidance.mission import Mission, load_mission
 from mavlink_bridge.guidance_link_tlog import AircraftLog, TlogFollower
@@ -627,20 +627,9 @@ def evaluate_run(
     directions = np.broadcast_to(
         mission.plan.directions(np.zeros(n, dtype=np.int64)), (series.times_s.size, n, 2)
     )
-    distances = (
-        None if mission.scale_term is None else np.array(mission.scale_term.edge_distances_m)
-    )
     speeds = np.where(np.isnan(series.airspeed_m_s), mission.law.speed_m_s, series.airspeed_m_s)
-    metrics, fit = run_metrics(
-        series.times_s,
-        series.poses,
-        speeds,
-        np.asarray(directions),
-        mission.formation,
-        mission.graph,
-        mission.law.speed_m_s,
-        fit_scale=mission.scale_term is None,
-        edge_distances_m=distances,
+    metrics, fit = mission_run_metrics(
+        mission, series.times_s, series.poses, speeds, np.asarray(directions)
     )
     achieved = np.stack([series.airspeed_m_s, series.turn_rate_rad_s], axis=-1)
     steering = ~np.isnan(commands[..., 0])

@@ -9,7 +9,7 @@ import numpy as np
 
 from guidance.control_laws import FormationLaw
 from guidance.gain_design import GainDesign
-from guidance.metrics import FormationFit, RunMetrics, run_metrics
+from guidance.metrics import FormationFit, RunMetrics, mission_run_metrics
 from guidance.mission import Mission
 from guidance.simulator import SimulationResult, simulate
 
@@ -36,19 +36,8 @@ class KinematicRun:
 
 def evaluate(mission: Mission, result: SimulationResult) -> tuple[RunMetrics, FormationFit]:
     """Metrics of a run of ``mission``: scale fitted for the free-scale law only."""
-    distances = (
-        None if mission.scale_term is None else np.array(mission.scale_term.edge_distances_m)
-    )
-    return run_metrics(
-        result.times_s,
-        result.poses,
-        result.commands[..., 0],
-        result.directions,
-        mission.formation,
-        mission.graph,
-        mission.law.speed_m_s,
-        fit_scale=mission.scale_term is None,
-        edge_distances_m=distances,
+    return mission_run_metrics(
+        mission, result.times_s, result.poses, result.commands[..., 0], result.directions
     )
 
 

@@ -17,6 +17,7 @@ from guidance.errors import check_shape
 from guidance.formation import Formation
 from guidance.frames import wrap_angle_rad
 from guidance.graph import SensingGraph
+from guidance.mission import Mission
 
 FloatArray = NDArray[np.float64]
 
@@ -158,3 +159,32 @@ def run_metrics(
         mean_edge_length_m=float(np.mean(lengths)),
     )
     return metrics, fit
+
+
+def mission_run_metrics(
+    mission: Mission,
+    times_s: FloatArray,
+    poses: FloatArray,
+    speeds_m_s: FloatArray,
+    directions: FloatArray,
+) -> tuple[RunMetrics, FormationFit]:
+    """run_metrics for a run of ``mission``: the scale is fitted for the free-scale law only,
+    and a fixed-scale run is judged against the mission's own edge distances.
+
+    poses (T, n, 3) [east_m, north_m, yaw_rad]; speeds (T, n) m/s (commanded on the
+    unicycle, measured in flight); directions (T, n, 2) unit p.
+    """
+    distances = (
+        None if mission.scale_term is None else np.array(mission.scale_term.edge_distances_m)
+    )
+    return run_metrics(
+        times_s,
+        poses,
+        speeds_m_s,
+        directions,
+        mission.formation,
+        mission.graph,
+        mission.law.speed_m_s,
+        fit_scale=mission.scale_term is None,
+        edge_distances_m=distances,
+    )
