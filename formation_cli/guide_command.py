@@ -116,6 +116,22 @@ def node_config(
     )
 
 
+def guide_link_config(
+    mission: Mission, args: argparse.Namespace, signing: SigningConfig | None
+) -> LinkConfig:
+    """The link configuration of ``formation guide``'s arguments (``formation replay``
+    builds its link with this too, so both fly the same link)."""
+    return LinkConfig(
+        target_system=args.agent + 1,
+        profile=args.profile,
+        neighbours=args.neighbours,
+        fallback_limits=mission_limits(mission),
+        heartbeat_timeout_s=args.heartbeat_timeout_s,
+        speed_threshold_m_s=args.speed_threshold_m_s,
+        signing=signing,
+    )
+
+
 def guide_command(args: argparse.Namespace) -> int:
     """Run one node until SIGINT/SIGTERM."""
     mission = load_mission(args.mission)
@@ -134,15 +150,7 @@ def guide_command(args: argparse.Namespace) -> int:
         signing = SigningConfig(
             load_key(args.signing_key), initial_timestamp=current_signing_timestamp()
         )
-    link_config = LinkConfig(
-        target_system=args.agent + 1,
-        profile=args.profile,
-        neighbours=args.neighbours,
-        fallback_limits=mission_limits(mission),
-        heartbeat_timeout_s=args.heartbeat_timeout_s,
-        speed_threshold_m_s=args.speed_threshold_m_s,
-        signing=signing,
-    )
+    link_config = guide_link_config(mission, args, signing)
 
     async def _main() -> None:
         stop = asyncio.Event()

@@ -12,6 +12,7 @@ from formation_cli import (
     compare_command,
     guide_command,
     kinematic_commands,
+    replay_command,
     report_command,
     run_command,
     sitl_command,
@@ -62,6 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
     guide_command.register(sub)
     run_command.register(sub)
     report_command.register(sub)
+    replay_command.register(sub)
     return parser
 
 

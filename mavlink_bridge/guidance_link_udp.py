@@ -133,6 +133,13 @@ class CommandLog:
             self._file.close()
 
 
+def _local_time() -> tuple[int, float]:
+    """The wall clock as (Unix us, the same in s): the link is fed exactly the time its
+    .tlog records, so a replay on the log's stamps sees the same times, to the bit."""
+    stamp_us = units.s_to_us(time.time())
+    return stamp_us, units.us_to_s(stamp_us)
+
+
 async def run_link(
     link: GuidanceLink,
     connection: str,
@@ -155,8 +162,7 @@ async def run_link(
     autopilot_target: Address | None = None
     shared_target: Address | None = None
 
-    def dispatch(out: LinkOutput, now: float) -> None:
-        stamp = units.s_to_us(now)
+    def dispatch(out: LinkOutput, stamp: int) -> None:
         if tlog is not None:
             for packet in out.received_packets:
                 tlog.write(stamp, packet)
@@ -172,9 +178,9 @@ async def run_link(
 
     def guarded(fn: Callable[[bytes, float], LinkOutput]) -> Callable[[bytes, Address], None]:
         def handler(data: bytes, addr: Address) -> None:
-            now = time.time()
+            stamp, now = _local_time()
             try:
-                dispatch(fn(data, now), now)
+                dispatch(fn(data, now), stamp)
             except Exception as exc:  # handed to run_link's caller, not swallowed
                 failure.append(exc)
                 stop.set()
@@ -185,14 +191,14 @@ async def run_link(
         autopilot, autopilot_target = await _open(autopilot_address, guarded(link.receive))
         if shared_address is not None:
             shared_socket, shared_target = await _open(shared_address, guarded(link.receive_shared))
-        now = time.time()
-        dispatch(link.start(now), now)
+        stamp, now = _local_time()
+        dispatch(link.start(now), stamp)
         last_flush = now
         while not stop.is_set():
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(stop.wait(), POLL_INTERVAL_S)
-            now = time.time()
-            dispatch(link.poll(now), now)
+            stamp, now = _local_time()
+            dispatch(link.poll(now), stamp)
             if now - last_flush > 0.5:
                 if tlog is not None:
                     tlog.flush()
