@@ -10,10 +10,11 @@ measures how far apart they are, field by field.
 
 Poll times are not in the log, but what a poll sent is, stamped with its time and, unlike
 the reply to a received packet, not preceded by a received packet of the same stamp: the
-link is polled at those times (a poll that sent nothing changed nothing that a later
-command shows, but for a stop decision, which only the command CSV records). Commands are paired by kind and by the local time of the record that
-caused them (a command follows the telemetry that caused it in the same call, so it
-carries that packet's stamp live and in replay).
+link is polled at those times. (A poll that sent nothing changed nothing a later command
+shows, except for a stop decision, which only the command CSV records.) Commands are
+paired by kind and by the local time of the record that caused them: a command follows
+the telemetry that caused it in the same call, so it carries that packet's stamp live and
+in replay.
 """
 
 from __future__ import annotations
