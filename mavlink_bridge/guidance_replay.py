@@ -303,7 +303,8 @@ def format_comparison(comparison: Comparison, result: ReplayResult) -> str:
         f"{c.missing} missing, {c.extra} extra",
     ]
     for f in c.fields:
-        at = "" if f.worst_autopilot_time_s is None else f" at t={f.worst_autopilot_time_s:.3f} s"
+        known = f.worst_autopilot_time_s is not None and f.max_abs > 0.0
+        at = f" at t={f.worst_autopilot_time_s:.3f} s" if known else ""
         lines.append(
             f"  {f.kind} {f.field}: {f.identical}/{f.compared} identical, "
             f"max |diff| {f.max_abs:.3g}{at}, RMS {f.rms:.3g}"
