@@ -65,6 +65,13 @@ from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
 
 from mavlink_bridge import units
 from mavlink_bridge.adsb import AdsbConfig, AdsbTraffic, TrafficTarget
+from mavlink_bridge.ardupilot_protocol import (
+    LOCAL_FRAMES,
+    MAV_CMD_GUIDED_CHANGE_ALTITUDE,
+    MAV_CMD_GUIDED_CHANGE_HEADING,
+    MAV_CMD_GUIDED_CHANGE_SPEED,
+    is_velocity_yaw_rate_mask,
+)
 from mavlink_bridge.framing import DropReason, decode_datagram
 from mavlink_bridge.modes import IMPLEMENTED_MODES, PlaneMode
 from mavlink_bridge.params import ParameterError, plane_parameters
@@ -89,9 +96,6 @@ FORCE_DISARM_MAGIC = 21196.0
 HEARTBEAT_INTERVAL_S = 1.0
 ARDUPILOT_VERSION = (4, 5, 7)
 """flight_sw_version reported in AUTOPILOT_VERSION (the ArduPlane release imitated)."""
-MAV_CMD_GUIDED_CHANGE_SPEED = 43000
-MAV_CMD_GUIDED_CHANGE_ALTITUDE = 43001
-MAV_CMD_GUIDED_CHANGE_HEADING = 43002
 HEADING_HOLD_GAIN_1_S = 0.8
 """Turn rate per radian of heading error in GUIDED_CHANGE_HEADING, 1/s."""
 CRUISE_COURSE_GAIN_1_S = 0.5
@@ -99,8 +103,6 @@ CRUISE_COURSE_GAIN_1_S = 0.5
 CRUISE_TURN_RATE_STEP_RAD_S = 5e-4
 """CRUISE's turn-rate command is rounded to this step (a 0.06 deg course error), so that
 the command stays the same from tick to tick in steady air and is not sent down anew."""
-SET_POSITION_TARGET_VELOCITY_YAW_RATE_MASK = 1 | 2 | 4 | 64 | 128 | 256 | 1024
-"""type_mask of SET_POSITION_TARGET_LOCAL_NED with only velocity and yaw rate used."""
 _SANE_ALTITUDE_MSL_M = (-500.0, 20_000.0)
 _SANE_YAW_RATE_RAD_S = 2.0 * math.pi
 _CAPABILITIES = (
@@ -111,15 +113,6 @@ _CAPABILITIES = (
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
     | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-)
-_LOCAL_FRAMES = frozenset(
-    {
-        mavlink.MAV_FRAME_LOCAL_NED,
-        mavlink.MAV_FRAME_LOCAL_OFFSET_NED,
-        mavlink.MAV_FRAME_BODY_NED,
-        mavlink.MAV_FRAME_BODY_OFFSET_NED,
-        mavlink.MAV_FRAME_BODY_FRD,
-    }
 )
 
 
@@ -826,16 +819,10 @@ class AutopilotEndpoint:
         if self._mode != PlaneMode.GUIDED:
             self._counts.steering_ignored += 1
             return
-        if message.coordinate_frame not in _LOCAL_FRAMES:
+        if message.coordinate_frame not in LOCAL_FRAMES:
             self._counts.steering_ignored += 1
             return
-        mask = message.type_mask
-        velocity_form = (
-            mask & SET_POSITION_TARGET_VELOCITY_YAW_RATE_MASK
-            == SET_POSITION_TARGET_VELOCITY_YAW_RATE_MASK
-            and not mask & (8 | 16 | 32 | 2048)
-        )
-        if velocity_form:
+        if is_velocity_yaw_rate_mask(message.type_mask):
             vx, vy, vz, yaw_rate = message.vx, message.vy, message.vz, message.yaw_rate
             if not self._finite(vx, vy, vz, yaw_rate) or abs(yaw_rate) > _SANE_YAW_RATE_RAD_S:
                 self._counts.steering_rejected += 1
@@ -851,7 +838,7 @@ class AutopilotEndpoint:
                 _Lateral(now_s + GUIDED_STEERING_TIMEOUT_S, turn_rate_rad_s=turn_rate), now_s
             )
             return
-        if not mask & 4 and message.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED:
+        if not message.type_mask & 4 and message.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED:
             # ArduPlane's own use of this message: the z (down) field moves the altitude target.
             altitude_msl_m = self._home[2] - message.z
             if not self._finite(altitude_msl_m) or not (

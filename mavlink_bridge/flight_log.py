@@ -38,6 +38,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from guidance.frames import GeodeticOrigin, geodetic_to_enu_m
 from mavlink_bridge import units
+from mavlink_bridge.ardupilot_protocol import (
+    LOCAL_FRAMES,
+    MAV_CMD_GUIDED_CHANGE_SPEED,
+    is_velocity_yaw_rate_mask,
+)
 from mavlink_bridge.tlog import TlogDamage, scan_tlog
 
 logger = logging.getLogger(__name__)
@@ -45,21 +50,7 @@ logger = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-MAV_CMD_GUIDED_CHANGE_SPEED = 43000
-"""ArduPilot's GUIDED airspeed target (param2 m/s)."""
 SPEED_COMMAND_IDS = frozenset({MAV_CMD_GUIDED_CHANGE_SPEED, mavlink.MAV_CMD_DO_CHANGE_SPEED})
-_VELOCITY_YAW_RATE_USED = 8 | 16 | 32 | 2048
-"""SET_POSITION_TARGET type_mask bits of vx, vy, vz and yaw_rate (clear when used)."""
-_POSITION_ACCELERATION_YAW_IGNORED = 1 | 2 | 4 | 64 | 128 | 256 | 1024
-_LOCAL_FRAMES = frozenset(
-    {
-        mavlink.MAV_FRAME_LOCAL_NED,
-        mavlink.MAV_FRAME_LOCAL_OFFSET_NED,
-        mavlink.MAV_FRAME_BODY_NED,
-        mavlink.MAV_FRAME_BODY_OFFSET_NED,
-        mavlink.MAV_FRAME_BODY_FRD,
-    }
-)
 """Frames in which the autopilot takes the velocity form (as the endpoint does)."""
 _MODE_COMMAND_IDS = frozenset({mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAVLINK_MSG_ID_SET_MODE})
 """COMMAND_ACK.command of a mode change: DO_SET_MODE, or 11 for the SET_MODE message."""
@@ -435,11 +426,7 @@ def _add_command(
             b.bank.append((log_s, roll_rad))
         elif kind == mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
             mask = message.type_mask
-            if (
-                message.coordinate_frame in _LOCAL_FRAMES
-                and mask & _POSITION_ACCELERATION_YAW_IGNORED == _POSITION_ACCELERATION_YAW_IGNORED
-                and not mask & _VELOCITY_YAW_RATE_USED
-            ):
+            if message.coordinate_frame in LOCAL_FRAMES and is_velocity_yaw_rate_mask(mask):
                 b.velocity.append((log_s, message.vx, message.vy, message.vz, message.yaw_rate))
         elif kind == mavlink.MAVLINK_MSG_ID_SET_MODE:
             b.mode_requests.append([log_s, float(message.custom_mode), -1.0])

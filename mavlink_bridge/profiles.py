@@ -32,6 +32,11 @@ from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
 
 from guidance.node import Decision
 from mavlink_bridge import units
+from mavlink_bridge.ardupilot_protocol import (
+    MAV_CMD_GUIDED_CHANGE_SPEED,
+    ROLL_ONLY_TYPE_MASK,
+    VELOCITY_YAW_RATE_TYPE_MASK,
+)
 from mavlink_bridge.modes import PlaneMode
 
 logger = logging.getLogger(__name__)
@@ -39,11 +44,6 @@ logger = logging.getLogger(__name__)
 ProfileName = Literal["ardupilot", "velocity", "px4"]
 PROFILES: tuple[ProfileName, ...] = ("ardupilot", "velocity", "px4")
 STANDARD_GRAVITY_M_S2 = 9.80665
-MAV_CMD_GUIDED_CHANGE_SPEED = 43000
-ROLL_ONLY_TYPE_MASK = 198
-"""SET_ATTITUDE_TARGET: attitude used for roll only (128 + 64 + 4 + 2)."""
-VELOCITY_YAW_RATE_TYPE_MASK = 1 | 2 | 4 | 64 | 128 | 256 | 1024
-"""SET_POSITION_TARGET_LOCAL_NED: velocity and yaw rate used (1479)."""
 POSITION_VELOCITY_ACCEL_TYPE_MASK = 1024 | 2048
 """SET_POSITION_TARGET_LOCAL_NED: position, velocity and acceleration used, yaw ignored."""
 PX4_MAIN_MODE_OFFBOARD = 6
