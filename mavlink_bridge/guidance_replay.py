@@ -27,8 +27,8 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge import units
+from mavlink_bridge.ardupilot_protocol import MAV_CMD_GUIDED_CHANGE_SPEED
 from mavlink_bridge.guidance_link import COMPANION_COMPONENT_ID, GuidanceLink
-from mavlink_bridge.profiles import MAV_CMD_GUIDED_CHANGE_SPEED
 
 logger = logging.getLogger(__name__)
 
