@@ -51,7 +51,6 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 SPEED_COMMAND_IDS = frozenset({MAV_CMD_GUIDED_CHANGE_SPEED, mavlink.MAV_CMD_DO_CHANGE_SPEED})
-"""Frames in which the autopilot takes the velocity form (as the endpoint does)."""
 _MODE_COMMAND_IDS = frozenset({mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAVLINK_MSG_ID_SET_MODE})
 """COMMAND_ACK.command of a mode change: DO_SET_MODE, or 11 for the SET_MODE message."""
 _AIRSPEED_SPEED_TYPES = frozenset({0.0, 2.0})
@@ -403,8 +402,13 @@ def _add_command(
     builder: Callable[[int], _Builder],
 ) -> None:
     target = int(message.target_system)
-    if target == source:
-        return  # not a command this link's autopilot received
+    # SET_MODE has no target component: it is addressed to the system's autopilot.
+    own_component = getattr(message, "target_component", mavlink.MAV_COMP_ID_AUTOPILOT1)
+    if target == source and message.get_srcComponent() == int(own_component):
+        # Sent by the very component it addresses: not a command the autopilot received. A
+        # companion computer shares the autopilot's system id with its own component (the
+        # guidance node is 191, MAV_COMP_ID_ONBOARD_COMPUTER): its commands count.
+        return
     targets = sorted(autopilots) if target == 0 else [target]
     kind = message.get_msgId()
     for system_id in targets:

@@ -130,3 +130,15 @@ def test_report_from_the_logs_agrees_with_the_live_runs_metrics(
     for name, (kind, tolerance) in REPORT_TOLERANCES.items():
         expected = pytest.approx(live[name], **{kind: tolerance})
         assert report[name] == expected, name
+
+
+def test_report_sees_the_commands_of_a_companion_computer(tmp_path: Path) -> None:
+    # Regression: the guidance node shares its autopilot's system id (component 191, the
+    # onboard computer), and the decoder used to drop every command whose target system was
+    # its sender's, so a `formation run` log reported no commands at all.
+    out = tmp_path / "report"
+    main(["--log-level", "WARNING", "report", str(RUN), "--out", str(out)])
+    report = json.loads((out / "metrics.json").read_text())
+    assert report["steered_fraction"] > 0.9
+    assert report["turn_rate_tracking_rms_rad_s"] is not None
+    assert report["turn_rate_tracking_rms_rad_s"] < 0.05
