@@ -46,12 +46,12 @@ ORIGIN_LONGITUDE_RAD = math.radians(149.165230)
 def jsbsim_fleet(n: int, spacing_m: float = 60.0) -> VehicleFleet:
     """n trimmed J3Cub side by side (east of each other) heading north at 30 m/s."""
     from fdm import Fleet, Pose
+    from guidance.frames import ned_offset_to_geodetic_flat_rad
     from mavlink_bridge.fleet_vehicle import FdmFleetVehicle
-    from mavlink_bridge.units import ned_offset_to_geodetic_rad
 
     poses = []
     for i in range(n):
-        lat, lon = ned_offset_to_geodetic_rad(
+        lat, lon = ned_offset_to_geodetic_flat_rad(
             0.0, i * spacing_m, ORIGIN_LATITUDE_RAD, ORIGIN_LONGITUDE_RAD
         )
         poses.append(Pose(float(lat), float(lon), 400.0, 0.0))

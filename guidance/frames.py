@@ -9,6 +9,7 @@ place those meet.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -147,3 +148,46 @@ def rotate_into_frame(vectors: ArrayLike, frame_yaw_rad: float) -> FloatArray:
     v = np.asarray(vectors, dtype=float)
     c, s = np.cos(frame_yaw_rad), np.sin(frame_yaw_rad)
     return np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], axis=-1)
+
+
+# Flat-earth local NED about a reference point, on plain floats: the per-packet fast path
+# of the MAVLink endpoint (LOCAL_POSITION_NED, ADS-B ranges and noise). Accurate to well
+# under a metre over the few kilometres a formation spans; the WGS84 functions above are
+# the exact ones.
+
+
+def geodetic_to_ned_flat_m(
+    latitude_rad: float,
+    longitude_rad: float,
+    altitude_msl_m: float,
+    ref_latitude_rad: float,
+    ref_longitude_rad: float,
+    ref_altitude_msl_m: float,
+) -> tuple[float, float, float]:
+    """Position relative to a reference point in the local NED frame (m, flat earth)."""
+    north_m = (latitude_rad - ref_latitude_rad) * WGS84_A_M
+    east_m = (
+        ((longitude_rad - ref_longitude_rad + math.pi) % (2.0 * math.pi) - math.pi)
+        * WGS84_A_M
+        * math.cos(ref_latitude_rad)
+    )
+    return north_m, east_m, ref_altitude_msl_m - altitude_msl_m
+
+
+def ned_offset_to_geodetic_flat_rad(
+    north_m: float, east_m: float, ref_latitude_rad: float, ref_longitude_rad: float
+) -> tuple[float, float]:
+    """Latitude and longitude (rad) of a horizontal NED offset from a reference point."""
+    latitude_rad = ref_latitude_rad + north_m / WGS84_A_M
+    longitude_rad = ref_longitude_rad + east_m / (WGS84_A_M * math.cos(ref_latitude_rad))
+    return latitude_rad, longitude_rad
+
+
+def horizontal_distance_flat_m(
+    latitude_a_rad: float, longitude_a_rad: float, latitude_b_rad: float, longitude_b_rad: float
+) -> float:
+    """Flat-earth horizontal distance between two points (m)."""
+    north_m, east_m, _ = geodetic_to_ned_flat_m(
+        latitude_b_rad, longitude_b_rad, 0.0, latitude_a_rad, longitude_a_rad, 0.0
+    )
+    return math.hypot(north_m, east_m)

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from guidance import frames
 from mavlink_bridge import units
 from mavlink_bridge.vehicle import AircraftState
 
@@ -111,7 +112,7 @@ class AdsbTraffic:
         for target in traffic:
             if target.system_id == own_system_id:
                 continue
-            distance_m = units.horizontal_distance_m(
+            distance_m = frames.horizontal_distance_flat_m(
                 own.latitude_rad,
                 own.longitude_rad,
                 target.state.latitude_rad,
@@ -127,7 +128,7 @@ class AdsbTraffic:
         latitude_rad, longitude_rad, altitude_m = s.latitude_rad, s.longitude_rad, s.altitude_msl_m
         if self._rng is not None and self._config.position_noise_m > 0:
             north_m, east_m = self._rng.normal(0.0, self._config.position_noise_m, 2)
-            latitude_rad, longitude_rad = units.ned_offset_to_geodetic_rad(
+            latitude_rad, longitude_rad = frames.ned_offset_to_geodetic_flat_rad(
                 float(north_m), float(east_m), latitude_rad, longitude_rad
             )
         if self._rng is not None and self._config.altitude_noise_m > 0:

@@ -63,6 +63,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
 
+from guidance import frames
 from mavlink_bridge import units
 from mavlink_bridge.adsb import AdsbConfig, AdsbTraffic, TrafficTarget
 from mavlink_bridge.ardupilot_protocol import (
@@ -1040,7 +1041,7 @@ class AutopilotEndpoint:
 
     def _local_position_ned(self, now_s: float) -> Message:
         s = self._state
-        north, east, down = units.geodetic_to_ned_m(
+        north, east, down = frames.geodetic_to_ned_flat_m(
             s.latitude_rad, s.longitude_rad, s.altitude_msl_m, *self._home
         )
         vn, ve, vd = s.velocity_ned_m_s

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mavlink_bridge.units import ned_offset_to_geodetic_rad
+from guidance.frames import ned_offset_to_geodetic_flat_rad
 from mavlink_bridge.vehicle import AutopilotCommand, FloatArray, VehicleInterfaceError
 
 GRAVITY_M_S2 = 9.80665
@@ -151,7 +151,7 @@ class StandInFleet:
 
     def state(self) -> StandInFleetState:
         """Snapshot of all aircraft."""
-        lat, lon = ned_offset_to_geodetic_rad(
+        lat, lon = ned_offset_to_geodetic_flat_rad(
             self._north_m,  # type: ignore[arg-type]  # works elementwise on arrays
             self._east_m,  # type: ignore[arg-type]
             self._origin[0],

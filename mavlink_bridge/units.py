@@ -4,17 +4,13 @@ MAVLink carries angles of latitude/longitude in degE7, altitudes in mm, headings
 centidegrees (cdeg), speeds in cm/s and times in ms or us. Everything else in this
 package is SI with radians; conversion to and from the wire happens only here.
 
-The local frame is NED (north, east, down) about a reference point (the home
-position), using a flat-earth approximation that is accurate to well under a metre
-over the few kilometres a formation spans.
+Local frames (NED about the home position, flat earth for per-packet speed) are in
+guidance/frames.py with every other frame conversion.
 """
 
 from __future__ import annotations
 
 import math
-
-EARTH_RADIUS_M = 6_378_137.0
-"""WGS-84 equatorial radius, used for the flat-earth local frame."""
 
 _DEG_PER_RAD = 180.0 / math.pi
 _INT32_MAX = 2**31 - 1
@@ -111,41 +107,6 @@ def s_to_ns(time_s: float) -> int:
 def us_to_s(time_us: float) -> float:
     """Microseconds to seconds."""
     return time_us * 1e-6
-
-
-def geodetic_to_ned_m(
-    latitude_rad: float,
-    longitude_rad: float,
-    altitude_msl_m: float,
-    ref_latitude_rad: float,
-    ref_longitude_rad: float,
-    ref_altitude_msl_m: float,
-) -> tuple[float, float, float]:
-    """Position relative to a reference point in the local NED frame (m, flat earth)."""
-    north_m = (latitude_rad - ref_latitude_rad) * EARTH_RADIUS_M
-    east_m = (
-        wrap_pi(longitude_rad - ref_longitude_rad) * EARTH_RADIUS_M * math.cos(ref_latitude_rad)
-    )
-    return north_m, east_m, ref_altitude_msl_m - altitude_msl_m
-
-
-def ned_offset_to_geodetic_rad(
-    north_m: float, east_m: float, ref_latitude_rad: float, ref_longitude_rad: float
-) -> tuple[float, float]:
-    """Latitude and longitude (rad) of a horizontal NED offset from a reference point."""
-    latitude_rad = ref_latitude_rad + north_m / EARTH_RADIUS_M
-    longitude_rad = ref_longitude_rad + east_m / (EARTH_RADIUS_M * math.cos(ref_latitude_rad))
-    return latitude_rad, longitude_rad
-
-
-def horizontal_distance_m(
-    latitude_a_rad: float, longitude_a_rad: float, latitude_b_rad: float, longitude_b_rad: float
-) -> float:
-    """Flat-earth horizontal distance between two points (m)."""
-    north_m, east_m, _ = geodetic_to_ned_m(
-        latitude_b_rad, longitude_b_rad, 0.0, latitude_a_rad, longitude_a_rad, 0.0
-    )
-    return math.hypot(north_m, east_m)
 
 
 Quaternion = tuple[float, float, float, float]

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from guidance import frames
 from mavlink_bridge import units
 from mavlink_bridge.framing import decode_datagram
 
@@ -51,8 +52,8 @@ def test_quaternion_euler_round_trip(roll: float, pitch: float, yaw: float) -> N
     st.floats(min_value=-5000, max_value=5000),
 )
 def test_ned_offset_round_trip(lat: float, lon: float, north_m: float, east_m: float) -> None:
-    lat2, lon2 = units.ned_offset_to_geodetic_rad(north_m, east_m, lat, lon)
-    n2, e2, d2 = units.geodetic_to_ned_m(lat2, lon2, 100.0, lat, lon, 100.0)
+    lat2, lon2 = frames.ned_offset_to_geodetic_flat_rad(north_m, east_m, lat, lon)
+    n2, e2, d2 = frames.geodetic_to_ned_flat_m(lat2, lon2, 100.0, lat, lon, 100.0)
     assert math.isclose(n2, north_m, abs_tol=1e-6)
     assert math.isclose(e2, east_m, abs_tol=1e-6)
     assert d2 == 0.0
