@@ -32,6 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fdm import properties as prop
+from fdm.autopilot import AutopilotInput
 from fdm.config import CALM, WindConfig
 from fdm.errors import ModelLoadError, ModelNotFoundError, PropertyMissingError, TrimError
 from fdm.trim_data import TrimPoint, TrimTable
@@ -638,6 +639,22 @@ def raw_to_si(raw: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     si = np.asarray(raw, dtype=np.float64) * _SI_SCALE
     si[:, Col.YAW_RAD] %= 2.0 * np.pi
     return si
+
+
+def autopilot_input(si: npt.NDArray[np.float64]) -> AutopilotInput:
+    """The autopilot's measurements from ``(n, Col.COUNT)`` SI rows (see :func:`raw_to_si`)."""
+    return AutopilotInput(
+        airspeed_m_s=si[:, Col.AIRSPEED_M_S],
+        altitude_msl_m=si[:, Col.ALTITUDE_MSL_M],
+        climb_rate_m_s=si[:, Col.CLIMB_RATE_M_S],
+        roll_rad=si[:, Col.ROLL_RAD],
+        pitch_rad=si[:, Col.PITCH_RAD],
+        roll_rate_rad_s=si[:, Col.P_RAD_S],
+        pitch_rate_rad_s=si[:, Col.Q_RAD_S],
+        yaw_rate_rad_s=si[:, Col.R_RAD_S],
+        heading_rate_rad_s=si[:, Col.HEADING_RATE_RAD_S],
+        sideslip_rad=si[:, Col.BETA_RAD],
+    )
 
 
 # --------------------------------------------------------------------------

@@ -31,6 +31,7 @@ from fdm.aircraft import (
     Pose,
     TrimTable,
     _install_logging_bridge,
+    autopilot_input,
     raw_to_si,
     trim_table,
 )
@@ -39,7 +40,6 @@ from fdm.autopilot import (
     Autopilot,
     AutopilotCommand,
     AutopilotGains,
-    AutopilotInput,
 )
 from fdm.config import CALM, WindConfig
 from fdm.envelope import Envelope, load_envelope
@@ -336,18 +336,7 @@ class Fleet:
     def _autopilot_cycle(self) -> None:
         si = self._read_si()
         surfaces = self._autopilot.update(
-            AutopilotInput(
-                airspeed_m_s=si[:, Col.AIRSPEED_M_S],
-                altitude_msl_m=si[:, Col.ALTITUDE_MSL_M],
-                climb_rate_m_s=si[:, Col.CLIMB_RATE_M_S],
-                roll_rad=si[:, Col.ROLL_RAD],
-                pitch_rad=si[:, Col.PITCH_RAD],
-                roll_rate_rad_s=si[:, Col.P_RAD_S],
-                pitch_rate_rad_s=si[:, Col.Q_RAD_S],
-                yaw_rate_rad_s=si[:, Col.R_RAD_S],
-                heading_rate_rad_s=si[:, Col.HEADING_RATE_RAD_S],
-                sideslip_rad=si[:, Col.BETA_RAD],
-            ),
+            autopilot_input(si),
             self.time_s,
         )
         columns = zip(

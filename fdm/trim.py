@@ -19,8 +19,17 @@ from pathlib import Path
 
 import numpy as np
 
-from fdm.aircraft import Aircraft, Col, Pose, TrimPoint, TrimTable, raw_to_si, trim_table
-from fdm.autopilot import Autopilot, AutopilotCommand, AutopilotGains, AutopilotInput
+from fdm.aircraft import (
+    Aircraft,
+    Col,
+    Pose,
+    TrimPoint,
+    TrimTable,
+    autopilot_input,
+    raw_to_si,
+    trim_table,
+)
+from fdm.autopilot import Autopilot, AutopilotCommand, AutopilotGains
 from fdm.envelope import Envelope
 from fdm.errors import TrimError
 
@@ -85,18 +94,7 @@ def fly_to_trim(
     for k in range(cycles):
         si = raw_to_si(np.asarray([plane.read_raw()]))
         out = autopilot.update(
-            AutopilotInput(
-                airspeed_m_s=si[:, Col.AIRSPEED_M_S],
-                altitude_msl_m=si[:, Col.ALTITUDE_MSL_M],
-                climb_rate_m_s=si[:, Col.CLIMB_RATE_M_S],
-                roll_rad=si[:, Col.ROLL_RAD],
-                pitch_rad=si[:, Col.PITCH_RAD],
-                roll_rate_rad_s=si[:, Col.P_RAD_S],
-                pitch_rate_rad_s=si[:, Col.Q_RAD_S],
-                yaw_rate_rad_s=si[:, Col.R_RAD_S],
-                heading_rate_rad_s=si[:, Col.HEADING_RATE_RAD_S],
-                sideslip_rad=si[:, Col.BETA_RAD],
-            ),
+            autopilot_input(si),
             k / _RATE_HZ,
         )
         plane.set_controls(

@@ -30,9 +30,10 @@ from typing import IO, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from formation_cli.compare_figures import plot_formation_error
 from formation_cli.figures import plot_snapshots, plot_trajectories, snapshot_instants_s
 from formation_cli.run_directory import new_run_directory, write_metrics
-from formation_cli.run_figures import plot_altitude, plot_formation_error, plot_tracking
+from formation_cli.run_figures import plot_altitude, plot_tracking
 from guidance.frames import compass_rad_to_enu_yaw_rad, geodetic_to_enu_m
 from guidance.gain_cache import designed_gains
 from guidance.metrics import (
@@ -652,7 +653,12 @@ def evaluate_run(
     )
     instants = snapshot_instants_s(float(t[-1]), conv)
     plot_snapshots(out / "snapshots.png", t, series.poses, mission.graph, title, instants)
-    plot_formation_error(out / "formation_error.png", t, fit.relative_error, title)
+    plot_formation_error(
+        out / "formation_error.png",
+        {"over MAVLink": (t, fit.relative_error)},
+        title,
+        bands=(CONVERGENCE_FRACTION,),
+    )
     plot_tracking(out / "tracking.png", t, commands, achieved, title)
     plot_altitude(
         out / "altitude.png",

@@ -13,30 +13,12 @@ import matplotlib.pyplot as plt
 import numpy as np
 from numpy.typing import NDArray
 
-from guidance.metrics import CONVERGENCE_FRACTION
-
 FloatArray = NDArray[np.float64]
 
 
 def _colours(n: int) -> list[str]:
     cmap = plt.get_cmap("tab10")
     return [matplotlib.colors.to_hex(cmap(k % 10)) for k in range(n)]
-
-
-def plot_formation_error(
-    path: Path, times_s: FloatArray, relative_error: FloatArray, title: str
-) -> None:
-    """Formation error (fraction of the fitted size) over time (T,)."""
-    fig, ax = plt.subplots(figsize=(9, 3.5))
-    ax.semilogy(times_s, np.maximum(relative_error, 1e-6), color="k")
-    ax.axhline(CONVERGENCE_FRACTION, color="r", ls="--", lw=0.8, label="1 % of size")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("formation error / size")
-    ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def plot_tracking(

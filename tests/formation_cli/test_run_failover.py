@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import math
 import signal
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -29,19 +27,11 @@ from formation_cli.run_command import (
 from guidance.mission import load_mission
 from mavlink_bridge.guidance_link_tlog import TlogFollower
 from mavlink_bridge.modes import PlaneMode
+from tests.polling import wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 TRIANGLE = REPO / "missions" / "j3cub-triangle.yaml"
 CACHE = REPO / ".formation-cache" / "gains"
-
-
-def _wait(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return
-        time.sleep(0.1)
-    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
 
 
 @pytest.mark.slow
@@ -76,7 +66,7 @@ def test_killed_guidance_loiters_and_a_restarted_one_brings_it_back(tmp_path: Pa
             positions = snapshot_positions(mission, [f.poll() for f in followers])
             return math.inf if positions is None else formation_errors(mission, positions)[0]
 
-        _wait(lambda: error() < 0.01, 90.0, "the formation to converge")
+        wait_until(lambda: error() < 0.01, 90.0, "the formation to converge")
         victim = 2
         guides[victim].process.send_signal(signal.SIGKILL)
         guides[victim].process.wait(timeout=10)
@@ -86,19 +76,19 @@ def test_killed_guidance_loiters_and_a_restarted_one_brings_it_back(tmp_path: Pa
             followers[victim].poll()
             return bool(log.failsafe) and log.failsafe[-1][1]
 
-        _wait(failsafe_now, 20.0, "the endpoint's failsafe (loiter)")
+        wait_until(failsafe_now, 20.0, "the endpoint's failsafe (loiter)")
         killed_at = log.failsafe[-1][0]
         assert log.custom_modes[-1][1] == int(PlaneMode.GUIDED)  # loitering within GUIDED
         # Loitering: at least a quarter turn before the new process takes over.
-        _wait(
+        wait_until(
             lambda: followers[victim].poll().track[-1].time_s > killed_at + 6.0,
             20.0,
             "6 s of loiter",
         )
         restarted = guide(victim, "-restarted")
         children.append(restarted)
-        _wait(lambda: not failsafe_now(), 30.0, "steering to return")
-        _wait(lambda: error() < 0.01, 120.0, "the formation to form again")
+        wait_until(lambda: not failsafe_now(), 30.0, "steering to return")
+        wait_until(lambda: error() < 0.01, 120.0, "the formation to form again")
         assert restarted.process.poll() is None
     finally:
         for child in reversed(children):

@@ -1,4 +1,4 @@
-"""Helpers shared by the real-client tests: polling, MAVProxy, a subprocess's output lines."""
+"""Helpers shared by the real-client tests: MAVProxy and a subprocess's output lines."""
 
 from __future__ import annotations
 
@@ -9,22 +9,34 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
-
-
-def poll(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
-    """Wait (wall clock) until ``condition()`` holds; AssertionError after ``timeout_s``."""
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.02)
 
 
 def mavproxy_script() -> str | None:
     """Path of mavproxy.py next to this interpreter (or on PATH); None when not installed."""
     return shutil.which("mavproxy.py", path=os.path.dirname(sys.executable)) or shutil.which(
         "mavproxy.py"
+    )
+
+
+def start_mavproxy(port: int, state_dir: str | os.PathLike[str]) -> subprocess.Popen[str]:
+    """MAVProxy, non-interactive, on ``udpout:127.0.0.1:port``, driven through its stdin."""
+    script = mavproxy_script()
+    if script is None:
+        raise FileNotFoundError("mavproxy.py is not installed")
+    return subprocess.Popen(
+        [
+            sys.executable,
+            script,
+            f"--master=udpout:127.0.0.1:{port}",
+            "--default-modules=arm,mode,param,wp",
+            f"--state-basedir={state_dir}",
+            "--streamrate=4",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=state_dir,
     )
 
 

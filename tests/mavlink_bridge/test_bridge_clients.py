@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
-from client_helpers import Lines, mavproxy_script, poll, stop_process
+from client_helpers import Lines, mavproxy_script, start_mavproxy, stop_process
 from pymavlink import mavutil
 from sitl_thread import SitlThread
 
@@ -23,6 +23,7 @@ from mavlink_bridge.modes import PlaneMode
 from mavlink_bridge.sitl import SitlConfig
 from mavlink_bridge.standin_fleet import line_abreast
 from mavlink_bridge.tlog import read_tlog
+from tests.polling import wait_until
 
 pytestmark = pytest.mark.network
 HERE = Path(__file__).parent
@@ -70,7 +71,7 @@ def test_pymavlink_ground_station_over_udp(tmp_path: Path) -> None:
         assert len(stamps) - 1 == pytest.approx(200, rel=0.10)
         # steer: GUIDED, roll-only attitude target, speed change
         conn.mav.command_long_send(2, 1, 176, 0, 1, PlaneMode.GUIDED, 0, 0, 0, 0, 0)
-        poll(lambda: sitl.runner.endpoints[1].mode == PlaneMode.GUIDED, 5, "GUIDED")
+        wait_until(lambda: sitl.runner.endpoints[1].mode == PlaneMode.GUIDED, 5, "GUIDED")
         conn.mav.command_int_send(2, 1, 0, 43000, 0, 0, 0, 24.0, 0, 0, 0, 0, 0)
         conn.mav.command_long_send(2, 1, 511, 0, 74, 100_000, 0, 0, 0, 0, 0)
         bank = math.radians(25)
@@ -133,21 +134,7 @@ def test_mavproxy_connects_reads_mode_arms_and_switches_mode(tmp_path: Path) -> 
         pytest.skip("MAVProxy is not installed (pip install MAVProxy): real-client test skipped")
     config = SitlConfig(base_port=0, speedup=2.0, start_armed=False)
     with SitlThread(line_abreast(2), config) as sitl:
-        proc = subprocess.Popen(
-            [
-                sys.executable,
-                script,
-                f"--master=udpout:127.0.0.1:{sitl.ports[0]}",
-                "--default-modules=arm,mode,param,wp",
-                f"--state-basedir={tmp_path}",
-                "--streamrate=4",
-            ],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            cwd=tmp_path,
-        )
+        proc = start_mavproxy(sitl.ports[0], tmp_path)
         try:
             out = Lines(proc)
             out.wait_for("Detected vehicle 1:1", 20)
@@ -158,14 +145,14 @@ def test_mavproxy_connects_reads_mode_arms_and_switches_mode(tmp_path: Path) -> 
             proc.stdin.write("arm throttle\n")
             proc.stdin.flush()
             out.wait_for("COMPONENT_ARM_DISARM: ACCEPTED", 20)
-            poll(lambda: sitl.runner.endpoints[0].armed, 5, "armed")
+            wait_until(lambda: sitl.runner.endpoints[0].armed, 5, "armed")
             proc.stdin.write("mode GUIDED\n")
             proc.stdin.flush()
             out.wait_for("DO_SET_MODE: ACCEPTED", 20)
-            poll(lambda: sitl.runner.endpoints[0].mode == PlaneMode.GUIDED, 5, "GUIDED")
+            wait_until(lambda: sitl.runner.endpoints[0].mode == PlaneMode.GUIDED, 5, "GUIDED")
             proc.stdin.write("mode LOITER\n")
             proc.stdin.flush()
-            poll(lambda: sitl.runner.endpoints[0].mode == PlaneMode.LOITER, 20, "LOITER")
+            wait_until(lambda: sitl.runner.endpoints[0].mode == PlaneMode.LOITER, 20, "LOITER")
             out.wait_for("Mode LOITER", 20)
             assert sitl.runner.endpoints[1].mode == PlaneMode.CRUISE
             assert not sitl.runner.endpoints[1].armed

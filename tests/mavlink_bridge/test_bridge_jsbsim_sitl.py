@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from client_helpers import Lines, mavproxy_script, stop_process
+from client_helpers import Lines, mavproxy_script, start_mavproxy, stop_process
 from pymavlink import mavutil
 
 from mavlink_bridge.adsb import ICAO_ADDRESS_BASE
@@ -435,21 +435,7 @@ def test_mavproxy_reads_the_mode_refuses_disarm_in_flight_and_switches_modes(
     script = mavproxy_script()
     if script is None:
         pytest.skip("MAVProxy is not installed (pip install --no-deps MAVProxy): test skipped")
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            script,
-            f"--master=udpout:127.0.0.1:{sitl.ports[4]}",
-            "--default-modules=arm,mode,param,wp",
-            f"--state-basedir={tmp_path}",
-            "--streamrate=4",
-        ],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        cwd=tmp_path,
-    )
+    proc = start_mavproxy(sitl.ports[4], tmp_path)
     try:
         out = Lines(proc)
         out.wait_for("Detected vehicle 5:1", 30)

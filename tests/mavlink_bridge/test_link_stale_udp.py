@@ -12,8 +12,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -23,19 +21,11 @@ from mavlink_bridge.adsb import AdsbConfig
 from mavlink_bridge.modes import PlaneMode
 from mavlink_bridge.sitl import SitlConfig
 from mavlink_bridge.standin_fleet import line_abreast
+from tests.polling import wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 TRIANGLE = REPO / "missions" / "j3cub-triangle.yaml"
 CACHE = REPO / ".formation-cache" / "gains"
-
-
-def _wait(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return
-        time.sleep(0.1)
-    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
 
 
 @pytest.mark.slow
@@ -70,8 +60,10 @@ def test_no_neighbour_data_flies_along_p_at_c_then_resumes(tmp_path: Path) -> No
                 env={**os.environ, "PYTHONPATH": str(REPO)},
             )
             try:
-                _wait(lambda: "formation term off" in log_path.read_text(), 30.0, "the warning")
-                _wait(lambda: endpoint.mode == PlaneMode.GUIDED, 10.0, "GUIDED")
+                wait_until(
+                    lambda: "formation term off" in log_path.read_text(), 30.0, "the warning"
+                )
+                wait_until(lambda: endpoint.mode == PlaneMode.GUIDED, 10.0, "GUIDED")
 
                 # Along p (east, compass 90 deg) at c (30 m/s, the stand-in's AIRSPEED_MAX).
                 def along_p() -> bool:
@@ -81,10 +73,10 @@ def test_no_neighbour_data_flies_along_p_at_c_then_resumes(tmp_path: Path) -> No
                     speed_ok = abs(command.airspeed_m_s - 30.0) <= 0.5  # the speed threshold
                     return speed_ok and abs(heading - 90.0) < 3.0
 
-                _wait(along_p, 30.0, "flying east at c")
+                wait_until(along_p, 30.0, "flying east at c")
                 assert not endpoint.failsafe_active
                 sitl.call(lambda: endpoint.params.set("ADSB_LIST_RADIUS", 3000.0))
-                _wait(lambda: "formation term on" in log_path.read_text(), 30.0, "the resume")
+                wait_until(lambda: "formation term on" in log_path.read_text(), 30.0, "the resume")
             finally:
                 process.send_signal(signal.SIGINT)
                 assert process.wait(timeout=15) == 0
