@@ -2,7 +2,7 @@
 and its CPU per UAV at 10 Hz.
 
 Three measurements in one run, against the SITL runner serving STAND-IN aircraft
-(mavlink_bridge.standin_fleet) in a thread of this process at 1x real time, ADS-B on:
+(mavlink_bridge.autopilot.standin_fleet) in a thread of this process at 1x real time, ADS-B on:
 
 1. baseline: a minimal UDP echo process (no MAVLink, no guidance) returns every datagram;
    latency = the endpoint's send of a GLOBAL_POSITION_INT to the echo's return. This is
@@ -44,11 +44,11 @@ from guidance.gain_cache import designed_gains  # noqa: E402
 from guidance.kinematic_run import formation_law  # noqa: E402
 from guidance.mission import load_mission  # noqa: E402
 from guidance.node import GuidanceNode, NodeConfig  # noqa: E402
-from mavlink_bridge.adsb import AdsbConfig  # noqa: E402
-from mavlink_bridge.guidance_link import GuidanceLink, LinkConfig  # noqa: E402
-from mavlink_bridge.profiles import VehicleLimits  # noqa: E402
-from mavlink_bridge.sitl import SitlConfig  # noqa: E402
-from mavlink_bridge.standin_fleet import line_abreast  # noqa: E402
+from mavlink_bridge.autopilot.adsb import AdsbConfig  # noqa: E402
+from mavlink_bridge.autopilot.sitl import SitlConfig  # noqa: E402
+from mavlink_bridge.autopilot.standin_fleet import line_abreast  # noqa: E402
+from mavlink_bridge.companion.link import GuidanceLink, LinkConfig  # noqa: E402
+from mavlink_bridge.companion.profiles import VehicleLimits  # noqa: E402
 
 logger = logging.getLogger("bench_node")
 MISSION = REPO / "missions" / "j3cub-triangle.yaml"
@@ -208,8 +208,8 @@ def measure_in_process(seconds: float) -> tuple[float, float, int]:
     link = GuidanceLink(LinkConfig(1, fallback_limits=limits), node, 0.0)
     endpoint = harness.endpoints[0]
     durations: list[float] = []
-    from mavlink_bridge.adsb import TrafficTarget
-    from mavlink_bridge.vehicle import aircraft_states
+    from mavlink_bridge.autopilot.adsb import TrafficTarget
+    from mavlink_bridge.autopilot.vehicle import aircraft_states
 
     def deliver(packets: list[bytes]) -> None:
         for packet in packets:

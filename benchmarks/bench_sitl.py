@@ -2,10 +2,10 @@
 
 Two fleets, each row labelled:
 
-- ``stand-in``: the kinematic STAND-IN (mavlink_bridge.standin_fleet), a negligible flight
+- ``stand-in``: the kinematic STAND-IN (mavlink_bridge.autopilot.standin_fleet), a negligible flight
   model, so the row measures the MAVLink side alone (encoding, UDP, tlogs, ADS-B);
 - ``jsbsim``: the real JSBSim fleet (``fdm.Fleet`` of J3Cub at 30 m/s, 400 m MSL, 60 m
-  apart, behind :class:`mavlink_bridge.fleet_vehicle.FdmFleetVehicle`), stepped as
+  apart, behind :class:`mavlink_bridge.autopilot.fleet_vehicle.FdmFleetVehicle`), stepped as
   ``formation sitl`` steps it.
 
 Each endpoint has a ground-station socket that asks for every telemetry stream at 10 Hz
@@ -30,11 +30,11 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavlink_bridge.adsb import AdsbConfig
-from mavlink_bridge.sitl import SitlConfig, SitlRunner
-from mavlink_bridge.standin_fleet import line_abreast
-from mavlink_bridge.streams import TELEMETRY_MESSAGE_IDS
-from mavlink_bridge.vehicle import VehicleFleet
+from mavlink_bridge.autopilot.adsb import AdsbConfig
+from mavlink_bridge.autopilot.sitl import SitlConfig, SitlRunner
+from mavlink_bridge.autopilot.standin_fleet import line_abreast
+from mavlink_bridge.autopilot.streams import TELEMETRY_MESSAGE_IDS
+from mavlink_bridge.autopilot.vehicle import VehicleFleet
 
 logger = logging.getLogger("bench_sitl")
 
@@ -47,7 +47,7 @@ def jsbsim_fleet(n: int, spacing_m: float = 60.0) -> VehicleFleet:
     """n trimmed J3Cub side by side (east of each other) heading north at 30 m/s."""
     from fdm import Fleet, Pose
     from guidance.frames import ned_offset_to_geodetic_flat_rad
-    from mavlink_bridge.fleet_vehicle import FdmFleetVehicle
+    from mavlink_bridge.autopilot.fleet_vehicle import FdmFleetVehicle
 
     poses = []
     for i in range(n):

@@ -2,7 +2,7 @@
 
 What would run on the companion computer: it loads the mission and its designed gains,
 keeps only this agent's share, and flies the law over MAVLink to its autopilot through
-:mod:`mavlink_bridge.guidance_link` (sans-I/O) and its asyncio UDP adapter.
+:mod:`mavlink_bridge.companion.link` (sans-I/O) and its asyncio UDP adapter.
 """
 
 from __future__ import annotations
@@ -20,21 +20,21 @@ from guidance.gain_cache import designed_gains
 from guidance.kinematic_run import formation_law
 from guidance.mission import Mission, load_mission
 from guidance.node import GuidanceNode, NodeConfig
-from mavlink_bridge.guidance_link import (
+from mavlink_bridge.companion.link import (
     AutopilotNotFoundError,
     GuidanceLink,
     GuidanceLinkError,
     LinkConfig,
 )
-from mavlink_bridge.guidance_link_udp import ConnectionStringError, run_link
-from mavlink_bridge.neighbours import NEIGHBOUR_SOURCES
-from mavlink_bridge.profiles import (
+from mavlink_bridge.companion.neighbours import NEIGHBOUR_SOURCES
+from mavlink_bridge.companion.profiles import (
     DEFAULT_SPEED_THRESHOLD_M_S,
     PROFILES,
     STANDARD_GRAVITY_M_S2,
     VehicleLimits,
 )
-from mavlink_bridge.signing import SigningConfig, current_signing_timestamp, load_key
+from mavlink_bridge.companion.transport import ConnectionStringError, run_link
+from mavlink_bridge.wire.signing import SigningConfig, current_signing_timestamp, load_key
 
 logger = logging.getLogger(__name__)
 

@@ -3,7 +3,7 @@
 The node and the link are built exactly as ``formation guide`` builds them
 (:func:`formation_cli.guide_command.node_config` and
 :func:`formation_cli.guide_command.guide_link_config`); the received packets of the log
-are fed to them on the log's clock (:mod:`mavlink_bridge.guidance_replay`). Exit status:
+are fed to them on the log's clock (:mod:`mavlink_bridge.companion.replay`). Exit status:
 0 when every command is within tolerance of the recorded one, 1 beyond, 2 for unusable
 input.
 """
@@ -19,16 +19,16 @@ from pathlib import Path
 from formation_cli.guide_command import guide_link_config, node_config
 from guidance.mission import load_mission
 from guidance.node import GuidanceNode
-from mavlink_bridge.guidance_link import GuidanceLink, GuidanceLinkError
-from mavlink_bridge.guidance_replay import (
+from mavlink_bridge.companion.link import GuidanceLink, GuidanceLinkError
+from mavlink_bridge.companion.neighbours import NEIGHBOUR_SOURCES
+from mavlink_bridge.companion.profiles import DEFAULT_SPEED_THRESHOLD_M_S, PROFILES
+from mavlink_bridge.companion.replay import (
     ReplayError,
     compare_commands,
     format_comparison,
     replay_link,
 )
-from mavlink_bridge.neighbours import NEIGHBOUR_SOURCES
-from mavlink_bridge.profiles import DEFAULT_SPEED_THRESHOLD_M_S, PROFILES
-from mavlink_bridge.tlog import scan_tlog
+from mavlink_bridge.wire.tlog import scan_tlog
 
 logger = logging.getLogger(__name__)
 

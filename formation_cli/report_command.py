@@ -1,6 +1,6 @@
 """``formation report``: the metrics and figures of a flight, from its .tlog files alone.
 
-The logs are decoded by :mod:`mavlink_bridge.flight_log`; aircraft are aligned on the
+The logs are decoded by :mod:`mavlink_bridge.logs.flight_log`; aircraft are aligned on the
 tlog clock (common to the links of a run), sampled on one grid over the span every
 aircraft covers, and put in the mission's ENU frame. The formation metrics are those of
 ``formation sim`` (:func:`guidance.metrics.run_metrics`); added are the worst
@@ -40,10 +40,10 @@ from guidance.errors import MissionError
 from guidance.frames import compass_rad_to_enu_yaw_rad
 from guidance.metrics import FormationFit, RunMetrics, mission_run_metrics, neighbour_distances_m
 from guidance.mission import Mission, load_mission
-from mavlink_bridge.endpoint import GUIDED_STEERING_TIMEOUT_S
-from mavlink_bridge.flight_log import AircraftLog, FlightLog, FlightLogError, decode_flight_log
-from mavlink_bridge.modes import PlaneMode
-from mavlink_bridge.tlog import TlogFormatError
+from mavlink_bridge.autopilot.endpoint import GUIDED_STEERING_TIMEOUT_S
+from mavlink_bridge.logs.flight_log import AircraftLog, FlightLog, FlightLogError, decode_flight_log
+from mavlink_bridge.wire.modes import PlaneMode
+from mavlink_bridge.wire.tlog import TlogFormatError
 
 logger = logging.getLogger(__name__)
 

@@ -43,7 +43,7 @@ from guidance.metrics import (
     neighbour_distances_m,
 )
 from guidance.mission import Mission, load_mission
-from mavlink_bridge.guidance_link_tlog import AircraftLog, TlogFollower
+from mavlink_bridge.logs.follower import AircraftLog, TlogFollower
 
 logger = logging.getLogger(__name__)
 
@@ -256,7 +256,7 @@ class HubThread:
         self._thread = threading.Thread(target=self._main, name="shared-network", daemon=True)
 
     def _main(self) -> None:
-        from mavlink_bridge.neighbours_hub import serve_hub
+        from mavlink_bridge.autopilot.shared_network import serve_hub
 
         async def _serve() -> None:
             self._loop = asyncio.get_running_loop()

@@ -27,10 +27,10 @@ import numpy as np
 from closed_loop.mission_fleet import build_fleet
 from formation_cli.run_directory import new_run_directory
 from guidance.mission import LinksConfig, load_mission
-from mavlink_bridge.adsb import AdsbConfig, AdsbConfigError
-from mavlink_bridge.fleet_vehicle import FdmFleetVehicle
-from mavlink_bridge.signing import SigningKeyError
-from mavlink_bridge.sitl import DEFAULT_BASE_PORT, SitlConfigError, serve_sitl
+from mavlink_bridge.autopilot.adsb import AdsbConfig, AdsbConfigError
+from mavlink_bridge.autopilot.fleet_vehicle import FdmFleetVehicle
+from mavlink_bridge.autopilot.sitl import DEFAULT_BASE_PORT, SitlConfigError, serve_sitl
+from mavlink_bridge.wire.signing import SigningKeyError
 
 logger = logging.getLogger(__name__)
 

@@ -12,8 +12,8 @@ import math
 import sys
 from pathlib import Path
 
-from mavlink_bridge.sitl import DEFAULT_BASE_PORT, serve_sitl
-from mavlink_bridge.standin_fleet import line_abreast
+from mavlink_bridge.autopilot.sitl import DEFAULT_BASE_PORT, serve_sitl
+from mavlink_bridge.autopilot.standin_fleet import line_abreast
 
 logger = logging.getLogger("mavlink_bridge")
 

@@ -44,10 +44,10 @@ if str(ROOT) not in sys.path:
 
 from closed_loop.mission_fleet import build_fleet, enu_state  # noqa: E402
 from guidance.mission import Mission, load_mission  # noqa: E402
-from mavlink_bridge.adsb import AdsbConfig  # noqa: E402
-from mavlink_bridge.fleet_vehicle import FdmFleetVehicle  # noqa: E402
-from mavlink_bridge.modes import PlaneMode  # noqa: E402
-from mavlink_bridge.sitl import SitlConfig, SitlRunner  # noqa: E402
+from mavlink_bridge.autopilot.adsb import AdsbConfig  # noqa: E402
+from mavlink_bridge.autopilot.fleet_vehicle import FdmFleetVehicle  # noqa: E402
+from mavlink_bridge.autopilot.sitl import SitlConfig, SitlRunner  # noqa: E402
+from mavlink_bridge.wire.modes import PlaneMode  # noqa: E402
 
 logger = logging.getLogger("record_flight")
 

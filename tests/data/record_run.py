@@ -35,7 +35,7 @@ if str(ROOT) not in sys.path:
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
-from mavlink_bridge.tlog import TlogWriter, read_tlog  # noqa: E402
+from mavlink_bridge.wire.tlog import TlogWriter, read_tlog  # noqa: E402
 
 logger = logging.getLogger("record_run")
 

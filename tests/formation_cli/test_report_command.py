@@ -30,9 +30,9 @@ from formation_cli.report_command import (
 from guidance.frames import enu_m_to_geodetic
 from guidance.metrics import fit_formation
 from guidance.mission import Mission, load_mission
-from mavlink_bridge.flight_log import decode_flight_log
-from mavlink_bridge.modes import PlaneMode
-from mavlink_bridge.tlog import scan_tlog
+from mavlink_bridge.logs.flight_log import decode_flight_log
+from mavlink_bridge.wire.modes import PlaneMode
+from mavlink_bridge.wire.tlog import scan_tlog
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "tests" / "data" / "j3cub-flight"

@@ -22,7 +22,7 @@ from guidance.gain_cache import designed_gains
 from guidance.kinematic_run import run_kinematic
 from guidance.metrics import neighbour_distances_m
 from guidance.mission import load_mission
-from mavlink_bridge.tlog import read_tlog
+from mavlink_bridge.wire.tlog import read_tlog
 
 REPO = Path(__file__).resolve().parents[2]
 TRIANGLE = REPO / "missions" / "j3cub-triangle.yaml"

@@ -25,8 +25,8 @@ from formation_cli.run_command import (
     stop_child,
 )
 from guidance.mission import load_mission
-from mavlink_bridge.guidance_link_tlog import TlogFollower
-from mavlink_bridge.modes import PlaneMode
+from mavlink_bridge.logs.follower import TlogFollower
+from mavlink_bridge.wire.modes import PlaneMode
 from tests.polling import wait_until
 
 REPO = Path(__file__).resolve().parents[2]

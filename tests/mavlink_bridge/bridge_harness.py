@@ -1,7 +1,7 @@
 """Sans-I/O test harness: a stand-in fleet, its endpoints, and a fake ground station.
 
 Everything runs on the simulated clock; no sockets. The fleet is the kinematic
-STAND-IN (mavlink_bridge.standin_fleet), not the JSBSim fleet.
+STAND-IN (mavlink_bridge.autopilot.standin_fleet), not the JSBSim fleet.
 """
 
 from __future__ import annotations
@@ -13,11 +13,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavlink_bridge.adsb import AdsbConfig, TrafficTarget
-from mavlink_bridge.endpoint import AutopilotEndpoint, EndpointConfig
-from mavlink_bridge.signing import SigningConfig
-from mavlink_bridge.standin_fleet import StandInFleet, line_abreast
-from mavlink_bridge.vehicle import AircraftState, AutopilotCommand, aircraft_states
+from mavlink_bridge.autopilot.adsb import AdsbConfig, TrafficTarget
+from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint, EndpointConfig
+from mavlink_bridge.autopilot.standin_fleet import StandInFleet, line_abreast
+from mavlink_bridge.autopilot.vehicle import AircraftState, AutopilotCommand, aircraft_states
+from mavlink_bridge.wire.signing import SigningConfig
 
 GCS_SYSID = 255
 GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER

@@ -6,8 +6,8 @@ import asyncio
 import threading
 from types import TracebackType
 
-from mavlink_bridge.sitl import SitlConfig, SitlRunner, SitlStats
-from mavlink_bridge.vehicle import VehicleFleet
+from mavlink_bridge.autopilot.sitl import SitlConfig, SitlRunner, SitlStats
+from mavlink_bridge.autopilot.vehicle import VehicleFleet
 
 
 class SitlThread:

@@ -19,10 +19,10 @@ from client_helpers import Lines, mavproxy_script, start_mavproxy, stop_process
 from pymavlink import mavutil
 from sitl_thread import SitlThread
 
-from mavlink_bridge.modes import PlaneMode
-from mavlink_bridge.sitl import SitlConfig
-from mavlink_bridge.standin_fleet import line_abreast
-from mavlink_bridge.tlog import read_tlog
+from mavlink_bridge.autopilot.sitl import SitlConfig
+from mavlink_bridge.autopilot.standin_fleet import line_abreast
+from mavlink_bridge.wire.modes import PlaneMode
+from mavlink_bridge.wire.tlog import read_tlog
 from tests.polling import wait_until
 
 pytestmark = pytest.mark.network

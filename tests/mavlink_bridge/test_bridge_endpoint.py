@@ -13,7 +13,7 @@ import pytest
 from bridge_harness import make_harness
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavlink_bridge.modes import PlaneMode
+from mavlink_bridge.wire.modes import PlaneMode
 
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 DENIED = mavlink.MAV_RESULT_DENIED
@@ -362,7 +362,7 @@ def test_adsb_reports_neighbours_in_range_at_the_per_target_rate() -> None:
 
 
 def test_adsb_position_noise_comes_from_the_generator() -> None:
-    from mavlink_bridge.adsb import AdsbConfig
+    from mavlink_bridge.autopilot.adsb import AdsbConfig
 
     adsb = AdsbConfig(position_noise_m=5.0)
     h = make_harness(n=2, adsb=adsb, rng=np.random.default_rng(7))

@@ -15,10 +15,10 @@ import pytest
 import fdm
 from closed_loop.mission_fleet import build_fleet
 from guidance.mission import load_mission
-from mavlink_bridge.endpoint import AutopilotEndpoint, EndpointConfig
-from mavlink_bridge.fleet_vehicle import FdmFleetVehicle
-from mavlink_bridge.modes import PlaneMode
-from mavlink_bridge.vehicle import AutopilotCommand, aircraft_states
+from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint, EndpointConfig
+from mavlink_bridge.autopilot.fleet_vehicle import FdmFleetVehicle
+from mavlink_bridge.autopilot.vehicle import AutopilotCommand, aircraft_states
+from mavlink_bridge.wire.modes import PlaneMode
 
 REPO = Path(__file__).resolve().parents[2]
 MISSION = REPO / "missions" / "j3cub-triangle.yaml"
@@ -90,8 +90,8 @@ def test_fleet_stepped_in_a_worker_thread_ends_cleanly() -> None:
         "import math\n"
         "from closed_loop.mission_fleet import build_fleet\n"
         "from guidance.mission import load_mission\n"
-        "from mavlink_bridge.fleet_vehicle import FdmFleetVehicle\n"
-        "from mavlink_bridge.sitl import SitlConfig, SitlRunner\n"
+        "from mavlink_bridge.autopilot.fleet_vehicle import FdmFleetVehicle\n"
+        "from mavlink_bridge.autopilot.sitl import SitlConfig, SitlRunner\n"
         "import asyncio\n"
         f"fleet = FdmFleetVehicle(build_fleet(load_mission({str(MISSION)!r})))\n"
         "async def main():\n"

@@ -12,9 +12,9 @@ import pytest
 from bridge_harness import make_harness
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavlink_bridge.modes import PlaneMode
-from mavlink_bridge.signing import SigningConfig, load_key, unix_to_signing_timestamp
-from mavlink_bridge.tlog import TlogFormatError, TlogWriter, read_tlog
+from mavlink_bridge.wire.modes import PlaneMode
+from mavlink_bridge.wire.signing import SigningConfig, load_key, unix_to_signing_timestamp
+from mavlink_bridge.wire.tlog import TlogFormatError, TlogWriter, read_tlog
 
 KEY = bytes(range(32))
 

@@ -17,12 +17,12 @@ import pytest
 from pymavlink import mavutil
 from sitl_thread import SitlThread
 
-from mavlink_bridge.fleet_vehicle import FdmFleetVehicle
-from mavlink_bridge.modes import PlaneMode
-from mavlink_bridge.sitl import SitlConfig, SitlRunner, run_sitl
-from mavlink_bridge.standin_fleet import line_abreast
-from mavlink_bridge.tlog import read_tlog
-from mavlink_bridge.vehicle import AutopilotCommand
+from mavlink_bridge.autopilot.fleet_vehicle import FdmFleetVehicle
+from mavlink_bridge.autopilot.sitl import SitlConfig, SitlRunner, run_sitl
+from mavlink_bridge.autopilot.standin_fleet import line_abreast
+from mavlink_bridge.autopilot.vehicle import AutopilotCommand
+from mavlink_bridge.wire.modes import PlaneMode
+from mavlink_bridge.wire.tlog import read_tlog
 
 WORKTREE = Path(__file__).resolve().parents[2]
 

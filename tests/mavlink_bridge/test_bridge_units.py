@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from guidance import frames
-from mavlink_bridge import units
-from mavlink_bridge.framing import decode_datagram
+from mavlink_bridge.wire import units
+from mavlink_bridge.wire.framing import decode_datagram
 
 latitudes = st.floats(min_value=-math.radians(85), max_value=math.radians(85))
 longitudes = st.floats(min_value=-math.pi, max_value=math.pi)

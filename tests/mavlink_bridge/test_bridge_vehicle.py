@@ -8,8 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from mavlink_bridge.standin_fleet import GRAVITY_M_S2, line_abreast
-from mavlink_bridge.vehicle import AutopilotCommand, aircraft_states
+from mavlink_bridge.autopilot.standin_fleet import GRAVITY_M_S2, line_abreast
+from mavlink_bridge.autopilot.vehicle import AutopilotCommand, aircraft_states
 
 
 def test_command_needs_exactly_one_lateral_target_and_finite_values() -> None:

@@ -1,6 +1,6 @@
 """The sans-I/O guidance link against the real sans-I/O autopilot endpoint, no sockets.
 
-Three STAND-IN aircraft (mavlink_bridge.standin_fleet) behind AutopilotEndpoints; the
+Three STAND-IN aircraft (mavlink_bridge.autopilot.standin_fleet) behind AutopilotEndpoints; the
 link of agent 0 is fed the endpoint's datagrams on the simulated clock (local time =
 simulated time, as a replay on the log's clock would be) and its output goes back.
 """
@@ -19,17 +19,17 @@ from guidance.gain_cache import designed_gains
 from guidance.kinematic_run import formation_law
 from guidance.mission import load_mission
 from guidance.node import GuidanceNode, NodeConfig, SteeringMode
-from mavlink_bridge.adsb import TrafficTarget
-from mavlink_bridge.guidance_link import (
+from mavlink_bridge.autopilot.adsb import TrafficTarget
+from mavlink_bridge.autopilot.vehicle import aircraft_states
+from mavlink_bridge.companion.link import (
     AutopilotNotFoundError,
     GuidanceLink,
     LinkConfig,
     LinkOutput,
     LinkPhase,
 )
-from mavlink_bridge.modes import PlaneMode
-from mavlink_bridge.profiles import ProfileName, VehicleLimits
-from mavlink_bridge.vehicle import aircraft_states
+from mavlink_bridge.companion.profiles import ProfileName, VehicleLimits
+from mavlink_bridge.wire.modes import PlaneMode
 
 MISSION = Path(__file__).resolve().parents[2] / "missions" / "j3cub-triangle.yaml"
 CACHE = Path(__file__).resolve().parents[2] / ".formation-cache" / "gains"

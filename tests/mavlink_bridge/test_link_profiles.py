@@ -8,9 +8,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from guidance.node import Decision, OwnState, SteeringMode
-from mavlink_bridge import units
-from mavlink_bridge.modes import PlaneMode
-from mavlink_bridge.profiles import (
+from mavlink_bridge.companion.profiles import (
     MAV_CMD_GUIDED_CHANGE_SPEED,
     POSITION_VELOCITY_ACCEL_TYPE_MASK,
     PX4_MAIN_MODE_OFFBOARD,
@@ -25,6 +23,8 @@ from mavlink_bridge.profiles import (
     mode_engaged,
     set_mode_command,
 )
+from mavlink_bridge.wire import units
+from mavlink_bridge.wire.modes import PlaneMode
 
 LIMITS = VehicleLimits(math.radians(35.0), 24.0, 38.0)
 NO_VIEW = VehicleView(None, None)

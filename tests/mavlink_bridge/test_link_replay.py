@@ -10,7 +10,7 @@ from guidance.gain_cache import designed_gains
 from guidance.kinematic_run import formation_law
 from guidance.mission import load_mission
 from guidance.node import GuidanceNode, NodeConfig
-from mavlink_bridge.guidance_link import GuidanceLink, LinkConfig, LinkOutput
+from mavlink_bridge.companion.link import GuidanceLink, LinkConfig, LinkOutput
 
 
 def _attitude_targets(packets: list[bytes]) -> list[tuple[int, tuple[float, ...]]]:

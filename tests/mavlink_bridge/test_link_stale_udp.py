@@ -2,7 +2,7 @@
 
 With no ADS-B traffic in range the node flies along p at c with the formation term off
 and warns; when traffic returns the formation term comes back. STAND-IN fleet
-(mavlink_bridge.standin_fleet) in a SitlThread; the node is a real subprocess.
+(mavlink_bridge.autopilot.standin_fleet) in a SitlThread; the node is a real subprocess.
 """
 
 from __future__ import annotations
@@ -17,10 +17,10 @@ from pathlib import Path
 import pytest
 from sitl_thread import SitlThread
 
-from mavlink_bridge.adsb import AdsbConfig
-from mavlink_bridge.modes import PlaneMode
-from mavlink_bridge.sitl import SitlConfig
-from mavlink_bridge.standin_fleet import line_abreast
+from mavlink_bridge.autopilot.adsb import AdsbConfig
+from mavlink_bridge.autopilot.sitl import SitlConfig
+from mavlink_bridge.autopilot.standin_fleet import line_abreast
+from mavlink_bridge.wire.modes import PlaneMode
 from tests.polling import wait_until
 
 REPO = Path(__file__).resolve().parents[2]

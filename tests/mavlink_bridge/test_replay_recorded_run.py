@@ -16,15 +16,15 @@ import pytest
 from formation_cli.guide_command import guide_link_config, node_config
 from guidance.mission import Mission, load_mission
 from guidance.node import GuidanceNode
-from mavlink_bridge.guidance_link import GuidanceLink
-from mavlink_bridge.guidance_replay import (
+from mavlink_bridge.companion.link import GuidanceLink
+from mavlink_bridge.companion.profiles import DEFAULT_SPEED_THRESHOLD_M_S
+from mavlink_bridge.companion.replay import (
     ReplayError,
     ReplayResult,
     compare_commands,
     replay_link,
 )
-from mavlink_bridge.profiles import DEFAULT_SPEED_THRESHOLD_M_S
-from mavlink_bridge.tlog import TlogFormatError, read_tlog, scan_tlog
+from mavlink_bridge.wire.tlog import TlogFormatError, read_tlog, scan_tlog
 
 REPO = Path(__file__).resolve().parents[2]
 RUN = REPO / "tests" / "data" / "j3cub-run"

@@ -21,14 +21,14 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from guidance.mission import load_mission
-from mavlink_bridge.flight_log import (
+from mavlink_bridge.logs.flight_log import (
     MAV_CMD_GUIDED_CHANGE_SPEED,
     FlightLog,
     FlightLogError,
     decode_flight_log,
 )
-from mavlink_bridge.modes import PlaneMode
-from mavlink_bridge.tlog import TlogFormatError, TlogWriter, scan_tlog
+from mavlink_bridge.wire.modes import PlaneMode
+from mavlink_bridge.wire.tlog import TlogFormatError, TlogWriter, scan_tlog
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "j3cub-flight"
 TLOGS = sorted(DATA.glob("sysid*.tlog"))

@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavlink_bridge.tlog import TlogFormatError, TlogRecord, read_tlog, scan_tlog
+from mavlink_bridge.wire.tlog import TlogFormatError, TlogRecord, read_tlog, scan_tlog
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "j3cub-flight"
 GOLDEN = sorted(DATA.glob("sysid*.tlog"))
@@ -86,7 +86,7 @@ def test_truncated_log_keeps_every_whole_record(
     cut_record = records[len(records) // 2]
     cut_at = cut_record.offset_bytes + STAMP_LEN + 5  # inside the packet
     _damaged(path, path.read_bytes()[:cut_at])
-    with caplog.at_level(logging.WARNING, logger="mavlink_bridge.tlog"):
+    with caplog.at_level(logging.WARNING, logger="mavlink_bridge.wire.tlog"):
         scan = scan_tlog(path)
     assert len(scan.records) == len(records) // 2
     assert scan.records == records[: len(records) // 2]

@@ -11,8 +11,8 @@ import logging
 from collections.abc import Callable, Iterable
 from typing import cast
 
-from mavlink_bridge.endpoint import AutopilotEndpoint
-from mavlink_bridge.tlog import TlogWriter
+from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint
+from mavlink_bridge.wire.tlog import TlogWriter
 
 logger = logging.getLogger(__name__)
 

@@ -18,8 +18,8 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from guidance import frames
-from mavlink_bridge import units
-from mavlink_bridge.vehicle import AircraftState
+from mavlink_bridge.autopilot.vehicle import AircraftState
+from mavlink_bridge.wire import units
 
 ICAO_ADDRESS_BASE = 0xF00000
 """ICAO address of system id s is ICAO_ADDRESS_BASE + s (a block no real aircraft uses)."""

@@ -3,7 +3,7 @@
 pymavlink's streaming parser keeps state between calls, so a truncated packet in one
 datagram would swallow the start of the next. A datagram is a closed unit here: it is
 framed on its own, each candidate packet is decoded with ``MAVLink.decode`` (which checks
-the CRC), signatures are checked by :class:`~mavlink_bridge.signing.SignatureVerifier`,
+the CRC), signatures are checked by :class:`~mavlink_bridge.wire.signing.SignatureVerifier`,
 and anything that fails is counted and skipped by resynchronising on the next marker.
 """
 
@@ -14,7 +14,7 @@ from enum import Enum
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavlink_bridge.signing import UNSIGNED_ALLOWED_MESSAGE_IDS, SignatureVerifier
+from mavlink_bridge.wire.signing import UNSIGNED_ALLOWED_MESSAGE_IDS, SignatureVerifier
 
 V1_MARKER = 0xFE
 V2_MARKER = 0xFD

@@ -64,20 +64,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
 
 from guidance import frames
-from mavlink_bridge import units
-from mavlink_bridge.adsb import AdsbConfig, AdsbTraffic, TrafficTarget
-from mavlink_bridge.ardupilot_protocol import (
-    LOCAL_FRAMES,
-    MAV_CMD_GUIDED_CHANGE_ALTITUDE,
-    MAV_CMD_GUIDED_CHANGE_HEADING,
-    MAV_CMD_GUIDED_CHANGE_SPEED,
-    is_velocity_yaw_rate_mask,
-)
-from mavlink_bridge.framing import DropReason, decode_datagram
-from mavlink_bridge.modes import IMPLEMENTED_MODES, PlaneMode
-from mavlink_bridge.params import ParameterError, plane_parameters
-from mavlink_bridge.signing import SignatureVerifier, SigningConfig
-from mavlink_bridge.streams import (
+from mavlink_bridge.autopilot.adsb import AdsbConfig, AdsbTraffic, TrafficTarget
+from mavlink_bridge.autopilot.params import ParameterError, plane_parameters
+from mavlink_bridge.autopilot.streams import (
     DATA_STREAM_GROUPS,
     DEFAULT_MESSAGE_RATE_HZ,
     DEFAULT_STREAM_RATE_HZ,
@@ -85,7 +74,18 @@ from mavlink_bridge.streams import (
     TELEMETRY_MESSAGE_IDS,
     StreamScheduler,
 )
-from mavlink_bridge.vehicle import AircraftState, AutopilotCommand
+from mavlink_bridge.autopilot.vehicle import AircraftState, AutopilotCommand
+from mavlink_bridge.wire import units
+from mavlink_bridge.wire.ardupilot import (
+    LOCAL_FRAMES,
+    MAV_CMD_GUIDED_CHANGE_ALTITUDE,
+    MAV_CMD_GUIDED_CHANGE_HEADING,
+    MAV_CMD_GUIDED_CHANGE_SPEED,
+    is_velocity_yaw_rate_mask,
+)
+from mavlink_bridge.wire.framing import DropReason, decode_datagram
+from mavlink_bridge.wire.modes import IMPLEMENTED_MODES, PlaneMode
+from mavlink_bridge.wire.signing import SignatureVerifier, SigningConfig
 
 logger = logging.getLogger(__name__)
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavlink_bridge import units
+from mavlink_bridge.wire import units
 
 _STAMP = struct.Struct(">Q")
 

@@ -1,7 +1,7 @@
 """A kinematic STAND-IN for the JSBSim fleet of ``fdm``: not a flight model.
 
 Each aircraft is a unicycle at constant altitude rate limits, obeying an
-:class:`~mavlink_bridge.vehicle.AutopilotCommand` through first-order lags:
+:class:`~mavlink_bridge.autopilot.vehicle.AutopilotCommand` through first-order lags:
 airspeed (time constant ``airspeed_tau_s``), bank (``bank_tau_s``; a turn-rate command is
 turned into the coordinated bank atan(V * omega / g)), and altitude (a rate-limited
 proportional climb). The heading rate is the coordinated-turn rate g * tan(bank) / V.
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from guidance.frames import ned_offset_to_geodetic_flat_rad
-from mavlink_bridge.vehicle import AutopilotCommand, FloatArray, VehicleInterfaceError
+from mavlink_bridge.autopilot.vehicle import AutopilotCommand, FloatArray, VehicleInterfaceError
 
 GRAVITY_M_S2 = 9.80665
 
@@ -40,7 +40,8 @@ class StandInEnvelope:
 
 @dataclass(frozen=True)
 class StandInFleetState:
-    """Fleet state, agent axis first; fields as :class:`mavlink_bridge.vehicle.FleetState`."""
+    """Fleet state, agent axis first; fields as
+    :class:`mavlink_bridge.autopilot.vehicle.FleetState`."""
 
     latitude_rad: FloatArray
     longitude_rad: FloatArray

@@ -1,4 +1,4 @@
-"""Asyncio UDP adapter of :class:`~mavlink_bridge.guidance_link.GuidanceLink`.
+"""Asyncio UDP adapter of :class:`~mavlink_bridge.companion.link.GuidanceLink`.
 
 Connection strings (pymavlink's spelling):
 
@@ -27,9 +27,9 @@ from pathlib import Path
 from typing import TextIO, cast
 
 from guidance.node import Decision
-from mavlink_bridge import units
-from mavlink_bridge.guidance_link import GuidanceLink, LinkOutput
-from mavlink_bridge.tlog import TlogWriter
+from mavlink_bridge.companion.link import GuidanceLink, LinkOutput
+from mavlink_bridge.wire import units
+from mavlink_bridge.wire.tlog import TlogWriter
 
 logger = logging.getLogger(__name__)
 

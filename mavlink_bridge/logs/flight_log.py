@@ -3,7 +3,7 @@
 A run leaves one .tlog per aircraft link (the SITL endpoint logs everything it sent and
 everything it received that framed and passed its CRC; a ground station's log of a real
 flight holds the same). :func:`decode_flight_log` reads them tolerantly (damaged spans are
-skipped and reported, see :mod:`mavlink_bridge.tlog`) and sorts the messages by system id:
+skipped and reported, see :mod:`mavlink_bridge.wire.tlog`) and sorts the messages by system id:
 
 - telemetry, attributed to the system that sent it: GLOBAL_POSITION_INT (position, NED
   velocity, heading), ATTITUDE (roll, pitch, yaw, body yaw rate), VFR_HUD (airspeed,
@@ -37,13 +37,13 @@ from numpy.typing import ArrayLike, NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from guidance.frames import GeodeticOrigin, geodetic_to_enu_m
-from mavlink_bridge import units
-from mavlink_bridge.ardupilot_protocol import (
+from mavlink_bridge.wire import units
+from mavlink_bridge.wire.ardupilot import (
     LOCAL_FRAMES,
     MAV_CMD_GUIDED_CHANGE_SPEED,
     is_velocity_yaw_rate_mask,
 )
-from mavlink_bridge.tlog import TlogDamage, scan_tlog
+from mavlink_bridge.wire.tlog import TlogDamage, scan_tlog
 
 logger = logging.getLogger(__name__)
 
@@ -213,7 +213,7 @@ class ModeChanges:
     SET_MODE) logged since the last HEARTBEAT in the old mode, or else of the first
     HEARTBEAT in the new mode (which comes at 1 Hz)."""
     custom_mode: IntArray
-    """(k,) ArduPilot custom_mode (see mavlink_bridge.modes.PlaneMode)."""
+    """(k,) ArduPilot custom_mode (see mavlink_bridge.wire.modes.PlaneMode)."""
 
     def mode_at(self, time_s: float) -> int | None:
         """The mode in force at ``time_s`` (None before the first HEARTBEAT)."""
@@ -510,7 +510,7 @@ def _build(system_id: int, b: _Builder) -> AircraftLog:
 def decode_flight_log(paths: Iterable[Path], strict: bool = False) -> FlightLog:
     """Decode the .tlog files of a run (one per link, any order) by system id.
 
-    ``strict``: raise :class:`~mavlink_bridge.tlog.TlogFormatError` (file and byte offset)
+    ``strict``: raise :class:`~mavlink_bridge.wire.tlog.TlogFormatError` (file and byte offset)
     at the first damaged span; otherwise damaged spans are skipped, logged as warnings and
     listed in :attr:`FlightLog.damage`. Raises :class:`FlightLogError` when no file holds
     telemetry of any autopilot.

@@ -1,4 +1,4 @@
-"""Adapter from ``fdm``'s JSBSim fleet to :class:`mavlink_bridge.vehicle.VehicleFleet`.
+"""Adapter from ``fdm``'s JSBSim fleet to :class:`mavlink_bridge.autopilot.vehicle.VehicleFleet`.
 
 The fleet already has the agreed shape (``step``, ``time_s``, ``state()``, ``envelope``,
 ``set_command``); only the command type differs, since ``fdm`` has its own
@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from mavlink_bridge.vehicle import (
+from mavlink_bridge.autopilot.vehicle import (
     AutopilotCommand,
     FleetState,
     FlightEnvelope,

@@ -5,7 +5,8 @@ stepped together; this module names the structural interface the MAVLink side re
 on (:class:`VehicleFleet`), the command it sends down (``fdm``'s :class:`AutopilotCommand`) and the
 per-aircraft snapshot the endpoints read (:class:`AircraftState`). ``fdm``'s fleet
 satisfies :class:`VehicleFleet` through the few lines of
-:mod:`mavlink_bridge.fleet_vehicle`; tests use :mod:`mavlink_bridge.standin_fleet`.
+:mod:`mavlink_bridge.autopilot.fleet_vehicle`; tests use
+:mod:`mavlink_bridge.autopilot.standin_fleet`.
 """
 
 from __future__ import annotations

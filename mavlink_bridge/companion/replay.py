@@ -4,7 +4,7 @@ A guidance node's .tlog (``formation guide --tlog``, ``runs/<run>/tlogs/guide-ag
 holds, stamped with the node's local clock, every packet the node received (from its
 autopilot and, with telemetry neighbours, from the shared network) and every packet it
 sent. :func:`replay_link` feeds the received packets, on the log's own clock, to a fresh
-:class:`~mavlink_bridge.guidance_link.GuidanceLink` (no sockets) and collects what it
+:class:`~mavlink_bridge.companion.link.GuidanceLink` (no sockets) and collects what it
 sends; :func:`compare_commands` pairs its steering commands with the recorded ones and
 measures how far apart they are, field by field.
 
@@ -26,9 +26,9 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavlink_bridge import units
-from mavlink_bridge.ardupilot_protocol import MAV_CMD_GUIDED_CHANGE_SPEED
-from mavlink_bridge.guidance_link import COMPANION_COMPONENT_ID, GuidanceLink
+from mavlink_bridge.companion.link import COMPANION_COMPONENT_ID, GuidanceLink
+from mavlink_bridge.wire import units
+from mavlink_bridge.wire.ardupilot import MAV_CMD_GUIDED_CHANGE_SPEED
 
 logger = logging.getLogger(__name__)
 

@@ -28,14 +28,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
 
 from guidance.node import AutopilotClock, Decision, GuidanceNode
-from mavlink_bridge.framing import decode_datagram
-from mavlink_bridge.neighbours import (
+from mavlink_bridge.companion.neighbours import (
     NeighbourSource,
     neighbour_from_adsb,
     neighbour_from_global_position,
     own_state_from_global_position,
 )
-from mavlink_bridge.profiles import (
+from mavlink_bridge.companion.profiles import (
     ACK_TIMEOUT_S,
     ProfileName,
     SteeringProfile,
@@ -44,7 +43,8 @@ from mavlink_bridge.profiles import (
     mode_engaged,
     set_mode_command,
 )
-from mavlink_bridge.signing import SignatureVerifier, SigningConfig
+from mavlink_bridge.wire.framing import decode_datagram
+from mavlink_bridge.wire.signing import SignatureVerifier, SigningConfig
 
 logger = logging.getLogger(__name__)
 

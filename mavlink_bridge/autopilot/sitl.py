@@ -27,14 +27,19 @@ from pathlib import Path
 
 import numpy as np
 
-from mavlink_bridge import units
-from mavlink_bridge.adsb import AdsbConfig, TrafficTarget
-from mavlink_bridge.endpoint import AutopilotEndpoint, EndpointConfig, EndpointCounters
-from mavlink_bridge.modes import PlaneMode
-from mavlink_bridge.signing import SigningConfig, current_signing_timestamp, load_key
-from mavlink_bridge.tlog import TlogWriter
-from mavlink_bridge.udp import EndpointProtocol
-from mavlink_bridge.vehicle import AircraftState, AutopilotCommand, VehicleFleet, aircraft_states
+from mavlink_bridge.autopilot.adsb import AdsbConfig, TrafficTarget
+from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint, EndpointConfig, EndpointCounters
+from mavlink_bridge.autopilot.udp import EndpointProtocol
+from mavlink_bridge.autopilot.vehicle import (
+    AircraftState,
+    AutopilotCommand,
+    VehicleFleet,
+    aircraft_states,
+)
+from mavlink_bridge.wire import units
+from mavlink_bridge.wire.modes import PlaneMode
+from mavlink_bridge.wire.signing import SigningConfig, current_signing_timestamp, load_key
+from mavlink_bridge.wire.tlog import TlogWriter
 
 logger = logging.getLogger(__name__)
 
@@ -80,7 +85,8 @@ class SitlConfig:
     releases it (JSBSim's does not), and it costs a thread hop per step. One thread, not
     asyncio's default executor (whose threads aborted the interpreter at loop shutdown
     after stepping JSBSim); before it ends, the fleet's optional ``release_thread()`` is
-    called in it (see :meth:`mavlink_bridge.fleet_vehicle.FdmFleetVehicle.release_thread`)."""
+    called in it (see
+    :meth:`mavlink_bridge.autopilot.fleet_vehicle.FdmFleetVehicle.release_thread`)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.base_port <= 65535:

@@ -4,7 +4,7 @@ Two neighbour sources:
 
 - ``adsb``: ADSB_VEHICLE traffic reports relayed by the UAV's own autopilot (no
   communication between the UAVs). The ICAO address of agent i is ICAO_ADDRESS_BASE +
-  i + 1 (see :mod:`mavlink_bridge.adsb`); a real transponder's address is mapped through
+  i + 1 (see :mod:`mavlink_bridge.autopilot.adsb`); a real transponder's address is mapped through
   ``icao_to_agent``. The report's age (tslc) is subtracted from its arrival time.
 - ``telemetry``: the neighbours' own GLOBAL_POSITION_INT on a shared MAVLink network
   (system id = agent + 1), timed by its arrival on this UAV's autopilot clock, since
@@ -21,8 +21,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
 
 from guidance.node import NeighbourReport, OwnState
-from mavlink_bridge import units
-from mavlink_bridge.adsb import ICAO_ADDRESS_BASE
+from mavlink_bridge.autopilot.adsb import ICAO_ADDRESS_BASE
+from mavlink_bridge.wire import units
 
 NeighbourSource = Literal["adsb", "telemetry"]
 NEIGHBOUR_SOURCES: tuple[NeighbourSource, ...] = ("adsb", "telemetry")

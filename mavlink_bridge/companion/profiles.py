@@ -31,13 +31,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
 
 from guidance.node import Decision
-from mavlink_bridge import units
-from mavlink_bridge.ardupilot_protocol import (
+from mavlink_bridge.wire import units
+from mavlink_bridge.wire.ardupilot import (
     MAV_CMD_GUIDED_CHANGE_SPEED,
     ROLL_ONLY_TYPE_MASK,
     VELOCITY_YAW_RATE_TYPE_MASK,
 )
-from mavlink_bridge.modes import PlaneMode
+from mavlink_bridge.wire.modes import PlaneMode
 
 logger = logging.getLogger(__name__)
 
