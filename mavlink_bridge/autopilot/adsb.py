@@ -19,10 +19,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from guidance import frames
 from mavlink_bridge.autopilot.vehicle import AircraftState
+from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire import units
+from mavlink_bridge.wire.messages import icao_address
 
-ICAO_ADDRESS_BASE = 0xF00000
-"""ICAO address of system id s is ICAO_ADDRESS_BASE + s (a block no real aircraft uses)."""
 EMITTER_TYPE_UAV = mavlink.ADSB_EMITTER_TYPE_UAV
 REPORT_FLAGS = (
     mavlink.ADSB_FLAGS_VALID_COORDS
@@ -34,7 +34,7 @@ REPORT_FLAGS = (
 )
 
 
-class AdsbConfigError(ValueError):
+class AdsbConfigError(MavlinkBridgeError, ValueError):
     """An ADS-B setting is out of range."""
 
 
@@ -66,11 +66,6 @@ class TrafficTarget:
 
     system_id: int
     state: AircraftState
-
-
-def icao_address(system_id: int) -> int:
-    """ICAO 24-bit address derived from a MAVLink system id."""
-    return ICAO_ADDRESS_BASE + system_id
 
 
 AdsbReport = tuple[int, int, int, int, int, int, int, int, bytes, int, int, int, int]

@@ -75,6 +75,7 @@ from mavlink_bridge.autopilot.streams import (
     StreamScheduler,
 )
 from mavlink_bridge.autopilot.vehicle import AircraftState, AutopilotCommand
+from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire import units
 from mavlink_bridge.wire.ardupilot import (
     LOCAL_FRAMES,
@@ -117,7 +118,7 @@ _CAPABILITIES = (
 )
 
 
-class EndpointConfigError(ValueError):
+class EndpointConfigError(MavlinkBridgeError, ValueError):
     """An endpoint configuration value is out of range."""
 
 

@@ -13,10 +13,12 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mavlink_bridge.errors import MavlinkBridgeError
+
 logger = logging.getLogger(__name__)
 
 
-class ParameterError(ValueError):
+class ParameterError(MavlinkBridgeError, ValueError):
     """A parameter name is unknown or a value is refused."""
 
 

@@ -36,6 +36,7 @@ from mavlink_bridge.autopilot.vehicle import (
     VehicleFleet,
     aircraft_states,
 )
+from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire import units
 from mavlink_bridge.wire.modes import PlaneMode
 from mavlink_bridge.wire.signing import SigningConfig, current_signing_timestamp, load_key
@@ -49,7 +50,7 @@ TLOG_FLUSH_INTERVAL_S = 0.5
 """Wall-clock seconds between tlog flushes (a crash loses at most about this much)."""
 
 
-class SitlConfigError(ValueError):
+class SitlConfigError(MavlinkBridgeError, ValueError):
     """A SITL runner setting is out of range."""
 
 

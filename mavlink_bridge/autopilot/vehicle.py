@@ -21,13 +21,14 @@ import numpy.typing as npt
 # The command is fdm's own: one definition of what an autopilot is asked to hold (and
 # of its validation), used by the flight dynamics and by the endpoint that feeds them.
 from fdm.autopilot import AutopilotCommand
+from mavlink_bridge.errors import MavlinkBridgeError
 
 __all__ = ["AutopilotCommand"]
 
 FloatArray = npt.NDArray[np.float64]
 
 
-class VehicleInterfaceError(ValueError):
+class VehicleInterfaceError(MavlinkBridgeError, ValueError):
     """A fleet or a command does not have the shape or content the endpoint expects."""
 
 

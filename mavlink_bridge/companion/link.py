@@ -43,6 +43,7 @@ from mavlink_bridge.companion.profiles import (
     mode_engaged,
     set_mode_command,
 )
+from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire.framing import decode_datagram
 from mavlink_bridge.wire.signing import SignatureVerifier, SigningConfig
 
@@ -61,7 +62,7 @@ _ENGAGE_GRACE_S = 2.0
 """After engaging, heartbeats may still show the previous mode for this long, s."""
 
 
-class GuidanceLinkError(RuntimeError):
+class GuidanceLinkError(MavlinkBridgeError, RuntimeError):
     """The link cannot do its job."""
 
 

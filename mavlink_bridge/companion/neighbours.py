@@ -4,7 +4,7 @@ Two neighbour sources:
 
 - ``adsb``: ADSB_VEHICLE traffic reports relayed by the UAV's own autopilot (no
   communication between the UAVs). The ICAO address of agent i is ICAO_ADDRESS_BASE +
-  i + 1 (see :mod:`mavlink_bridge.autopilot.adsb`); a real transponder's address is mapped through
+  i + 1 (see :mod:`mavlink_bridge.wire.messages`); a real transponder's address is mapped through
   ``icao_to_agent``. The report's age (tslc) is subtracted from its arrival time.
 - ``telemetry``: the neighbours' own GLOBAL_POSITION_INT on a shared MAVLink network
   (system id = agent + 1), timed by its arrival on this UAV's autopilot clock, since
@@ -13,40 +13,34 @@ Two neighbour sources:
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Literal
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
 
 from guidance.node import NeighbourReport, OwnState
-from mavlink_bridge.autopilot.adsb import ICAO_ADDRESS_BASE
-from mavlink_bridge.wire import units
+from mavlink_bridge.wire.messages import (
+    decode_adsb_vehicle,
+    decode_global_position,
+    system_id_of_icao,
+)
 
 NeighbourSource = Literal["adsb", "telemetry"]
 NEIGHBOUR_SOURCES: tuple[NeighbourSource, ...] = ("adsb", "telemetry")
-_ADSB_NEEDED = mavlink.ADSB_FLAGS_VALID_COORDS
 
 
 def own_state_from_global_position(message: Message) -> OwnState:
     """GLOBAL_POSITION_INT of the own autopilot to an OwnState on its clock."""
+    fix = decode_global_position(message)
     return OwnState(
-        time_s=message.time_boot_ms / 1000.0,
-        latitude_rad=units.degE7_to_rad(message.lat),
-        longitude_rad=units.degE7_to_rad(message.lon),
-        altitude_msl_m=units.mm_to_m(message.alt),
-        velocity_north_m_s=message.vx / 100.0,
-        velocity_east_m_s=message.vy / 100.0,
-        heading_rad=_heading_rad(message),
+        time_s=fix.time_boot_s,
+        latitude_rad=fix.latitude_rad,
+        longitude_rad=fix.longitude_rad,
+        altitude_msl_m=fix.altitude_msl_m,
+        velocity_north_m_s=fix.velocity_north_m_s,
+        velocity_east_m_s=fix.velocity_east_m_s,
+        heading_rad=fix.heading_or_track_rad,
     )
-
-
-def _heading_rad(message: Message) -> float:
-    if message.hdg != 65535:
-        return math.radians(message.hdg / 100.0)
-    # Heading unknown: the ground track is the next best thing.
-    return math.atan2(message.vy, message.vx)
 
 
 def neighbour_from_global_position(message: Message, now_s: float) -> NeighbourReport | None:
@@ -54,14 +48,15 @@ def neighbour_from_global_position(message: Message, now_s: float) -> NeighbourR
     agent = message.get_srcSystem() - 1
     if agent < 0:
         return None
+    fix = decode_global_position(message)
     return NeighbourReport(
         agent=agent,
         time_s=now_s,
-        latitude_rad=units.degE7_to_rad(message.lat),
-        longitude_rad=units.degE7_to_rad(message.lon),
-        altitude_msl_m=units.mm_to_m(message.alt),
-        velocity_north_m_s=message.vx / 100.0,
-        velocity_east_m_s=message.vy / 100.0,
+        latitude_rad=fix.latitude_rad,
+        longitude_rad=fix.longitude_rad,
+        altitude_msl_m=fix.altitude_msl_m,
+        velocity_north_m_s=fix.velocity_north_m_s,
+        velocity_east_m_s=fix.velocity_east_m_s,
     )
 
 
@@ -69,29 +64,24 @@ def neighbour_from_adsb(
     message: Message, now_s: float, icao_to_agent: Mapping[int, int] | None = None
 ) -> NeighbourReport | None:
     """An ADSB_VEHICLE report received at ``now_s`` (own autopilot clock); None if unusable."""
-    if not message.flags & _ADSB_NEEDED:
+    report = decode_adsb_vehicle(message)
+    if report is None:
         return None
     if icao_to_agent is not None:
-        agent = icao_to_agent.get(message.ICAO_address)
+        agent = icao_to_agent.get(report.icao_address)
         if agent is None:
             return None
     else:
-        agent = message.ICAO_address - ICAO_ADDRESS_BASE - 1
-        if not 0 <= agent < 255:
+        system_id = system_id_of_icao(report.icao_address)
+        if system_id is None:
             return None
-    north = east = 0.0
-    if message.flags & mavlink.ADSB_FLAGS_VALID_VELOCITY and message.flags & (
-        mavlink.ADSB_FLAGS_VALID_HEADING
-    ):
-        speed = message.hor_velocity / 100.0
-        course = math.radians(message.heading / 100.0)
-        north, east = speed * math.cos(course), speed * math.sin(course)
+        agent = system_id - 1
     return NeighbourReport(
         agent=agent,
-        time_s=now_s - float(message.tslc),
-        latitude_rad=units.degE7_to_rad(message.lat),
-        longitude_rad=units.degE7_to_rad(message.lon),
-        altitude_msl_m=units.mm_to_m(message.altitude),
-        velocity_north_m_s=north,
-        velocity_east_m_s=east,
+        time_s=now_s - report.age_s,
+        latitude_rad=report.latitude_rad,
+        longitude_rad=report.longitude_rad,
+        altitude_msl_m=report.altitude_msl_m,
+        velocity_north_m_s=report.velocity_north_m_s,
+        velocity_east_m_s=report.velocity_east_m_s,
     )

@@ -31,6 +31,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
 
 from guidance.node import Decision
+from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire import units
 from mavlink_bridge.wire.ardupilot import (
     MAV_CMD_GUIDED_CHANGE_SPEED,
@@ -62,7 +63,7 @@ stand (the fixed-scale triangle hovered at 1-1.3 % formation error and 3-4 % edg
 over MAVLink); 0.1 m/s is still at most a few commands a second while converging."""
 
 
-class ProfileError(ValueError):
+class ProfileError(MavlinkBridgeError, ValueError):
     """A profile setting is out of range, or an unknown profile was named."""
 
 

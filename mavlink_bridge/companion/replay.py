@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.companion.link import COMPANION_COMPONENT_ID, GuidanceLink
+from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire import units
 from mavlink_bridge.wire.ardupilot import MAV_CMD_GUIDED_CHANGE_SPEED
 
@@ -51,7 +52,7 @@ _POSITION_TARGET_FIELDS = (
 """(ignore bit, MAVLink field, name in the report) of SET_POSITION_TARGET_LOCAL_NED."""
 
 
-class ReplayError(ValueError):
+class ReplayError(MavlinkBridgeError, ValueError):
     """A log that cannot be replayed (no packets of the node, no autopilot...)."""
 
 

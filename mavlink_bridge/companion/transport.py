@@ -28,6 +28,7 @@ from typing import TextIO, cast
 
 from guidance.node import Decision
 from mavlink_bridge.companion.link import GuidanceLink, LinkOutput
+from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire import units
 from mavlink_bridge.wire.tlog import TlogWriter
 
@@ -38,7 +39,7 @@ POLL_INTERVAL_S = 0.01
 Address = tuple[str, int]
 
 
-class ConnectionStringError(ValueError):
+class ConnectionStringError(MavlinkBridgeError, ValueError):
     """A connection string the node cannot use."""
 
 

@@ -37,12 +37,14 @@ from numpy.typing import ArrayLike, NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from guidance.frames import GeodeticOrigin, geodetic_to_enu_m
+from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire import units
 from mavlink_bridge.wire.ardupilot import (
     LOCAL_FRAMES,
     MAV_CMD_GUIDED_CHANGE_SPEED,
     is_velocity_yaw_rate_mask,
 )
+from mavlink_bridge.wire.messages import decode_global_position
 from mavlink_bridge.wire.tlog import TlogDamage, scan_tlog
 
 logger = logging.getLogger(__name__)
@@ -56,10 +58,9 @@ _MODE_COMMAND_IDS = frozenset({mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAVLINK_MSG_
 _AIRSPEED_SPEED_TYPES = frozenset({0.0, 2.0})
 """DO_CHANGE_SPEED param1 values that set an airspeed (0 airspeed, 2 climb speed)."""
 _MS_PER_UINT32 = 2**32
-_HEADING_UNKNOWN_CDEG = 65535
 
 
-class FlightLogError(ValueError):
+class FlightLogError(MavlinkBridgeError, ValueError):
     """The logs of a run hold no usable telemetry, or a strict read met damage."""
 
 
@@ -332,22 +333,18 @@ def _read_file(
             b = builder(source)
             boot = b.boot_s(message.time_boot_ms)
             b.clock_pairs.append((log_s, boot))
-            heading = (
-                math.nan
-                if message.hdg == _HEADING_UNKNOWN_CDEG
-                else units.cdeg_to_rad(float(message.hdg))
-            )
+            fix = decode_global_position(message)
             b.position.append(
                 (
                     boot,
-                    units.degE7_to_rad(message.lat),
-                    units.degE7_to_rad(message.lon),
-                    units.mm_to_m(message.alt),
-                    units.mm_to_m(message.relative_alt),
-                    units.cm_s_to_m_s(message.vx),
-                    units.cm_s_to_m_s(message.vy),
-                    units.cm_s_to_m_s(message.vz),
-                    heading,
+                    fix.latitude_rad,
+                    fix.longitude_rad,
+                    fix.altitude_msl_m,
+                    fix.relative_altitude_m,
+                    fix.velocity_north_m_s,
+                    fix.velocity_east_m_s,
+                    fix.velocity_down_m_s,
+                    fix.heading_rad,
                 )
             )
             autopilots.add(source)

@@ -7,14 +7,13 @@ real flight's log would). Only messages from the autopilot (component 1) are rea
 
 from __future__ import annotations
 
-import math
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavlink_bridge.wire import units
+from mavlink_bridge.wire.messages import decode_global_position
 
 _STAMP = struct.Struct(">Q")
 
@@ -104,20 +103,16 @@ class TlogFollower:
         kind = message.get_type()
         log = self.log
         if kind == "GLOBAL_POSITION_INT":
-            heading = (
-                math.radians(message.hdg / 100.0)
-                if message.hdg != 65535
-                else math.atan2(message.vy, message.vx)
-            )
+            fix = decode_global_position(message)
             log.track.append(
                 TrackPoint(
-                    message.time_boot_ms / 1000.0,
-                    units.degE7_to_rad(message.lat),
-                    units.degE7_to_rad(message.lon),
-                    units.mm_to_m(message.alt),
-                    message.vx / 100.0,
-                    message.vy / 100.0,
-                    heading,
+                    fix.time_boot_s,
+                    fix.latitude_rad,
+                    fix.longitude_rad,
+                    fix.altitude_msl_m,
+                    fix.velocity_north_m_s,
+                    fix.velocity_east_m_s,
+                    fix.heading_or_track_rad,
                 )
             )
         elif kind == "VFR_HUD" and log.track:

@@ -14,6 +14,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from mavlink_bridge.errors import MavlinkBridgeError
+
 logger = logging.getLogger(__name__)
 
 KEY_LENGTH_BYTES = 32
@@ -26,7 +28,7 @@ UNSIGNED_ALLOWED_MESSAGE_IDS = frozenset({109, 166})
 """RADIO_STATUS and RADIO: what ArduPilot accepts unsigned when signing is on."""
 
 
-class SigningKeyError(ValueError):
+class SigningKeyError(MavlinkBridgeError, ValueError):
     """A signing key file is missing, unreadable or not a valid key."""
 
 

@@ -25,6 +25,8 @@ from typing import BinaryIO
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mavlink_bridge.errors import MavlinkBridgeError
+
 logger = logging.getLogger(__name__)
 
 _STAMP = struct.Struct(">Q")
@@ -47,7 +49,7 @@ do."""
 _NEIGHBOURS = 2
 
 
-class TlogFormatError(ValueError):
+class TlogFormatError(MavlinkBridgeError, ValueError):
     """A .tlog file ends inside a record or a record is not a MAVLink packet.
 
     ``path`` and ``offset_bytes`` (of the first byte that could not be read, counted from

@@ -30,7 +30,7 @@ import pytest
 from client_helpers import Lines, mavproxy_script, start_mavproxy, stop_process
 from pymavlink import mavutil
 
-from mavlink_bridge.autopilot.adsb import ICAO_ADDRESS_BASE
+from mavlink_bridge.wire.messages import ICAO_ADDRESS_BASE
 from mavlink_bridge.wire.modes import PlaneMode
 from mavlink_bridge.wire.tlog import read_tlog
 
