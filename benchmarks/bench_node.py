@@ -41,8 +41,7 @@ sys.path.insert(0, str(REPO / "tests" / "mavlink_bridge"))
 from sitl_thread import SitlThread  # noqa: E402
 
 from guidance.gain_cache import designed_gains  # noqa: E402
-from guidance.kinematic_run import formation_law  # noqa: E402
-from guidance.mission import load_mission  # noqa: E402
+from guidance.mission import formation_law, load_mission  # noqa: E402
 from guidance.node import GuidanceNode, NodeConfig  # noqa: E402
 from mavlink_bridge.autopilot.adsb import AdsbConfig  # noqa: E402
 from mavlink_bridge.autopilot.sitl import SitlConfig  # noqa: E402

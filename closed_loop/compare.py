@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from closed_loop.runner import ClosedLoopConfig, FlightRun, fly_mission
-from guidance.gain_design import GainDesign
+from guidance.gain_record import GainDesign
 from guidance.kinematic_run import KinematicRun, run_kinematic
 from guidance.metrics import FormationFit, convergence_time_s, heading_error_rad
 from guidance.mission import Mission

@@ -25,10 +25,9 @@ from numpy.typing import NDArray
 
 from closed_loop.mission_fleet import EnuFleetState, aircraft_config, build_fleet, enu_state
 from fdm import AutopilotCommand, Fleet, FleetState, SimulationDivergedError
-from guidance.gain_design import GainDesign
-from guidance.kinematic_run import formation_law
+from guidance.gain_record import GainDesign
 from guidance.metrics import FormationFit, RunMetrics, fit_formation, mission_run_metrics
-from guidance.mission import AircraftConfig, Mission
+from guidance.mission import AircraftConfig, Mission, formation_law
 
 logger = logging.getLogger(__name__)
 

@@ -17,8 +17,7 @@ import time
 from pathlib import Path
 
 from guidance.gain_cache import designed_gains
-from guidance.kinematic_run import formation_law
-from guidance.mission import Mission, load_mission
+from guidance.mission import Mission, formation_law, load_mission
 from guidance.node import GuidanceNode, NodeConfig
 from mavlink_bridge.companion.link import (
     AutopilotNotFoundError,

@@ -15,7 +15,8 @@ from formation_cli.figures import (
     snapshot_instants_s,
 )
 from formation_cli.run_directory import new_run_directory, write_metrics
-from guidance.gain_cache import designed_gains, gains_path
+from guidance.gain_cache import designed_gains
+from guidance.gain_file import gains_path
 from guidance.kinematic_run import run_kinematic
 from guidance.mission import load_mission
 

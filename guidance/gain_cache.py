@@ -1,84 +1,21 @@
 """Designed gains on disk, keyed by the hash of what the design depends on.
 
-A mission is designed once: the gains are written as JSON (readable, and easy
-to load on a companion computer) named by the mission and its design hash,
-and re-verified with numpy whenever they are read back.
+A mission is designed once: the gains are written as a gain file
+(:mod:`guidance.gain_file`) named by the mission and its design hash, and
+re-verified with numpy whenever they are read back.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
 
-import numpy as np
-
 from guidance.errors import GainDesignError
-from guidance.gain_design import GainDesign, design_gains, verify_gains
-from guidance.gains import EdgeGains
+from guidance.gain_file import gains_path, load_design, save_design
+from guidance.gain_record import GainDesign
 from guidance.mission import Mission
 
 logger = logging.getLogger(__name__)
-
-CACHE_FORMAT = 1
-
-
-def gains_path(mission: Mission, cache_dir: Path) -> Path:
-    """Where the gains of ``mission`` are kept: <cache_dir>/<name>-<hash12>.json."""
-    return cache_dir / f"{mission.name}-{mission.design_hash()[:12]}.json"
-
-
-def save_design(mission: Mission, design: GainDesign, path: Path) -> None:
-    """Write ``design`` as JSON at ``path`` (directories are created)."""
-    payload = {
-        "format": CACHE_FORMAT,
-        "mission": mission.name,
-        "design_hash": mission.design_hash(),
-        "edges": [list(e) for e in mission.graph.edges],
-        "a_per_s": design.gains.a.tolist(),
-        "b_per_s": design.gains.b.tolist(),
-        "gamma_per_s": design.gamma,
-        "eigenvalues_per_s": design.eigenvalues.tolist(),
-        "form": design.form,
-        "solver": design.solver,
-        "status": design.status,
-        "solve_time_s": design.solve_time_s,
-        "norm_bound_per_s": design.norm_bound,
-    }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
-    tmp.replace(path)
-
-
-def load_design(mission: Mission, path: Path) -> GainDesign:
-    """Read gains written by save_design, check they belong to ``mission`` and re-verify them."""
-    try:
-        payload = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as err:
-        raise GainDesignError(f"{path}: cannot read the gains: {err}") from err
-    if payload.get("format") != CACHE_FORMAT or payload.get("design_hash") != mission.design_hash():
-        raise GainDesignError(f"{path}: gains were designed for another mission or format")
-    try:
-        gains = EdgeGains(
-            mission.graph,
-            np.asarray(payload["a_per_s"], dtype=float),
-            np.asarray(payload["b_per_s"], dtype=float),
-        )
-        tolerance = 1e-5 * float(payload["norm_bound_per_s"])
-        eigenvalues = verify_gains(mission.formation, gains, tolerance)
-        return GainDesign(
-            gains=gains,
-            gamma=float(payload["gamma_per_s"]),
-            eigenvalues=eigenvalues,
-            form=payload["form"],
-            solver=str(payload["solver"]),
-            status=str(payload["status"]),
-            solve_time_s=float(payload["solve_time_s"]),
-            norm_bound=float(payload["norm_bound_per_s"]),
-        )
-    except (KeyError, TypeError, ValueError) as err:
-        raise GainDesignError(f"{path}: malformed gains file: {err}") from err
 
 
 def designed_gains(mission: Mission, cache_dir: Path, redesign: bool = False) -> GainDesign:
@@ -91,8 +28,19 @@ def designed_gains(mission: Mission, cache_dir: Path, redesign: bool = False) ->
             return design
         except GainDesignError as err:
             logger.warning("%s; designing again", err)
+    # Imported here, not at the top: a companion computer flies cached or exported gains
+    # without the SDP solver (cvxpy) installed; only designing needs it.
+    try:
+        from guidance import gain_design
+    except ImportError as err:
+        raise GainDesignError(
+            f"no gains for mission {mission.name!r} in {cache_dir} and the gain design "
+            f"cannot run here ({err}): install the design extra "
+            "(pip install 'formation-guidance[sim]'), or design elsewhere with "
+            "`formation design MISSION --export gains.json` and fly with --gains gains.json"
+        ) from err
     logger.info("designing gains for %s (%d agents)", mission.name, mission.agent_count)
-    design = design_gains(
+    design = gain_design.design_gains(
         mission.formation, mission.graph, norm_bound=mission.norm_bound, form=mission.design_form
     )
     save_design(mission, design, path)

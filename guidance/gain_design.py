@@ -17,8 +17,6 @@ from __future__ import annotations
 import logging
 import time
 import warnings
-from dataclasses import dataclass
-from typing import Literal
 
 import cvxpy as cp
 import numpy as np
@@ -27,14 +25,13 @@ from numpy.typing import NDArray
 
 from guidance.errors import GainDesignError
 from guidance.formation import Formation
+from guidance.gain_record import DESIGN_FORMS, DesignForm, GainDesign, verify_gains
 from guidance.gains import EdgeGains
 from guidance.graph import SensingGraph
 
 logger = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
-DesignForm = Literal["complex", "real"]
-DESIGN_FORMS: tuple[DesignForm, ...] = ("complex", "real")
 
 # The default solver order: Clarabel first, SCS if Clarabel is missing or fails.
 DEFAULT_SOLVERS: tuple[str, ...] = ("CLARABEL", "SCS")
@@ -53,28 +50,6 @@ SOLVER_OPTIONS: dict[str, dict[str, float]] = {
     "CLARABEL": {"tol_gap_abs": 1e-6, "tol_gap_rel": 1e-6, "tol_feas": 1e-7},
     "SCS": {"eps_abs": 1e-7, "eps_rel": 1e-7},
 }
-
-
-@dataclass(frozen=True, eq=False)
-class GainDesign:
-    """The result of Algorithm 1, verified independently of the solver."""
-
-    gains: EdgeGains
-    """The designed per-edge gains (the control law's A, negative semidefinite)."""
-    gamma: float
-    """The achieved margin: every nonzero eigenvalue of A is <= -gamma, 1/s."""
-    eigenvalues: FloatArray
-    """(2n,) eigenvalues of the real A, ascending, 1/s."""
-    form: DesignForm
-    """Which SDP form was solved."""
-    solver: str
-    """The solver that produced the accepted solution."""
-    status: str
-    """cvxpy's status for that solve (optimal or optimal_inaccurate)."""
-    solve_time_s: float
-    """Wall time of the accepted solve, s."""
-    norm_bound: float
-    """The bound on the spectral norm of A used in the design, 1/s."""
 
 
 _HOPELESS_STATUSES = (
@@ -329,37 +304,3 @@ def _not_stabilisable_message(
             f"{formation.agent_count} agents)"
         )
     return " ".join(reasons)
-
-
-def verify_gains(formation: Formation, gains: EdgeGains, tolerance: float) -> FloatArray:
-    """Check Theorem 1's conditions with numpy; return the eigenvalues, ascending.
-
-    A must be symmetric, have exactly four eigenvalues within ``tolerance`` of
-    zero whose eigenvectors span range(N), and all others below -tolerance.
-    """
-    matrix = gains.real_matrix()
-    scale = max(float(np.max(np.abs(matrix))), 1.0)
-    asymmetry = float(np.max(np.abs(matrix - matrix.T)))
-    if asymmetry > tolerance * scale:
-        raise GainDesignError(f"verification: A is not symmetric (max |A - A^T| = {asymmetry:.3g})")
-    symmetric = 0.5 * (matrix + matrix.T)
-    eigenvalues, vectors = np.linalg.eigh(symmetric)
-    near_zero = np.abs(eigenvalues) <= tolerance
-    if int(near_zero.sum()) != 4:
-        raise GainDesignError(
-            f"verification: expected exactly 4 zero eigenvalues, found {int(near_zero.sum())} "
-            f"within {tolerance:.3g} (largest eigenvalues {np.sort(eigenvalues)[-6:].tolist()})"
-        )
-    if np.any(eigenvalues[~near_zero] >= 0):
-        raise GainDesignError(
-            f"verification: positive eigenvalue {float(eigenvalues.max()):.3g} outside the kernel"
-        )
-    kernel = formation.kernel_basis()
-    basis, _ = np.linalg.qr(kernel)
-    found = vectors[:, near_zero]
-    outside = float(np.linalg.norm(found - basis @ (basis.T @ found)))
-    if outside > 1e-4:
-        raise GainDesignError(
-            f"verification: the kernel of A is not range(N) (distance {outside:.3g})"
-        )
-    return np.asarray(eigenvalues)

@@ -5,21 +5,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
-
-from guidance.control_laws import FormationLaw
-from guidance.gain_design import GainDesign
+from guidance.gain_record import GainDesign
 from guidance.metrics import FormationFit, RunMetrics, mission_run_metrics
-from guidance.mission import Mission
+from guidance.mission import Mission, formation_law
 from guidance.simulator import SimulationResult, simulate
-
-
-def formation_law(mission: Mission, design: GainDesign) -> FormationLaw:
-    """The mission's law with its designed gains times the mission's gain scale."""
-    distances = (
-        None if mission.scale_term is None else np.array(mission.scale_term.edge_distances_m)
-    )
-    return FormationLaw(design.gains.scaled(mission.gain_scale), mission.law, distances)
 
 
 @dataclass(frozen=True, eq=False)

@@ -13,24 +13,25 @@ import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any, Literal, NoReturn
 
 import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from guidance.control_laws import SHAPINGS, DubinsLimits, LawParameters, ScaleTerm
+from guidance.control_laws import SHAPINGS, DubinsLimits, FormationLaw, LawParameters, ScaleTerm
 from guidance.errors import GraphError, MissionError
 from guidance.formation import Formation, coincident_pairs
 from guidance.frames import GeodeticOrigin, compass_deg_to_enu_yaw_rad, unit_vector
-from guidance.gain_design import DESIGN_FORMS, DesignForm
+from guidance.gain_record import DESIGN_FORMS, DesignForm, GainDesign
 from guidance.graph import SensingGraph
 from guidance.navigation import DirectionPlan
-from guidance.simulator import INTEGRATORS, IntegratorName
 
 logger = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
+IntegratorName = Literal["rk4", "ode45"]
+INTEGRATORS: tuple[IntegratorName, ...] = ("rk4", "ode45")
 
 
 @dataclass(frozen=True)
@@ -542,3 +543,11 @@ def _links(section: _Section, source: str, agent_count: int) -> LinksConfig:
         section.used.add(name)
     section.close()
     return LinksConfig(base_port, key_file, rate, radius, noise)
+
+
+def formation_law(mission: Mission, design: GainDesign) -> FormationLaw:
+    """The mission's law with its designed gains times the mission's gain scale."""
+    distances = (
+        None if mission.scale_term is None else np.array(mission.scale_term.edge_distances_m)
+    )
+    return FormationLaw(design.gains.scaled(mission.gain_scale), mission.law, distances)

@@ -9,7 +9,6 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -17,13 +16,12 @@ from scipy.integrate import solve_ivp
 
 from guidance.control_laws import FormationLaw
 from guidance.errors import check_shape
+from guidance.mission import INTEGRATORS, IntegratorName
 from guidance.navigation import DirectionPlan
 
 logger = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
-IntegratorName = Literal["rk4", "ode45"]
-INTEGRATORS: tuple[IntegratorName, ...] = ("rk4", "ode45")
 
 
 @dataclass(frozen=True, eq=False)

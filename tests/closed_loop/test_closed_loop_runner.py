@@ -13,7 +13,7 @@ from closed_loop.mission_fleet import mission_with_wind
 from closed_loop.runner import ClosedLoopConfig, fly_mission
 from guidance.errors import MissionError
 from guidance.gain_cache import designed_gains
-from guidance.gain_design import GainDesign
+from guidance.gain_record import GainDesign
 from guidance.mission import Mission, load_mission
 from tests.conftest import MISSIONS_DIR
 

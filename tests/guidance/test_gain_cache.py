@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from guidance import gain_cache
-from guidance.gain_cache import designed_gains, gains_path
+from guidance import gain_design
+from guidance.gain_cache import designed_gains
+from guidance.gain_file import gains_path
 from guidance.mission import Mission
 
 
@@ -23,7 +24,7 @@ def test_a_mission_is_designed_once(
     def no_design(*args: object, **kwargs: object) -> None:
         raise AssertionError("the cached gains should have been used")
 
-    monkeypatch.setattr(gain_cache, "design_gains", no_design)
+    monkeypatch.setattr(gain_design, "design_gains", no_design)
     second = designed_gains(triangle, tmp_path)
     np.testing.assert_array_equal(first.gains.a, second.gains.a)
     assert second.gamma == first.gamma

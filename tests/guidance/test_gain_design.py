@@ -10,7 +10,8 @@ import pytest
 
 from guidance.errors import GainDesignError
 from guidance.formation import Formation
-from guidance.gain_design import design_gains, reduced_basis, verify_gains
+from guidance.gain_design import design_gains, reduced_basis
+from guidance.gain_record import verify_gains
 from guidance.gains import EdgeGains
 from guidance.graph import SensingGraph
 from guidance.mission import Mission

@@ -17,8 +17,7 @@ from guidance.frames import (
     unit_vector,
 )
 from guidance.gain_cache import designed_gains
-from guidance.kinematic_run import formation_law
-from guidance.mission import Mission, load_mission
+from guidance.mission import Mission, formation_law, load_mission
 from guidance.navigation import DirectionPlan
 from guidance.node import (
     AutopilotClock,

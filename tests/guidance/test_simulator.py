@@ -7,8 +7,8 @@ import pytest
 
 from guidance.control_laws import FormationLaw
 from guidance.gain_design import design_gains
-from guidance.kinematic_run import evaluate, formation_law, run_kinematic
-from guidance.mission import Mission
+from guidance.kinematic_run import evaluate, run_kinematic
+from guidance.mission import Mission, formation_law
 from guidance.navigation import DirectionPlan
 from guidance.simulator import simulate, unicycle_rates
 

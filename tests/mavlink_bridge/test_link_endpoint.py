@@ -16,8 +16,7 @@ from bridge_harness import Harness, make_harness
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from guidance.gain_cache import designed_gains
-from guidance.kinematic_run import formation_law
-from guidance.mission import load_mission
+from guidance.mission import formation_law, load_mission
 from guidance.node import GuidanceNode, NodeConfig, SteeringMode
 from mavlink_bridge.autopilot.adsb import TrafficTarget
 from mavlink_bridge.autopilot.vehicle import aircraft_states

@@ -7,8 +7,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from test_link_endpoint import CACHE, FALLBACK, MISSION, Loop, _loop
 
 from guidance.gain_cache import designed_gains
-from guidance.kinematic_run import formation_law
-from guidance.mission import load_mission
+from guidance.mission import formation_law, load_mission
 from guidance.node import GuidanceNode, NodeConfig
 from mavlink_bridge.companion.link import GuidanceLink, LinkConfig, LinkOutput
 

@@ -1,0 +1,77 @@
+"""What a gain design produced, and its verification against Theorem 1 (numpy only).
+
+Kept apart from the solver (:mod:`guidance.gain_design`, which needs cvxpy) so that a
+companion computer can read and verify a gain file designed elsewhere without the SDP stack.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from guidance.errors import GainDesignError
+from guidance.formation import Formation
+from guidance.gains import EdgeGains
+
+FloatArray = NDArray[np.float64]
+DesignForm = Literal["complex", "real"]
+DESIGN_FORMS: tuple[DesignForm, ...] = ("complex", "real")
+
+
+@dataclass(frozen=True, eq=False)
+class GainDesign:
+    """The result of Algorithm 1, verified independently of the solver."""
+
+    gains: EdgeGains
+    """The designed per-edge gains (the control law's A, negative semidefinite)."""
+    gamma: float
+    """The achieved margin: every nonzero eigenvalue of A is <= -gamma, 1/s."""
+    eigenvalues: FloatArray
+    """(2n,) eigenvalues of the real A, ascending, 1/s."""
+    form: DesignForm
+    """Which SDP form was solved."""
+    solver: str
+    """The solver that produced the accepted solution."""
+    status: str
+    """cvxpy's status for that solve (optimal or optimal_inaccurate)."""
+    solve_time_s: float
+    """Wall time of the accepted solve, s."""
+    norm_bound: float
+    """The bound on the spectral norm of A used in the design, 1/s."""
+
+
+def verify_gains(formation: Formation, gains: EdgeGains, tolerance: float) -> FloatArray:
+    """Check Theorem 1's conditions with numpy; return the eigenvalues, ascending.
+
+    A must be symmetric, have exactly four eigenvalues within ``tolerance`` of
+    zero whose eigenvectors span range(N), and all others below -tolerance.
+    """
+    matrix = gains.real_matrix()
+    scale = max(float(np.max(np.abs(matrix))), 1.0)
+    asymmetry = float(np.max(np.abs(matrix - matrix.T)))
+    if asymmetry > tolerance * scale:
+        raise GainDesignError(f"verification: A is not symmetric (max |A - A^T| = {asymmetry:.3g})")
+    symmetric = 0.5 * (matrix + matrix.T)
+    eigenvalues, vectors = np.linalg.eigh(symmetric)
+    near_zero = np.abs(eigenvalues) <= tolerance
+    if int(near_zero.sum()) != 4:
+        raise GainDesignError(
+            f"verification: expected exactly 4 zero eigenvalues, found {int(near_zero.sum())} "
+            f"within {tolerance:.3g} (largest eigenvalues {np.sort(eigenvalues)[-6:].tolist()})"
+        )
+    if np.any(eigenvalues[~near_zero] >= 0):
+        raise GainDesignError(
+            f"verification: positive eigenvalue {float(eigenvalues.max()):.3g} outside the kernel"
+        )
+    kernel = formation.kernel_basis()
+    basis, _ = np.linalg.qr(kernel)
+    found = vectors[:, near_zero]
+    outside = float(np.linalg.norm(found - basis @ (basis.T @ found)))
+    if outside > 1e-4:
+        raise GainDesignError(
+            f"verification: the kernel of A is not range(N) (distance {outside:.3g})"
+        )
+    return np.asarray(eigenvalues)
