@@ -11,7 +11,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[dev]'
+	$(BIN)/pip install --quiet -e '.[companion,sim,dev]'
 	@# MAVProxy for the real-client tests, without its GUI dependencies (opencv-python, vtk:
 	@# ~700 MB); run non-interactively it needs only pyserial (in the dev extras) beyond ours.
 	$(BIN)/pip install --quiet --no-deps 'MAVProxy==1.8.75'

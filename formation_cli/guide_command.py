@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 from guidance.gain_cache import designed_gains
+from guidance.gain_file import load_design
 from guidance.mission import Mission, formation_law, load_mission
 from guidance.node import GuidanceNode, NodeConfig
 from mavlink_bridge.companion.link import (
@@ -81,6 +82,14 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument("--command-log", type=Path, default=None, help="CSV of the decisions")
     parser.add_argument("--signing-key", type=Path, default=None, help="MAVLink 2 signing key")
     parser.add_argument(
+        "--gains",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="fly the gains of this file (from `formation design MISSION --export FILE`); "
+        "refused unless designed for this mission. Without it, the design cache is used",
+    )
+    parser.add_argument(
         "--cache-dir", type=Path, default=Path(".formation-cache/gains"), help="designed gains"
     )
     parser.set_defaults(handler=guide_command)
@@ -95,14 +104,28 @@ def mission_limits(mission: Mission) -> VehicleLimits:
 
 
 def node_config(
-    mission: Mission, agent: int, cache_dir: Path, rate_hz: float, timeout_s: float
+    mission: Mission,
+    agent: int,
+    cache_dir: Path,
+    rate_hz: float,
+    timeout_s: float,
+    gains_file: Path | None = None,
 ) -> NodeConfig:
-    """The on-board configuration of ``agent``: its gains and the mission's law and plan."""
+    """The on-board configuration of ``agent``: its gains and the mission's law and plan.
+
+    The gains come from ``gains_file`` when given (checked against the mission's design
+    hash and verified), else from the design cache in ``cache_dir``.
+    """
     if not 0 <= agent < mission.agent_count:
         raise GuidanceLinkError(
             f"--agent {agent}: the mission has agents 0..{mission.agent_count - 1}"
         )
-    law = formation_law(mission, designed_gains(mission, cache_dir))
+    design = (
+        designed_gains(mission, cache_dir)
+        if gains_file is None
+        else load_design(mission, gains_file)
+    )
+    law = formation_law(mission, design)
     origin = mission.aircraft.origin if mission.aircraft is not None else None
     return NodeConfig(
         agent=agent,
@@ -136,7 +159,12 @@ def guide_command(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     try:
         config = node_config(
-            mission, args.agent, args.cache_dir, args.rate_hz, args.neighbour_timeout_s
+            mission,
+            args.agent,
+            args.cache_dir,
+            args.rate_hz,
+            args.neighbour_timeout_s,
+            args.gains,
         )
     except GuidanceLinkError as err:
         logger.error("%s", err)

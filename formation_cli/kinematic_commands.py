@@ -6,8 +6,6 @@ import argparse
 import logging
 from pathlib import Path
 
-import numpy as np
-
 from formation_cli.figures import (
     plot_snapshots,
     plot_time_series,
@@ -16,7 +14,7 @@ from formation_cli.figures import (
 )
 from formation_cli.run_directory import new_run_directory, write_metrics
 from guidance.gain_cache import designed_gains
-from guidance.gain_file import gains_path
+from guidance.gain_file import gains_path, save_design
 from guidance.kinematic_run import run_kinematic
 from guidance.mission import load_mission
 
@@ -35,10 +33,46 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``design`` and ``sim`` to the ``formation`` command."""
+    design = subparsers.add_parser(
+        "design",
+        help="design the mission's gains (SDP of Algorithm 1); print gamma and the spectrum",
+        description="Solve the SDP (12)-(13) for the mission's formation and sensing graph, "
+        "verify the result (Theorem 1's conditions), print gamma, the spectrum, the solver and "
+        "its time, and write the gains to the cache keyed by the mission's design hash. "
+        "--export FILE also writes them where a companion computer can take them: "
+        "`formation guide --gains FILE` flies them without the SDP solver installed.",
+    )
+    add_common_arguments(design)
+    design.add_argument("--redesign", action="store_true", help="ignore cached gains")
+    design.add_argument(
+        "--export",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="also write the verified gains, with the mission's design hash, to FILE",
+    )
+    design.set_defaults(handler=design_command)
+
+    sim = subparsers.add_parser(
+        "sim",
+        help="fly the mission on Dubins unicycles and write metrics and figures",
+        description="Simulate the mission's law ((21) with (2) or (9)) on the Dubins unicycle "
+        "(14)-(15), print the metrics and write runs/<mission>-<time>/ with metrics.json and "
+        "figures like the paper's Figs. 4-7. Exits 1 if the formation did not converge.",
+    )
+    add_common_arguments(sim)
+    sim.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where run directories go")
+    sim.set_defaults(handler=sim_command)
+
+
 def design_command(args: argparse.Namespace) -> int:
     """Design (or re-design with --redesign) the mission's gains and print the result."""
     mission = load_mission(args.mission)
     design = designed_gains(mission, args.cache_dir, redesign=args.redesign)
+    if args.export is not None:
+        save_design(mission, design, args.export)
     print(
         f"mission      {mission.name} "
         f"({mission.agent_count} agents, {len(mission.graph.edges)} edges)"
@@ -48,7 +82,10 @@ def design_command(args: argparse.Namespace) -> int:
     print(f"gamma        {design.gamma:.6f} 1/s")
     spectrum = " ".join(f"{x:.4f}" for x in design.eigenvalues)
     print(f"spectrum     {spectrum}")
+    print(f"design hash  {mission.design_hash()}")
     print(f"gains        {gains_path(mission, args.cache_dir)}")
+    if args.export is not None:
+        print(f"exported     {args.export}")
     return 0
 
 
@@ -95,8 +132,3 @@ def sim_command(args: argparse.Namespace) -> int:
     print(f"max speed error        {100 * m.max_speed_error_fraction:.3g} % of c")
     print(f"results                {out}")
     return 0 if m.convergence_time_s is not None else 1
-
-
-def np_print_options() -> None:
-    """Keep numpy's printing short in command output."""
-    np.set_printoptions(precision=4, suppress=True)
