@@ -8,6 +8,7 @@ MAVLink system id of agent i is i + 1).
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import json
 import logging
@@ -30,6 +31,15 @@ from guidance.navigation import DirectionPlan
 logger = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
+
+MAX_MISSION_BYTES = 4 * 1024 * 1024
+"""Largest mission file read, bytes."""
+MAX_MISSION_NODES = 1_000_000
+"""Most values (scalars, lists, mappings) a mission may hold with YAML aliases expanded."""
+QUOTE_CHARS = 80
+"""Most characters of a bad value quoted in an error message."""
+_SAFE_LOADER: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+"""libyaml's safe loader when PyYAML has it (about 10x faster), else the pure-Python one."""
 IntegratorName = Literal["rk4", "ode45"]
 INTEGRATORS: tuple[IntegratorName, ...] = ("rk4", "ode45")
 
@@ -191,7 +201,7 @@ class _Section:
 
     def raw(self, name: str) -> Any:
         if name not in self.data:
-            self.fail(self.key(name), "missing")
+            self.fail(self.key(name), "missing" + self._misspelling_hint(name))
         self.used.add(name)
         return self.data[name]
 
@@ -207,46 +217,46 @@ class _Section:
 
     def to_number(self, key: str, value: Any, positive: bool = False) -> float:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            self.fail(key, f"expected a number, got {value!r}")
+            self.fail(key, f"expected a number, got {_quote(value)}")
         if not np.isfinite(value):
-            self.fail(key, f"expected a finite number, got {value!r}")
+            self.fail(key, f"expected a finite number, got {_quote(value)}")
         if positive and value <= 0:
-            self.fail(key, f"must be positive, got {value!r}")
+            self.fail(key, f"must be positive, got {_quote(value)}")
         return float(value)
 
     def integer(self, name: str) -> int:
         value = self.raw(name)
         if isinstance(value, bool) or not isinstance(value, int):
-            self.fail(self.key(name), f"expected an integer, got {value!r}")
+            self.fail(self.key(name), f"expected an integer, got {_quote(value)}")
         return int(value)
 
     def text(self, name: str) -> str:
         value = self.raw(name)
         if not isinstance(value, str):
-            self.fail(self.key(name), f"expected a string, got {value!r}")
+            self.fail(self.key(name), f"expected a string, got {_quote(value)}")
         return value
 
     def choice(self, name: str, options: tuple[str, ...]) -> str:
         value = self.text(name)
         if value not in options:
-            self.fail(self.key(name), f"expected one of {list(options)}, got {value!r}")
+            self.fail(self.key(name), f"expected one of {list(options)}, got {_quote(value)}")
         return value
 
     def boolean(self, name: str) -> bool:
         value = self.raw(name)
         if not isinstance(value, bool):
-            self.fail(self.key(name), f"expected true or false, got {value!r}")
+            self.fail(self.key(name), f"expected true or false, got {_quote(value)}")
         return value
 
     def matrix(self, name: str, columns: int) -> FloatArray:
         value = self.raw(name)
         key = self.key(name)
         if not isinstance(value, list) or not value:
-            self.fail(key, f"expected a non-empty list of [{columns} numbers], got {value!r}")
+            self.fail(key, f"expected a non-empty list of [{columns} numbers], got {_quote(value)}")
         rows = []
         for k, row in enumerate(value):
             if not isinstance(row, list) or len(row) != columns:
-                self.fail(f"{key}[{k}]", f"expected a list of {columns} numbers, got {row!r}")
+                self.fail(f"{key}[{k}]", f"expected a list of {columns} numbers, got {_quote(row)}")
             rows.append([self.to_number(f"{key}[{k}]", x) for x in row])
         return np.array(rows, dtype=float)
 
@@ -254,30 +264,110 @@ class _Section:
         value = self.raw(name)
         key = self.key(name)
         if not isinstance(value, list) or len(value) != 2:
-            self.fail(key, f"expected [low, high], got {value!r}")
+            self.fail(key, f"expected [low, high], got {_quote(value)}")
         low, high = (self.to_number(key, x) for x in value)
         if not low < high:
-            self.fail(key, f"expected low < high, got {value!r}")
+            self.fail(key, f"expected low < high, got {_quote(value)}")
         return low, high
 
+    def _misspelling_hint(self, name: str) -> str:
+        """Names the keys of this section that look like ``name`` (a misspelling of it)."""
+        unknown = [str(k) for k in self.data if k not in self.used and k != name]
+        close = difflib.get_close_matches(name, unknown, n=1, cutoff=0.6)
+        if close:
+            return f" (found unknown key {_quote_text(close[0])!r}: misspelled?)"
+        return ""
+
     def close(self) -> None:
-        unknown = sorted(set(self.data) - self.used)
+        unknown = sorted((k for k in self.data if k not in self.used), key=str)
         if unknown:
-            self.fail(self.key(unknown[0]), f"unknown key (known: {sorted(self.used)})")
+            key = _quote_text(str(unknown[0]))
+            close = difflib.get_close_matches(key, sorted(self.used), n=1, cutoff=0.6)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            self.fail(self.key(key), f"unknown key ({hint}known: {sorted(self.used)})")
 
 
 def load_mission(path: str | Path) -> Mission:
-    """Load and validate a mission file; raises MissionError naming the file and the key."""
+    """Load and validate a mission file; raises MissionError naming the file and the key.
+
+    The file is bounded before it is parsed: at most MAX_MISSION_BYTES, UTF-8 text (a binary
+    file is reported as such), and at most MAX_MISSION_NODES values once YAML aliases are
+    expanded (an alias bomb is refused before anything walks it). libyaml's parser is used
+    when PyYAML was built with it.
+    """
     source = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        with Path(path).open("rb") as f:
+            raw = f.read(MAX_MISSION_BYTES + 1)
     except OSError as err:
         raise MissionError(f"{source}: cannot read the mission file: {err}") from err
+    if len(raw) > MAX_MISSION_BYTES:
+        raise MissionError(
+            f"{source}: larger than {MAX_MISSION_BYTES // 1024} KiB: not a mission file "
+            "(a mission of a thousand agents is about 100 KiB)"
+        )
+    nul = raw.find(b"\x00")
+    if nul >= 0:
+        raise MissionError(f"{source}: a binary file (NUL byte at offset {nul}), not YAML")
     try:
-        data = yaml.safe_load(text)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise MissionError(
+            f"{source}: not UTF-8 text (byte {err.start} is 0x{raw[err.start]:02x}): "
+            "a binary file, not YAML"
+        ) from err
+    try:
+        data = yaml.load(text, Loader=_SAFE_LOADER)
     except yaml.YAMLError as err:
-        raise MissionError(f"{source}: not valid YAML: {err}") from err
+        raise MissionError(f"{source}: not valid YAML: {_quote_text(str(err), 400)}") from err
+    nodes = _expanded_node_count(data, MAX_MISSION_NODES)
+    if nodes > MAX_MISSION_NODES:
+        raise MissionError(
+            f"{source}: more than {MAX_MISSION_NODES} values once YAML aliases are expanded "
+            "(an alias bomb?): refused"
+        )
     return parse_mission(data, source)
+
+
+def _expanded_node_count(data: Any, limit: int) -> int:
+    """How many values ``data`` holds with every alias expanded, counting up to ``limit + 1``.
+
+    Shared objects (what YAML aliases load as) are counted once per reference without being
+    walked again, so the count costs time in the unique values, not in the expansion.
+    """
+    sizes: dict[int, int] = {}
+
+    def size(value: Any) -> int:
+        if not isinstance(value, list | dict):
+            return 1
+        known = sizes.get(id(value))
+        if known is not None:
+            return known
+        sizes[id(value)] = limit + 1  # a cycle counts as too large
+        children = value.values() if isinstance(value, dict) else value
+        total = 1
+        for child in children:
+            total += size(child)
+            if total > limit:
+                break
+        sizes[id(value)] = total
+        return total
+
+    return size(data)
+
+
+def _quote_text(text: str, limit: int = QUOTE_CHARS) -> str:
+    """``text`` cut to ``limit`` characters, saying how long it was."""
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit]}... ({len(text)} characters)"
+
+
+def _quote(value: Any) -> str:
+    """A bad value for an error message: its repr, at most QUOTE_CHARS characters of it."""
+    if isinstance(value, list | dict) and _expanded_node_count(value, 10_000) > 10_000:
+        return f"a {type(value).__name__} of more than 10000 values"
+    return _quote_text(repr(value))
 
 
 def parse_mission(data: Any, source: str) -> Mission:
@@ -300,14 +390,16 @@ def parse_mission(data: Any, source: str) -> Mission:
     graph_section = root.section("graph")
     edges_raw = graph_section.raw("edges")
     if not isinstance(edges_raw, list) or not edges_raw:
-        root.fail("graph.edges", f"expected a non-empty list of [i, j], got {edges_raw!r}")
+        root.fail("graph.edges", f"expected a non-empty list of [i, j], got {_quote(edges_raw)}")
     for k, edge in enumerate(edges_raw):
         if (
             not isinstance(edge, list)
             or len(edge) != 2
             or not all(isinstance(a, int) and not isinstance(a, bool) for a in edge)
         ):
-            root.fail(f"graph.edges[{k}]", f"expected [i, j] with integer indices, got {edge!r}")
+            root.fail(
+                f"graph.edges[{k}]", f"expected [i, j] with integer indices, got {_quote(edge)}"
+            )
     graph_section.close()
     try:
         graph = SensingGraph.from_edges(n, edges_raw)
@@ -447,7 +539,8 @@ def _scale_term(
         )
     else:
         section.fail(
-            key, f"expected 'formation', one distance or a list per edge, got {distances_raw!r}"
+            key,
+            f"expected 'formation', one distance or a list per edge, got {_quote(distances_raw)}",
         )
     section.close()
     return ScaleTermConfig(ScaleTerm(shaping, gain), distances)  # type: ignore[arg-type]
