@@ -100,6 +100,64 @@ class WindConfig:
     """Turbulence, or None for steady air."""
 
 
+FaultLink = Literal["autopilot", "shared"]
+FAULT_LINKS: tuple[FaultLink, ...] = ("autopilot", "shared")
+FaultDirection = Literal["up", "down", "both"]
+FAULT_DIRECTIONS: tuple[FaultDirection, ...] = ("up", "down", "both")
+
+
+@dataclass(frozen=True)
+class BurstLoss:
+    """Gilbert-Elliott burst loss, as Linux netem's ``loss gemodel p r 1-h 1-k``."""
+
+    enter_bad_percent: float
+    """p: chance per packet of going from the good state to the bad one, %."""
+    leave_bad_percent: float
+    """r: chance per packet of going from the bad state back to the good one, %."""
+    loss_bad_percent: float = 100.0
+    """1-h: chance a packet is lost in the bad state, %."""
+    loss_good_percent: float = 0.0
+    """1-k: chance a packet is lost in the good state, %."""
+
+
+@dataclass(frozen=True)
+class LinkFault:
+    """Faults injected on the links of a flight run, with Linux netem's meanings.
+
+    Applied in netem's order to each datagram that matches ``link``, ``direction``,
+    ``agents`` and ``messages``: cut windows, loss (independent, then burst), corruption of
+    one bit, duplication, then delay with jitter (each copy its own), except that
+    ``reorder_percent`` of the packets skip the delay and so overtake the others.
+    """
+
+    link: FaultLink
+    """"autopilot": the link between UAV i's node and its autopilot; "shared": the shared
+    network that carries the neighbours' telemetry (``--neighbours telemetry``)."""
+    direction: FaultDirection = "both"
+    """"up": from the guidance node; "down": towards it; "both"."""
+    agents: tuple[int, ...] | None = None
+    """The agents whose links are affected; None = every agent."""
+    messages: tuple[str, ...] | None = None
+    """Only datagrams whose first message is one of these types (e.g. ADSB_VEHICLE for
+    the ADS-B neighbour data); None = every datagram."""
+    loss_percent: float = 0.0
+    """Independent loss, %."""
+    burst: BurstLoss | None = None
+    """Burst loss, or None."""
+    delay_ms: float = 0.0
+    """Fixed one-way delay, ms of simulated time."""
+    jitter_ms: float = 0.0
+    """Uniform jitter added to the delay, +- ms (the delay never goes below 0)."""
+    duplicate_percent: float = 0.0
+    """Packets sent twice, %."""
+    reorder_percent: float = 0.0
+    """Packets sent at once, ahead of the delayed ones, % (needs a delay)."""
+    corrupt_percent: float = 0.0
+    """Packets with one random bit flipped, %."""
+    cuts_s: tuple[tuple[float, float], ...] = ()
+    """Windows [start, end) of simulated time in which every matching packet is lost, s."""
+
+
 @dataclass(frozen=True)
 class LinksConfig:
     """The MAVLink links of the flight runs (``formation sitl``, ``formation run``).
@@ -118,6 +176,10 @@ class LinksConfig:
     """Horizontal range of the ADS-B traffic reported, m."""
     adsb_noise_m: float | None = None
     """Standard deviation of the ADS-B horizontal position noise per axis, m."""
+    faults: tuple[LinkFault, ...] = ()
+    """Faults injected on the links (``links.faults``); none by default."""
+    fault_seed: int | None = None
+    """Seed of the fault generator (``links.fault_seed``); None draws one per run."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -632,10 +694,126 @@ def _links(section: _Section, source: str, agent_count: int) -> LinksConfig:
     for name, value in (("adsb_radius_m", radius), ("adsb_noise_m", noise)):
         if value is not None and value < 0:
             section.fail(section.key(name), f"must be >= 0, got {value}")
-    for name in ("base_port", "signing_key_file", "adsb_rate_hz", "adsb_radius_m", "adsb_noise_m"):
+    faults: tuple[LinkFault, ...] = ()
+    if section.has("faults"):
+        entries = section.raw("faults")
+        if not isinstance(entries, list):
+            section.fail(section.key("faults"), f"expected a list of faults, got {_quote(entries)}")
+        faults = tuple(
+            _link_fault(_Section(source, f"{section.key('faults')}[{k}]", entry), agent_count)
+            for k, entry in enumerate(entries)
+        )
+    fault_seed = section.integer("fault_seed") if section.has("fault_seed") else None
+    for name in (
+        "base_port",
+        "signing_key_file",
+        "adsb_rate_hz",
+        "adsb_radius_m",
+        "adsb_noise_m",
+        "faults",
+        "fault_seed",
+    ):
         section.used.add(name)
     section.close()
-    return LinksConfig(base_port, key_file, rate, radius, noise)
+    return LinksConfig(base_port, key_file, rate, radius, noise, faults, fault_seed)
+
+
+def _percent(section: _Section, name: str, default: float = 0.0) -> float:
+    if not section.has(name):
+        section.used.add(name)
+        return default
+    value = section.number(name)
+    if not 0.0 <= value <= 100.0:
+        section.fail(section.key(name), f"expected a percentage in [0, 100], got {value:g}")
+    return value
+
+
+def _non_negative(section: _Section, name: str) -> float:
+    if not section.has(name):
+        section.used.add(name)
+        return 0.0
+    value = section.number(name)
+    if value < 0:
+        section.fail(section.key(name), f"must be >= 0, got {value:g}")
+    return value
+
+
+def _link_fault(section: _Section, agent_count: int) -> LinkFault:
+    """One entry of ``links.faults``."""
+    link = section.choice("link", FAULT_LINKS)
+    direction = (
+        section.choice("direction", FAULT_DIRECTIONS) if section.has("direction") else "both"
+    )
+    section.used.add("direction")
+    agents: tuple[int, ...] | None = None
+    if section.has("agents"):
+        raw = section.raw("agents")
+        if not isinstance(raw, list) or not raw:
+            section.fail(
+                section.key("agents"), f"expected a list of agent indices, got {_quote(raw)}"
+            )
+        for a in raw:
+            if isinstance(a, bool) or not isinstance(a, int) or not 0 <= a < agent_count:
+                section.fail(
+                    section.key("agents"),
+                    f"agent {_quote(a)} is not one of the mission's 0..{agent_count - 1}",
+                )
+        agents = tuple(int(a) for a in raw)
+    section.used.add("agents")
+    messages: tuple[str, ...] | None = None
+    if section.has("messages"):
+        raw = section.raw("messages")
+        if not isinstance(raw, list) or not raw or not all(isinstance(m, str) for m in raw):
+            section.fail(
+                section.key("messages"), f"expected a list of message names, got {_quote(raw)}"
+            )
+        messages = tuple(m.upper() for m in raw)
+    section.used.add("messages")
+    burst = None
+    if section.has("burst"):
+        b = section.section("burst")
+        burst = BurstLoss(
+            enter_bad_percent=_percent(b, "enter_bad_percent"),
+            leave_bad_percent=_percent(b, "leave_bad_percent"),
+            loss_bad_percent=_percent(b, "loss_bad_percent", 100.0),
+            loss_good_percent=_percent(b, "loss_good_percent"),
+        )
+        if burst.leave_bad_percent == 0 and burst.enter_bad_percent > 0:
+            b.fail(b.key("leave_bad_percent"), "0 never leaves the bad state: the link would die")
+        b.close()
+    section.used.add("burst")
+    cuts: list[tuple[float, float]] = []
+    if section.has("cuts_s"):
+        raw = section.raw("cuts_s")
+        if not isinstance(raw, list):
+            section.fail(
+                section.key("cuts_s"), f"expected a list of [start, end], got {_quote(raw)}"
+            )
+        for k, window in enumerate(raw):
+            key = f"{section.key('cuts_s')}[{k}]"
+            if not isinstance(window, list) or len(window) != 2:
+                section.fail(key, f"expected [start_s, end_s], got {_quote(window)}")
+            start, end = (section.to_number(key, x) for x in window)
+            if start < 0 or not start < end:
+                section.fail(key, f"expected 0 <= start < end, got {_quote(window)}")
+            cuts.append((start, end))
+    section.used.add("cuts_s")
+    fault = LinkFault(
+        link=link,  # type: ignore[arg-type]
+        direction=direction,  # type: ignore[arg-type]
+        agents=agents,
+        messages=messages,
+        loss_percent=_percent(section, "loss_percent"),
+        burst=burst,
+        delay_ms=_non_negative(section, "delay_ms"),
+        jitter_ms=_non_negative(section, "jitter_ms"),
+        duplicate_percent=_percent(section, "duplicate_percent"),
+        reorder_percent=_percent(section, "reorder_percent"),
+        corrupt_percent=_percent(section, "corrupt_percent"),
+        cuts_s=tuple(cuts),
+    )
+    section.close()
+    return fault
 
 
 def formation_law(mission: Mission, design: GainDesign) -> FormationLaw:

@@ -57,6 +57,15 @@ def _message_id(packet: bytes) -> int:
     return packet[5]
 
 
+def first_message_id(data: bytes) -> int:
+    """The message id in the header of the packet that starts ``data``; -1 if none does."""
+    if len(data) >= 10 and data[0] == V2_MARKER:
+        return _message_id(data)
+    if len(data) >= 6 and data[0] == V1_MARKER:
+        return _message_id(data)
+    return -1
+
+
 def decode_datagram(
     parser: mavlink.MAVLink, data: bytes, verifier: SignatureVerifier | None = None
 ) -> DecodeResult:
