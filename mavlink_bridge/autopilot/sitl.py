@@ -115,6 +115,48 @@ class SitlStats:
         return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else math.inf
 
 
+def build_endpoints(
+    fleet: VehicleFleet,
+    config: SitlConfig,
+    unix_time_at_start_s: float,
+    signing: SigningConfig | None,
+    rng: np.random.Generator | None,
+) -> list[AutopilotEndpoint]:
+    """One endpoint per aircraft of ``fleet`` (system id = index + 1), as ``config`` says.
+
+    ``rng`` draws ADS-B noise; one child generator per aircraft is spawned from it. The
+    in-memory network (:mod:`mavlink_bridge.network.memory`) builds its endpoints here too.
+    """
+    states = aircraft_states(fleet.state())
+    envelope = fleet.envelope
+    rngs: Sequence[np.random.Generator | None]
+    rngs = rng.spawn(len(states)) if rng is not None else [None] * len(states)
+    endpoints = []
+    for index, state in enumerate(states):
+        # The loiter circle the airframe can fly at its start speed, so that
+        # WP_LOITER_RAD reports the circle actually flown (J3Cub: 200 m at 30 m/s).
+        loiter_radius_m = max(
+            EndpointConfig.loiter_radius_m,
+            float(round(state.airspeed_m_s / envelope.omega_max_rad_s)),
+        )
+        endpoint_config = EndpointConfig(
+            system_id=index + 1,
+            loiter_radius_m=loiter_radius_m,
+            v_min_m_s=envelope.v_min_m_s,
+            v_max_m_s=envelope.v_max_m_s,
+            omega_max_rad_s=envelope.omega_max_rad_s,
+            bank_limit_rad=envelope.bank_limit_rad,
+            start_mode=config.start_mode,
+            start_armed=config.start_armed,
+            adsb=config.adsb,
+            initial_stream_rate_hz=config.initial_stream_rate_hz,
+            unix_time_at_start_s=unix_time_at_start_s,
+            signing=signing,
+        )
+        endpoints.append(AutopilotEndpoint(endpoint_config, state, fleet.time_s, rngs[index]))
+    return endpoints
+
+
 class SitlRunner:
     """Serves a fleet over MAVLink: bind with :meth:`start`, run with :meth:`run`."""
 
@@ -169,34 +211,13 @@ class SitlRunner:
     async def start(self) -> list[str]:
         """Create the endpoints and bind their ports; returns the connection strings."""
         loop = asyncio.get_running_loop()
-        states = aircraft_states(self.fleet.state())
-        envelope = self.fleet.envelope
-        rngs: Sequence[np.random.Generator | None]
-        rngs = self._rng.spawn(len(states)) if self._rng is not None else [None] * len(states)
         try:
-            for index, state in enumerate(states):
+            for index, endpoint in enumerate(
+                build_endpoints(
+                    self.fleet, self.config, self._unix_start_s, self._signing, self._rng
+                )
+            ):
                 system_id = index + 1
-                # The loiter circle the airframe can fly at its start speed, so that
-                # WP_LOITER_RAD reports the circle actually flown (J3Cub: 200 m at 30 m/s).
-                loiter_radius_m = max(
-                    EndpointConfig.loiter_radius_m,
-                    float(round(state.airspeed_m_s / envelope.omega_max_rad_s)),
-                )
-                config = EndpointConfig(
-                    system_id=system_id,
-                    loiter_radius_m=loiter_radius_m,
-                    v_min_m_s=envelope.v_min_m_s,
-                    v_max_m_s=envelope.v_max_m_s,
-                    omega_max_rad_s=envelope.omega_max_rad_s,
-                    bank_limit_rad=envelope.bank_limit_rad,
-                    start_mode=self.config.start_mode,
-                    start_armed=self.config.start_armed,
-                    adsb=self.config.adsb,
-                    initial_stream_rate_hz=self.config.initial_stream_rate_hz,
-                    unix_time_at_start_s=self._unix_start_s,
-                    signing=self._signing,
-                )
-                endpoint = AutopilotEndpoint(config, state, self.fleet.time_s, rngs[index])
                 tlog = None
                 if self.config.tlog_dir is not None:
                     tlog = TlogWriter(self.config.tlog_dir / f"sysid{system_id}.tlog")
