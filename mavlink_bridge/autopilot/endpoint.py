@@ -13,7 +13,10 @@ SET_POSITION_TARGET_LOCAL_NED velocity + yaw rate (ArduPlane itself uses only th
 of that message). Results of refused commands are those ArduPlane gives.
 
 Modes: CRUISE (the start mode) holds the ground course, altitude and airspeed it was entered
-with; LOITER circles; GUIDED obeys the steering below.
+with; LOITER circles the point where it was entered (WP_LOITER_RAD, clockwise); GUIDED obeys
+the steering below, and without steering flies to its GUIDED destination and circles it.
+Both circles are flown by one navigation (:mod:`mavlink_bridge.autopilot.loiter`), banking
+up to ROLL_LIMIT_DEG as ArduPlane's L1 loiter does.
 
 Commands (COMMAND_LONG and COMMAND_INT alike; a NaN or infinity in a parameter the command
 uses is DENIED before anything else, so it never reaches the aircraft):
@@ -35,8 +38,24 @@ uses is DENIED before anything else, so it never reaches the aircraft):
   is accepted and does not turn; ArduPlane barely turns). Unlike ArduPlane, whose heading
   hold has no timeout, it is a steering form like the others here: it lapses after 3 s
   unless repeated, so one guidance profile (stream at 1 Hz or more) flies both.
+- DO_REPOSITION (192), as ArduPlane, only as COMMAND_INT (as COMMAND_LONG UNSUPPORTED):
+  x, y the point (degE7), z its altitude in the command's frame (GLOBAL: MSL,
+  GLOBAL_RELATIVE_ALT: above home; terrain frames DENIED, no terrain here), param3 the
+  loiter radius (kept when not > 0), param4 the direction (0 or NaN clockwise, else
+  anticlockwise; NaN in param3 and param4 is allowed, as ArduPlane does). In GUIDED it
+  moves the GUIDED destination and the altitude target, without a mode change: a forced
+  roll and the speed target stay (ArduPlane's set_mode(GUIDED) returns early when already
+  in GUIDED), a GUIDED_CHANGE_HEADING hold is cancelled. Outside GUIDED FAILED unless
+  param2 has MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, which engages GUIDED first. Position
+  0, 0 or outside the globe DENIED.
 - SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_MESSAGE (unknown id FAILED),
   REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION. Anything else UNSUPPORTED.
+
+MISSION_ITEM_INT with current = 2 (a "guided mode" waypoint, not a mission upload): in
+GUIDED the point becomes the GUIDED destination (x, y degE7, z in its frame; the loiter
+radius stays), MISSION_ACK ACCEPTED; outside GUIDED MAV_MISSION_ERROR. current = 3 moves
+the altitude target only (any mode). Other MISSION_ITEM_INTs: MAV_MISSION_ERROR (no upload
+in progress).
 
 Steering messages (acted on in GUIDED only; elsewhere ignored silently and counted):
 
@@ -47,9 +66,13 @@ Steering messages (acted on in GUIDED only; elsewhere ignored silently and count
   |velocity| is the airspeed target (outside AIRSPEED_MIN..AIRSPEED_MAX the message is
   dropped and counted), yaw_rate, clamped to the airframe's turn-rate limit, is the
   turn-rate target for 3 s. With z used instead, z moves the altitude target (ArduPlane).
-- No steering for 3 s in GUIDED: the aircraft holds altitude and airspeed and loiters
-  (a turn at airspeed / WP_LOITER_RAD), says so in a STATUSTEXT and reports
-  MAV_STATE_CRITICAL, until steering returns.
+- No steering in GUIDED (3 s after the last message, or since GUIDED was engaged): as
+  ArduPlane, the aircraft flies to its GUIDED destination and circles it at the last
+  commanded airspeed and the altitude target, banking up to ROLL_LIMIT_DEG. The
+  destination is the point where GUIDED was engaged unless DO_REPOSITION or
+  MISSION_ITEM_INT (current = 2) moved it since. After 3 s without steering it also says
+  so in a STATUSTEXT and reports MAV_STATE_CRITICAL (ArduPlane does neither), until
+  steering returns.
 """
 
 from __future__ import annotations
@@ -65,6 +88,7 @@ from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
 
 from guidance import frames
 from mavlink_bridge.autopilot.adsb import AdsbConfig, AdsbTraffic, TrafficTarget
+from mavlink_bridge.autopilot.loiter import LoiterTarget, loiter_bank_rad
 from mavlink_bridge.autopilot.params import ParameterError, plane_parameters
 from mavlink_bridge.autopilot.streams import (
     DATA_STREAM_GROUPS,
@@ -106,6 +130,10 @@ CRUISE_TURN_RATE_STEP_RAD_S = 5e-4
 """CRUISE's turn-rate command is rounded to this step (a 0.06 deg course error), so that
 the command stays the same from tick to tick in steady air and is not sent down anew."""
 _SANE_ALTITUDE_MSL_M = (-500.0, 20_000.0)
+_MSL_FRAMES = frozenset({mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT})
+_RELATIVE_FRAMES = frozenset(
+    {mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
+)
 _SANE_YAW_RATE_RAD_S = 2.0 * math.pi
 _CAPABILITIES = (
     mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
@@ -145,9 +173,9 @@ class EndpointConfig:
     cruise_airspeed_m_s: float | None = None
     """AIRSPEED_CRUISE, m/s; None takes the start airspeed."""
     loiter_radius_m: float = 80.0
-    """WP_LOITER_RAD, m: the LOITER and failsafe circle."""
+    """WP_LOITER_RAD, m: the LOITER circle and the GUIDED one until DO_REPOSITION sets one."""
     guided_timeout_s: float = GUIDED_STEERING_TIMEOUT_S
-    """Steering silence in GUIDED after which the aircraft loiters, s."""
+    """Steering silence in GUIDED after which the failsafe is reported, s."""
     adsb: AdsbConfig = field(default_factory=AdsbConfig)
     """ADS-B-in traffic reports."""
     initial_stream_rate_hz: float = DEFAULT_STREAM_RATE_HZ
@@ -216,6 +244,17 @@ class _Lateral:
     use_course: bool = False
     turn_rate_limit_rad_s: float = 0.0
     """Largest turn rate while turning to ``heading_rad``, rad/s."""
+
+
+@dataclass(frozen=True)
+class _Destination:
+    """Where LOITER or GUIDED (without steering) circles."""
+
+    latitude_rad: float
+    longitude_rad: float
+    radius_m: float | None = None
+    """None: WP_LOITER_RAD."""
+    clockwise: bool = True
 
 
 @dataclass
@@ -311,6 +350,7 @@ class AutopilotEndpoint:
         self._altitude_target_m = initial_state.altitude_msl_m
         self._lateral: _Lateral | None = None
         self._cruise_course_rad = initial_state.course_rad
+        self._destination = _Destination(initial_state.latitude_rad, initial_state.longitude_rad)
         self._last_steering_s = now_s
         self._failsafe = False
         self._streams = StreamScheduler(now_s)
@@ -340,6 +380,7 @@ class AutopilotEndpoint:
             mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: self._on_mission_clear_all,
             mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT: self._on_mission_request_item,
             mavlink.MAVLINK_MSG_ID_MISSION_REQUEST: self._on_mission_request_item,
+            mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT: self._on_mission_item_int,
         }
 
     # ------------------------------------------------------------------ public API
@@ -363,6 +404,15 @@ class AutopilotEndpoint:
     def failsafe_active(self) -> bool:
         """True while GUIDED has had no steering for the timeout and the aircraft loiters."""
         return self._failsafe
+
+    @property
+    def guided_destination(self) -> LoiterTarget:
+        """The circle LOITER, or GUIDED without steering, flies (centre, altitude, radius)."""
+        d = self._destination
+        radius = d.radius_m if d.radius_m is not None else self.params["WP_LOITER_RAD"]
+        return LoiterTarget(
+            d.latitude_rad, d.longitude_rad, self._altitude_target_m, radius, d.clockwise
+        )
 
     @property
     def counters(self) -> EndpointCounters:
@@ -428,11 +478,10 @@ class AutopilotEndpoint:
                 return AutopilotCommand(
                     airspeed, altitude, lateral.turn_rate_rad_s, lateral.bank_rad
                 )
-            if now_s - self._last_steering_s < self.config.guided_timeout_s:
-                return AutopilotCommand(airspeed, altitude, turn_rate_rad_s=0.0)
-            return AutopilotCommand(airspeed, altitude, turn_rate_rad_s=self._loiter_rate())
+            # No steering: ArduPlane navigates to its GUIDED destination at once.
+            return AutopilotCommand(airspeed, altitude, bank_rad=self._loiter_bank())
         if self._mode == PlaneMode.LOITER:
-            return AutopilotCommand(airspeed, altitude, turn_rate_rad_s=self._loiter_rate())
+            return AutopilotCommand(airspeed, altitude, bank_rad=self._loiter_bank())
         return AutopilotCommand(airspeed, altitude, turn_rate_rad_s=self._cruise_rate())
 
     def status_text(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> list[bytes]:
@@ -457,9 +506,9 @@ class AutopilotEndpoint:
         rate = round(CRUISE_COURSE_GAIN_1_S * error_rad / step) * step
         return max(-omega, min(omega, rate))
 
-    def _loiter_rate(self) -> float:
-        rate = self._airspeed_target_m_s / self.params["WP_LOITER_RAD"]
-        return min(rate, self.config.omega_max_rad_s)
+    def _loiter_bank(self) -> float:
+        limit_rad = math.radians(self.params["ROLL_LIMIT_DEG"])
+        return loiter_bank_rad(self.guided_destination, self._state, limit_rad)
 
     def _take_pending(self) -> list[bytes]:
         out, self._pending = self._pending, []
@@ -513,7 +562,7 @@ class AutopilotEndpoint:
         if should and not self._failsafe:
             self._failsafe = True
             self._text(
-                f"GUIDED: no steering for {self.config.guided_timeout_s:.0f}s, loitering",
+                f"GUIDED: no steering for {self.config.guided_timeout_s:.0f}s, loitering at dest",
                 mavlink.MAV_SEVERITY_WARNING,
             )
         elif not should and self._failsafe:
@@ -540,6 +589,8 @@ class AutopilotEndpoint:
         self._airspeed_target_m_s = self.params["AIRSPEED_CRUISE"]
         self._altitude_target_m = self._state.altitude_msl_m
         self._cruise_course_rad = self._state.course_rad
+        # LOITER circles, and GUIDED flies to, the point where the mode was entered.
+        self._destination = _Destination(self._state.latitude_rad, self._state.longitude_rad)
         self._update_failsafe(now_s)
         self._text(f"Mode {mode.name}", mavlink.MAV_SEVERITY_INFO)
         return mavlink.MAV_RESULT_ACCEPTED
@@ -641,6 +692,7 @@ class AutopilotEndpoint:
             mavlink.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
             mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_request_capabilities,
             mavlink.MAV_CMD_GET_HOME_POSITION: self._cmd_get_home_position,
+            mavlink.MAV_CMD_DO_REPOSITION: self._cmd_do_reposition,
         }
 
     @staticmethod
@@ -684,19 +736,72 @@ class AutopilotEndpoint:
             return mavlink.MAV_RESULT_FAILED
         if altitude in (0.0, -1.0):
             return mavlink.MAV_RESULT_DENIED
-        frame = cmd.frame
-        if frame is None or frame in (
-            mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-            mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-        ):
-            altitude_msl_m = self._home[2] + altitude
-        elif frame in (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT):
-            altitude_msl_m = altitude
-        else:
-            return mavlink.MAV_RESULT_DENIED  # terrain frames: no terrain model here
-        if not _SANE_ALTITUDE_MSL_M[0] <= altitude_msl_m <= _SANE_ALTITUDE_MSL_M[1]:
+        # COMMAND_LONG carries no frame: ArduPlane takes it as relative to home.
+        frame = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT if cmd.frame is None else cmd.frame
+        altitude_msl_m = self._altitude_msl_m(frame, altitude)
+        if altitude_msl_m is None:
             return mavlink.MAV_RESULT_DENIED
         self._altitude_target_m = altitude_msl_m
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _altitude_msl_m(self, frame: int, altitude_m: float) -> float | None:
+        """An altitude given in a global frame as MSL, m; None if the frame or value is not
+        usable (terrain frames: no terrain model here)."""
+        if frame in _RELATIVE_FRAMES:
+            altitude_msl_m = self._home[2] + altitude_m
+        elif frame in _MSL_FRAMES:
+            altitude_msl_m = altitude_m
+        else:
+            return None
+        if not _SANE_ALTITUDE_MSL_M[0] <= altitude_msl_m <= _SANE_ALTITUDE_MSL_M[1]:
+            return None
+        return altitude_msl_m
+
+    def _global_point(
+        self, frame: int, lat_degE7: float, lon_degE7: float, altitude_m: float
+    ) -> tuple[float, float, float] | None:
+        """(lat rad, lon rad, altitude MSL m) of a global point in degE7; None if it is not
+        sane (0, 0 is refused, as ArduPilot's Location::sanitize does)."""
+        if not self._finite(lat_degE7, lon_degE7, altitude_m):
+            return None
+        if (lat_degE7 == 0 and lon_degE7 == 0) or abs(lat_degE7) > 90e7 or abs(lon_degE7) > 180e7:
+            return None
+        altitude_msl_m = self._altitude_msl_m(frame, altitude_m)
+        if altitude_msl_m is None:
+            return None
+        return (
+            units.degE7_to_rad(int(lat_degE7)),
+            units.degE7_to_rad(int(lon_degE7)),
+            altitude_msl_m,
+        )
+
+    def _cmd_do_reposition(self, cmd: _Command, now_s: float) -> int:
+        if cmd.frame is None:
+            return mavlink.MAV_RESULT_UNSUPPORTED  # ArduPlane: COMMAND_INT only
+        _, flags, radius_m, direction = cmd.params
+        if not self._finite(flags):
+            return mavlink.MAV_RESULT_DENIED
+        point = self._global_point(cmd.frame, cmd.x, cmd.y, cmd.z)
+        if point is None:
+            return mavlink.MAV_RESULT_DENIED
+        if self._mode != PlaneMode.GUIDED:
+            if not int(flags) & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
+                return mavlink.MAV_RESULT_FAILED
+            if self._set_mode(float(PlaneMode.GUIDED), now_s) != mavlink.MAV_RESULT_ACCEPTED:
+                return mavlink.MAV_RESULT_FAILED
+        # Already in GUIDED, ArduPlane's set_mode returns at once: the forced roll and the
+        # speed target stay; only a GUIDED_CHANGE_HEADING hold is cancelled.
+        if self._lateral is not None and self._lateral.heading_rad is not None:
+            self._lateral = None
+        keep_radius = not (math.isfinite(radius_m) and radius_m > 0)
+        clockwise = math.isnan(direction) or direction == 0.0
+        self._destination = _Destination(
+            point[0],
+            point[1],
+            self._destination.radius_m if keep_radius else float(radius_m),
+            clockwise,
+        )
+        self._altitude_target_m = point[2]
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _cmd_guided_change_heading(self, cmd: _Command, now_s: float) -> int:
@@ -927,6 +1032,34 @@ class AutopilotEndpoint:
 
     def _on_mission_request_item(self, message: Message, now_s: float) -> None:
         self._mission_ack(message, mavlink.MAV_MISSION_INVALID_SEQUENCE)
+
+    def _on_mission_item_int(self, message: Message, now_s: float) -> None:
+        if message.mission_type != mavlink.MAV_MISSION_TYPE_MISSION or message.current not in (
+            2,
+            3,
+        ):
+            self._mission_ack(message, mavlink.MAV_MISSION_ERROR)  # no upload in progress
+            return
+        if message.current == 3:
+            altitude_msl_m = self._altitude_msl_m(message.frame, float(message.z))
+            if altitude_msl_m is None:
+                self._mission_ack(message, mavlink.MAV_MISSION_UNSUPPORTED_FRAME)
+                return
+            self._altitude_target_m = altitude_msl_m
+            self._mission_ack(message, mavlink.MAV_MISSION_ACCEPTED)
+            return
+        point = self._global_point(message.frame, message.x, message.y, float(message.z))
+        if point is None:
+            self._mission_ack(message, mavlink.MAV_MISSION_INVALID)
+            return
+        if self._mode != PlaneMode.GUIDED:
+            # ArduPlane's handle_guided_request: only GUIDED takes a guided waypoint.
+            self._mission_ack(message, mavlink.MAV_MISSION_ERROR)
+            return
+        # set_guided_WP: a new destination and direction; the loiter radius stays.
+        self._destination = _Destination(point[0], point[1], self._destination.radius_m)
+        self._altitude_target_m = point[2]
+        self._mission_ack(message, mavlink.MAV_MISSION_ACCEPTED)
 
     # ---- telemetry messages
 

@@ -194,10 +194,7 @@ def test_roll_only_attitude_target_banks_then_times_out_to_loiter() -> None:
     assert h.endpoints[0].failsafe_active
     texts = [m.text for m in h.messages("STATUSTEXT")]
     assert any("loitering" in t for t in texts)
-    # loiter: coordinated turn at airspeed / WP_LOITER_RAD
     h.run_for(3.0)
-    loiter_rate = 20.0 / h.endpoints[0].params["WP_LOITER_RAD"]
-    assert h.fleet.turn_rate_rad_s[0] == pytest.approx(loiter_rate, rel=0.05)
     assert h.states()[0].altitude_msl_m == pytest.approx(700.0, abs=0.5)
     assert h.states()[0].airspeed_m_s == pytest.approx(20.0, abs=0.1)
     # steering resumes when commands come back
@@ -383,6 +380,7 @@ def test_adsb_position_noise_comes_from_the_generator() -> None:
 def test_position_target_z_moves_only_the_altitude_target_as_arduplane() -> None:
     h = make_harness()
     h.set_mode(PlaneMode.GUIDED)
+    before = h.endpoints[0].command(h.now_s)
     mask = 0b1111_1111_1111 & ~4  # everything ignored but z
     h.send(
         h.gcs.set_position_target_local_ned_encode(
@@ -391,7 +389,7 @@ def test_position_target_z_moves_only_the_altitude_target_as_arduplane() -> None
     )
     command = h.endpoints[0].command(h.now_s)
     assert command.altitude_msl_m == pytest.approx(760.0)  # home 700 m, z = -60 m (down)
-    assert command.turn_rate_rad_s == 0.0 and command.airspeed_m_s == 20.0
+    assert dataclasses.replace(command, altitude_msl_m=before.altitude_msl_m) == before
 
 
 def test_get_message_interval_reports_the_current_rate() -> None:
