@@ -130,6 +130,8 @@ class Decision:
     """The own state the decision was computed from."""
     stale_neighbours: tuple[int, ...] = ()
     """Neighbours whose data was older than the timeout (or missing)."""
+    direction_enu: tuple[float, float] | None = None
+    """The desired direction p (east, north unit vector) of the decision; None with STOP."""
 
     @property
     def steering(self) -> bool:
@@ -270,6 +272,7 @@ class GuidanceNode:
             self._report_transition(decision)
             return decision
         direction_enu = self._direction(own)
+        p_enu = (float(direction_enu[0]), float(direction_enu[1]))
         yaw = float(compass_rad_to_enu_yaw_rad(own.heading_rad))
         direction = rotate_into_frame(direction_enu, yaw)
         heading = np.array([1.0, 0.0])
@@ -282,13 +285,15 @@ class GuidanceNode:
         if stale:
             v, omega = unicycle_command(np.zeros(2), heading, direction, cfg.law)
             decision = Decision(
-                now_s, SteeringMode.DIRECTION_ONLY, float(v), float(omega), own, stale
+                now_s, SteeringMode.DIRECTION_ONLY, float(v), float(omega), own, stale, p_enu
             )
         else:
             reports = [self._neighbours[j] for j in cfg.gains.neighbours]
             relative = relative_positions_in_own_frame(own, reports, now_s)
             v_f, omega_f = agent_command(relative, heading, direction, cfg.gains, cfg.law)
-            decision = Decision(now_s, SteeringMode.FORMATION, v_f, omega_f, own)
+            decision = Decision(
+                now_s, SteeringMode.FORMATION, v_f, omega_f, own, direction_enu=p_enu
+            )
         self._report_transition(decision)
         return decision
 

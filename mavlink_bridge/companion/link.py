@@ -36,10 +36,15 @@ from mavlink_bridge.companion.neighbours import (
 )
 from mavlink_bridge.companion.profiles import (
     ACK_TIMEOUT_S,
+    DEFAULT_REPOSITION_LEAD_S,
+    DEFAULT_REPOSITION_PERIOD_S,
+    DEFAULT_SPEED_THRESHOLD_M_S,
     ProfileName,
+    RepositionSettings,
     SteeringProfile,
     VehicleLimits,
     VehicleView,
+    loiter_radius_m,
     mode_engaged,
     set_mode_command,
 )
@@ -103,8 +108,13 @@ class LinkConfig:
     """Local time to wait for the parameters before using fallback_limits, s."""
     pre_stream_s: float = 1.0
     """px4: setpoints streamed this long (autopilot clock) before OFFBOARD is asked, s."""
-    speed_threshold_m_s: float = 0.5
+    speed_threshold_m_s: float = DEFAULT_SPEED_THRESHOLD_M_S
     """ardupilot: speed change that triggers a new GUIDED_CHANGE_SPEED, m/s."""
+    reposition_period_s: float = DEFAULT_REPOSITION_PERIOD_S
+    """ardupilot: the GUIDED destination is moved ahead along p this often (autopilot
+    clock), s; 0 never moves it (a lapse then flies back to where GUIDED was engaged)."""
+    reposition_lead_s: float = DEFAULT_REPOSITION_LEAD_S
+    """ardupilot: how far ahead along p, in seconds of flight at the ground speed, s."""
     signing: SigningConfig | None = None
     """MAVLink 2 signing of outgoing packets and checking of incoming ones; None: off."""
 
@@ -113,6 +123,11 @@ class LinkConfig:
             raise GuidanceLinkError(f"target_system must be 1..255, got {self.target_system}")
         if not self.telemetry_rate_hz > 0 or not self.share_rate_hz > 0:
             raise GuidanceLinkError("telemetry_rate_hz and share_rate_hz must be positive")
+        if not (self.reposition_period_s >= 0 and self.reposition_lead_s >= 0):
+            raise GuidanceLinkError(
+                "reposition_period_s and reposition_lead_s must be >= 0, got "
+                f"{self.reposition_period_s} and {self.reposition_lead_s}"
+            )
 
 
 @dataclass
@@ -393,6 +408,16 @@ class GuidanceLink:
             return None
         return VehicleLimits(math.radians(roll_deg), v_min, v_max)
 
+    def _reposition_settings(self) -> RepositionSettings | None:
+        if self.config.profile != "ardupilot" or self.config.reposition_period_s == 0:
+            return None
+        dubins = self.node.config.law.limits
+        return RepositionSettings(
+            self.config.reposition_period_s,
+            self.config.reposition_lead_s,
+            loiter_radius_m(dubins.v_max_m_s, dubins.omega_max_rad_s),
+        )
+
     def _configure(self, local_s: float, out: LinkOutput) -> None:
         if local_s >= self._next_request_local_s:
             self._request_streams(out)
@@ -446,6 +471,7 @@ class GuidanceLink:
             self.config.target_system,
             limits,
             self.config.speed_threshold_m_s,
+            self._reposition_settings(),
         )
         self.phase = LinkPhase.ENGAGE
         if self._custom_mode is not None and mode_engaged(self._custom_mode, self.config.profile):
@@ -478,9 +504,11 @@ class GuidanceLink:
                 )
             return
         if self.profile is not None:
-            before = self.profile.speed_commands_refused
-            self.profile.on_ack(ack, self.clock.now(local_s) or 0.0)
-            self.counters.acks_refused += self.profile.speed_commands_refused - before
+            p = self.profile
+            before = p.speed_commands_refused + p.reposition_commands_refused
+            p.on_ack(ack, self.clock.now(local_s) or 0.0)
+            after = p.speed_commands_refused + p.reposition_commands_refused
+            self.counters.acks_refused += after - before
 
     def _on_own_position(self, message: Message, out: LinkOutput) -> None:
         state = own_state_from_global_position(message)

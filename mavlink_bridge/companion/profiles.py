@@ -8,6 +8,11 @@ MAVLink messages (not yet packed) and it reads the COMMAND_ACKs that concern it.
   (>= 10 Hz); MAV_CMD_GUIDED_CHANGE_SPEED only when the speed command has moved by more
   than a threshold, its ACK checked (resent until ACCEPTED). V is the measured airspeed
   when known (a coordinated turn at bank phi turns at g tan(phi) / V_air), else v.
+  While it steers it also keeps the GUIDED destination a short way ahead along p
+  (:class:`RepositionSettings`): ArduPlane flies to that destination and circles it
+  when the forced roll lapses (3 s after the last attitude target), so a node that
+  stops leaves its aircraft circling near where it was, not flying back to where
+  GUIDED was engaged.
 - ``velocity``: SET_POSITION_TARGET_LOCAL_NED with velocity (v along the heading) and
   yaw rate, the direct form of the design card (the SITL endpoint flies it; ArduPlane
   itself uses only the altitude of that message).
@@ -30,6 +35,7 @@ from typing import Literal
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
 
+from guidance.frames import ned_offset_to_geodetic_flat_rad
 from guidance.node import Decision
 from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire import units
@@ -63,6 +69,22 @@ stand (the fixed-scale triangle hovered at 1-1.3 % formation error and 3-4 % edg
 over MAVLink); 0.1 m/s is still at most a few commands a second while converging."""
 
 
+DEFAULT_REPOSITION_PERIOD_S = 2.0
+"""How often (autopilot clock) the GUIDED destination is moved ahead, s. With a lead of
+period + ArduPlane's 3 s roll timeout, a lapse at any moment finds the destination
+between 0 and one period's flight (2 s x 22 m/s = 44 m) ahead of the aircraft, well
+inside the loiter circle; one COMMAND_INT every 2 s is a small load next to the 10 Hz
+attitude targets."""
+DEFAULT_REPOSITION_LEAD_S = 5.0
+"""How far ahead along p the GUIDED destination is put, in seconds of flight at the
+aircraft's ground speed (5 s = the 2 s period + the 3 s timeout: see above)."""
+LOITER_RADIUS_MARGIN = 1.2
+"""The loiter radius sent is the mission's smallest turn radius v_max / omega_max times
+this, so that the circle is one the aircraft can fly at any speed the law commands."""
+DO_REPOSITION_DEFAULT_SPEED = -1.0
+"""param1 of MAV_CMD_DO_REPOSITION: -1 keeps the current speed (Plane ignores it)."""
+
+
 class ProfileError(MavlinkBridgeError, ValueError):
     """A profile setting is out of range, or an unknown profile was named."""
 
@@ -77,6 +99,59 @@ class VehicleLimits:
     """AIRSPEED_MIN, m/s."""
     airspeed_max_m_s: float
     """AIRSPEED_MAX, m/s."""
+
+
+@dataclass(frozen=True)
+class RepositionSettings:
+    """ardupilot: how the GUIDED destination is kept ahead of the aircraft."""
+
+    period_s: float = DEFAULT_REPOSITION_PERIOD_S
+    """Time between two DO_REPOSITION commands, autopilot clock, s."""
+    lead_s: float = DEFAULT_REPOSITION_LEAD_S
+    """The destination is this many seconds of flight ahead along p, s."""
+    radius_m: float = 100.0
+    """Loiter radius sent in param3, m (the link uses the mission's limits)."""
+
+    def __post_init__(self) -> None:
+        if not (self.period_s > 0 and self.lead_s >= 0 and self.radius_m > 0):
+            raise ProfileError(
+                "reposition settings need period_s > 0, lead_s >= 0 and radius_m > 0, got "
+                f"{self.period_s}, {self.lead_s}, {self.radius_m}"
+            )
+
+
+def loiter_radius_m(v_max_m_s: float, omega_max_rad_s: float) -> float:
+    """The loiter radius for a mission's Dubins limits: its smallest turn radius with a
+    margin, m."""
+    return LOITER_RADIUS_MARGIN * v_max_m_s / omega_max_rad_s
+
+
+def reposition_command(
+    encoder: mavlink.MAVLink,
+    target_system: int,
+    latitude_rad: float,
+    longitude_rad: float,
+    altitude_msl_m: float,
+    radius_m: float,
+) -> Message:
+    """MAV_CMD_DO_REPOSITION as COMMAND_INT (ArduPlane answers UNSUPPORTED to it as
+    COMMAND_LONG): fly to (and circle clockwise) this point at this MSL altitude, without a
+    mode change (no MAV_DO_REPOSITION_FLAGS_CHANGE_MODE: outside GUIDED it FAILs)."""
+    return encoder.command_int_encode(
+        target_system,
+        mavlink.MAV_COMP_ID_AUTOPILOT1,
+        mavlink.MAV_FRAME_GLOBAL,  # z above mean sea level, as GLOBAL_POSITION_INT.alt
+        mavlink.MAV_CMD_DO_REPOSITION,
+        0,
+        0,
+        DO_REPOSITION_DEFAULT_SPEED,
+        0,  # flags: never change the mode
+        radius_m,
+        0,  # clockwise
+        units.rad_to_degE7(latitude_rad),
+        units.rad_to_degE7(longitude_rad),
+        altitude_msl_m,
+    )
 
 
 @dataclass(frozen=True)
@@ -142,9 +217,11 @@ class SteeringProfile:
         target_system: int,
         limits: VehicleLimits,
         speed_threshold_m_s: float = DEFAULT_SPEED_THRESHOLD_M_S,
+        reposition: RepositionSettings | None = None,
     ) -> None:
         """``speed_threshold_m_s``: change of the speed command that triggers a new
-        MAV_CMD_GUIDED_CHANGE_SPEED (ardupilot), m/s."""
+        MAV_CMD_GUIDED_CHANGE_SPEED (ardupilot), m/s. ``reposition``: keep the GUIDED
+        destination ahead (ardupilot); None: never move it."""
         if name not in PROFILES:
             raise ProfileError(f"unknown profile {name!r}; expected one of {list(PROFILES)}")
         if not speed_threshold_m_s >= 0:
@@ -153,6 +230,11 @@ class SteeringProfile:
         self.target_system = target_system
         self.limits = limits
         self.speed_threshold_m_s = speed_threshold_m_s
+        self.reposition = reposition if name == "ardupilot" else None
+        self._next_reposition_s: float | None = None
+        self._hold_altitude_msl_m: float | None = None
+        self.reposition_commands_sent = 0
+        self.reposition_commands_refused = 0
         self._speed_acked_m_s: float | None = None
         self._speed_pending: tuple[float, float] | None = None
         """(speed, time sent) of a GUIDED_CHANGE_SPEED awaiting its ACK."""
@@ -161,9 +243,12 @@ class SteeringProfile:
         self.speed_commands_refused = 0
 
     def mode_changed(self) -> None:
-        """The autopilot (re)entered the steering mode: its speed target was reset."""
+        """The autopilot (re)entered the steering mode: its speed target was reset, and
+        its GUIDED destination is where it was engaged (moved ahead at the next steer)."""
         self._speed_acked_m_s = None
         self._speed_pending = None
+        self._next_reposition_s = None
+        self._hold_altitude_msl_m = None
 
     def clip_speed(self, speed_m_s: float) -> float:
         """The speed command within the vehicle's airspeed limits, m/s."""
@@ -182,7 +267,18 @@ class SteeringProfile:
         return [self._px4(encoder, decision, view)]
 
     def on_ack(self, ack: Message, now_s: float) -> None:
-        """Read a COMMAND_ACK (only GUIDED_CHANGE_SPEED's concern the profile)."""
+        """Read a COMMAND_ACK (GUIDED_CHANGE_SPEED's and DO_REPOSITION's concern the profile)."""
+        if ack.command == mavlink.MAV_CMD_DO_REPOSITION:
+            if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+                self.reposition_commands_refused += 1
+                if self.reposition_commands_refused == 1:
+                    logger.warning(
+                        "sysid %d: DO_REPOSITION refused (result %d): if steering lapses the "
+                        "aircraft flies back to where GUIDED was engaged",
+                        self.target_system,
+                        ack.result,
+                    )
+            return
         if ack.command != MAV_CMD_GUIDED_CHANGE_SPEED or self._speed_pending is None:
             return
         speed, _ = self._speed_pending
@@ -248,7 +344,34 @@ class SteeringProfile:
             )
             self._speed_pending = (speed, now_s)
             self.speed_commands_sent += 1
+        reposition = self._reposition(encoder, decision, now_s)
+        if reposition is not None:
+            out.append(reposition)
         return out
+
+    def _reposition(
+        self, encoder: mavlink.MAVLink, decision: Decision, now_s: float
+    ) -> Message | None:
+        settings = self.reposition
+        own = decision.own
+        if settings is None or own is None or decision.direction_enu is None:
+            return None
+        if self._next_reposition_s is not None and now_s < self._next_reposition_s - 1e-9:
+            return None
+        self._next_reposition_s = now_s + settings.period_s
+        if self._hold_altitude_msl_m is None:
+            # The altitude GUIDED was engaged at, which is ArduPlane's own target then;
+            # resending the current altitude instead would let the target walk with errors.
+            self._hold_altitude_msl_m = own.altitude_msl_m
+        east, north = decision.direction_enu
+        ahead_m = settings.lead_s * math.hypot(own.velocity_north_m_s, own.velocity_east_m_s)
+        lat, lon = ned_offset_to_geodetic_flat_rad(
+            north * ahead_m, east * ahead_m, own.latitude_rad, own.longitude_rad
+        )
+        self.reposition_commands_sent += 1
+        return reposition_command(
+            encoder, self.target_system, lat, lon, self._hold_altitude_msl_m, settings.radius_m
+        )
 
     def _velocity(self, encoder: mavlink.MAVLink, decision: Decision) -> Message:
         assert decision.own is not None  # checked by steer()

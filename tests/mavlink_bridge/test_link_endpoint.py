@@ -15,10 +15,12 @@ import pytest
 from bridge_harness import Harness, make_harness
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from guidance.frames import geodetic_to_ned_flat_m
 from guidance.gain_cache import designed_gains
 from guidance.mission import formation_law, load_mission
 from guidance.node import GuidanceNode, NodeConfig, SteeringMode
 from mavlink_bridge.autopilot.adsb import TrafficTarget
+from mavlink_bridge.autopilot.loiter import distance_to_centre_m
 from mavlink_bridge.autopilot.vehicle import aircraft_states
 from mavlink_bridge.companion.link import (
     AutopilotNotFoundError,
@@ -27,7 +29,12 @@ from mavlink_bridge.companion.link import (
     LinkOutput,
     LinkPhase,
 )
-from mavlink_bridge.companion.profiles import ProfileName, VehicleLimits
+from mavlink_bridge.companion.profiles import (
+    DEFAULT_REPOSITION_PERIOD_S,
+    ProfileName,
+    VehicleLimits,
+    loiter_radius_m,
+)
 from mavlink_bridge.wire.modes import PlaneMode
 
 MISSION = Path(__file__).resolve().parents[2] / "missions" / "j3cub-triangle.yaml"
@@ -78,14 +85,23 @@ class Loop:
         return sum(1 for m in self.sent[since:] if m.get_type() == kind)
 
 
-def _loop(profile: ProfileName = "ardupilot", roll_limit_deg: float | None = None) -> Loop:
+def _loop(
+    profile: ProfileName = "ardupilot",
+    roll_limit_deg: float | None = None,
+    reposition_period_s: float = DEFAULT_REPOSITION_PERIOD_S,
+) -> Loop:
     mission = load_mission(MISSION)
     law = formation_law(mission, designed_gains(mission, CACHE))
     harness = make_harness(3, spacing_m=100.0)
     if roll_limit_deg is not None:
         harness.endpoints[0].params.set("ROLL_LIMIT_DEG", roll_limit_deg)
     node = GuidanceNode(NodeConfig(0, law.agent_gains(0), mission.law, mission.plan))
-    config = LinkConfig(target_system=1, profile=profile, fallback_limits=FALLBACK)
+    config = LinkConfig(
+        target_system=1,
+        profile=profile,
+        fallback_limits=FALLBACK,
+        reposition_period_s=reposition_period_s,
+    )
     link = GuidanceLink(config, node, harness.now_s)
     loop = Loop(harness, link)
     loop.deliver(link.start(harness.now_s))
@@ -108,7 +124,9 @@ def test_ardupilot_link_engages_guided_and_streams_roll_at_the_node_rate() -> No
     attitude = loop.count("SET_ATTITUDE_TARGET", mark)
     assert 48 <= attitude <= 52  # 10 Hz of the autopilot clock
     speed = [m for m in loop.sent[mark:] if m.get_type() == "COMMAND_LONG" and m.command == 43000]
-    assert len(speed) < 10  # only when the command moves by more than the threshold
+    # Only when the command moves by more than the threshold (0.1 m/s by default, the
+    # command line's too), not with every decision.
+    assert len(speed) < attitude / 2
     command = endpoint.command(loop.harness.now_s)
     assert command.bank_rad is not None and abs(command.bank_rad) <= math.radians(20.0) + 1e-6
     assert not endpoint.failsafe_active
@@ -171,3 +189,58 @@ def test_no_heartbeat_is_a_clear_error() -> None:
     link.poll(104.0)
     with pytest.raises(AutopilotNotFoundError, match="no HEARTBEAT from system 1"):
         link.poll(105.5)
+
+
+def test_ardupilot_link_keeps_the_guided_destination_ahead_along_p() -> None:
+    loop = _loop()
+    loop.run_for(3.0)
+    mark = len(loop.sent)
+    loop.run_for(10.0)
+    reposition = [m for m in loop.sent[mark:] if getattr(m, "command", None) == 192]
+    assert 4 <= len(reposition) <= 6  # every 2 s of the autopilot clock
+    assert all(m.get_type() == "COMMAND_INT" for m in reposition)  # never COMMAND_LONG
+    assert loop.link.counters.acks_refused == 0  # the endpoint ACCEPTED each
+    limits = load_mission(MISSION).law.limits
+    assert reposition[-1].param3 == pytest.approx(
+        loiter_radius_m(limits.v_max_m_s, limits.omega_max_rad_s)
+    )
+    # The destination is the last one sent: ahead of the aircraft along p (north here).
+    endpoint = loop.harness.endpoints[0]
+    dest = endpoint.guided_destination
+    state = loop.harness.states()[0]
+    north_m, _, _ = geodetic_to_ned_flat_m(
+        dest.latitude_rad, dest.longitude_rad, 0.0, state.latitude_rad, state.longitude_rad, 0.0
+    )
+    assert 0.0 < north_m <= 5.0 * 40.0  # at most the 5 s lead at the fastest ground speed
+
+
+@pytest.mark.parametrize(
+    ("reposition_period_s", "near"),
+    [
+        (DEFAULT_REPOSITION_PERIOD_S, True),  # the node's repositioning: a loiter nearby
+        (0.0, False),  # off: back to where GUIDED was engaged, as the issue saw in a flight
+    ],
+)
+def test_a_lapse_ends_in_a_loiter_near_where_the_aircraft_was(
+    reposition_period_s: float, near: bool
+) -> None:
+    loop = _loop(reposition_period_s=reposition_period_s)
+    loop.run_for(40.0)  # 1 km or so of steering
+    assert loop.link.phase is LinkPhase.STEERING
+    stopped_at = loop.harness.states()[0]
+    loop.connected = False  # the node stops
+    loop.run_for(120.0)
+    endpoint = loop.harness.endpoints[0]
+    assert endpoint.mode == PlaneMode.GUIDED and endpoint.failsafe_active
+    dest = endpoint.guided_destination
+    # Circling the destination...
+    for _ in range(20):
+        loop.run_for(1.0)
+        distance = distance_to_centre_m(dest, loop.harness.states()[0])
+        assert distance == pytest.approx(dest.radius_m, rel=0.15)
+    # ...which is near where the node stopped, or else far behind.
+    from_stop = distance_to_centre_m(dest, stopped_at)
+    if near:
+        assert from_stop < 300.0
+    else:
+        assert from_stop > 800.0

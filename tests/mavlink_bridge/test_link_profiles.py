@@ -7,6 +7,7 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from guidance.frames import geodetic_to_ned_flat_m
 from guidance.node import Decision, OwnState, SteeringMode
 from mavlink_bridge.companion.profiles import (
     MAV_CMD_GUIDED_CHANGE_SPEED,
@@ -16,6 +17,7 @@ from mavlink_bridge.companion.profiles import (
     STANDARD_GRAVITY_M_S2,
     VELOCITY_YAW_RATE_TYPE_MASK,
     ProfileError,
+    RepositionSettings,
     SteeringProfile,
     VehicleLimits,
     VehicleView,
@@ -195,3 +197,71 @@ def test_stop_decision_sends_nothing_and_unknown_profile_fails() -> None:
     assert profile.steer(_encoder(), stop, NO_VIEW, 1.0) == []
     with pytest.raises(ProfileError, match="unknown profile"):
         SteeringProfile("inav", 1, LIMITS)  # type: ignore[arg-type]
+
+
+def _reposition_profile(period_s: float = 2.0, lead_s: float = 5.0) -> SteeringProfile:
+    return SteeringProfile(
+        "ardupilot", 1, LIMITS, reposition=RepositionSettings(period_s, lead_s, 300.0)
+    )
+
+
+def _along_p(time_s: float, altitude_msl_m: float = 400.0) -> Decision:
+    """Flying east at 20 m/s with p = east (ENU (1, 0))."""
+    own = OwnState(time_s, math.radians(-35.0), math.radians(149.0), altitude_msl_m, 0.0, 20.0, 1.5)
+    return Decision(time_s, SteeringMode.FORMATION, 30.0, 0.0, own, direction_enu=(1.0, 0.0))
+
+
+def _repositions(messages: list[mavlink.MAVLink_message]) -> list[mavlink.MAVLink_message]:
+    wire = [_roundtrip(m) for m in messages]
+    assert not [m for m in wire if m.get_type() == "COMMAND_LONG" and m.command == 192]
+    return [m for m in wire if m.get_type() == "COMMAND_INT" and m.command == 192]
+
+
+def test_ardupilot_do_reposition_is_a_command_int_ahead_along_p_at_the_held_altitude() -> None:
+    profile = _reposition_profile()
+    (cmd,) = _repositions(profile.steer(_encoder(), _along_p(10.0), NO_VIEW, 10.0))
+    assert cmd.frame == mavlink.MAV_FRAME_GLOBAL  # z is MSL, as GLOBAL_POSITION_INT.alt
+    assert cmd.param1 == -1.0  # default speed
+    assert not int(cmd.param2) & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+    assert cmd.param3 == 300.0 and cmd.param4 == 0.0  # radius, clockwise
+    assert cmd.z == pytest.approx(400.0)
+    north_m, east_m, _ = geodetic_to_ned_flat_m(
+        units.degE7_to_rad(cmd.x),
+        units.degE7_to_rad(cmd.y),
+        0.0,
+        math.radians(-35.0),
+        math.radians(149.0),
+        0.0,
+    )
+    assert east_m == pytest.approx(5.0 * 20.0, abs=0.05)  # lead 5 s at 20 m/s ground speed
+    assert north_m == pytest.approx(0.0, abs=0.05)
+    assert profile.reposition_commands_sent == 1
+
+
+def test_ardupilot_do_reposition_every_period_of_the_autopilot_clock() -> None:
+    profile = _reposition_profile(period_s=2.0)
+    sent_at = []
+    for k in range(101):  # 10 s of decisions at 10 Hz
+        t = 10.0 + 0.1 * k
+        if _repositions(profile.steer(_encoder(), _along_p(t, 400.0 + k), NO_VIEW, t)):
+            sent_at.append(round(t, 6))
+    assert sent_at == [10.0, 12.0, 14.0, 16.0, 18.0, 20.0]
+    # The altitude stays the one steering started at: the target does not walk with errors.
+    (cmd,) = _repositions(profile.steer(_encoder(), _along_p(22.0, 480.0), NO_VIEW, 22.0))
+    assert cmd.z == pytest.approx(400.0)
+    # Re-entering GUIDED resets the destination there: moved ahead at once, new altitude.
+    profile.mode_changed()
+    (cmd,) = _repositions(profile.steer(_encoder(), _along_p(22.5, 450.0), NO_VIEW, 22.5))
+    assert cmd.z == pytest.approx(450.0)
+
+
+def test_do_reposition_only_for_ardupilot_and_refusals_are_counted() -> None:
+    velocity = SteeringProfile("velocity", 1, LIMITS, reposition=RepositionSettings())
+    assert not _repositions(velocity.steer(_encoder(), _along_p(1.0), NO_VIEW, 1.0))
+    off = SteeringProfile("ardupilot", 1, LIMITS)
+    assert not _repositions(off.steer(_encoder(), _along_p(1.0), NO_VIEW, 1.0))
+    profile = _reposition_profile()
+    profile.steer(_encoder(), _along_p(1.0), NO_VIEW, 1.0)
+    ack = mavlink.MAVLink_command_ack_message(192, mavlink.MAV_RESULT_UNSUPPORTED, 0, 0, 1, 191)
+    profile.on_ack(ack, 1.1)
+    assert profile.reposition_commands_refused == 1
