@@ -229,6 +229,18 @@ class GuidanceNode:
         """Current leg of the route (0 for a constant direction)."""
         return self._leg
 
+    def clock_restarted(self) -> None:
+        """The autopilot's clock went back (it rebooted): forget everything stamped on the
+        old clock (own state, neighbour reports, the decision grid), so the first report
+        on the new clock is taken and a decision falls due at once."""
+        self._own = None
+        self._neighbours.clear()
+        self._next_tick_s = None
+        self._first_decision_s = None
+        self._waiting_reported = False
+        self._last_mode = None
+        self._last_stale = ()
+
     def observe_own(self, state: OwnState) -> None:
         """A new own state from the autopilot (older reports than the latest are ignored)."""
         if self._own is not None and state.time_s < self._own.time_s:
@@ -356,6 +368,10 @@ class GuidanceNode:
         self._last_stale = decision.stale_neighbours
 
 
+REBOOT_BACKSTEP_S = 1.0
+"""The autopilot clock going back by more than this is a reboot, s (less is reordering)."""
+
+
 class AutopilotClock:
     """The autopilot's clock seen from the node's own (wall or log) clock.
 
@@ -381,10 +397,17 @@ class AutopilotClock:
         """True once a report has been seen."""
         return self._latest is not None
 
-    def observe(self, autopilot_s: float, local_s: float) -> None:
-        """A report stamped ``autopilot_s`` arrived at ``local_s``."""
-        if self._latest is not None and autopilot_s < self._latest[0] - 1.0:
-            # The autopilot rebooted: start again.
+    @property
+    def latest_autopilot_s(self) -> float | None:
+        """The newest autopilot time seen, s (None before any report)."""
+        return None if self._latest is None else self._latest[0]
+
+    def observe(self, autopilot_s: float, local_s: float) -> bool:
+        """A report stamped ``autopilot_s`` arrived at ``local_s``; True if the clock went
+        back by more than :data:`REBOOT_BACKSTEP_S` (the autopilot rebooted): the clock
+        then starts again from this report."""
+        rebooted = self._latest is not None and autopilot_s < self._latest[0] - REBOOT_BACKSTEP_S
+        if rebooted:
             self._anchor = None
         if self._anchor is None:
             self._anchor = (autopilot_s, local_s)
@@ -395,6 +418,7 @@ class AutopilotClock:
         if local_s - l0 > self._window_s:
             # Slide the anchor so the estimate follows changes of the speed-up.
             self._anchor = (a0 + 0.5 * (autopilot_s - a0), l0 + 0.5 * (local_s - l0))
+        return rebooted
 
     def now(self, local_s: float) -> float | None:
         """The autopilot time at ``local_s`` (None before any report)."""

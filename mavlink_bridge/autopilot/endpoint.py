@@ -109,6 +109,7 @@ from mavlink_bridge.wire.ardupilot import (
     is_velocity_yaw_rate_mask,
 )
 from mavlink_bridge.wire.framing import DropReason, decode_datagram
+from mavlink_bridge.wire.messages import FirmwareVersion, encode_flight_sw_version
 from mavlink_bridge.wire.modes import IMPLEMENTED_MODES, PlaneMode
 from mavlink_bridge.wire.signing import SignatureVerifier, SigningConfig
 
@@ -1217,8 +1218,8 @@ class AutopilotEndpoint:
 
     def _autopilot_version(self) -> Message:
         major, minor, patch = ARDUPILOT_VERSION
-        version = (
-            (major << 24) | (minor << 16) | (patch << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL
+        version = encode_flight_sw_version(
+            FirmwareVersion(major, minor, patch, mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL)
         )
         return self._encoder.autopilot_version_encode(
             _CAPABILITIES,

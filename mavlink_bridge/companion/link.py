@@ -14,7 +14,17 @@ that bound the commands (roll limit, airspeed limits; the mission's limits after
 GLOBAL_POSITION_INT that finds a decision due (at the node's rate of the autopilot clock)
 becomes a command at once, so a command follows the telemetry that caused it with no
 waiting. If someone else changes the mode while steering, the link stops steering and
-does not fight back; it resumes only when the steering mode is selected again.
+does not fight back (the change is logged with both mode names); it resumes only when the
+steering mode is selected again.
+
+An autopilot reboot shows as its boot clock going back: the link reports it ("autopilot
+rebooted: boot clock went back from 812.3 s to 4.1 s"), re-synchronises at once (the
+node forgets what was stamped on the old clock, the telemetry is asked for again) and
+stops steering. A rebooted autopilot comes up in another mode, and the link never
+re-engages one by itself after a reboot: when a pilot selects the steering mode again,
+steering resumes with the next own position (within one decision period). Telemetry that
+stops while HEARTBEATs still come is asked for again every ``STREAM_RETRY_S``.
+AUTOPILOT_VERSION is asked for once and its version logged.
 """
 
 from __future__ import annotations
@@ -46,10 +56,12 @@ from mavlink_bridge.companion.profiles import (
     VehicleView,
     loiter_radius_m,
     mode_engaged,
+    mode_name,
     set_mode_command,
 )
 from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire.framing import decode_datagram
+from mavlink_bridge.wire.messages import decode_flight_sw_version
 from mavlink_bridge.wire.signing import SignatureVerifier, SigningConfig
 
 logger = logging.getLogger(__name__)
@@ -65,6 +77,9 @@ _AIRSPEED_MIN_PARAMS = ("AIRSPEED_MIN", "ARSPD_FBW_MIN")
 _AIRSPEED_MAX_PARAMS = ("AIRSPEED_MAX", "ARSPD_FBW_MAX")
 _ENGAGE_GRACE_S = 2.0
 """After engaging, heartbeats may still show the previous mode for this long, s."""
+STREAM_RETRY_S = 2.0
+"""Local time without own positions (HEARTBEATs coming) after which the telemetry is asked
+for again, s: a rebooted autopilot streams only what it is asked for."""
 
 
 class GuidanceLinkError(MavlinkBridgeError, RuntimeError):
@@ -199,6 +214,11 @@ class GuidanceLink:
         self._airspeed_m_s: float | None = None
         self._local_ned_m: tuple[float, float, float] | None = None
         self._next_share_s = -math.inf
+        self._last_own_local_s: float | None = None
+        self._next_stream_retry_local_s = -math.inf
+        self._version_logged = False
+        self.reboots = 0
+        """Autopilot reboots seen (boot clock went back)."""
         self.profile: SteeringProfile | None = None
         self.last_decision: Decision | None = None
 
@@ -268,6 +288,12 @@ class GuidanceLink:
             return out
         if self.phase is LinkPhase.CONFIGURE:
             self._configure(local_s, out)
+        elif self._telemetry_missing(local_s):
+            logger.info(
+                "sysid %d: no own position: asking for telemetry again", self.config.target_system
+            )
+            self._request_streams(out)
+            self._next_stream_retry_local_s = local_s + STREAM_RETRY_S
         now_s = self.clock.now(local_s)
         if now_s is None:
             return out
@@ -302,10 +328,14 @@ class GuidanceLink:
         if message.get_srcComponent() != mavlink.MAV_COMP_ID_AUTOPILOT1:
             return
         if kind in _TIME_BOOT_MESSAGES:
-            self.clock.observe(message.time_boot_ms / 1000.0, local_s)
+            before_s = self.clock.latest_autopilot_s
+            boot_s = message.time_boot_ms / 1000.0
+            if self.clock.observe(boot_s, local_s) and before_s is not None:
+                self._on_reboot(before_s, boot_s, local_s, out)
         if kind == "HEARTBEAT":
             self._on_heartbeat(message, local_s, out)
         elif kind == "GLOBAL_POSITION_INT":
+            self._last_own_local_s = local_s
             self._on_own_position(message, out)
         elif kind == "ADSB_VEHICLE" and self.config.neighbours == "adsb":
             now_s = self.clock.now(local_s)
@@ -324,6 +354,48 @@ class GuidanceLink:
             self._on_ack(message, local_s)
         elif kind == "STATUSTEXT":
             logger.info("sysid %d says: %s", self.config.target_system, message.text)
+        elif kind == "AUTOPILOT_VERSION" and not self._version_logged:
+            self._version_logged = True
+            logger.info(
+                "sysid %d: autopilot version %s",
+                self.config.target_system,
+                decode_flight_sw_version(int(message.flight_sw_version)),
+            )
+
+    def _telemetry_missing(self, local_s: float) -> bool:
+        if self.phase not in (LinkPhase.ENGAGE, LinkPhase.STEERING, LinkPhase.PAUSED):
+            return False
+        last = self._last_own_local_s
+        stale = last is None or local_s - last > STREAM_RETRY_S
+        return stale and local_s >= self._next_stream_retry_local_s
+
+    def _on_reboot(self, before_s: float, boot_s: float, local_s: float, out: LinkOutput) -> None:
+        self.reboots += 1
+        steering = self.phase in (LinkPhase.ENGAGE, LinkPhase.STEERING)
+        logger.warning(
+            "sysid %d: autopilot rebooted: boot clock went back from %.1f s to %.1f s; %s",
+            self.config.target_system,
+            before_s,
+            boot_s,
+            "guidance stops steering and will not re-engage (select the steering mode again "
+            "to resume)"
+            if steering
+            else "clock re-synchronised",
+        )
+        # Everything stamped on the old clock goes: the node's states and decision grid,
+        # the engagement time, the sharing and command timers.
+        self.node.clock_restarted()
+        self._engaged_at_s = None
+        self._next_share_s = -math.inf
+        self._pre_stream_from_s = None
+        if self.profile is not None:
+            self.profile.mode_changed()
+        if steering:
+            self.phase = LinkPhase.PAUSED
+        if self.phase is not LinkPhase.CONFIGURE:
+            # A rebooted autopilot streams only what it is asked for.
+            self._request_streams(out)
+            self._next_stream_retry_local_s = local_s + STREAM_RETRY_S
 
     def _on_heartbeat(self, message: Message, local_s: float, out: LinkOutput) -> None:
         if (
@@ -331,8 +403,16 @@ class GuidanceLink:
             or message.autopilot == mavlink.MAV_AUTOPILOT_INVALID
         ):
             return
+        previous_mode = self._custom_mode
         self._custom_mode = int(message.custom_mode)
         engaged = mode_engaged(self._custom_mode, self.config.profile)
+        if previous_mode is not None and previous_mode != self._custom_mode:
+            logger.info(
+                "sysid %d: mode %s -> %s",
+                self.config.target_system,
+                mode_name(previous_mode, self.config.profile),
+                mode_name(self._custom_mode, self.config.profile),
+            )
         if self.phase is LinkPhase.WAIT_HEARTBEAT:
             logger.info(
                 "sysid %d: autopilot found (custom mode %d)",
@@ -342,6 +422,7 @@ class GuidanceLink:
             self.phase = LinkPhase.CONFIGURE
             self._configure_started_local_s = local_s
             self._next_request_local_s = local_s
+            self._request_version(out)
             self._configure(local_s, out)
             return
         now_s = self.clock.now(local_s)
@@ -355,15 +436,20 @@ class GuidanceLink:
             )
             if not grace:
                 logger.warning(
-                    "sysid %d: mode changed to %d by someone else: guidance stops steering and "
-                    "will not re-engage (select the steering mode again to resume)",
+                    "sysid %d: mode changed from %s to %s by someone else: guidance stops "
+                    "steering and will not re-engage (select the steering mode again to resume)",
                     self.config.target_system,
-                    self._custom_mode,
+                    mode_name(previous_mode, self.config.profile)
+                    if previous_mode is not None
+                    else "?",
+                    mode_name(self._custom_mode, self.config.profile),
                 )
                 self.phase = LinkPhase.PAUSED
         elif self.phase is LinkPhase.PAUSED and engaged:
             logger.warning(
-                "sysid %d: steering mode selected again: resuming", self.config.target_system
+                "sysid %d: steering mode %s selected again: resuming",
+                self.config.target_system,
+                mode_name(self._custom_mode, self.config.profile),
             )
             self._enter_steering(now_s)
 
@@ -373,6 +459,24 @@ class GuidanceLink:
         self._engaged_at_s = now_s
         self.profile.mode_changed()
         logger.info("sysid %d: steering (%s profile)", self.config.target_system, self.profile.name)
+
+    def _request_version(self, out: LinkOutput) -> None:
+        self._send(
+            out,
+            self._encoder.command_long_encode(
+                self.config.target_system,
+                mavlink.MAV_COMP_ID_AUTOPILOT1,
+                mavlink.MAV_CMD_REQUEST_MESSAGE,
+                0,
+                mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            ),
+        )
 
     def _request_streams(self, out: LinkOutput) -> None:
         rate = self.config.telemetry_rate_hz
@@ -421,6 +525,7 @@ class GuidanceLink:
     def _configure(self, local_s: float, out: LinkOutput) -> None:
         if local_s >= self._next_request_local_s:
             self._request_streams(out)
+            self._next_stream_retry_local_s = local_s + STREAM_RETRY_S
             if self.config.profile != "px4":
                 names = [*_ROLL_PARAMS, *_AIRSPEED_MIN_PARAMS, *_AIRSPEED_MAX_PARAMS]
                 for name in names:

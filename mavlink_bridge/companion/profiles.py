@@ -202,6 +202,29 @@ def mode_engaged(custom_mode: int, profile: ProfileName) -> bool:
     return custom_mode == int(PlaneMode.GUIDED)
 
 
+_PX4_MAIN_MODES = {
+    1: "MANUAL",
+    2: "ALTCTL",
+    3: "POSCTL",
+    4: "AUTO",
+    5: "ACRO",
+    6: "OFFBOARD",
+    7: "STABILIZED",
+    8: "RATTITUDE",
+}
+
+
+def mode_name(custom_mode: int, profile: ProfileName) -> str:
+    """A HEARTBEAT custom_mode by name (ArduPlane's modes, or PX4's main mode)."""
+    if profile == "px4":
+        main = (custom_mode >> 16) & 0xFF
+        return _PX4_MAIN_MODES.get(main, f"PX4 main mode {main}")
+    try:
+        return PlaneMode(custom_mode).name
+    except ValueError:
+        return f"mode {custom_mode}"
+
+
 def bank_for_turn_rad(speed_m_s: float, turn_rate_rad_s: float, roll_limit_rad: float) -> float:
     """NED bank (positive right) for an ENU turn rate (positive left), clipped to the limit."""
     phi = math.atan(speed_m_s * -turn_rate_rad_s / STANDARD_GRAVITY_M_S2)

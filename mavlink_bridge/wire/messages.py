@@ -114,3 +114,44 @@ def decode_adsb_vehicle(message: Message) -> AdsbReport | None:
         velocity_north_m_s=north,
         velocity_east_m_s=east,
     )
+
+
+_FIRMWARE_TYPES = {
+    mavlink.FIRMWARE_VERSION_TYPE_DEV: "dev",
+    mavlink.FIRMWARE_VERSION_TYPE_ALPHA: "alpha",
+    mavlink.FIRMWARE_VERSION_TYPE_BETA: "beta",
+    mavlink.FIRMWARE_VERSION_TYPE_RC: "rc",
+    mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL: "official",
+}
+
+
+@dataclass(frozen=True)
+class FirmwareVersion:
+    """AUTOPILOT_VERSION.flight_sw_version: major.minor.patch and the release type."""
+
+    major: int
+    minor: int
+    patch: int
+    release_type: int
+    """FIRMWARE_VERSION_TYPE (0 dev, 64 alpha, 128 beta, 192 rc, 255 official)."""
+
+    def __str__(self) -> str:
+        kind = _FIRMWARE_TYPES.get(self.release_type, f"type {self.release_type}")
+        return f"{self.major}.{self.minor}.{self.patch} ({kind})"
+
+
+def encode_flight_sw_version(version: FirmwareVersion) -> int:
+    """The uint32 of AUTOPILOT_VERSION.flight_sw_version (one byte each, major first)."""
+    return (
+        (version.major & 0xFF) << 24
+        | (version.minor & 0xFF) << 16
+        | (version.patch & 0xFF) << 8
+        | (version.release_type & 0xFF)
+    )
+
+
+def decode_flight_sw_version(value: int) -> FirmwareVersion:
+    """The version packed in AUTOPILOT_VERSION.flight_sw_version."""
+    return FirmwareVersion(
+        (value >> 24) & 0xFF, (value >> 16) & 0xFF, (value >> 8) & 0xFF, value & 0xFF
+    )
