@@ -278,3 +278,35 @@ def test_autopilot_clock_follows_a_speedup() -> None:
     assert clock.rate == pytest.approx(10.0, rel=1e-6)
     assert clock.now(1000.99 + 0.5) == pytest.approx(50.0 + 9.9 + 5.0, rel=1e-6)
     assert unit_vector(0.0)[0] == 1.0
+
+
+def test_after_a_clock_restart_the_new_clock_is_taken_at_once(
+    mission: Mission, law: FormationLaw
+) -> None:
+    """The bug of issue 9: after an autopilot reboot the node dropped own states older than
+    the last and its tick grid stayed on the old clock, so it was silent until the new
+    clock passed the old one (812 s here)."""
+    node = _one_node(mission, law)
+    old = _states(mission.initial.poses[:1], np.zeros((1, 2)), 812.3, ORIGIN)[0]
+    node.observe_own(old)
+    assert node.tick(812.3) is not None
+    new = OwnState(**{**old.__dict__, "time_s": 4.1})
+    node.observe_own(new)
+    assert node.own is old and node.tick(4.1) is None  # what the node did without being told
+    node.clock_restarted()
+    assert node.own is None
+    node.observe_own(new)
+    assert node.own is new
+    decision = node.tick(4.1)
+    assert decision is not None and decision.steering
+    assert node.tick(4.15) is None and node.tick(4.2) is not None  # the grid on the new clock
+
+
+def test_autopilot_clock_reports_a_reboot_and_starts_again() -> None:
+    clock = AutopilotClock()
+    assert not any(clock.observe(800.0 + 0.1 * k, 10.0 + 0.1 * k) for k in range(50))
+    assert not clock.observe(804.5, 14.95)  # a late packet, not a reboot
+    assert clock.observe(4.1, 16.0)
+    assert clock.latest_autopilot_s == 4.1
+    # Extrapolated from the new clock (at the rate estimated so far, about 1).
+    assert clock.now(16.5) == pytest.approx(4.6, abs=0.05)

@@ -7,7 +7,10 @@ simulated time, as a replay on the log's clock would be) and its output goes bac
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,6 +23,7 @@ from guidance.gain_cache import designed_gains
 from guidance.mission import formation_law, load_mission
 from guidance.node import GuidanceNode, NodeConfig, SteeringMode
 from mavlink_bridge.autopilot.adsb import TrafficTarget
+from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint
 from mavlink_bridge.autopilot.loiter import distance_to_centre_m
 from mavlink_bridge.autopilot.vehicle import aircraft_states
 from mavlink_bridge.companion.link import (
@@ -244,3 +248,71 @@ def test_a_lapse_ends_in_a_loiter_near_where_the_aircraft_was(
         assert from_stop < 300.0
     else:
         assert from_stop > 800.0
+
+
+def _reboot(loop: Loop) -> None:
+    """Autopilot 0 reboots: a fresh endpoint, its boot clock from 0, in CRUISE, streaming
+    nothing until asked (as ArduPlane SITL)."""
+    h = loop.harness
+    old = h.endpoints[0]
+    config = dataclasses.replace(old.config, initial_stream_rate_hz=0.0)
+    h.endpoints[0] = AutopilotEndpoint(config, h.states()[0], h.now_s)
+
+
+def test_reboot_is_reported_resynced_and_steering_waits_for_the_pilot(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    loop = _loop()
+    loop.run_for(20.0)
+    assert loop.link.phase is LinkPhase.STEERING
+    _reboot(loop)
+    mark = len(loop.sent)
+    with caplog.at_level(logging.WARNING):
+        loop.run_for(10.0)
+    assert loop.link.reboots == 1
+    assert re.search(
+        r"autopilot rebooted: boot clock went back from 2\d\.\d s to \d\.\d s", caplog.text
+    )
+    assert loop.link.phase is LinkPhase.PAUSED
+    # Never re-engages by itself, and sends no steering meanwhile...
+    assert not [m for m in loop.sent[mark:] if getattr(m, "command", None) == 176]
+    assert loop.count("SET_ATTITUDE_TARGET", mark) == 0
+    assert loop.harness.endpoints[0].mode == PlaneMode.CRUISE
+    # ...but its clock follows the new one at once (telemetry asked for again).
+    own = loop.link.node.own
+    assert own is not None and own.time_s < 10.0
+    # A pilot selects GUIDED: steering resumes within one decision period of the link
+    # seeing it (the next HEARTBEAT), not before.
+    assert loop.harness.set_mode(PlaneMode.GUIDED) == mavlink.MAV_RESULT_ACCEPTED
+    mark = len(loop.sent)
+    seen_at = None
+    for _ in range(200):
+        loop.step()
+        if seen_at is None and loop.link.phase is LinkPhase.STEERING:
+            seen_at = loop.harness.now_s
+            assert loop.count("SET_ATTITUDE_TARGET", mark) == 0
+            mark = len(loop.sent)
+        if seen_at is not None and loop.count("SET_ATTITUDE_TARGET", mark):
+            break
+    assert seen_at is not None
+    period = loop.link.node.config.period_s
+    assert loop.harness.now_s - seen_at <= period + loop.harness.step_s
+    assert loop.harness.endpoints[0].failsafe_active is False
+
+
+def test_mode_change_is_logged_with_both_names(caplog: pytest.LogCaptureFixture) -> None:
+    loop = _loop()
+    loop.run_for(5.0)
+    with caplog.at_level(logging.WARNING):
+        assert loop.harness.set_mode(PlaneMode.LOITER) == mavlink.MAV_RESULT_ACCEPTED
+        loop.run_for(2.5)
+    assert "mode changed from GUIDED to LOITER by someone else" in caplog.text
+
+
+def test_autopilot_version_is_asked_once_and_logged(caplog: pytest.LogCaptureFixture) -> None:
+    with caplog.at_level(logging.INFO):
+        loop = _loop()
+        loop.run_for(5.0)
+    asks = [m for m in loop.sent if getattr(m, "command", None) == 512]
+    assert len(asks) == 1 and asks[0].param1 == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+    assert "autopilot version 4.5.7 (official)" in caplog.text
