@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import dataclasses
 import gc
 import logging
 import math
 import signal
 import time
 from pathlib import Path
+from typing import Any
 
 from guidance.gain_cache import designed_gains
 from guidance.gain_file import load_design
@@ -28,7 +30,6 @@ from mavlink_bridge.companion.link import (
 )
 from mavlink_bridge.companion.neighbours import NEIGHBOUR_SOURCES
 from mavlink_bridge.companion.profiles import (
-    DEFAULT_SPEED_THRESHOLD_M_S,
     PROFILES,
     STANDARD_GRAVITY_M_S2,
     VehicleLimits,
@@ -42,6 +43,64 @@ EXIT_NO_AUTOPILOT = 3
 """Exit status when the autopilot's HEARTBEAT never came."""
 
 
+def field_default(config_class: type, name: str) -> Any:
+    """The default of a configuration dataclass's field: the one place each setting's
+    default is defined, so the command line flies what a library caller gets."""
+    for f in dataclasses.fields(config_class):
+        if f.name == name:
+            if f.default is dataclasses.MISSING:
+                raise TypeError(f"{config_class.__name__}.{name} has no default")
+            return f.default
+    raise TypeError(f"{config_class.__name__} has no field {name!r}")
+
+
+def add_link_arguments(parser: argparse.ArgumentParser) -> None:
+    """The node and link settings ``guide`` and ``replay`` share, with the library's
+    defaults (NodeConfig, LinkConfig)."""
+    parser.add_argument("--profile", choices=PROFILES, default=field_default(LinkConfig, "profile"))
+    parser.add_argument(
+        "--neighbours",
+        choices=NEIGHBOUR_SOURCES,
+        default=field_default(LinkConfig, "neighbours"),
+    )
+    parser.add_argument(
+        "--rate-hz",
+        type=float,
+        default=field_default(NodeConfig, "rate_hz"),
+        help="decision rate (autopilot clock; default: %(default)s)",
+    )
+    parser.add_argument(
+        "--neighbour-timeout-s",
+        type=float,
+        default=field_default(NodeConfig, "neighbour_timeout_s"),
+    )
+    parser.add_argument(
+        "--heartbeat-timeout-s",
+        type=float,
+        default=field_default(LinkConfig, "heartbeat_timeout_s"),
+        help="wall seconds",
+    )
+    parser.add_argument(
+        "--speed-threshold-m-s",
+        type=float,
+        default=field_default(LinkConfig, "speed_threshold_m_s"),
+        help="speed change that triggers a new GUIDED_CHANGE_SPEED (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--reposition-period-s",
+        type=float,
+        default=field_default(LinkConfig, "reposition_period_s"),
+        help="ardupilot: move the GUIDED destination ahead along p this often (autopilot "
+        "clock), so that a lapse ends in a loiter nearby; 0: never (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--reposition-lead-s",
+        type=float,
+        default=field_default(LinkConfig, "reposition_lead_s"),
+        help="ardupilot: how far ahead, in seconds of flight (default: %(default)s)",
+    )
+
+
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``guide`` to the ``formation`` command."""
     parser = subparsers.add_parser(
@@ -50,8 +109,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         description="The on-board guidance node of agent I: reads its own state from its "
         "autopilot and its neighbours from ADS-B traffic (or their telemetry on a shared "
         "network), evaluates the law (21) at --rate-hz of the autopilot's clock and sends the "
-        "command by the chosen profile. Ctrl-C stops steering; the autopilot's failsafe then "
-        "takes over (GUIDED: loiter after 3 s).",
+        "command by the chosen profile. Ctrl-C stops steering and the autopilot's own "
+        "navigation takes over: ArduPlane in GUIDED, 3 s after the last attitude target, flies "
+        "to its GUIDED destination and circles it (the node keeps that destination a few "
+        "seconds ahead along p, see --reposition-period-s; without it, the point where GUIDED "
+        "was engaged). A pilot's mode change stops steering until GUIDED is selected again; "
+        "after an autopilot reboot the node waits for that too.",
     )
     parser.add_argument("--mission", type=Path, required=True, help="mission YAML file")
     parser.add_argument("--agent", type=int, required=True, help="agent index (sysid - 1)")
@@ -60,23 +123,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         required=True,
         help="connection to the autopilot: udpout:HOST:PORT or udpin:HOST:PORT",
     )
-    parser.add_argument("--profile", choices=PROFILES, default="ardupilot")
-    parser.add_argument("--neighbours", choices=NEIGHBOUR_SOURCES, default="adsb")
+    add_link_arguments(parser)
     parser.add_argument(
         "--shared",
         default=None,
         help="shared network for --neighbours telemetry (udpout:HOST:PORT of a relay)",
-    )
-    parser.add_argument(
-        "--rate-hz", type=float, default=10.0, help="decision rate (autopilot clock)"
-    )
-    parser.add_argument("--neighbour-timeout-s", type=float, default=3.0)
-    parser.add_argument("--heartbeat-timeout-s", type=float, default=10.0, help="wall seconds")
-    parser.add_argument(
-        "--speed-threshold-m-s",
-        type=float,
-        default=DEFAULT_SPEED_THRESHOLD_M_S,
-        help="speed change that triggers a new GUIDED_CHANGE_SPEED (default: %(default)s)",
     )
     parser.add_argument("--tlog", type=Path, default=None, help="write this link's .tlog")
     parser.add_argument("--command-log", type=Path, default=None, help="CSV of the decisions")
@@ -150,6 +201,8 @@ def guide_link_config(
         fallback_limits=mission_limits(mission),
         heartbeat_timeout_s=args.heartbeat_timeout_s,
         speed_threshold_m_s=args.speed_threshold_m_s,
+        reposition_period_s=args.reposition_period_s,
+        reposition_lead_s=args.reposition_lead_s,
         signing=signing,
     )
 

@@ -16,12 +16,10 @@ import logging
 import sys
 from pathlib import Path
 
-from formation_cli.guide_command import guide_link_config, node_config
+from formation_cli.guide_command import add_link_arguments, guide_link_config, node_config
 from guidance.mission import load_mission
 from guidance.node import GuidanceNode
 from mavlink_bridge.companion.link import GuidanceLink, GuidanceLinkError
-from mavlink_bridge.companion.neighbours import NEIGHBOUR_SOURCES
-from mavlink_bridge.companion.profiles import DEFAULT_SPEED_THRESHOLD_M_S, PROFILES
 from mavlink_bridge.companion.replay import (
     ReplayError,
     compare_commands,
@@ -52,12 +50,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument("tlog", type=Path, help="the guidance node's .tlog")
     parser.add_argument("--mission", type=Path, required=True, help="mission YAML file")
     parser.add_argument("--agent", type=int, required=True, help="agent index (sysid - 1)")
-    parser.add_argument("--profile", choices=PROFILES, default="ardupilot")
-    parser.add_argument("--neighbours", choices=NEIGHBOUR_SOURCES, default="adsb")
-    parser.add_argument("--rate-hz", type=float, default=10.0)
-    parser.add_argument("--neighbour-timeout-s", type=float, default=3.0)
-    parser.add_argument("--heartbeat-timeout-s", type=float, default=10.0)
-    parser.add_argument("--speed-threshold-m-s", type=float, default=DEFAULT_SPEED_THRESHOLD_M_S)
+    add_link_arguments(parser)
     parser.add_argument(
         "--gain-scale-factor",
         type=float,

@@ -13,11 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from formation_cli.guide_command import guide_link_config, node_config
+from formation_cli.guide_command import add_link_arguments, guide_link_config, node_config
 from guidance.mission import Mission, load_mission
 from guidance.node import GuidanceNode
 from mavlink_bridge.companion.link import GuidanceLink
-from mavlink_bridge.companion.profiles import DEFAULT_SPEED_THRESHOLD_M_S
 from mavlink_bridge.companion.replay import (
     ReplayError,
     ReplayResult,
@@ -32,14 +31,12 @@ CACHE = REPO / ".formation-cache" / "gains"
 
 
 def _guide_args(agent: int) -> argparse.Namespace:
-    # What `formation run` starts each `formation guide` with (its defaults).
-    return argparse.Namespace(
-        agent=agent,
-        profile="ardupilot",
-        neighbours="adsb",
-        heartbeat_timeout_s=10.0,
-        speed_threshold_m_s=DEFAULT_SPEED_THRESHOLD_M_S,
-    )
+    # What `formation run` starts each `formation guide` with: the command line's defaults.
+    parser = argparse.ArgumentParser()
+    add_link_arguments(parser)
+    args = parser.parse_args([])
+    args.agent = agent
+    return args
 
 
 def _replay(records: list[tuple[int, bytes]], mission: Mission, agent: int) -> ReplayResult:
