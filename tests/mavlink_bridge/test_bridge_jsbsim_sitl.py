@@ -366,10 +366,11 @@ def test_three_seconds_without_steering_in_guided_loiter_then_steering_resumes(
     hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT", "HEARTBEAT")
     assert hb.system_status == mavutil.mavlink.MAV_STATE_CRITICAL
     assert hb.custom_mode == PlaneMode.GUIDED
-    gcs.fly(12.0)
+    # As ArduPlane: back to the GUIDED destination (where GUIDED was engaged, about 180 m
+    # behind), then round it at WP_LOITER_RAD, the circle the J3Cub can fly (its
+    # 0.15 rad/s at 30 m/s: 200 m)
+    gcs.fly(60.0)
     steady = gcs.since(gcs.now_s - 4.0)
-    # the loiter: a turn at WP_LOITER_RAD, which is the circle the J3Cub can fly
-    # (its 0.15 rad/s at 30 m/s: 200 m)
     gcs.conn.mav.param_request_read_send(4, 1, b"WP_LOITER_RAD", -1)
     radius = gcs.wait(
         lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "WP_LOITER_RAD",
