@@ -130,6 +130,8 @@ class Decision:
     """The own state the decision was computed from."""
     stale_neighbours: tuple[int, ...] = ()
     """Neighbours whose data was older than the timeout (or missing)."""
+    direction_enu: tuple[float, float] | None = None
+    """The desired direction p (east, north unit vector) of the decision; None with STOP."""
 
     @property
     def steering(self) -> bool:
@@ -227,6 +229,18 @@ class GuidanceNode:
         """Current leg of the route (0 for a constant direction)."""
         return self._leg
 
+    def clock_restarted(self) -> None:
+        """The autopilot's clock went back (it rebooted): forget everything stamped on the
+        old clock (own state, neighbour reports, the decision grid), so the first report
+        on the new clock is taken and a decision falls due at once."""
+        self._own = None
+        self._neighbours.clear()
+        self._next_tick_s = None
+        self._first_decision_s = None
+        self._waiting_reported = False
+        self._last_mode = None
+        self._last_stale = ()
+
     def observe_own(self, state: OwnState) -> None:
         """A new own state from the autopilot (older reports than the latest are ignored)."""
         if self._own is not None and state.time_s < self._own.time_s:
@@ -270,6 +284,7 @@ class GuidanceNode:
             self._report_transition(decision)
             return decision
         direction_enu = self._direction(own)
+        p_enu = (float(direction_enu[0]), float(direction_enu[1]))
         yaw = float(compass_rad_to_enu_yaw_rad(own.heading_rad))
         direction = rotate_into_frame(direction_enu, yaw)
         heading = np.array([1.0, 0.0])
@@ -282,13 +297,15 @@ class GuidanceNode:
         if stale:
             v, omega = unicycle_command(np.zeros(2), heading, direction, cfg.law)
             decision = Decision(
-                now_s, SteeringMode.DIRECTION_ONLY, float(v), float(omega), own, stale
+                now_s, SteeringMode.DIRECTION_ONLY, float(v), float(omega), own, stale, p_enu
             )
         else:
             reports = [self._neighbours[j] for j in cfg.gains.neighbours]
             relative = relative_positions_in_own_frame(own, reports, now_s)
             v_f, omega_f = agent_command(relative, heading, direction, cfg.gains, cfg.law)
-            decision = Decision(now_s, SteeringMode.FORMATION, v_f, omega_f, own)
+            decision = Decision(
+                now_s, SteeringMode.FORMATION, v_f, omega_f, own, direction_enu=p_enu
+            )
         self._report_transition(decision)
         return decision
 
@@ -351,6 +368,10 @@ class GuidanceNode:
         self._last_stale = decision.stale_neighbours
 
 
+REBOOT_BACKSTEP_S = 1.0
+"""The autopilot clock going back by more than this is a reboot, s (less is reordering)."""
+
+
 class AutopilotClock:
     """The autopilot's clock seen from the node's own (wall or log) clock.
 
@@ -376,10 +397,17 @@ class AutopilotClock:
         """True once a report has been seen."""
         return self._latest is not None
 
-    def observe(self, autopilot_s: float, local_s: float) -> None:
-        """A report stamped ``autopilot_s`` arrived at ``local_s``."""
-        if self._latest is not None and autopilot_s < self._latest[0] - 1.0:
-            # The autopilot rebooted: start again.
+    @property
+    def latest_autopilot_s(self) -> float | None:
+        """The newest autopilot time seen, s (None before any report)."""
+        return None if self._latest is None else self._latest[0]
+
+    def observe(self, autopilot_s: float, local_s: float) -> bool:
+        """A report stamped ``autopilot_s`` arrived at ``local_s``; True if the clock went
+        back by more than :data:`REBOOT_BACKSTEP_S` (the autopilot rebooted): the clock
+        then starts again from this report."""
+        rebooted = self._latest is not None and autopilot_s < self._latest[0] - REBOOT_BACKSTEP_S
+        if rebooted:
             self._anchor = None
         if self._anchor is None:
             self._anchor = (autopilot_s, local_s)
@@ -390,6 +418,7 @@ class AutopilotClock:
         if local_s - l0 > self._window_s:
             # Slide the anchor so the estimate follows changes of the speed-up.
             self._anchor = (a0 + 0.5 * (autopilot_s - a0), l0 + 0.5 * (local_s - l0))
+        return rebooted
 
     def now(self, local_s: float) -> float | None:
         """The autopilot time at ``local_s`` (None before any report)."""

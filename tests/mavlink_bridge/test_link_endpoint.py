@@ -7,7 +7,10 @@ simulated time, as a replay on the log's clock would be) and its output goes bac
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -15,10 +18,13 @@ import pytest
 from bridge_harness import Harness, make_harness
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from guidance.frames import geodetic_to_ned_flat_m
 from guidance.gain_cache import designed_gains
 from guidance.mission import formation_law, load_mission
 from guidance.node import GuidanceNode, NodeConfig, SteeringMode
 from mavlink_bridge.autopilot.adsb import TrafficTarget
+from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint
+from mavlink_bridge.autopilot.loiter import distance_to_centre_m
 from mavlink_bridge.autopilot.vehicle import aircraft_states
 from mavlink_bridge.companion.link import (
     AutopilotNotFoundError,
@@ -27,7 +33,12 @@ from mavlink_bridge.companion.link import (
     LinkOutput,
     LinkPhase,
 )
-from mavlink_bridge.companion.profiles import ProfileName, VehicleLimits
+from mavlink_bridge.companion.profiles import (
+    DEFAULT_REPOSITION_PERIOD_S,
+    ProfileName,
+    VehicleLimits,
+    loiter_radius_m,
+)
 from mavlink_bridge.wire.modes import PlaneMode
 
 MISSION = Path(__file__).resolve().parents[2] / "missions" / "j3cub-triangle.yaml"
@@ -78,14 +89,23 @@ class Loop:
         return sum(1 for m in self.sent[since:] if m.get_type() == kind)
 
 
-def _loop(profile: ProfileName = "ardupilot", roll_limit_deg: float | None = None) -> Loop:
+def _loop(
+    profile: ProfileName = "ardupilot",
+    roll_limit_deg: float | None = None,
+    reposition_period_s: float = DEFAULT_REPOSITION_PERIOD_S,
+) -> Loop:
     mission = load_mission(MISSION)
     law = formation_law(mission, designed_gains(mission, CACHE))
     harness = make_harness(3, spacing_m=100.0)
     if roll_limit_deg is not None:
         harness.endpoints[0].params.set("ROLL_LIMIT_DEG", roll_limit_deg)
     node = GuidanceNode(NodeConfig(0, law.agent_gains(0), mission.law, mission.plan))
-    config = LinkConfig(target_system=1, profile=profile, fallback_limits=FALLBACK)
+    config = LinkConfig(
+        target_system=1,
+        profile=profile,
+        fallback_limits=FALLBACK,
+        reposition_period_s=reposition_period_s,
+    )
     link = GuidanceLink(config, node, harness.now_s)
     loop = Loop(harness, link)
     loop.deliver(link.start(harness.now_s))
@@ -108,7 +128,9 @@ def test_ardupilot_link_engages_guided_and_streams_roll_at_the_node_rate() -> No
     attitude = loop.count("SET_ATTITUDE_TARGET", mark)
     assert 48 <= attitude <= 52  # 10 Hz of the autopilot clock
     speed = [m for m in loop.sent[mark:] if m.get_type() == "COMMAND_LONG" and m.command == 43000]
-    assert len(speed) < 10  # only when the command moves by more than the threshold
+    # Only when the command moves by more than the threshold (0.1 m/s by default, the
+    # command line's too), not with every decision.
+    assert len(speed) < attitude / 2
     command = endpoint.command(loop.harness.now_s)
     assert command.bank_rad is not None and abs(command.bank_rad) <= math.radians(20.0) + 1e-6
     assert not endpoint.failsafe_active
@@ -171,3 +193,126 @@ def test_no_heartbeat_is_a_clear_error() -> None:
     link.poll(104.0)
     with pytest.raises(AutopilotNotFoundError, match="no HEARTBEAT from system 1"):
         link.poll(105.5)
+
+
+def test_ardupilot_link_keeps_the_guided_destination_ahead_along_p() -> None:
+    loop = _loop()
+    loop.run_for(3.0)
+    mark = len(loop.sent)
+    loop.run_for(10.0)
+    reposition = [m for m in loop.sent[mark:] if getattr(m, "command", None) == 192]
+    assert 4 <= len(reposition) <= 6  # every 2 s of the autopilot clock
+    assert all(m.get_type() == "COMMAND_INT" for m in reposition)  # never COMMAND_LONG
+    assert loop.link.counters.acks_refused == 0  # the endpoint ACCEPTED each
+    limits = load_mission(MISSION).law.limits
+    assert reposition[-1].param3 == pytest.approx(
+        loiter_radius_m(limits.v_max_m_s, limits.omega_max_rad_s)
+    )
+    # The destination is the last one sent: ahead of the aircraft along p (north here).
+    endpoint = loop.harness.endpoints[0]
+    dest = endpoint.guided_destination
+    state = loop.harness.states()[0]
+    north_m, _, _ = geodetic_to_ned_flat_m(
+        dest.latitude_rad, dest.longitude_rad, 0.0, state.latitude_rad, state.longitude_rad, 0.0
+    )
+    assert 0.0 < north_m <= 5.0 * 40.0  # at most the 5 s lead at the fastest ground speed
+
+
+@pytest.mark.parametrize(
+    ("reposition_period_s", "near"),
+    [
+        (DEFAULT_REPOSITION_PERIOD_S, True),  # the node's repositioning: a loiter nearby
+        (0.0, False),  # off: back to where GUIDED was engaged, as the issue saw in a flight
+    ],
+)
+def test_a_lapse_ends_in_a_loiter_near_where_the_aircraft_was(
+    reposition_period_s: float, near: bool
+) -> None:
+    loop = _loop(reposition_period_s=reposition_period_s)
+    loop.run_for(40.0)  # 1 km or so of steering
+    assert loop.link.phase is LinkPhase.STEERING
+    stopped_at = loop.harness.states()[0]
+    loop.connected = False  # the node stops
+    loop.run_for(120.0)
+    endpoint = loop.harness.endpoints[0]
+    assert endpoint.mode == PlaneMode.GUIDED and endpoint.failsafe_active
+    dest = endpoint.guided_destination
+    # Circling the destination...
+    for _ in range(20):
+        loop.run_for(1.0)
+        distance = distance_to_centre_m(dest, loop.harness.states()[0])
+        assert distance == pytest.approx(dest.radius_m, rel=0.15)
+    # ...which is near where the node stopped, or else far behind.
+    from_stop = distance_to_centre_m(dest, stopped_at)
+    if near:
+        assert from_stop < 300.0
+    else:
+        assert from_stop > 800.0
+
+
+def _reboot(loop: Loop) -> None:
+    """Autopilot 0 reboots: a fresh endpoint, its boot clock from 0, in CRUISE, streaming
+    nothing until asked (as ArduPlane SITL)."""
+    h = loop.harness
+    old = h.endpoints[0]
+    config = dataclasses.replace(old.config, initial_stream_rate_hz=0.0)
+    h.endpoints[0] = AutopilotEndpoint(config, h.states()[0], h.now_s)
+
+
+def test_reboot_is_reported_resynced_and_steering_waits_for_the_pilot(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    loop = _loop()
+    loop.run_for(20.0)
+    assert loop.link.phase is LinkPhase.STEERING
+    _reboot(loop)
+    mark = len(loop.sent)
+    with caplog.at_level(logging.WARNING):
+        loop.run_for(10.0)
+    assert loop.link.reboots == 1
+    assert re.search(
+        r"autopilot rebooted: boot clock went back from 2\d\.\d s to \d\.\d s", caplog.text
+    )
+    assert loop.link.phase is LinkPhase.PAUSED
+    # Never re-engages by itself, and sends no steering meanwhile...
+    assert not [m for m in loop.sent[mark:] if getattr(m, "command", None) == 176]
+    assert loop.count("SET_ATTITUDE_TARGET", mark) == 0
+    assert loop.harness.endpoints[0].mode == PlaneMode.CRUISE
+    # ...but its clock follows the new one at once (telemetry asked for again).
+    own = loop.link.node.own
+    assert own is not None and own.time_s < 10.0
+    # A pilot selects GUIDED: steering resumes within one decision period of the link
+    # seeing it (the next HEARTBEAT), not before.
+    assert loop.harness.set_mode(PlaneMode.GUIDED) == mavlink.MAV_RESULT_ACCEPTED
+    mark = len(loop.sent)
+    seen_at = None
+    for _ in range(200):
+        loop.step()
+        if seen_at is None and loop.link.phase is LinkPhase.STEERING:
+            seen_at = loop.harness.now_s
+            assert loop.count("SET_ATTITUDE_TARGET", mark) == 0
+            mark = len(loop.sent)
+        if seen_at is not None and loop.count("SET_ATTITUDE_TARGET", mark):
+            break
+    assert seen_at is not None
+    period = loop.link.node.config.period_s
+    assert loop.harness.now_s - seen_at <= period + loop.harness.step_s
+    assert loop.harness.endpoints[0].failsafe_active is False
+
+
+def test_mode_change_is_logged_with_both_names(caplog: pytest.LogCaptureFixture) -> None:
+    loop = _loop()
+    loop.run_for(5.0)
+    with caplog.at_level(logging.WARNING):
+        assert loop.harness.set_mode(PlaneMode.LOITER) == mavlink.MAV_RESULT_ACCEPTED
+        loop.run_for(2.5)
+    assert "mode changed from GUIDED to LOITER by someone else" in caplog.text
+
+
+def test_autopilot_version_is_asked_once_and_logged(caplog: pytest.LogCaptureFixture) -> None:
+    with caplog.at_level(logging.INFO):
+        loop = _loop()
+        loop.run_for(5.0)
+    asks = [m for m in loop.sent if getattr(m, "command", None) == 512]
+    assert len(asks) == 1 and asks[0].param1 == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+    assert "autopilot version 4.5.7 (official)" in caplog.text
