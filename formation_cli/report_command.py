@@ -52,6 +52,8 @@ FloatArray = NDArray[np.float64]
 STANDARD_GRAVITY_M_S2 = 9.80665
 MISSION_FILE_NAME = "mission.yaml"
 """A run directory's copy of the mission flown, used when --mission is not given."""
+ENDPOINT_TLOG_PATTERN = "sysid*.tlog"
+"""Names of the SITL endpoints' logs (one per aircraft) in a run directory."""
 REPORT_DIR_NAME = "report"
 """Where the report goes inside a run directory given alone (unless --out)."""
 
@@ -354,6 +356,24 @@ def analyse_flight(series: FlightSeries, mission: Mission) -> FlightReport:
     return FlightReport(series, metrics, fit, edge_error, summary)
 
 
+def _one_log_per_link(found: list[Path]) -> list[Path]:
+    """The endpoints' logs of a run directory, without the guidance nodes' of the same links.
+
+    ``formation run`` keeps both in RUN_DIR/tlogs/: each node logs the link its endpoint
+    logs too, so reading both would count every packet of those aircraft twice.
+    """
+    endpoints = [p for p in found if p.match(ENDPOINT_TLOG_PATTERN)]
+    if not endpoints:
+        return found
+    skipped = [p for p in found if p not in endpoints]
+    if skipped:
+        logger.info(
+            "reading the endpoints' logs; left out the other logs of the same links: %s",
+            ", ".join(p.name for p in skipped),
+        )
+    return endpoints
+
+
 def _inputs(paths: list[Path]) -> tuple[list[Path], Path | None]:
     """The .tlog files named or inside the directories named, and a run directory's mission."""
     tlogs: list[Path] = []
@@ -363,7 +383,7 @@ def _inputs(paths: list[Path]) -> tuple[list[Path], Path | None]:
             found = sorted(path.glob("*.tlog")) or sorted(path.rglob("*.tlog"))
             if not found:
                 raise ReportError(f"{path}: no .tlog files in this directory")
-            tlogs.extend(found)
+            tlogs.extend(_one_log_per_link(found))
             if mission is None and (path / MISSION_FILE_NAME).is_file():
                 mission = path / MISSION_FILE_NAME
         elif path.is_file():

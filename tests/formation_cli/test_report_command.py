@@ -267,3 +267,30 @@ def test_from_guided_starts_when_the_last_aircraft_entered_guided(mission: Missi
     assert np.isfinite(series.commanded_turn_rate_rad_s[2:]).all(axis=1)[:100].all()
     with pytest.raises(ReportError, match="never reported mode AUTO"):
         flight_series(log, mission, from_mode=PlaneMode.AUTO)
+
+
+RUN_DATA = ROOT / "tests" / "data" / "j3cub-run"
+
+
+def test_report_of_a_formation_run_reads_each_aircraft_once(tmp_path: Path) -> None:
+    # Regression (issue 15): `formation run` leaves the endpoints' sysid<N>.tlog and the
+    # guidance nodes' guide-agent<i>.tlog side by side in RUN_DIR/tlogs/, two logs of the
+    # same links; the report read both and gave a maximum formation error of 877 m against
+    # 142 m. The endpoints' logs are the ones read.
+    run = tmp_path / "run"
+    (run / "tlogs").mkdir(parents=True)
+    shutil.copy(RUN_DATA / "mission.yaml", run / "mission.yaml")
+    for path in sorted(RUN_DATA.glob("sysid*.tlog")) + sorted(RUN_DATA.glob("guide/*.tlog")):
+        shutil.copy(path, run / "tlogs" / path.name)
+    endpoints_only = tmp_path / "endpoints"
+    endpoints_only.mkdir()
+    shutil.copy(RUN_DATA / "mission.yaml", endpoints_only / "mission.yaml")
+    for path in sorted(RUN_DATA.glob("sysid*.tlog")):
+        shutil.copy(path, endpoints_only / path.name)
+    assert _run([str(run)]) == 0
+    assert _run([str(endpoints_only)]) == 0
+    both = json.loads((run / "report" / "metrics.json").read_text())
+    alone = json.loads((endpoints_only / "report" / "metrics.json").read_text())
+    assert [Path(p).name for p in both["tlogs"]] == [f"sysid{k}.tlog" for k in range(1, 7)]
+    for key in ("max_formation_error_m", "formation_error_m", "duration_s", "samples"):
+        assert both[key] == pytest.approx(alone[key]), key
