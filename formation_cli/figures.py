@@ -121,10 +121,12 @@ def plot_time_series(
     commands: FloatArray,
     title: str,
     achieved: FloatArray | None = None,
+    time_label: str = "time (s)",
 ) -> None:
     """Formation error (fraction of size), v and omega of each agent over time.
 
     commands: (T, n, 2) [v_m_s, omega_rad_s]; achieved: the same, measured, or None.
+    ``time_label``: the time axis' label, naming its clock where that matters.
     """
     n = commands.shape[1]
     colours = _colours(n)
@@ -141,7 +143,7 @@ def plot_time_series(
             axes[2].plot(times_s, achieved[:, k, 1], color=colours[k], lw=0.6, ls=":")
     axes[1].set_ylabel("v (m/s)")
     axes[2].set_ylabel("omega (rad/s)")
-    axes[2].set_xlabel("time (s)")
+    axes[2].set_xlabel(time_label)
     if achieved is not None:
         axes[1].set_title("commanded (solid) and achieved (dotted)", fontsize=9)
     fig.suptitle(title)

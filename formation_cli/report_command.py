@@ -1,8 +1,11 @@
 """``formation report``: the metrics and figures of a flight, from its .tlog files alone.
 
-The logs are decoded by :mod:`mavlink_bridge.logs.flight_log`; aircraft are aligned on the
-tlog clock (common to the links of a run), sampled on one grid over the span every
-aircraft covers, and put in the mission's ENU frame. The formation metrics are those of
+The logs are decoded by :mod:`mavlink_bridge.logs.flight_log`; every time is autopilot
+time (time_boot_ms), the first agent's (system id 1) clock: a simulator sped up k times
+gives simulated seconds, not the k times fewer wall-clock seconds its tlog stamps count.
+The other aircraft's clocks are matched to it through the tlog clock (common to the links
+of a run). The aircraft are sampled on one grid over the span every aircraft covers, and
+put in the mission's ENU frame. The formation metrics are those of
 ``formation sim`` (:func:`guidance.metrics.run_metrics`); added are the worst
 neighbour-distance error over the whole flight, altitude, and commanded against achieved
 airspeed and turn rate.
@@ -55,6 +58,8 @@ MISSION_FILE_NAME = "mission.yaml"
 ENDPOINT_TLOG_PATTERN = "sysid*.tlog"
 """Names of the SITL endpoints' logs (one per aircraft) in a run directory."""
 REPORT_DIR_NAME = "report"
+AUTOPILOT_TIME_LABEL = "autopilot time, system id 1 (s)"
+"""The time axis of the report's figures: time_boot_ms, not the tlog's wall clock."""
 """Where the report goes inside a run directory given alone (unless --out)."""
 
 
@@ -67,7 +72,9 @@ class FlightSeries:
     """A flight sampled on one time grid, agent axis second (agent i = system id i + 1)."""
 
     times_s: FloatArray
-    """(T,) time from the first sample, s."""
+    """(T,) autopilot time (system id 1's) from the first sample, s."""
+    autopilot_time_s: FloatArray
+    """(T,) the same instants on system id 1's autopilot clock (merged boot clock), s."""
     log_time_s: FloatArray
     """(T,) the same instants on the tlog clock, Unix s."""
     poses: FloatArray
@@ -134,13 +141,11 @@ def _held(
 
 
 def _agent_series(
-    aircraft: AircraftLog, grid_log_s: FloatArray, mission: Mission
+    aircraft: AircraftLog, grid_boot_s: FloatArray, mission: Mission
 ) -> dict[str, FloatArray]:
-    """One aircraft's tracks on the grid (tlog clock)."""
+    """One aircraft's tracks on the grid (instants on this aircraft's autopilot clock)."""
     if mission.aircraft is None:
         raise MissionError(f"{mission.source}: aircraft: missing (needed for the geodetic origin)")
-    clock = aircraft.clock
-    grid_boot_s = clock.to_boot_s(grid_log_s)
     pos = aircraft.position
     att = aircraft.attitude
     air = aircraft.air_data
@@ -227,10 +232,11 @@ def flight_series(
 ) -> FlightSeries:
     """Sample the flight of ``mission``'s agents (system ids 1..n) on one time grid.
 
-    The grid spans the time every aircraft has position telemetry for, at ``step_s``
-    (default: the median GLOBAL_POSITION_INT interval), cut to [start_s, end_s] s after
-    its first instant. With ``from_mode`` the first instant is when the last aircraft
-    entered that mode (GUIDED: when guidance had them all).
+    Times are on system id 1's autopilot clock. The grid spans the time every aircraft
+    has position telemetry for, at ``step_s`` (default: the median GLOBAL_POSITION_INT
+    interval), cut to [start_s, end_s] s after its first instant. With ``from_mode`` the
+    first instant is when the last aircraft first entered that mode (GUIDED: when guidance
+    had them all).
     """
     n = mission.agent_count
     missing = [s for s in range(1, n + 1) if s not in log.aircraft]
@@ -243,12 +249,20 @@ def flight_series(
     if extra:
         logger.warning("system ids %s are not agents of %s: left out", extra, mission.name)
     aircraft = [log.aircraft[s] for s in range(1, n + 1)]
+    reference = aircraft[0]
+
+    def on_reference(a: AircraftLog, times_s: FloatArray) -> FloatArray:
+        """Instants of ``a``'s autopilot clock on the reference's, through the tlog clock."""
+        if a is reference:
+            return np.asarray(times_s, dtype=float)
+        return reference.clock.to_boot_s(a.clock.to_log_s(times_s))
+
     spans = []
     intervals = []
     for a in aircraft:
         if a.position.time_s.size < 2:
             raise ReportError(f"system id {a.system_id}: fewer than 2 GLOBAL_POSITION_INT")
-        t = a.clock.to_log_s(a.position.time_s)
+        t = on_reference(a, a.position.time_s[[0, -1]])
         spans.append((float(t[0]), float(t[-1])))
         intervals.append(np.diff(a.position.time_s))
     first = max(s[0] for s in spans)
@@ -259,7 +273,7 @@ def flight_series(
             k = np.nonzero(a.modes.custom_mode == int(from_mode))[0]
             if k.size == 0:
                 raise ReportError(f"system id {a.system_id} never reported mode {from_mode.name}")
-            entered.append(float(a.clock.to_log_s(a.modes.time_s[k[0]])))
+            entered.append(float(on_reference(a, a.modes.time_s[k[:1]])[0]))
         first = max(first, *entered)
     if step_s is None:
         step_s = float(np.median(np.concatenate(intervals)))
@@ -274,15 +288,20 @@ def flight_series(
             + (f" (from {start_s:g} s)" if start_s else "")
         )
     count = math.floor((last - begin) / step_s + 1e-9) + 1
-    grid_log: FloatArray = begin + np.arange(count, dtype=float) * step_s
-    per_agent = [_agent_series(a, grid_log, mission) for a in aircraft]
+    grid: FloatArray = begin + np.arange(count, dtype=float) * step_s
+    grid_log = reference.clock.to_log_s(grid)
+    per_agent = [
+        _agent_series(a, grid if a is reference else a.clock.to_boot_s(grid_log), mission)
+        for a in aircraft
+    ]
 
     def stack(name: str) -> FloatArray:
         return np.stack([p[name] for p in per_agent], axis=1)
 
     poses = np.stack([stack("east"), stack("north"), stack("yaw")], axis=-1)
     return FlightSeries(
-        times_s=grid_log - grid_log[0],
+        times_s=grid - grid[0],
+        autopilot_time_s=grid,
         log_time_s=grid_log,
         poses=poses,
         altitude_msl_m=stack("altitude"),
@@ -334,6 +353,8 @@ def analyse_flight(series: FlightSeries, mission: Mission) -> FlightReport:
         "agents": mission.agent_count,
         "samples": int(series.times_s.size),
         "sample_step_s": float(series.times_s[1] - series.times_s[0]),
+        "clock": "autopilot (time_boot_ms of system id 1), s",
+        "start_autopilot_time_s": float(series.autopilot_time_s[0]),
         "start_unix_s": float(series.log_time_s[0]),
         **metrics.as_dict(),
         "max_formation_error_m": float(np.max(fit.error_m)),
@@ -482,14 +503,20 @@ def report_command(args: argparse.Namespace) -> int:
     }
     write_metrics(out, summary)
     s = report.series
-    title = f"{mission.name}: flight log"
+    title = f"{mission.name}: flight log (t: autopilot time of system id 1)"
     plot_trajectories(out / "trajectories.png", s.times_s, s.poses, mission.graph, title)
     instants = snapshot_instants_s(float(s.times_s[-1]), report.metrics.convergence_time_s)
     plot_snapshots(out / "snapshots.png", s.times_s, s.poses, mission.graph, title, instants)
     commands = np.stack([s.commanded_airspeed_m_s, s.commanded_turn_rate_rad_s], axis=-1)
     achieved = np.stack([s.airspeed_m_s, s.turn_rate_rad_s], axis=-1)
     plot_time_series(
-        out / "time_series.png", s.times_s, report.fit.relative_error, commands, title, achieved
+        out / "time_series.png",
+        s.times_s,
+        report.fit.relative_error,
+        commands,
+        title,
+        achieved,
+        time_label=AUTOPILOT_TIME_LABEL,
     )
     plot_flight(
         out / "flight.png",
@@ -499,6 +526,7 @@ def report_command(args: argparse.Namespace) -> int:
         s.roll_rad,
         s.commanded_bank_rad,
         title,
+        time_label=AUTOPILOT_TIME_LABEL,
     )
     _print_summary(report, out, log)
     return 0
@@ -510,7 +538,9 @@ def register(subparsers: Any) -> None:
         "report",
         help="metrics and figures of a flight from its .tlog files alone",
         description="Decode the .tlog files of a run (one per aircraft link; a run directory "
-        "stands for all of its *.tlog), align the aircraft on the tlog clock, and compute the "
+        "stands for all of its *.tlog; of a 'formation run', the endpoints' sysid<N>.tlog), "
+        "merge the logs of each aircraft on its autopilot clock (time_boot_ms), align the "
+        "aircraft through the tlog clock, and compute the "
         "formation metrics of 'formation sim' plus the worst neighbour-distance error, "
         "altitude, and commanded against achieved airspeed and turn rate. Writes metrics.json, "
         "trajectories.png, snapshots.png, time_series.png and flight.png, and prints a table. "
@@ -534,18 +564,27 @@ def register(subparsers: Any) -> None:
         "or runs/<mission>-report-<time>)",
     )
     parser.add_argument(
-        "--step-s", type=float, default=None, help="sample step, s (default: telemetry's)"
+        "--step-s",
+        type=float,
+        default=None,
+        help="sample step, autopilot s (default: telemetry's)",
     )
     parser.add_argument(
-        "--start-s", type=float, default=0.0, help="skip this long after the common start, s"
+        "--start-s",
+        type=float,
+        default=0.0,
+        help="skip this long after the common start, autopilot s",
     )
     parser.add_argument(
-        "--end-s", type=float, default=None, help="stop this long after the common start, s"
+        "--end-s",
+        type=float,
+        default=None,
+        help="stop this long after the common start, autopilot s",
     )
     parser.add_argument(
         "--from-guided",
         action="store_true",
-        help="start when the last aircraft entered GUIDED (the guidance's start)",
+        help="start when the last aircraft first entered GUIDED (the guidance's start)",
     )
     parser.add_argument("--strict", action="store_true", help="a damaged log is an error (exit 2)")
     parser.set_defaults(handler=report_command)

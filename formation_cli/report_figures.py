@@ -28,9 +28,12 @@ def plot_flight(
     roll_rad: FloatArray,
     commanded_bank_rad: FloatArray,
     title: str,
+    time_label: str = "time (s)",
 ) -> None:
     """Altitude (T, n), the largest |neighbour-distance error| over edges (T, m), and
-    roll against the commanded bank (T, n) of each agent, over time (T,) s."""
+    roll against the commanded bank (T, n) of each agent, over time (T,) s.
+
+    ``time_label``: the time axis' label, naming its clock."""
     n = altitude_msl_m.shape[1]
     colours = _colours(n)
     fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
@@ -45,7 +48,7 @@ def plot_flight(
     axes[1].plot(times_s, worst, color="k", lw=0.9)
     axes[1].set_ylabel("max |d_ij - d*_ij| (m)")
     axes[2].set_ylabel("roll (solid), bank cmd (dashed) (deg)")
-    axes[2].set_xlabel("time (s)")
+    axes[2].set_xlabel(time_label)
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -12,12 +12,16 @@ skipped and reported, see :mod:`mavlink_bridge.wire.tlog`) and sorts the message
   (the bank), SET_POSITION_TARGET_LOCAL_NED velocity + yaw rate, and the speed commands
   COMMAND_LONG/COMMAND_INT MAV_CMD_GUIDED_CHANGE_SPEED and MAV_CMD_DO_CHANGE_SPEED.
 
-Every array is on the autopilot's own clock, ``time_s`` = time_boot_ms / 1000. Messages
-without a boot time (VFR_HUD, HEARTBEAT, the commands) are placed on it through their
-tlog stamps: the (tlog stamp, time_boot_ms) pairs of the ATTITUDE and GLOBAL_POSITION_INT
-records around them give the offset between the two clocks, interpolated linearly between
-records and held beyond the first and last (:class:`ClockMap`). The tlog's own clock (Unix
-time) is common to every aircraft of a run and is what aligns them.
+Every array is on the autopilot's own clock, ``time_s`` = time_boot_ms / 1000 (the
+clock a sped-up simulator runs fast; the tlog stamps are whatever clock the logging program
+read, the wall clock for a guidance node). Messages without a boot time (VFR_HUD,
+HEARTBEAT, the commands) are placed on it through their tlog stamps: the (tlog stamp,
+time_boot_ms) pairs of the ATTITUDE and GLOBAL_POSITION_INT records of the same file give
+the offset between the two clocks, interpolated linearly between records and held beyond
+the first and last (:class:`ClockMap`). Several files of one aircraft are merged in the
+order of its clock, a reboot (the boot clock going back) starting a new boot that follows
+the old one (:func:`decode_flight_log`). The tlog clock is common to every aircraft of a
+run and is what aligns them (:attr:`AircraftLog.clock`).
 
 Frames: positions are geodetic (radians, altitude above mean sea level), velocities NED,
 heading and yaw compass (NED yaw, clockwise from north), turn rates positive clockwise.
@@ -28,7 +32,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -58,6 +62,17 @@ _MODE_COMMAND_IDS = frozenset({mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAVLINK_MSG_
 _AIRSPEED_SPEED_TYPES = frozenset({0.0, 2.0})
 """DO_CHANGE_SPEED param1 values that set an airspeed (0 airspeed, 2 climb speed)."""
 _MS_PER_UINT32 = 2**32
+REBOOT_BACKSTEP_S = 1.0
+"""time_boot_ms going back by more than this within one file is a reboot of the autopilot
+(less is reordering on the link)."""
+SAME_BOOT_TOLERANCE_S = 5.0
+"""Of two files that share no telemetry packet, the later one's first boot time may lie
+this far behind the boot time the earlier one had reached at its first stamp and still be
+the same boot (their programs' clocks differ a little); further back, it is a new boot."""
+DUPLICATE_WINDOW_S = 1.0
+"""The same packet bytes of one aircraft in two files within this much autopilot time are
+one packet logged twice (by both ends of a link); a packet's sequence number makes a
+repeat of the same bytes by a sender impossible sooner."""
 
 
 class FlightLogError(MavlinkBridgeError, ValueError):
@@ -74,12 +89,12 @@ def _array(values: ArrayLike, width: int = 0) -> FloatArray:
 
 @dataclass(frozen=True, eq=False)
 class ClockMap:
-    """The autopilot's boot clock against the tlog's Unix clock, from telemetry records."""
+    """The autopilot's (merged) boot clock against a tlog's clock, from telemetry records."""
 
     log_time_s: FloatArray
-    """(k,) tlog stamps of records that carry time_boot_ms, Unix s, increasing."""
+    """(k,) tlog stamps of records that carry time_boot_ms, s (Unix time), increasing."""
     offset_s: FloatArray
-    """(k,) tlog stamp minus boot time of those records, s."""
+    """(k,) tlog stamp minus autopilot time of those records, s."""
 
     def to_boot_s(self, log_time_s: Iterable[float] | FloatArray) -> FloatArray:
         """Boot time (s) of tlog stamps (Unix s): offset interpolated, held at the ends."""
@@ -229,7 +244,8 @@ class AircraftLog:
     system_id: int
     """MAVLink system id (agent index + 1 in this project)."""
     clock: ClockMap
-    """Boot clock against the tlog clock."""
+    """The merged autopilot clock (``time_s`` of every track) against the tlog clock of
+    the log that holds most of each boot's telemetry."""
     position: PositionTrack
     attitude: AttitudeTrack
     air_data: AirDataTrack
@@ -239,6 +255,8 @@ class AircraftLog:
     modes: ModeChanges
     sources: tuple[Path, ...]
     """The .tlog files the system's messages came from."""
+    boots: int = 1
+    """Boots of the autopilot seen (a reboot adds one)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -253,6 +271,8 @@ class FlightLog:
     """Unreadable spans of those files (each also logged as a warning)."""
     records: int
     """Records read from all files."""
+    duplicates: int = 0
+    """Packets found in two logs of one link, used once."""
 
     @property
     def system_ids(self) -> tuple[int, ...]:
@@ -260,33 +280,321 @@ class FlightLog:
         return tuple(self.aircraft)
 
 
+@dataclass(frozen=True)
+class _Record:
+    """One decoded record of one file."""
+
+    file_index: int
+    index: int
+    """Position among the file's decoded records."""
+    log_s: float
+    """Tlog stamp, s (the clock of the program that wrote this file)."""
+    message: mavlink.MAVLink_message
+    packet: bytes
+
+
+@dataclass
+class _Segment:
+    """One boot of one autopilot as one file saw it: its (tlog stamp, boot time) pairs."""
+
+    file_index: int
+    system_id: int
+    log_s: list[float] = field(default_factory=list)
+    boot_s: list[float] = field(default_factory=list)
+    packets: set[bytes] = field(default_factory=set)
+    """Bytes of its boot-timed telemetry: a packet in two files is the same boot in both."""
+    session: int = -1
+    """Index of the boot (over every file) this segment belongs to."""
+    _clock: ClockMap | None = None
+
+    def clock(self) -> ClockMap:
+        """This file's tlog clock against this boot's clock."""
+        if self._clock is None:
+            pairs = np.array(sorted(zip(self.log_s, self.boot_s, strict=True))).reshape(-1, 2)
+            self._clock = ClockMap(_array(pairs[:, 0]), _array(pairs[:, 0] - pairs[:, 1]))
+        return self._clock
+
+
+@dataclass
+class _Session:
+    """One boot of one autopilot over every file, placed on the merged time axis."""
+
+    segments: list[_Segment] = field(default_factory=list)
+    base_s: float = 0.0
+    """Merged time of boot time 0 of this boot, s."""
+
+    @property
+    def reference(self) -> _Segment:
+        """The segment with the most pairs: the tlog clock this boot is aligned by."""
+        return max(self.segments, key=lambda g: len(g.log_s))
+
+    @property
+    def first_boot_s(self) -> float:
+        return min(g.boot_s[0] for g in self.segments)
+
+    @property
+    def last_boot_s(self) -> float:
+        return max(g.boot_s[-1] for g in self.segments)
+
+
+class _Timeline:
+    """Places every record of one autopilot on its merged clock (see :func:`decode_flight_log`)."""
+
+    def __init__(self, system_id: int, segments: list[_Segment]) -> None:
+        self.system_id = system_id
+        self.by_file: dict[int, list[_Segment]] = {}
+        for g in segments:
+            self.by_file.setdefault(g.file_index, []).append(g)
+        self.sessions = self._sessions(segments)
+
+    @staticmethod
+    def _sessions(segments: list[_Segment]) -> list[_Session]:
+        # Segments that share a packet saw the same boot, whatever clocks stamped them.
+        groups: list[_Session] = []
+        for g in segments:
+            joined = [
+                s for s in groups if any(not g.packets.isdisjoint(h.packets) for h in s.segments)
+            ]
+            merged = _Session([g])
+            for s in joined:
+                merged.segments.extend(s.segments)
+                groups.remove(s)
+            groups.append(merged)
+        # Others (a restarted node's logs) follow in tlog order: the same boot if the
+        # boot clock went on, a new one if it started again.
+        groups.sort(key=lambda s: s.reference.log_s[0])
+        sessions: list[_Session] = []
+        for group in groups:
+            if sessions:
+                current = sessions[-1]
+                first = group.reference
+                reached_s = float(current.reference.clock().to_boot_s([first.log_s[0]])[0])
+                reached_s = min(reached_s, current.last_boot_s)
+                if group.first_boot_s >= reached_s - SAME_BOOT_TOLERANCE_S:
+                    current.segments.extend(group.segments)
+                    continue
+            sessions.append(group)
+        for k, session in enumerate(sessions):
+            for g in session.segments:
+                g.session = k
+        for k in range(1, len(sessions)):
+            before, after = sessions[k - 1], sessions[k]
+            gap_s = max(0.0, after.reference.log_s[0] - before.reference.log_s[-1])
+            end_s = before.base_s + before.last_boot_s
+            after.base_s = end_s + gap_s - after.first_boot_s
+        return sessions
+
+    def time_s(self, segment: _Segment, boot_s: float) -> float:
+        """Merged time of a boot time of ``segment``'s boot."""
+        return self.sessions[segment.session].base_s + boot_s
+
+    def time_of_stamp_s(self, file_index: int, log_s: float) -> float | None:
+        """Merged time of a record without a boot time, by its file's tlog stamp."""
+        segments = self.by_file.get(file_index)
+        if not segments:
+            return None
+        starts = [g.log_s[0] for g in segments]
+        k = max(0, int(np.searchsorted(starts, log_s, side="right")) - 1)
+        g = segments[k]
+        return self.time_s(g, float(g.clock().to_boot_s([log_s])[0]))
+
+    def clock(self) -> ClockMap:
+        """The tlog clock against the merged clock, from each boot's reference segment."""
+        log_s: list[float] = []
+        time_s: list[float] = []
+        for session in self.sessions:
+            ref = session.reference
+            log_s.extend(ref.log_s)
+            time_s.extend(session.base_s + b for b in ref.boot_s)
+        pairs = np.array(sorted(zip(log_s, time_s, strict=True))).reshape(-1, 2)
+        return ClockMap(_array(pairs[:, 0]), _array(pairs[:, 0] - pairs[:, 1]))
+
+
+def _decode_file(
+    path: Path, file_index: int, strict: bool
+) -> tuple[list[_Record], int, tuple[TlogDamage, ...]]:
+    scan = scan_tlog(path)
+    if strict and scan.damage:
+        raise scan.damage[0].error()
+    parser = mavlink.MAVLink(None)
+    out: list[_Record] = []
+    for record in scan.records:
+        try:
+            message = parser.decode(bytearray(record.packet))
+        except mavlink.MAVError as exc:  # framing and CRC held, so the payload is odd
+            logger.warning("%s: byte %d: undecodable packet: %s", path, record.offset_bytes, exc)
+            continue
+        if isinstance(message, mavlink.MAVLink_unknown):
+            continue
+        log_s = units.us_to_s(record.timestamp_us)
+        out.append(_Record(file_index, len(out), log_s, message, record.packet))
+    return out, len(scan.records), scan.damage
+
+
+_BOOT_TIMED_IDS = frozenset(
+    {mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_ATTITUDE}
+)
+_COMMAND_IDS = frozenset(
+    {
+        mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
+        mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
+        mavlink.MAVLINK_MSG_ID_COMMAND_LONG,
+        mavlink.MAVLINK_MSG_ID_COMMAND_INT,
+        mavlink.MAVLINK_MSG_ID_SET_MODE,
+    }
+)
+
+
+def _segments(records: list[_Record]) -> tuple[list[_Segment], dict[int, tuple[_Segment, float]]]:
+    """Split one file's boot-timed telemetry by system and boot.
+
+    Returns the segments and, per record index, its segment and boot time (s).
+    """
+    segments: list[_Segment] = []
+    current: dict[int, _Segment] = {}
+    last_ms: dict[int, int] = {}
+    wraps: dict[int, int] = {}
+    placed: dict[int, tuple[_Segment, float]] = {}
+    for r in records:
+        if r.message.get_msgId() not in _BOOT_TIMED_IDS:
+            continue
+        system_id = r.message.get_srcSystem()
+        boot_ms = int(r.message.time_boot_ms)
+        before = last_ms.get(system_id)
+        if before is not None and boot_ms < before - 2**31:
+            wraps[system_id] = wraps.get(system_id, 0) + 1  # the uint32 wraps after 49.7 days
+        elif before is not None and boot_ms < before - units.s_to_ms(REBOOT_BACKSTEP_S):
+            current.pop(system_id)  # the boot clock went back: the autopilot rebooted
+            wraps[system_id] = 0
+        last_ms[system_id] = boot_ms
+        segment = current.get(system_id)
+        if segment is None:
+            segment = current[system_id] = _Segment(r.file_index, system_id)
+            segments.append(segment)
+        boot_s = units.ms_to_s(boot_ms + wraps.get(system_id, 0) * _MS_PER_UINT32)
+        segment.log_s.append(r.log_s)
+        segment.boot_s.append(boot_s)
+        segment.packets.add(r.packet)
+        placed[r.index] = (segment, boot_s)
+    return segments, placed
+
+
+def _concerns(message: mavlink.MAVLink_message, autopilots: set[int]) -> tuple[int, ...]:
+    """System ids whose log a message belongs to: the sender of telemetry and acks, the
+    target of a command (every autopilot for target 0); none for anything else."""
+    kind = message.get_msgId()
+    source = message.get_srcSystem()
+    if kind in _BOOT_TIMED_IDS or kind in (
+        mavlink.MAVLINK_MSG_ID_VFR_HUD,
+        mavlink.MAVLINK_MSG_ID_COMMAND_ACK,
+    ):
+        return (source,)
+    if kind == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+        return (source,) if _is_autopilot_heartbeat(message) else ()
+    if kind not in _COMMAND_IDS:
+        return ()
+    target = int(message.target_system)
+    # SET_MODE has no target component: it is addressed to the system's autopilot.
+    own_component = getattr(message, "target_component", mavlink.MAV_COMP_ID_AUTOPILOT1)
+    if target == source and message.get_srcComponent() == int(own_component):
+        # Sent by the very component it addresses: not a command the autopilot received. A
+        # companion computer shares the autopilot's system id with its own component (the
+        # guidance node is 191, MAV_COMP_ID_ONBOARD_COMPUTER): its commands count.
+        return ()
+    return tuple(sorted(autopilots)) if target == 0 else (target,)
+
+
 @dataclass
 class _Builder:
-    """Per-system lists filled while reading; turned into arrays at the end."""
+    """Per-system lists filled from the merged, time-ordered records; arrays at the end.
+
+    Every time here is on the system's merged autopilot clock (s)."""
 
     sources: set[Path] = field(default_factory=set)
-    clock_pairs: list[tuple[float, float]] = field(default_factory=list)
     position: list[tuple[float, ...]] = field(default_factory=list)
     attitude: list[tuple[float, ...]] = field(default_factory=list)
     air_data: list[tuple[float, ...]] = field(default_factory=list)
     bank: list[tuple[float, float]] = field(default_factory=list)
     velocity: list[tuple[float, ...]] = field(default_factory=list)
     speed: list[list[float]] = field(default_factory=list)
-    """[log time, speed, command id, result]; the result is filled by COMMAND_ACK."""
+    """[time, speed, command id, result]; the result is filled by COMMAND_ACK."""
     modes: list[tuple[float, int, float]] = field(default_factory=list)
-    """(log time, mode, log time of the last HEARTBEAT in the mode before)."""
+    """(time, mode, time of the last HEARTBEAT in the mode before)."""
     mode_requests: list[list[float]] = field(default_factory=list)
-    """[log time, custom mode, log time of its ACCEPTED ack or -1]."""
+    """[time, custom mode, time of its ACCEPTED ack or -1]."""
     last_heartbeat_s: float = -math.inf
-    boot_wraps: int = 0
-    last_boot_ms: int | None = None
 
-    def boot_s(self, time_boot_ms: int) -> float:
-        # time_boot_ms is a uint32 that wraps after 49.7 days.
-        if self.last_boot_ms is not None and time_boot_ms < self.last_boot_ms - 2**31:
-            self.boot_wraps += 1
-        self.last_boot_ms = time_boot_ms
-        return units.ms_to_s(time_boot_ms + self.boot_wraps * _MS_PER_UINT32)
+    def add(self, message: mavlink.MAVLink_message, t: float) -> None:
+        kind = message.get_msgId()
+        if kind == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            fix = decode_global_position(message)
+            self.position.append(
+                (
+                    t,
+                    fix.latitude_rad,
+                    fix.longitude_rad,
+                    fix.altitude_msl_m,
+                    fix.relative_altitude_m,
+                    fix.velocity_north_m_s,
+                    fix.velocity_east_m_s,
+                    fix.velocity_down_m_s,
+                    fix.heading_rad,
+                )
+            )
+        elif kind == mavlink.MAVLINK_MSG_ID_ATTITUDE:
+            self.attitude.append((t, message.roll, message.pitch, message.yaw, message.yawspeed))
+        elif kind == mavlink.MAVLINK_MSG_ID_VFR_HUD:
+            self.air_data.append((t, message.airspeed, message.groundspeed, message.climb))
+        elif kind == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            if not self.modes or self.modes[-1][1] != message.custom_mode:
+                self.modes.append((t, int(message.custom_mode), self.last_heartbeat_s))
+            self.last_heartbeat_s = t
+        elif kind == mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
+            self._ack(message, t)
+        else:
+            self._command(message, t)
+
+    def _ack(self, message: mavlink.MAVLink_message, t: float) -> None:
+        if message.command in _MODE_COMMAND_IDS and message.result == mavlink.MAV_RESULT_ACCEPTED:
+            for request in self.mode_requests:
+                if request[2] < 0 and request[0] <= t:
+                    request[2] = t
+                    break
+        if message.command in SPEED_COMMAND_IDS:
+            for pending in self.speed:
+                if pending[2] == message.command and pending[3] < 0 and pending[0] <= t:
+                    pending[3] = float(message.result)
+                    break
+
+    def _command(self, message: mavlink.MAVLink_message, t: float) -> None:
+        kind = message.get_msgId()
+        if kind == mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
+            # As the autopilot reads it: roll is forced when the attitude or the roll rate
+            # is used, and the bank is the quaternion's roll either way.
+            mask = message.type_mask
+            attitude_used = not mask & mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+            roll_rate_used = not mask & mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+            if not (attitude_used or roll_rate_used):
+                return
+            q = [float(v) for v in message.q]
+            norm = math.sqrt(sum(v * v for v in q))
+            if not 0.9 <= norm <= 1.1:
+                return
+            w, x, y, z = (v / norm for v in q)
+            roll_rad, _, _ = units.quaternion_to_euler_rad((w, x, y, z))
+            self.bank.append((t, roll_rad))
+        elif kind == mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+            mask = message.type_mask
+            if message.coordinate_frame in LOCAL_FRAMES and is_velocity_yaw_rate_mask(mask):
+                self.velocity.append((t, message.vx, message.vy, message.vz, message.yaw_rate))
+        elif kind == mavlink.MAVLINK_MSG_ID_SET_MODE:
+            self.mode_requests.append([t, float(message.custom_mode), -1.0])
+        elif message.command == mavlink.MAV_CMD_DO_SET_MODE:
+            self.mode_requests.append([t, float(message.param2), -1.0])
+        elif message.command in SPEED_COMMAND_IDS:
+            speed = _command_speed(message)
+            if speed is not None:
+                self.speed.append([t, speed, float(message.command), -1.0])
 
 
 def _is_autopilot_heartbeat(message: mavlink.MAVLink_heartbeat_message) -> bool:
@@ -304,141 +612,6 @@ def _command_speed(message: mavlink.MAVLink_message) -> float | None:
     return None
 
 
-def _read_file(
-    path: Path, builders: dict[int, _Builder], strict: bool
-) -> tuple[int, tuple[TlogDamage, ...]]:
-    scan = scan_tlog(path)
-    if strict and scan.damage:
-        raise scan.damage[0].error()
-    parser = mavlink.MAVLink(None)
-    autopilots: set[int] = set()
-
-    def builder(system_id: int) -> _Builder:
-        b = builders.setdefault(system_id, _Builder())
-        b.sources.add(path)
-        return b
-
-    for record in scan.records:
-        try:
-            message = parser.decode(bytearray(record.packet))
-        except mavlink.MAVError as exc:  # framing and CRC held, so the payload is odd
-            logger.warning("%s: byte %d: undecodable packet: %s", path, record.offset_bytes, exc)
-            continue
-        if isinstance(message, mavlink.MAVLink_unknown):
-            continue
-        log_s = units.us_to_s(record.timestamp_us)
-        source = message.get_srcSystem()
-        kind = message.get_msgId()
-        if kind == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            b = builder(source)
-            boot = b.boot_s(message.time_boot_ms)
-            b.clock_pairs.append((log_s, boot))
-            fix = decode_global_position(message)
-            b.position.append(
-                (
-                    boot,
-                    fix.latitude_rad,
-                    fix.longitude_rad,
-                    fix.altitude_msl_m,
-                    fix.relative_altitude_m,
-                    fix.velocity_north_m_s,
-                    fix.velocity_east_m_s,
-                    fix.velocity_down_m_s,
-                    fix.heading_rad,
-                )
-            )
-            autopilots.add(source)
-        elif kind == mavlink.MAVLINK_MSG_ID_ATTITUDE:
-            b = builder(source)
-            boot = b.boot_s(message.time_boot_ms)
-            b.clock_pairs.append((log_s, boot))
-            b.attitude.append((boot, message.roll, message.pitch, message.yaw, message.yawspeed))
-            autopilots.add(source)
-        elif kind == mavlink.MAVLINK_MSG_ID_VFR_HUD:
-            builder(source).air_data.append(
-                (log_s, message.airspeed, message.groundspeed, message.climb)
-            )
-        elif kind == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-            if _is_autopilot_heartbeat(message):
-                b = builder(source)
-                autopilots.add(source)
-                if not b.modes or b.modes[-1][1] != message.custom_mode:
-                    b.modes.append((log_s, int(message.custom_mode), b.last_heartbeat_s))
-                b.last_heartbeat_s = log_s
-        elif kind == mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
-            if (
-                message.command in _MODE_COMMAND_IDS
-                and message.result == mavlink.MAV_RESULT_ACCEPTED
-                and source in builders
-            ):
-                for request in builders[source].mode_requests:
-                    if request[2] < 0 and request[0] <= log_s:
-                        request[2] = log_s
-                        break
-            if message.command in SPEED_COMMAND_IDS and source in builders:
-                for pending in builders[source].speed:
-                    if pending[2] == message.command and pending[3] < 0 and pending[0] <= log_s:
-                        pending[3] = float(message.result)
-                        break
-        elif kind in (
-            mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
-            mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
-            mavlink.MAVLINK_MSG_ID_COMMAND_LONG,
-            mavlink.MAVLINK_MSG_ID_COMMAND_INT,
-            mavlink.MAVLINK_MSG_ID_SET_MODE,
-        ):
-            _add_command(message, log_s, source, autopilots, builder)
-    return len(scan.records), scan.damage
-
-
-def _add_command(
-    message: mavlink.MAVLink_message,
-    log_s: float,
-    source: int,
-    autopilots: set[int],
-    builder: Callable[[int], _Builder],
-) -> None:
-    target = int(message.target_system)
-    # SET_MODE has no target component: it is addressed to the system's autopilot.
-    own_component = getattr(message, "target_component", mavlink.MAV_COMP_ID_AUTOPILOT1)
-    if target == source and message.get_srcComponent() == int(own_component):
-        # Sent by the very component it addresses: not a command the autopilot received. A
-        # companion computer shares the autopilot's system id with its own component (the
-        # guidance node is 191, MAV_COMP_ID_ONBOARD_COMPUTER): its commands count.
-        return
-    targets = sorted(autopilots) if target == 0 else [target]
-    kind = message.get_msgId()
-    for system_id in targets:
-        b = builder(system_id)
-        if kind == mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
-            # As the autopilot reads it: roll is forced when the attitude or the roll rate
-            # is used, and the bank is the quaternion's roll either way.
-            mask = message.type_mask
-            attitude_used = not mask & mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
-            roll_rate_used = not mask & mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
-            if not (attitude_used or roll_rate_used):
-                continue
-            q = [float(v) for v in message.q]
-            norm = math.sqrt(sum(v * v for v in q))
-            if not 0.9 <= norm <= 1.1:
-                continue
-            w, x, y, z = (v / norm for v in q)
-            roll_rad, _, _ = units.quaternion_to_euler_rad((w, x, y, z))
-            b.bank.append((log_s, roll_rad))
-        elif kind == mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
-            mask = message.type_mask
-            if message.coordinate_frame in LOCAL_FRAMES and is_velocity_yaw_rate_mask(mask):
-                b.velocity.append((log_s, message.vx, message.vy, message.vz, message.yaw_rate))
-        elif kind == mavlink.MAVLINK_MSG_ID_SET_MODE:
-            b.mode_requests.append([log_s, float(message.custom_mode), -1.0])
-        elif message.command == mavlink.MAV_CMD_DO_SET_MODE:
-            b.mode_requests.append([log_s, float(message.param2), -1.0])
-        elif message.command in SPEED_COMMAND_IDS:
-            speed = _command_speed(message)
-            if speed is not None:
-                b.speed.append([log_s, speed, float(message.command), -1.0])
-
-
 def _unique_times(rows: FloatArray) -> FloatArray:
     """Rows sorted by time (column 0) with one row per time: the same message logged twice
     (requested on two links, or repeated) would make time derivatives infinite."""
@@ -446,8 +619,8 @@ def _unique_times(rows: FloatArray) -> FloatArray:
     return rows[first]
 
 
-def _mode_change_log_s(b: _Builder, k: int) -> float:
-    """Log time of mode change ``k``: its accepted command's ack if one came in time."""
+def _mode_change_time_s(b: _Builder, k: int) -> float:
+    """Time of mode change ``k``: its accepted command's ack if one came in time."""
     heartbeat_s, mode, before_s = b.modes[k]
     acks = [
         ack_s
@@ -457,27 +630,21 @@ def _mode_change_log_s(b: _Builder, k: int) -> float:
     return max(acks) if acks and k > 0 else heartbeat_s
 
 
-def _build(system_id: int, b: _Builder) -> AircraftLog:
-    pairs = np.array(sorted(b.clock_pairs), dtype=float).reshape(-1, 2)
-    clock = ClockMap(_array(pairs[:, 0]), _array(pairs[:, 0] - pairs[:, 1]))
+def _build(system_id: int, b: _Builder, timeline: _Timeline) -> AircraftLog:
+    def table(rows: Sequence[Sequence[float]], width: int) -> FloatArray:
+        return np.array(rows, dtype=float).reshape(-1, width)
 
-    def on_boot(rows: Sequence[Sequence[float]], width: int) -> FloatArray:
-        table = np.array(rows, dtype=float).reshape(-1, width)
-        if table.shape[0]:
-            table[:, 0] = clock.to_boot_s(table[:, 0])
-        return table
-
-    position = _unique_times(np.array(sorted(b.position), dtype=float).reshape(-1, 9))
-    attitude = _unique_times(np.array(sorted(b.attitude), dtype=float).reshape(-1, 5))
-    air = on_boot(b.air_data, 4)
-    bank = on_boot(b.bank, 2)
-    velocity = on_boot(b.velocity, 5)
-    speed = on_boot(b.speed, 4)
-    changes = [(_mode_change_log_s(b, k), float(m)) for k, (_, m, _) in enumerate(b.modes)]
-    modes = on_boot(changes, 2)
+    position = _unique_times(table(sorted(b.position), 9))
+    attitude = _unique_times(table(sorted(b.attitude), 5))
+    air = table(b.air_data, 4)
+    bank = table(b.bank, 2)
+    velocity = table(b.velocity, 5)
+    speed = table(b.speed, 4)
+    changes = [(_mode_change_time_s(b, k), float(m)) for k, (_, m, _) in enumerate(b.modes)]
+    modes = table(changes, 2)
     return AircraftLog(
         system_id=system_id,
-        clock=clock,
+        clock=timeline.clock(),
         position=PositionTrack(
             _array(position[:, 0]),
             _array(position[:, 1]),
@@ -501,11 +668,20 @@ def _build(system_id: int, b: _Builder) -> AircraftLog:
         ),
         modes=ModeChanges(_array(modes[:, 0]), modes[:, 1].astype(np.int64)),
         sources=tuple(sorted(b.sources)),
+        boots=len(timeline.sessions),
     )
 
 
 def decode_flight_log(paths: Iterable[Path], strict: bool = False) -> FlightLog:
-    """Decode the .tlog files of a run (one per link, any order) by system id.
+    """Decode the .tlog files of a run (one or more per link, any order) by system id.
+
+    Each file is put on the autopilot's clock through its own (tlog stamp, time_boot_ms)
+    pairs, since two programs logging one link may stamp with different clocks. The
+    records of one aircraft from every file are then merged in the order of that clock:
+    the logs of a restarted node follow each other, and a packet logged by both ends of
+    a link (the same bytes in two files within :data:`DUPLICATE_WINDOW_S`) is used once. The boot
+    clock going back by more than :data:`REBOOT_BACKSTEP_S` is a reboot: the new boot's
+    records follow the old one's on the merged clock, after the tlog time between them.
 
     ``strict``: raise :class:`~mavlink_bridge.wire.tlog.TlogFormatError` (file and byte offset)
     at the first damaged span; otherwise damaged spans are skipped, logged as warnings and
@@ -515,30 +691,76 @@ def decode_flight_log(paths: Iterable[Path], strict: bool = False) -> FlightLog:
     files = tuple(paths)
     if not files:
         raise FlightLogError("no .tlog files given")
-    builders: dict[int, _Builder] = {}
     damage: list[TlogDamage] = []
     records = 0
-    for path in files:
+    decoded: list[list[_Record]] = []
+    segments: list[_Segment] = []
+    placed: dict[tuple[int, int], tuple[_Segment, float]] = {}
+    for file_index, path in enumerate(files):
         try:
-            count, spans = _read_file(path, builders, strict)
+            file_records, count, spans = _decode_file(path, file_index, strict)
         except OSError as exc:
             raise FlightLogError(f"{path}: cannot read: {exc.strerror or exc}") from exc
         records += count
         damage.extend(spans)
-    aircraft = {
-        system_id: _build(system_id, b)
-        for system_id, b in sorted(builders.items())
-        if b.clock_pairs
+        decoded.append(file_records)
+        file_segments, file_placed = _segments(file_records)
+        segments.extend(file_segments)
+        placed.update(((file_index, k), v) for k, v in file_placed.items())
+    timelines = {
+        system_id: _Timeline(system_id, [g for g in segments if g.system_id == system_id])
+        for system_id in sorted({g.system_id for g in segments})
     }
-    if not aircraft:
+    if not timelines:
         raise FlightLogError(
             "no GLOBAL_POSITION_INT or ATTITUDE telemetry in " + ", ".join(str(p) for p in files)
         )
+    autopilots = set(timelines)
+    events: list[tuple[float, int, int, int, _Record]] = []
+    for file_records in decoded:
+        for r in file_records:
+            for system_id in _concerns(r.message, autopilots):
+                timeline = timelines.get(system_id)
+                if timeline is None:
+                    continue
+                spot = placed.get((r.file_index, r.index))
+                if spot is not None:
+                    t = timeline.time_s(*spot)
+                else:
+                    found = timeline.time_of_stamp_s(r.file_index, r.log_s)
+                    if found is None:
+                        continue  # no telemetry of this aircraft in the file to time it by
+                    t = found
+                events.append((t, r.file_index, r.index, system_id, r))
+    events.sort(key=lambda e: e[:3])
+    builders = {system_id: _Builder() for system_id in timelines}
+    last_seen: dict[tuple[int, bytes], tuple[float, int]] = {}
+    duplicates = 0
+    for t, file_index, _, system_id, r in events:
+        key = (system_id, r.packet)
+        seen = last_seen.get(key)
+        if seen is not None and seen[1] != file_index and t - seen[0] <= DUPLICATE_WINDOW_S:
+            duplicates += 1
+            continue
+        last_seen[key] = (t, file_index)
+        b = builders[system_id]
+        b.sources.add(files[file_index])
+        b.add(r.message, t)
+    aircraft = {
+        system_id: _build(system_id, b, timelines[system_id])
+        for system_id, b in sorted(builders.items())
+    }
+    for a in aircraft.values():
+        if a.boots > 1:
+            logger.warning(
+                "system id %d: the autopilot rebooted %d times", a.system_id, a.boots - 1
+            )
     logger.info(
-        "%d records from %d files: system ids %s%s",
+        "%d records from %d files: system ids %s%s%s",
         records,
         len(files),
         ", ".join(str(s) for s in aircraft),
+        f"; {duplicates} packets logged twice, used once" if duplicates else "",
         f"; {len(damage)} damaged spans" if damage else "",
     )
-    return FlightLog(aircraft, files, tuple(damage), records)
+    return FlightLog(aircraft, files, tuple(damage), records, duplicates)
