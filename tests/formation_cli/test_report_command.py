@@ -32,7 +32,7 @@ from guidance.metrics import fit_formation
 from guidance.mission import Mission, load_mission
 from mavlink_bridge.logs.flight_log import decode_flight_log
 from mavlink_bridge.wire.modes import PlaneMode
-from mavlink_bridge.wire.tlog import scan_tlog
+from mavlink_bridge.wire.tlog import TlogWriter, scan_tlog
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "tests" / "data" / "j3cub-flight"
@@ -294,3 +294,44 @@ def test_report_of_a_formation_run_reads_each_aircraft_once(tmp_path: Path) -> N
     assert [Path(p).name for p in both["tlogs"]] == [f"sysid{k}.tlog" for k in range(1, 7)]
     for key in ("max_formation_error_m", "formation_error_m", "duration_s", "samples"):
         assert both[key] == pytest.approx(alone[key]), key
+
+
+def test_report_times_are_autopilot_seconds_whatever_the_tlog_clock(tmp_path: Path) -> None:
+    # Issue 9: the node stamps its tlog with the wall clock, so against an autopilot sped
+    # up k times the stamps run at 1/k of time_boot_ms, and every duration and
+    # convergence time came out k times short. Rewrite the recorded flight's stamps so:
+    # the report must not change.
+    k = 5.0
+    slow = tmp_path / "slow"
+    slow.mkdir()
+    shutil.copy(DATA / "mission.yaml", slow / "mission.yaml")
+    t0_us = min(scan_tlog(p).records[0].timestamp_us for p in TLOGS)
+    for path in TLOGS:
+        with TlogWriter(slow / path.name) as writer:
+            for r in scan_tlog(path).records:
+                writer.write(t0_us + round((r.timestamp_us - t0_us) / k), r.packet)
+    assert _run([str(DATA), "--out", str(tmp_path / "original")]) == 0
+    assert _run([str(slow), "--from-guided"]) == 0
+    assert _run([str(DATA), "--from-guided", "--out", str(tmp_path / "guided")]) == 0
+    original = json.loads((tmp_path / "original" / "metrics.json").read_text())
+    guided = json.loads((tmp_path / "guided" / "metrics.json").read_text())
+    rewritten = json.loads((slow / "report" / "metrics.json").read_text())
+    # the span of the logs on the autopilot clock (the recorded flight's stamps are
+    # simulated time, so there the two clocks agree)
+    log = decode_flight_log(TLOGS)
+    span_s = min(a.position.time_s[-1] for a in log.aircraft.values()) - max(
+        a.position.time_s[0] for a in log.aircraft.values()
+    )
+    assert original["duration_s"] == pytest.approx(span_s, abs=original["sample_step_s"])
+    step = guided["sample_step_s"]
+    assert rewritten["sample_step_s"] == pytest.approx(step)
+    assert rewritten["duration_s"] == pytest.approx(guided["duration_s"], abs=step)
+    assert rewritten["samples"] == pytest.approx(guided["samples"], abs=1)
+    assert rewritten["max_neighbour_distance_error_time_s"] == pytest.approx(
+        guided["max_neighbour_distance_error_time_s"], abs=step
+    )
+    assert rewritten["start_autopilot_time_s"] == pytest.approx(
+        guided["start_autopilot_time_s"], abs=0.05
+    )
+    assert rewritten["formation_error_m"] == pytest.approx(guided["formation_error_m"], rel=0.02)
+    assert rewritten["clock"].startswith("autopilot")

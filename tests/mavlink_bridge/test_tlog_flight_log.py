@@ -281,3 +281,75 @@ def test_synthetic_log_decodes_to_si_on_the_boot_clock(tmp_path: Path) -> None:
     np.testing.assert_allclose(v.speed_m_s, 30.0, rtol=1e-6)
     assert a.modes.custom_mode.tolist() == [7, 15]
     assert a.modes.time_s[1] == pytest.approx(p.time_s[3])
+
+
+RUN = Path(__file__).resolve().parents[1] / "data" / "j3cub-run"
+
+
+def test_two_logs_of_a_restarted_node_merge_in_autopilot_time_order(tmp_path: Path) -> None:
+    # Issue 9: a restarted node leaves two tlogs of one aircraft; read in name order (the
+    # later one first here) they were not merged in time order, so the mode changes came
+    # out of order and --from-guided started at the restart.
+    records = scan_tlog(RUN / "guide" / "guide-agent0.tlog").records
+    n = len(records)
+    first, second = records[: n // 2], records[n // 2 + n // 10 :]  # the node down between
+    for name, part in (("b-first.tlog", first), ("a-restarted.tlog", second)):
+        with TlogWriter(tmp_path / name) as writer:
+            for r in part:
+                writer.write(r.timestamp_us, r.packet)
+    whole = decode_flight_log([RUN / "guide" / "guide-agent0.tlog"]).aircraft[1]
+    log = decode_flight_log(sorted(tmp_path.glob("*.tlog")))
+    merged = log.aircraft[1]
+    assert merged.boots == 1 and log.duplicates == 0
+    assert np.all(np.diff(merged.position.time_s) > 0)
+    assert set(merged.position.time_s) <= set(whole.position.time_s)
+    assert merged.modes.custom_mode.tolist() == [PlaneMode.CRUISE, PlaneMode.GUIDED]
+    np.testing.assert_allclose(merged.modes.time_s, whole.modes.time_s)
+    assert np.all(np.diff(merged.bank_commands.time_s) >= 0)
+
+
+def test_the_endpoint_and_the_node_logging_one_link_count_each_packet_once() -> None:
+    # Two programs stamping with different clocks (the endpoint with simulated time at
+    # 10x, the node with the wall clock): each is put on the autopilot clock by its own
+    # stamps, and what both logged is used once.
+    alone = decode_flight_log([RUN / "sysid1.tlog"]).aircraft[1]
+    log = decode_flight_log([RUN / "guide" / "guide-agent0.tlog", RUN / "sysid1.tlog"])
+    both = log.aircraft[1]
+    assert log.duplicates > 1000 and both.boots == 1
+    np.testing.assert_array_equal(both.position.time_s, alone.position.time_s)
+    for track in ("air_data", "bank_commands", "speed_commands", "modes"):
+        t_alone, t_both = getattr(alone, track).time_s, getattr(both, track).time_s
+        assert t_both.size == t_alone.size, track
+        # the node logs a packet when it sends or receives it, the endpoint when it
+        # receives or sends it: the same packet, one link delay apart (at 10x)
+        np.testing.assert_allclose(t_both, t_alone, atol=0.15, err_msg=track)
+
+
+def _rebooting_log(path: Path) -> None:
+    """Autopilot 3 at 1 Hz: boot 100..104 s in CRUISE, then a reboot (boot 0.5..3.5 s in
+    GUIDED), the tlog stamped on without a break except 2 s of silence at the reboot."""
+    ap = mavlink.MAVLink(None, 3, 1)
+    unix_us = 1_767_225_600_000_000
+    rows = [(k, 100_000 + 1000 * k, 7) for k in range(5)]
+    rows += [(6 + k, 500 + 1000 * k, 15) for k in range(4)]
+    with TlogWriter(path) as log:
+        for stamp_s, boot_ms, mode in rows:
+            stamp = unix_us + 1_000_000 * stamp_s
+            for message in (
+                ap.heartbeat_encode(1, 3, 0, mode, 4, 3),
+                ap.global_position_int_encode(boot_ms, 0, 0, 400_000, 0, 0, 0, 0, 0),
+            ):
+                log.write(stamp, message.pack(ap))
+                ap.seq = (ap.seq + 1) % 256
+
+
+def test_a_reboot_starts_a_new_boot_that_follows_the_old_one(tmp_path: Path) -> None:
+    _rebooting_log(tmp_path / "reboot.tlog")
+    (a,) = decode_flight_log([tmp_path / "reboot.tlog"]).aircraft.values()
+    assert a.boots == 2
+    t = a.position.time_s
+    # the first boot keeps its own clock; the second follows after the 2 s of tlog silence
+    np.testing.assert_allclose(t[:5], [100, 101, 102, 103, 104])
+    np.testing.assert_allclose(t[5:], [106, 107, 108, 109])
+    assert a.modes.custom_mode.tolist() == [PlaneMode.CRUISE, PlaneMode.GUIDED]
+    assert a.modes.time_s[1] == pytest.approx(106)
