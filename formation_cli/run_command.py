@@ -85,6 +85,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument(
         "--no-stop-at-convergence", action="store_true", help="run the whole duration"
     )
+    parser.add_argument(
+        "--gcs",
+        metavar="CONNECTION",
+        default=None,
+        help="a ground station for the whole fleet, e.g. udpout:127.0.0.1:14550 "
+        "(see formation sitl --gcs; default: off)",
+    )
     parser.set_defaults(handler=run_command)
 
 
@@ -133,6 +140,7 @@ def sitl_argv(
     tlog_dir: Path,
     adsb_rate_hz: float,
     duration_s: float,
+    gcs: str | None = None,
 ) -> list[str]:
     """Command line of the SITL fleet: ``formation sitl`` in a child process."""
     flags = [
@@ -146,6 +154,7 @@ def sitl_argv(
         f"{adsb_rate_hz:g}",
         "--duration-s",
         f"{duration_s:g}",
+        *(["--gcs", gcs] if gcs is not None else []),
     ]
     return python_command("-m", "formation_cli.main", "sitl", str(mission), *flags)
 
@@ -559,6 +568,7 @@ def run_command(args: argparse.Namespace) -> int:
                 out / "tlogs",
                 args.adsb_rate_hz,
                 duration + 60.0,
+                args.gcs,
             ),
             out / "logs" / "sitl.log",
             stdout_pipe=True,

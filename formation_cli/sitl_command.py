@@ -29,6 +29,7 @@ from formation_cli.run_directory import new_run_directory
 from guidance.mission import LinksConfig, load_mission
 from mavlink_bridge.autopilot.adsb import AdsbConfig, AdsbConfigError
 from mavlink_bridge.autopilot.fleet_vehicle import FdmFleetVehicle
+from mavlink_bridge.autopilot.gcs import GcsConnectionError, parse_gcs_connection
 from mavlink_bridge.autopilot.sitl import DEFAULT_BASE_PORT, SitlConfigError, serve_sitl
 from mavlink_bridge.wire.signing import SigningKeyError
 
@@ -127,6 +128,14 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--runs-dir", type=Path, default=Path("runs"), help="where the default tlog directory goes"
     )
+    parser.add_argument(
+        "--gcs",
+        metavar="CONNECTION",
+        default=None,
+        help="also send every vehicle's telemetry to one ground station and route its "
+        "commands by target system, e.g. udpout:127.0.0.1:14550 (QGroundControl, Mission "
+        "Planner) or udpin:HOST:PORT (default: off)",
+    )
     parser.set_defaults(handler=sitl_command)
 
 
@@ -148,6 +157,11 @@ def sitl_command(args: argparse.Namespace) -> int:
         return _usage_error(f"--speedup must be >= 0 (0: as fast as possible), got {args.speedup}")
     if args.duration_s is not None and not args.duration_s > 0:
         return _usage_error(f"--duration-s must be > 0, got {args.duration_s}")
+    if args.gcs is not None:
+        try:
+            parse_gcs_connection(args.gcs)
+        except GcsConnectionError as exc:
+            return _usage_error(f"--gcs: {exc}")
     mission = load_mission(args.mission)
     links = mission.links or LinksConfig()
     defaults = AdsbConfig()
@@ -190,6 +204,7 @@ def sitl_command(args: argparse.Namespace) -> int:
             duration_s=args.duration_s,
             on_started=announce,
             step_s=FLEET_STEP_S,
+            gcs=args.gcs,
         )
     except (SitlConfigError, SigningKeyError) as exc:
         return _usage_error(str(exc))

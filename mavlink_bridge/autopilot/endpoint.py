@@ -56,7 +56,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -434,6 +434,13 @@ class AutopilotEndpoint:
         if self._mode == PlaneMode.LOITER:
             return AutopilotCommand(airspeed, altitude, turn_rate_rad_s=self._loiter_rate())
         return AutopilotCommand(airspeed, altitude, turn_rate_rad_s=self._cruise_rate())
+
+    def raise_stream_rates(self, message_ids: Iterable[int], rate_hz: float, now_s: float) -> None:
+        """Stream these messages at ``rate_hz`` at least: a second output (a ground station)
+        asking for streams may add or speed them up, never slow the guidance link's."""
+        for message_id in message_ids:
+            if rate_hz > self._streams.rate_hz(message_id):
+                self._streams.set_rate(message_id, rate_hz, now_s)
 
     def status_text(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> list[bytes]:
         """Queue a STATUSTEXT (an event from outside, e.g. the runner) and return it."""

@@ -29,6 +29,7 @@ import numpy as np
 
 from mavlink_bridge.autopilot.adsb import AdsbConfig, TrafficTarget
 from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint, EndpointConfig, EndpointCounters
+from mavlink_bridge.autopilot.gcs import GcsProtocol, open_gcs
 from mavlink_bridge.autopilot.udp import EndpointProtocol
 from mavlink_bridge.autopilot.vehicle import (
     AircraftState,
@@ -74,6 +75,8 @@ class SitlConfig:
     """Mode every aircraft starts in."""
     start_armed: bool = True
     """Whether every aircraft starts armed (they start airborne)."""
+    gcs: str | None = None
+    """Ground station for the whole fleet (e.g. udpout:127.0.0.1:14550, see gcs.py); None: off."""
     adsb: AdsbConfig = field(default_factory=AdsbConfig)
     """ADS-B-in settings of every endpoint."""
     initial_stream_rate_hz: float = 0.0
@@ -135,6 +138,7 @@ class SitlRunner:
             config.unix_time_at_start_s if config.unix_time_at_start_s is not None else time.time()
         )
         self._executor: ThreadPoolExecutor | None = None
+        self.gcs: GcsProtocol | None = None
         self._signing: SigningConfig | None = None
         if config.signing_key_file is not None:
             self._signing = SigningConfig(
@@ -211,6 +215,10 @@ class SitlRunner:
                 )
                 self._protocols.append(protocol)
                 self._last_commands.append(None)
+            if self.config.gcs is not None:
+                self.gcs = await open_gcs(
+                    self.config.gcs, self._protocols, lambda: self.fleet.time_s
+                )
         except OSError:
             self.close()
             raise
@@ -229,6 +237,8 @@ class SitlRunner:
             protocol.close()
         for tlog in self._tlogs:
             tlog.close()
+        if self.gcs is not None:
+            self.gcs.close()
         executor, self._executor = self._executor, None
         if executor is not None:
             release = getattr(self.fleet, "release_thread", None)
@@ -321,6 +331,7 @@ async def run_sitl(
     on_started: Callable[[list[str]], None] | None = None,
     offload_fleet_step: bool = False,
     step_s: float = SitlConfig.step_s,
+    gcs: str | None = None,
 ) -> SitlStats:
     """Serve ``fleet`` until ``stop_event`` is set (or ``duration_s`` simulated seconds).
 
@@ -336,6 +347,7 @@ async def run_sitl(
         adsb=adsb or AdsbConfig(),
         offload_fleet_step=offload_fleet_step,
         step_s=step_s,
+        gcs=gcs,
     )
     runner = SitlRunner(fleet, config, rng)
     strings = await runner.start()
@@ -372,6 +384,7 @@ def serve_sitl(
     on_started: Callable[[list[str]], None] | None = None,
     offload_fleet_step: bool = False,
     step_s: float = SitlConfig.step_s,
+    gcs: str | None = None,
 ) -> SitlStats:
     """Blocking form for the command line: serve until SIGINT/SIGTERM (or ``duration_s``).
 
@@ -399,6 +412,7 @@ def serve_sitl(
                 on_started=on_started,
                 offload_fleet_step=offload_fleet_step,
                 step_s=step_s,
+                gcs=gcs,
             )
         finally:
             for sig in (signal.SIGINT, signal.SIGTERM):

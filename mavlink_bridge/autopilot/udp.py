@@ -36,6 +36,8 @@ class EndpointProtocol(asyncio.DatagramProtocol):
         self._tlog = tlog
         self._transport: asyncio.DatagramTransport | None = None
         self.peer: Address | None = None
+        self.mirror: Callable[[list[bytes]], None] | None = None
+        """A second output that gets every packet sent (a ground station); never the peer."""
         self.datagrams_sent = 0
         self.bytes_sent = 0
         self.send_errors = 0
@@ -66,7 +68,10 @@ class EndpointProtocol(asyncio.DatagramProtocol):
         self._transport = None
 
     def send(self, packets: Iterable[bytes], now_s: float) -> None:
-        """Send packets to the current peer (dropped while there is none)."""
+        """Send packets to the current peer (dropped while there is none) and the mirror."""
+        if self.mirror is not None:
+            packets = list(packets)
+            self.mirror(packets)
         transport, peer = self._transport, self.peer
         if transport is None or peer is None:
             return
