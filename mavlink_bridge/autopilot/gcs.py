@@ -193,6 +193,13 @@ class GcsProtocol(asyncio.DatagramProtocol):
             transport.sendto(packet, remote)
             self.datagrams_sent += 1
 
+    @property
+    def port(self) -> int | None:
+        """The socket's own UDP port (None before it exists)."""
+        if self._transport is None:
+            return None
+        return int(self._transport.get_extra_info("sockname")[1])
+
     def close(self) -> None:
         """Close the socket."""
         if self._transport is not None:
