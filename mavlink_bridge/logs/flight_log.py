@@ -7,7 +7,8 @@ skipped and reported, see :mod:`mavlink_bridge.wire.tlog`) and sorts the message
 
 - telemetry, attributed to the system that sent it: GLOBAL_POSITION_INT (position, NED
   velocity, heading), ATTITUDE (roll, pitch, yaw, body yaw rate), VFR_HUD (airspeed,
-  ground speed, climb rate), HEARTBEAT (mode changes), COMMAND_ACK (command results);
+  ground speed, climb rate), HEARTBEAT (mode and system state changes), COMMAND_ACK
+  (command results);
 - commands, attributed to the system they target: SET_ATTITUDE_TARGET with roll forced
   (the bank), SET_POSITION_TARGET_LOCAL_NED velocity + yaw rate, and the speed commands
   COMMAND_LONG/COMMAND_INT MAV_CMD_GUIDED_CHANGE_SPEED and MAV_CMD_DO_CHANGE_SPEED.
@@ -238,6 +239,26 @@ class ModeChanges:
 
 
 @dataclass(frozen=True, eq=False)
+class SystemStates:
+    """The autopilot's state (HEARTBEAT system_status) each time it changed, first included."""
+
+    time_s: FloatArray
+    """(k,) boot time of the first HEARTBEAT in the new state, s."""
+    system_status: IntArray
+    """(k,) MAV_STATE (4 ACTIVE, 5 CRITICAL: a failsafe is in force)."""
+
+    def critical(self, times_s: FloatArray) -> NDArray[np.bool_]:
+        """(T,) whether the state in force at each of ``times_s`` is MAV_STATE_CRITICAL
+        (False before the first HEARTBEAT)."""
+        t = np.asarray(times_s, dtype=float)
+        if self.time_s.size == 0:
+            return np.zeros(t.shape, dtype=bool)
+        k = np.searchsorted(self.time_s, t, side="right") - 1
+        in_force = self.system_status[np.clip(k, 0, None)]
+        return np.asarray((k >= 0) & (in_force == mavlink.MAV_STATE_CRITICAL))
+
+
+@dataclass(frozen=True, eq=False)
 class AircraftLog:
     """Everything the logs hold about one system id."""
 
@@ -253,6 +274,7 @@ class AircraftLog:
     velocity_commands: VelocityCommands
     speed_commands: SpeedCommands
     modes: ModeChanges
+    states: SystemStates
     sources: tuple[Path, ...]
     """The .tlog files the system's messages came from."""
     boots: int = 1
@@ -520,6 +542,8 @@ class _Builder:
     """[time, speed, command id, result]; the result is filled by COMMAND_ACK."""
     modes: list[tuple[float, int, float]] = field(default_factory=list)
     """(time, mode, time of the last HEARTBEAT in the mode before)."""
+    states: list[tuple[float, int]] = field(default_factory=list)
+    """(time, system_status) of each HEARTBEAT that changed it."""
     mode_requests: list[list[float]] = field(default_factory=list)
     """[time, custom mode, time of its ACCEPTED ack or -1]."""
     last_heartbeat_s: float = -math.inf
@@ -548,6 +572,8 @@ class _Builder:
         elif kind == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             if not self.modes or self.modes[-1][1] != message.custom_mode:
                 self.modes.append((t, int(message.custom_mode), self.last_heartbeat_s))
+            if not self.states or self.states[-1][1] != message.system_status:
+                self.states.append((t, int(message.system_status)))
             self.last_heartbeat_s = t
         elif kind == mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
             self._ack(message, t)
@@ -642,6 +668,7 @@ def _build(system_id: int, b: _Builder, timeline: _Timeline) -> AircraftLog:
     speed = table(b.speed, 4)
     changes = [(_mode_change_time_s(b, k), float(m)) for k, (_, m, _) in enumerate(b.modes)]
     modes = table(changes, 2)
+    states = table(b.states, 2)
     return AircraftLog(
         system_id=system_id,
         clock=timeline.clock(),
@@ -667,6 +694,7 @@ def _build(system_id: int, b: _Builder, timeline: _Timeline) -> AircraftLog:
             speed[:, 3].astype(np.int64),
         ),
         modes=ModeChanges(_array(modes[:, 0]), modes[:, 1].astype(np.int64)),
+        states=SystemStates(_array(states[:, 0]), states[:, 1].astype(np.int64)),
         sources=tuple(sorted(b.sources)),
         boots=len(timeline.sessions),
     )

@@ -19,14 +19,14 @@ from typing import Any
 import numpy as np
 import pytest
 
-from formation_cli.main import main
-from formation_cli.report_command import (
+from formation_cli.flight_evaluation import (
     STANDARD_GRAVITY_M_S2,
     FlightReport,
     ReportError,
     analyse_flight,
     flight_series,
 )
+from formation_cli.main import main
 from guidance.frames import enu_m_to_geodetic
 from guidance.metrics import fit_formation
 from guidance.mission import Mission, load_mission
