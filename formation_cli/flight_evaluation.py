@@ -382,6 +382,22 @@ def analyse_flight(series: FlightSeries, mission: Mission) -> FlightReport:
     return FlightReport(series, metrics, fit, edge_error, summary)
 
 
+def log_summary(log: FlightLog) -> dict[str, Any]:
+    """What metrics.json says about the logs read: records and damaged spans."""
+    return {
+        "tlog_records": log.records,
+        "tlog_damage": [
+            {
+                "file": str(d.path),
+                "offset_bytes": d.offset_bytes,
+                "length_bytes": d.length_bytes,
+                "reason": d.reason,
+            }
+            for d in log.damage
+        ],
+    }
+
+
 def evaluate_flight(
     log: FlightLog,
     mission: Mission,

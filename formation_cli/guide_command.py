@@ -2,7 +2,9 @@
 
 What would run on the companion computer: it loads the mission and its designed gains,
 keeps only this agent's share, and flies the law over MAVLink to its autopilot through
-:mod:`mavlink_bridge.companion.link` (sans-I/O) and its asyncio UDP adapter.
+:mod:`mavlink_bridge.companion.link` (sans-I/O) and its asyncio UDP adapter. Logging goes
+to stderr; stdout carries the two lines of :mod:`formation_cli.guide_lines` (loaded and
+waiting for the autopilot; steering), which ``formation run`` waits for.
 """
 
 from __future__ import annotations
@@ -14,10 +16,12 @@ import gc
 import logging
 import math
 import signal
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
+from formation_cli.guide_lines import steering_line, waiting_line
 from guidance.gain_cache import designed_gains
 from guidance.gain_file import load_design
 from guidance.mission import Mission, formation_law, load_mission
@@ -41,6 +45,21 @@ logger = logging.getLogger(__name__)
 
 EXIT_NO_AUTOPILOT = 3
 """Exit status when the autopilot's HEARTBEAT never came."""
+STEERING_WATCH_S = 0.05
+"""Wall time between looks at whether the first steering command went out, s."""
+
+
+def announce(line: str) -> None:
+    """One of :mod:`formation_cli.guide_lines`' lines on stdout (logging is on stderr)."""
+    sys.stdout.write(line + "\n")
+    sys.stdout.flush()
+
+
+async def announce_steering(link: GuidanceLink, agent: int) -> None:
+    """Print the ready line once the link has sent its first steering command."""
+    while link.counters.steering_messages == 0:
+        await asyncio.sleep(STEERING_WATCH_S)
+    announce(steering_line(agent))
 
 
 def field_default(config_class: type, name: str) -> Any:
@@ -114,7 +133,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "to its GUIDED destination and circles it (the node keeps that destination a few "
         "seconds ahead along p, see --reposition-period-s; without it, the point where GUIDED "
         "was engaged). A pilot's mode change stops steering until GUIDED is selected again; "
-        "after an autopilot reboot the node waits for that too.",
+        "after an autopilot reboot the node waits for that too. On stdout (logging goes to "
+        "stderr) it prints 'agent I waiting for its autopilot on CONNECTION' once loaded, "
+        "then 'agent I steering' once its first steering command is sent.",
     )
     parser.add_argument("--mission", type=Path, required=True, help="mission YAML file")
     parser.add_argument("--agent", type=int, required=True, help="agent index (sysid - 1)")
@@ -246,9 +267,12 @@ def guide_command(args: argparse.Namespace) -> int:
             list(config.gains.neighbours),
             args.link,
         )
+        announce(waiting_line(args.agent, args.link))
+        watcher = asyncio.create_task(announce_steering(link, args.agent))
         try:
             await run_link(link, args.link, stop, args.shared, args.tlog, args.command_log)
         finally:
+            watcher.cancel()
             for sig in (signal.SIGINT, signal.SIGTERM):
                 loop.remove_signal_handler(sig)
             c = link.counters

@@ -29,6 +29,7 @@ from formation_cli.flight_evaluation import (
     ReportError,
     evaluate_flight,
     find_flight_logs,
+    log_summary,
 )
 from formation_cli.report_figures import plot_flight
 from formation_cli.run_directory import new_run_directory, write_metrics
@@ -118,18 +119,9 @@ def report_command(args: argparse.Namespace) -> int:
         out = new_run_directory(Path("runs"), f"{mission.name}-report")
     summary = {
         **report.summary,
+        **log_summary(log),
         "mission_file": str(mission_path),
         "tlogs": [str(p) for p in log.files],
-        "tlog_records": log.records,
-        "tlog_damage": [
-            {
-                "file": str(d.path),
-                "offset_bytes": d.offset_bytes,
-                "length_bytes": d.length_bytes,
-                "reason": d.reason,
-            }
-            for d in log.damage
-        ],
     }
     write_metrics(out, summary)
     s = report.series

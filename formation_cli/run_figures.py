@@ -1,5 +1,7 @@
-"""Figures of a MAVLink run (``formation run``) that the kinematic figures do not cover:
-formation error, commanded against achieved airspeed and turn rate per UAV, altitude."""
+"""Figures of a MAVLink run (``formation run``): trajectories and snapshots as the kinematic
+figures draw them, and what those do not cover: formation error, commanded against
+achieved airspeed and turn rate per UAV, altitude. All from the run's evaluation
+(:mod:`formation_cli.flight_evaluation`), on the autopilot clock of system id 1."""
 
 from __future__ import annotations
 
@@ -12,6 +14,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from numpy.typing import NDArray
+
+from formation_cli.compare_figures import plot_formation_error
+from formation_cli.figures import plot_snapshots, plot_trajectories, snapshot_instants_s
+from formation_cli.flight_evaluation import FlightReport
+from guidance.metrics import CONVERGENCE_FRACTION
+from guidance.mission import Mission
 
 FloatArray = NDArray[np.float64]
 
@@ -66,3 +74,23 @@ def plot_altitude(
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def plot_run(out: Path, mission: Mission, report: FlightReport, title: str) -> None:
+    """trajectories, snapshots, formation_error, tracking and altitude .png in ``out``."""
+    s = report.series
+    t = s.times_s
+    plot_trajectories(out / "trajectories.png", t, s.poses, mission.graph, title)
+    instants = snapshot_instants_s(float(t[-1]), report.metrics.convergence_time_s)
+    plot_snapshots(out / "snapshots.png", t, s.poses, mission.graph, title, instants)
+    plot_formation_error(
+        out / "formation_error.png",
+        {"over MAVLink": (t, report.fit.relative_error)},
+        title,
+        bands=(CONVERGENCE_FRACTION,),
+    )
+    commanded = np.stack([s.commanded_airspeed_m_s, s.commanded_turn_rate_rad_s], axis=-1)
+    achieved = np.stack([s.airspeed_m_s, s.turn_rate_rad_s], axis=-1)
+    plot_tracking(out / "tracking.png", t, commanded, achieved, title)
+    target = mission.aircraft.altitude_msl_m if mission.aircraft is not None else None
+    plot_altitude(out / "altitude.png", t, s.altitude_msl_m, target, title)

@@ -1,21 +1,23 @@
-"""What an autopilot link's .tlog says about its aircraft, read as the file grows.
+"""What an autopilot link's .tlog says about its aircraft so far, read as the file grows.
 
 ``formation run`` follows the SITL endpoints' logs with :class:`TlogFollower` to show
-progress and, at the end, to compute its metrics from the logs alone (as a report of a
-real flight's log would). Only messages from the autopilot (component 1) are read.
+progress (and to see convergence). Its metrics are not computed from this: they come
+from the complete logs, decoded by :mod:`mavlink_bridge.logs.flight_log` as
+``formation report`` decodes them. Records are read by
+:class:`~mavlink_bridge.wire.tlog.TlogTail` (the checks :func:`~mavlink_bridge.wire.tlog.scan_tlog`
+makes) and GLOBAL_POSITION_INT by :func:`~mavlink_bridge.wire.messages.decode_global_position`.
+Only messages from the aircraft's autopilot (component 1) are read.
 """
 
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.wire.messages import decode_global_position
-
-_STAMP = struct.Struct(">Q")
+from mavlink_bridge.wire.tlog import TlogTail
 
 
 @dataclass(frozen=True)
@@ -30,21 +32,20 @@ class TrackPoint:
     velocity_north_m_s: float
     velocity_east_m_s: float
     heading_rad: float
-    """Compass heading, rad."""
+    """Compass heading (the ground track when the autopilot does not know it), rad."""
 
 
 @dataclass
-class AircraftLog:
+class LiveAircraft:
     """Everything read so far from one link's log."""
 
     system_id: int
     track: list[TrackPoint] = field(default_factory=list)
-    airspeed: list[tuple[float, float]] = field(default_factory=list)
-    """(autopilot time s, airspeed m/s) of each VFR_HUD, timed by the latest track point."""
     failsafe: list[tuple[float, bool]] = field(default_factory=list)
-    """(autopilot time s, True when the HEARTBEAT says MAV_STATE_CRITICAL)."""
+    """(autopilot time s of the latest track point, True when the HEARTBEAT says
+    MAV_STATE_CRITICAL) of each HEARTBEAT."""
     custom_modes: list[tuple[float, int]] = field(default_factory=list)
-    """(autopilot time s, HEARTBEAT custom_mode)."""
+    """(autopilot time s of the latest track point, HEARTBEAT custom_mode)."""
 
     @property
     def latest_time_s(self) -> float | None:
@@ -53,56 +54,32 @@ class AircraftLog:
 
 
 class TlogFollower:
-    """Reads complete records appended to a .tlog since the last call."""
+    """Reads the records appended to one link's .tlog since the last call."""
 
     def __init__(self, path: Path, system_id: int) -> None:
         self.path = path
-        self.log = AircraftLog(system_id)
-        self._offset = 0
-        self._buffer = b""
+        self.log = LiveAircraft(system_id)
+        self._tail = TlogTail(path)
         self._parser = mavlink.MAVLink(None, 255, 0)
 
-    def poll(self) -> AircraftLog:
-        """Read what was appended; returns the log so far."""
-        try:
-            with self.path.open("rb") as f:
-                f.seek(self._offset)
-                chunk = f.read()
-        except FileNotFoundError:
-            return self.log
-        self._offset += len(chunk)
-        data = self._buffer + chunk
-        i = 0
-        while len(data) - i >= _STAMP.size + 3:
-            start = i + _STAMP.size
-            marker = data[start]
-            if marker == 0xFD:
-                length = 12 + data[start + 1] + (13 if data[start + 2] & 1 else 0)
-            elif marker == 0xFE:
-                length = 8 + data[start + 1]
-            else:
-                i += 1  # not a record boundary: resynchronise
-                continue
-            if start + length > len(data):
-                break
-            self._record(data[start : start + length])
-            i = start + length
-        self._buffer = data[i:]
+    def poll(self) -> LiveAircraft:
+        """Read what was appended; returns the aircraft so far."""
+        for record in self._tail.read():
+            try:
+                message = self._parser.decode(bytearray(record.packet))
+            except mavlink.MAVError:
+                continue  # framing and CRC held: an odd payload, as flight_log skips it
+            if (
+                message.get_srcSystem() == self.log.system_id
+                and message.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1
+            ):
+                self._message(message)
         return self.log
 
-    def _record(self, packet: bytes) -> None:
-        try:
-            message = self._parser.decode(bytearray(packet))
-        except mavlink.MAVError:
-            return
-        if (
-            message.get_srcSystem() != self.log.system_id
-            or message.get_srcComponent() != mavlink.MAV_COMP_ID_AUTOPILOT1
-        ):
-            return
-        kind = message.get_type()
+    def _message(self, message: mavlink.MAVLink_message) -> None:
+        kind = message.get_msgId()
         log = self.log
-        if kind == "GLOBAL_POSITION_INT":
+        if kind == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             fix = decode_global_position(message)
             log.track.append(
                 TrackPoint(
@@ -115,9 +92,7 @@ class TlogFollower:
                     fix.heading_or_track_rad,
                 )
             )
-        elif kind == "VFR_HUD" and log.track:
-            log.airspeed.append((log.track[-1].time_s, float(message.airspeed)))
-        elif kind == "HEARTBEAT" and log.track:
+        elif kind == mavlink.MAVLINK_MSG_ID_HEARTBEAT and log.track:
             t = log.track[-1].time_s
             log.failsafe.append((t, message.system_status == mavlink.MAV_STATE_CRITICAL))
             log.custom_modes.append((t, int(message.custom_mode)))

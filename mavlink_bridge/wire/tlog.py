@@ -10,7 +10,8 @@ file and the byte offset. :func:`scan_tlog` is tolerant: it keeps every record t
 (framing, CRC and a plausible timestamp), and reports each unreadable span
 (:class:`TlogDamage`) after resynchronising on the next plausible timestamp + start marker
 whose packet passes its CRC. A log cut short by a crash, or with a few flipped bits,
-therefore keeps everything but the damaged records.
+therefore keeps everything but the damaged records. :class:`TlogTail` reads a log that
+is still being written, record by record as it grows, with the same record checks.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ _V2_MARKER = 0xFD
 _IFLAG_SIGNED = 0x01
 _SIGNATURE_LEN = 13
 _MIN_RECORD_LEN = _STAMP.size + 3
+_MAX_RECORD_LEN = _STAMP.size + 10 + 255 + 2 + _SIGNATURE_LEN
 
 PLAUSIBLE_UNIX_TIME_US = (946_684_800_000_000, 4_102_444_800_000_000)
 """Timestamps a record may carry (2000-01-01 to 2100-01-01, Unix us); others are damage."""
@@ -315,6 +317,80 @@ def scan_tlog(path: Path) -> TlogScan:
     for damage in scan.damage:
         logger.warning("%s", damage)
     return scan
+
+
+def _runs_past_end(data: bytes, offset: int) -> bool:
+    """Whether the record at ``offset`` may be whole once more bytes arrive: the data ends
+    before its timestamp and header, or before the length its header gives."""
+    n = len(data)
+    start = offset + _STAMP.size
+    if n - offset < _MIN_RECORD_LEN:
+        return True
+    marker = data[start]
+    if marker == _V2_MARKER:
+        header = 10
+        signature = _SIGNATURE_LEN if data[start + 2] & _IFLAG_SIGNED else 0
+    elif marker == _V1_MARKER:
+        header, signature = 6, 0
+    else:
+        return False
+    return start + header + data[start + 1] + 2 + signature > n
+
+
+class TlogTail:
+    """The records appended to a .tlog since the last :meth:`read`: a live log, followed.
+
+    Each record is checked as :func:`scan_tlog` checks it (framing, CRC, a plausible
+    timestamp). A record the file ends inside is read once it is whole; a span that holds
+    no record is skipped by resynchronising as :func:`scan_tlog` does, and kept in
+    :attr:`damage`. Timestamp spikes are not looked for (that needs the records after
+    each one): a follower that must not miss them reads the whole file with
+    :func:`scan_tlog` once it is complete.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.damage: list[TlogDamage] = []
+        """Unreadable spans met so far, in file order."""
+        self._base = 0
+        """File offset of the first byte of ``_pending``."""
+        self._pending = b""
+        self._recent_us: list[int] = []
+
+    def read(self) -> list[TlogRecord]:
+        """The whole records appended since the last call (none while the file is absent)."""
+        try:
+            with self.path.open("rb") as f:
+                f.seek(self._base + len(self._pending))
+                chunk = f.read()
+        except FileNotFoundError:
+            return []
+        data = self._pending + chunk
+        records: list[TlogRecord] = []
+        offset = 0
+        while offset < len(data):
+            if _runs_past_end(data, offset):
+                break
+            checked = _check_record(data, offset, None)
+            if isinstance(checked, str):
+                recent = _median(self._recent_us) if self._recent_us else None
+                resume = _resynchronise(data, offset, recent)
+                if resume == len(data):
+                    # The next record may be the one still being written: look again later.
+                    resume = max(offset + 1, len(data) - _MAX_RECORD_LEN)
+                self.damage.append(
+                    TlogDamage(self.path, self._base + offset, resume - offset, checked)
+                )
+                offset = resume
+                continue
+            timestamp_us, length = checked
+            packet = data[offset + _STAMP.size : offset + length]
+            records.append(TlogRecord(timestamp_us, self._base + offset, packet))
+            self._recent_us = [*self._recent_us[-2 * _NEIGHBOURS :], timestamp_us]
+            offset += length
+        self._base += offset
+        self._pending = data[offset:]
+        return records
 
 
 def read_tlog(path: Path, strict: bool = True) -> Iterator[tuple[int, bytes]]:

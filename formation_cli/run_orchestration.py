@@ -1,0 +1,618 @@
+"""The processes of ``formation run``: started in order, watched, and ended, Ctrl-C included.
+
+:func:`fly` starts one ``formation guide`` per UAV and waits until each has printed that
+it is loaded and waiting for its autopilot (:mod:`formation_cli.guide_lines`), so that
+the fleet flies its first simulated second under guidance from the mission's start poses;
+then ``formation sitl`` (the JSBSim fleet behind its MAVLink endpoints), whose agent lines
+and ``ready`` line give the links; then it waits for every guide's ready line, ``agent I
+steering``. With telemetry neighbours the shared-network relay runs on a thread of this
+process. Progress (simulated time, formation error, worst neighbour-distance error) comes
+from following the endpoints' tlogs (:class:`~mavlink_bridge.logs.follower.TlogFollower`)
+and the run stops at convergence plus a margin, at the mission's duration, at a
+wall-clock timeout, when a process ends, or at Ctrl-C. Every process is then ended: the
+SITL first, so that its logs end while the guidance still steers (the metrics, computed
+afterwards from those logs, are of the guided flight), then the guidance processes; each
+gets SIGINT and, after a timeout, SIGKILL. Child processes run in sessions of their own,
+so a Ctrl-C reaches this process only and they are stopped in that order.
+
+Every child's stdout and stderr go to RUN_DIR/logs/<name>.log; stdout is read line by
+line on a thread (and copied to the log) to see the announcements.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from formation_cli.guide_lines import GuideState, parse_guide_line
+from formation_cli.sitl_command import READY_LINE
+from guidance.frames import geodetic_to_enu_m
+from guidance.metrics import CONVERGENCE_FRACTION, fit_formation, neighbour_distances_m
+from guidance.mission import Mission
+from mavlink_bridge.logs.follower import LiveAircraft, TlogFollower
+
+logger = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+T = TypeVar("T")
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+GUIDE_LOAD_TIMEOUT_S = 90.0
+"""Wall time a guidance process may take to load its mission and gains, s."""
+SITL_READY_TIMEOUT_S = 60.0
+"""Wall time the SITL may take to build its fleet and bind its ports, s."""
+STEERING_TIMEOUT_S = 60.0
+"""Wall time from the SITL's ready line to every guide's first steering command, s."""
+NO_TELEMETRY_TIMEOUT_S = 60.0
+"""Wall time after which a run whose logs hold no telemetry of some aircraft stops, s."""
+MONITOR_PERIOD_S = 0.25
+"""Wall time between looks at the logs, s."""
+PROGRESS_PERIOD_S = 2.0
+"""Wall time between progress lines, s."""
+STOP_TIMEOUT_S = 10.0
+"""Wall time a process has to exit after SIGINT before it is killed, s."""
+GUIDE_HEARTBEAT_TIMEOUT_S = 120.0
+"""The guides' wait for their autopilot's first HEARTBEAT (the SITL starts after them), s."""
+
+EXIT_CONVERGED = 0
+EXIT_NOT_CONVERGED = 1
+"""Also when a process failed: the run's results are written either way."""
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+"""128 + SIGINT, as a shell reports a Ctrl-C."""
+
+
+class RunError(RuntimeError):
+    """A process of the run failed to start or died."""
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """How ``formation run`` flies a mission."""
+
+    mission_path: Path
+    """The mission file, absolute (the children are started from the repository root)."""
+    profile: str
+    """Steering profile of the guides: ardupilot, velocity or px4."""
+    neighbours: str
+    """Neighbour source of the guides: adsb or telemetry (through the shared relay)."""
+    speedup: float
+    """Simulated s per wall s of the SITL."""
+    margin_s: float
+    """Simulated time flown after convergence before stopping, s."""
+    duration_s: float
+    """Simulated time after which the run stops, converged or not, s."""
+    adsb_rate_hz: float
+    """ADS-B traffic report rate of the SITL, Hz."""
+    cache_dir: Path
+    """Designed-gain cache the guides read, absolute."""
+    wall_timeout_s: float
+    """Wall time after which the run stops, s."""
+    stop_at_convergence: bool = True
+    """False: fly the whole duration."""
+    gcs: str | None = None
+    """Ground station connection of the SITL (see ``formation sitl --gcs``); None: off."""
+
+
+@dataclass
+class RunOutcome:
+    """How the live part of a run ended."""
+
+    reason: str
+    sim_time_s: float
+    """Autopilot time the logs had reached (the slowest aircraft's), s."""
+    wall_time_s: float
+    """Wall time from the start of the monitoring to the stop, s."""
+    converged_at_s: float | None
+    """Autopilot time since which the live formation error stayed below 1 %, s."""
+    interrupted: bool = False
+    """Stopped by Ctrl-C."""
+
+
+def exit_status(outcome: RunOutcome, converged: bool) -> int:
+    """``formation run``'s exit status: 130 after Ctrl-C, else 0 if converged, else 1."""
+    if outcome.interrupted:
+        return EXIT_INTERRUPTED
+    return EXIT_CONVERGED if converged else EXIT_NOT_CONVERGED
+
+
+# ---------------------------------------------------------------- command lines
+
+
+def python_command(*args: str) -> list[str]:
+    """A command line running this repository's modules with the current interpreter."""
+    return [sys.executable, *args]
+
+
+def child_env() -> dict[str, str]:
+    """Environment of the child processes: this repository first on the path."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO_ROOT), env.get("PYTHONPATH", "")) if p)
+    return env
+
+
+def free_base_port(count: int, host: str = "127.0.0.1") -> int:
+    """A base port with ``count`` consecutive free UDP ports after it."""
+    for _ in range(50):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind((host, 0))
+            base = int(probe.getsockname()[1])
+        if base + count > 65535:
+            continue
+        sockets = []
+        try:
+            for k in range(count):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                sockets.append(s)
+                s.bind((host, base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in sockets:
+                s.close()
+    raise RunError(f"no {count} consecutive free UDP ports found")
+
+
+def sitl_argv(
+    mission: Path,
+    base_port: int,
+    speedup: float,
+    tlog_dir: Path,
+    adsb_rate_hz: float,
+    duration_s: float,
+    gcs: str | None = None,
+) -> list[str]:
+    """Command line of the SITL fleet: ``formation sitl`` in a child process."""
+    flags = [
+        "--base-port",
+        str(base_port),
+        "--speedup",
+        f"{speedup:g}",
+        "--tlog-dir",
+        str(tlog_dir),
+        "--adsb-rate-hz",
+        f"{adsb_rate_hz:g}",
+        "--duration-s",
+        f"{duration_s:g}",
+        *(["--gcs", gcs] if gcs is not None else []),
+    ]
+    return python_command("-m", "formation_cli.main", "sitl", str(mission), *flags)
+
+
+def guide_argv(
+    mission: Path,
+    agent: int,
+    link: str,
+    profile: str,
+    neighbours: str,
+    out: Path,
+    cache_dir: Path,
+    shared: str | None,
+    heartbeat_timeout_s: float = 10.0,
+) -> list[str]:
+    """Command line of agent ``agent``'s guidance process (tlog and command log in ``out``)."""
+    argv = python_command(
+        "-m",
+        "formation_cli.main",
+        "--log-level",
+        "INFO",
+        "guide",
+        "--mission",
+        str(mission),
+        "--agent",
+        str(agent),
+        "--link",
+        link,
+        "--profile",
+        profile,
+        "--neighbours",
+        neighbours,
+        "--tlog",
+        str(out / "tlogs" / f"guide-agent{agent}.tlog"),
+        "--command-log",
+        str(out / f"commands-agent{agent}.csv"),
+        "--cache-dir",
+        str(cache_dir),
+        "--heartbeat-timeout-s",
+        f"{heartbeat_timeout_s:g}",
+    )
+    if shared is not None:
+        argv += ["--shared", shared]
+    return argv
+
+
+# ---------------------------------------------------------------- processes
+
+
+class OutputLines:
+    """A child's stdout, read line by line on a thread, copied to its log and kept."""
+
+    def __init__(self, stream: IO[bytes], log: IO[bytes]) -> None:
+        self._lines: list[str] = []
+        self._closed = False
+        self._changed = threading.Condition()
+        self._thread = threading.Thread(
+            target=self._read, args=(stream, log), name="child-stdout", daemon=True
+        )
+        self._thread.start()
+
+    def _read(self, stream: IO[bytes], log: IO[bytes]) -> None:
+        try:
+            for raw in iter(stream.readline, b""):
+                log.write(raw)
+                log.flush()
+                with self._changed:
+                    self._lines.append(raw.decode("utf-8", "replace").rstrip("\r\n"))
+                    self._changed.notify_all()
+        finally:
+            with self._changed:
+                self._closed = True
+                self._changed.notify_all()
+
+    def wait_for(self, found: Callable[[Sequence[str]], T | None], timeout_s: float) -> T | None:
+        """``found(lines so far)`` once it is not None; None if the stream closed first or
+        ``timeout_s`` (wall) passed."""
+        deadline = time.monotonic() + timeout_s
+        with self._changed:
+            while True:
+                result = found(self._lines)
+                if result is not None:
+                    return result
+                remaining = deadline - time.monotonic()
+                if self._closed or remaining <= 0:
+                    return None
+                self._changed.wait(remaining)
+
+    def join(self, timeout_s: float) -> None:
+        """Wait for the end of the stream (the child exited)."""
+        self._thread.join(timeout_s)
+
+
+@dataclass
+class Child:
+    """A started process, its log and its stdout lines."""
+
+    name: str
+    process: subprocess.Popen[bytes]
+    log: IO[bytes]
+    output: OutputLines
+
+    def failure(self) -> str:
+        """Why it stopped answering: its exit status, or that it is still running."""
+        status = self.process.poll()
+        return (
+            f"{self.name} is still running"
+            if status is None
+            else (f"{self.name} exited with status {status}")
+        )
+
+
+def start_child(name: str, argv: list[str], log_path: Path) -> Child:
+    """Start a process in a session of its own; its stdout and stderr go to ``log_path``."""
+    log = log_path.open("ab")  # appended by the child (stderr) and the reader (stdout)
+    process = subprocess.Popen(
+        argv,
+        cwd=REPO_ROOT,
+        env=child_env(),
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=log,
+        start_new_session=True,  # Ctrl-C reaches us only; we stop the children in order
+    )
+    assert process.stdout is not None  # piped just above
+    logger.info("started %s (pid %d)", name, process.pid)
+    return Child(name, process, log, OutputLines(process.stdout, log))
+
+
+def _finish(child: Child, timeout_s: float) -> int | None:
+    process = child.process
+    try:
+        process.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        logger.warning("%s did not stop within %.0f s: killing it", child.name, timeout_s)
+        process.kill()
+        process.wait(timeout=timeout_s)
+    child.output.join(timeout_s)
+    child.log.close()
+    if process.stdout is not None:
+        process.stdout.close()
+    return process.returncode
+
+
+def _interrupt(child: Child) -> None:
+    if child.process.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            child.process.send_signal(signal.SIGINT)
+
+
+def stop_child(child: Child, timeout_s: float = STOP_TIMEOUT_S) -> int | None:
+    """SIGINT, then SIGKILL after ``timeout_s``; returns the exit status."""
+    _interrupt(child)
+    return _finish(child, timeout_s)
+
+
+def stop_children(groups: Sequence[Sequence[Child]], timeout_s: float = STOP_TIMEOUT_S) -> None:
+    """End each group in turn (SIGINT to all of a group, then wait for each); a second
+    Ctrl-C meanwhile kills whatever still runs."""
+    pending = [c for group in groups for c in group]
+    try:
+        for group in groups:
+            for child in group:
+                _interrupt(child)
+            for child in group:
+                status = _finish(child, timeout_s)
+                pending.remove(child)
+                logger.debug("%s ended with status %s", child.name, status)
+    except KeyboardInterrupt:
+        logger.warning("interrupted again: killing %s", ", ".join(c.name for c in pending))
+        for child in pending:
+            with contextlib.suppress(ProcessLookupError):
+                child.process.kill()
+        for child in pending:
+            _finish(child, timeout_s)
+
+
+def read_sitl_announcement(child: Child, n: int, timeout_s: float) -> list[str]:
+    """Connection strings from ``agent <i> sysid <i+1> CONNECTION`` lines, up to ``ready``."""
+
+    def announced(lines: Sequence[str]) -> list[str] | None:
+        if READY_LINE not in (line.strip() for line in lines):
+            return None
+        strings: dict[int, str] = {}
+        for line in lines:
+            words = line.split()
+            if len(words) >= 5 and words[0] == "agent" and words[2] == "sysid":
+                strings[int(words[1])] = words[4]
+        return [strings.get(i, "") for i in range(max(n, len(strings)))]
+
+    links = child.output.wait_for(announced, timeout_s)
+    if links is None:
+        if child.process.poll() is None:
+            raise RunError(f"the SITL did not print {READY_LINE!r} within {timeout_s:.0f} s")
+        raise RunError(f"the SITL exited with status {child.process.returncode}")
+    if len(links) != n or "" in links:
+        raise RunError(f"the SITL announced {len(links)} aircraft, expected {n}")
+    return links
+
+
+def wait_for_guides(children: Sequence[Child], state: GuideState, timeout_s: float) -> None:
+    """Wait until every guidance process has printed its line of ``state``."""
+    deadline = time.monotonic() + timeout_s
+
+    def printed(lines: Sequence[str]) -> bool | None:
+        return any((p := parse_guide_line(line)) and p.state is state for line in lines) or None
+
+    for child in children:
+        if child.output.wait_for(printed, max(deadline - time.monotonic(), 0.0)) is None:
+            what = "load" if state is GuideState.WAITING else "steer"
+            raise RunError(
+                f"{child.name} did not {what} within {timeout_s:.0f} s ({child.failure()})"
+            )
+    logger.debug("every guidance process: %s", state.name.lower())
+
+
+class HubThread:
+    """The shared network relay (telemetry neighbours) on its own event loop."""
+
+    def __init__(self) -> None:
+        self.port: int | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stop: asyncio.Event | None = None
+        self._bound = threading.Event()
+        self._thread = threading.Thread(target=self._main, name="shared-network", daemon=True)
+
+    def _main(self) -> None:
+        from mavlink_bridge.autopilot.shared_network import serve_hub
+
+        async def _serve() -> None:
+            self._loop = asyncio.get_running_loop()
+            self._stop = asyncio.Event()
+
+            def bound(port: int) -> None:
+                self.port = port
+                self._bound.set()
+
+            await serve_hub("127.0.0.1", 0, self._stop, bound)
+
+        asyncio.run(_serve())
+
+    def start(self) -> int:
+        """Start the relay; returns its UDP port."""
+        self._thread.start()
+        if not self._bound.wait(10.0) or self.port is None:
+            raise RunError("the shared-network relay did not start")
+        return self.port
+
+    def stop(self) -> None:
+        """Stop the relay and wait for its thread."""
+        if self._loop is not None and self._stop is not None:
+            self._loop.call_soon_threadsafe(self._stop.set)
+        self._thread.join(timeout=5.0)
+
+
+# ---------------------------------------------------------------- progress
+
+
+def snapshot_positions(mission: Mission, logs: Sequence[LiveAircraft]) -> FloatArray | None:
+    """(n, 2) latest mission-ENU positions, all predicted to the latest common time."""
+    if any(not log.track for log in logs) or mission.aircraft is None:
+        return None
+    points = [log.track[-1] for log in logs]
+    t = max(p.time_s for p in points)
+    lat = np.array([p.latitude_rad for p in points])
+    lon = np.array([p.longitude_rad for p in points])
+    alt = np.array([p.altitude_msl_m for p in points])
+    enu = geodetic_to_enu_m(lat, lon, alt, mission.aircraft.origin)[:, :2]
+    dt = np.array([t - p.time_s for p in points])
+    v = np.array([[p.velocity_east_m_s, p.velocity_north_m_s] for p in points])
+    return np.asarray(enu + v * dt[:, None])
+
+
+def formation_errors(mission: Mission, positions: FloatArray) -> tuple[float, float]:
+    """(formation error / size, worst |d - d*| / d* over edges) of positions (n, 2)."""
+    fit = fit_formation(positions, mission.formation, fit_scale=mission.scale_term is None)
+    lengths = neighbour_distances_m(positions, mission.graph)
+    if mission.scale_term is not None:
+        desired = np.array(mission.scale_term.edge_distances_m)
+    else:
+        desired = mission.formation.edge_lengths_m(mission.graph) * float(fit.scale[0])
+    return float(fit.relative_error[0]), float(np.max(np.abs(lengths - desired) / desired))
+
+
+@dataclass
+class Progress:
+    """What the monitor has seen so far (kept when a Ctrl-C cuts it short)."""
+
+    wall_start_s: float = field(default_factory=time.monotonic)
+    sim_time_s: float = 0.0
+    converged_since_s: float | None = None
+
+    def wall_s(self) -> float:
+        """Wall time since monitoring began, s."""
+        return time.monotonic() - self.wall_start_s
+
+    def outcome(self, reason: str, interrupted: bool = False) -> RunOutcome:
+        """The outcome of a run stopped now for ``reason``."""
+        return RunOutcome(
+            reason, self.sim_time_s, self.wall_s(), self.converged_since_s, interrupted
+        )
+
+
+def monitor(
+    mission: Mission,
+    followers: Sequence[TlogFollower],
+    children: Sequence[Child],
+    settings: RunSettings,
+    progress: Progress,
+) -> RunOutcome:
+    """Follow the logs until a reason to stop; log progress every PROGRESS_PERIOD_S."""
+    next_report = time.monotonic()
+    while True:
+        time.sleep(MONITOR_PERIOD_S)
+        logs = [f.poll() for f in followers]
+        dead = [c for c in children if c.process.poll() is not None]
+        if dead:
+            return progress.outcome("process ended: " + ", ".join(c.failure() for c in dead))
+        positions = snapshot_positions(mission, logs)
+        if positions is None:
+            if progress.wall_s() > NO_TELEMETRY_TIMEOUT_S:
+                return progress.outcome(
+                    f"no telemetry in the logs after {NO_TELEMETRY_TIMEOUT_S:.0f} s"
+                )
+            continue
+        progress.sim_time_s = min(log.latest_time_s or 0.0 for log in logs)
+        error, worst_edge = formation_errors(mission, positions)
+        if error < CONVERGENCE_FRACTION:
+            if progress.converged_since_s is None:
+                progress.converged_since_s = progress.sim_time_s
+        else:
+            progress.converged_since_s = None
+        if time.monotonic() >= next_report:
+            logger.info(
+                "t = %6.1f s (wall %5.1f s): formation error %6.2f %% of size, worst "
+                "neighbour distance error %6.2f %%",
+                progress.sim_time_s,
+                progress.wall_s(),
+                100 * error,
+                100 * worst_edge,
+            )
+            next_report = time.monotonic() + PROGRESS_PERIOD_S
+        since = progress.converged_since_s
+        if (
+            settings.stop_at_convergence
+            and since is not None
+            and progress.sim_time_s - since >= settings.margin_s
+        ):
+            return progress.outcome("converged")
+        if progress.sim_time_s >= settings.duration_s:
+            return progress.outcome("mission duration reached")
+        if progress.wall_s() > settings.wall_timeout_s:
+            return progress.outcome("wall-clock timeout")
+
+
+# ---------------------------------------------------------------- the run
+
+
+def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
+    """Fly ``mission`` with its processes; their logs and tlogs go to ``out``/logs, /tlogs.
+
+    Returns how the run ended; never raises for a process that fails (the outcome says
+    which and why) or for Ctrl-C (the outcome is marked interrupted). Every process
+    started is ended before it returns.
+    """
+    (out / "tlogs").mkdir(exist_ok=True)
+    (out / "logs").mkdir(exist_ok=True)
+    n = mission.agent_count
+    guides: list[Child] = []
+    sitls: list[Child] = []
+    hub: HubThread | None = None
+    progress = Progress()
+    outcome = progress.outcome("not started")
+    try:
+        base_port = free_base_port(n)
+        expected = [f"udpout:127.0.0.1:{base_port + i}" for i in range(n)]
+        shared = None
+        if settings.neighbours == "telemetry":
+            hub = HubThread()
+            shared = f"udpout:127.0.0.1:{hub.start()}"
+        for i, link in enumerate(expected):
+            argv = guide_argv(
+                settings.mission_path,
+                i,
+                link,
+                settings.profile,
+                settings.neighbours,
+                out,
+                settings.cache_dir,
+                shared,
+                heartbeat_timeout_s=GUIDE_HEARTBEAT_TIMEOUT_S,
+            )
+            guides.append(
+                start_child(f"guide agent {i}", argv, out / "logs" / f"guide-agent{i}.log")
+            )
+        wait_for_guides(guides, GuideState.WAITING, GUIDE_LOAD_TIMEOUT_S)
+        argv = sitl_argv(
+            settings.mission_path,
+            base_port,
+            settings.speedup,
+            out / "tlogs",
+            settings.adsb_rate_hz,
+            settings.duration_s + 60.0,  # the run stops it; this bounds an orphaned SITL
+            settings.gcs,
+        )
+        sitls.append(start_child("sitl", argv, out / "logs" / "sitl.log"))
+        links = read_sitl_announcement(sitls[0], n, SITL_READY_TIMEOUT_S)
+        if links != expected:
+            raise RunError(f"the SITL serves {links}, the guidance expected {expected}")
+        wait_for_guides(guides, GuideState.STEERING, STEERING_TIMEOUT_S)
+        logger.info("%d guidance processes steering; logs in %s", n, out / "logs")
+        followers = [TlogFollower(out / "tlogs" / f"sysid{i + 1}.tlog", i + 1) for i in range(n)]
+        progress = Progress()
+        outcome = monitor(mission, followers, [*guides, *sitls], settings, progress)
+    except RunError as err:
+        logger.error("%s (logs in %s)", err, out / "logs")
+        outcome = progress.outcome(f"failed: {err}")
+    except KeyboardInterrupt:
+        outcome = progress.outcome("interrupted (Ctrl-C)", interrupted=True)
+    finally:
+        stop_children([sitls, guides])
+        if hub is not None:
+            hub.stop()
+    logger.info("stopped: %s", outcome.reason)
+    return outcome
