@@ -109,23 +109,39 @@ def run_command(args: argparse.Namespace) -> int:
     out = new_run_directory(args.runs_dir, mission.name).resolve()
     shutil.copyfile(mission_path, out / MISSION_FILE_NAME)
     outcome = fly(settings, mission, out)
+    evaluated = evaluate_run(out, mission, settings, design.gamma, outcome)
+    if evaluated is None:
+        return exit_status(outcome, converged=False)
+    report, metrics = evaluated
+    print_summary(mission, report, metrics, out)
+    return exit_status(outcome, report.metrics.convergence_time_s is not None)
+
+
+def evaluate_run(
+    out: Path, mission: Mission, settings: RunSettings, gamma_per_s: float, outcome: RunOutcome
+) -> tuple[FlightReport, dict[str, Any]] | None:
+    """Score the finished run in ``out`` from its endpoints' tlogs, as ``formation report
+    RUN_DIR`` does; write metrics.json and the figures. None (logged) if the logs do not
+    make a flight to score."""
     try:
         tlogs, _ = find_flight_logs([out])
         log = decode_flight_log(tlogs)
         report = evaluate_flight(log, mission)
     except (ReportError, FlightLogError, TlogFormatError) as err:
         logger.error("the logs in %s do not make a run to evaluate: %s", out / "tlogs", err)
-        return exit_status(outcome, converged=False)
+        return None
     metrics = {
         **report.summary,
         **log_summary(log),
-        **run_summary(settings, design.gamma, outcome),
+        **run_summary(settings, gamma_per_s, outcome),
     }
     write_metrics(out, metrics)
-    title = f"{mission.name} over MAVLink ({args.profile} profile, {args.neighbours} neighbours)"
+    title = (
+        f"{mission.name} over MAVLink ({settings.profile} profile, "
+        f"{settings.neighbours} neighbours)"
+    )
     plot_run(out, mission, report, title)
-    print_summary(mission, report, metrics, out)
-    return exit_status(outcome, report.metrics.convergence_time_s is not None)
+    return report, metrics
 
 
 def run_summary(settings: RunSettings, gamma_per_s: float, outcome: RunOutcome) -> dict[str, Any]:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from formation_cli.run_command import (
+from formation_cli.run_orchestration import (
     Child,
     formation_errors,
     free_base_port,
@@ -47,7 +47,6 @@ def test_killed_guidance_loiters_and_a_restarted_one_brings_it_back(tmp_path: Pa
             "sitl",
             sitl_argv(TRIANGLE, free_base_port(n), 12.0, tmp_path / "tlogs", 5.0, 3000.0),
             tmp_path / "logs" / "sitl.log",
-            stdout_pipe=True,
         )
         children.append(sitl)
         links = read_sitl_announcement(sitl, n, timeout_s=60.0)
