@@ -138,7 +138,7 @@ def _write_route_tlogs(run: Path, mission: Mission, duration_s: float) -> None:
                 stamp_us = units.s_to_us(UNIX_START_S + time_s)
                 east_m, north_m = positions[k, i]
                 v_east, v_north = velocities[k, i]
-                lat, lon, alt = enu_m_to_geodetic(
+                lat, lon, _ = enu_m_to_geodetic(
                     np.array([east_m, north_m, 0.0]), mission.aircraft.origin
                 )
                 compass_rad = float(np.arctan2(v_east, v_north))
