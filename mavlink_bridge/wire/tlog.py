@@ -376,8 +376,9 @@ class TlogTail:
                 recent = _median(self._recent_us) if self._recent_us else None
                 resume = _resynchronise(data, offset, recent)
                 if resume == len(data):
-                    # The next record may be the one still being written: look again later.
-                    resume = max(offset + 1, len(data) - _MAX_RECORD_LEN)
+                    if len(data) - offset <= 2 * _MAX_RECORD_LEN:
+                        break  # the next record may be the one still being written
+                    resume = len(data) - _MAX_RECORD_LEN
                 self.damage.append(
                     TlogDamage(self.path, self._base + offset, resume - offset, checked)
                 )

@@ -18,8 +18,11 @@ def mavproxy_script() -> str | None:
     )
 
 
-def start_mavproxy(port: int, state_dir: str | os.PathLike[str]) -> subprocess.Popen[str]:
-    """MAVProxy, non-interactive, on ``udpout:127.0.0.1:port``, driven through its stdin."""
+def start_mavproxy(
+    port: int, state_dir: str | os.PathLike[str], master: str = "udpout"
+) -> subprocess.Popen[str]:
+    """MAVProxy, non-interactive, on ``MASTER:127.0.0.1:port`` (udpout: it sends to the
+    port; udpin: it listens there, as a ground station does), driven through its stdin."""
     script = mavproxy_script()
     if script is None:
         raise FileNotFoundError("mavproxy.py is not installed")
@@ -27,7 +30,7 @@ def start_mavproxy(port: int, state_dir: str | os.PathLike[str]) -> subprocess.P
         [
             sys.executable,
             script,
-            f"--master=udpout:127.0.0.1:{port}",
+            f"--master={master}:127.0.0.1:{port}",
             "--default-modules=arm,mode,param,wp",
             f"--state-basedir={state_dir}",
             "--streamrate=4",

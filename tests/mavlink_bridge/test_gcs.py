@@ -7,7 +7,11 @@ station beside guidance links.
 
 from __future__ import annotations
 
+import os
+import signal
 import socket
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,13 +20,20 @@ from client_helpers import Lines, mavproxy_script, start_mavproxy, stop_process
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl_thread import SitlThread
 
+from formation_cli.guide_lines import steering_line
 from mavlink_bridge.autopilot.gcs import GcsConnectionError, GcsRouter, parse_gcs_connection
 from mavlink_bridge.autopilot.sitl import SitlConfig
 from mavlink_bridge.autopilot.standin_fleet import line_abreast
+from mavlink_bridge.logs.flight_log import decode_flight_log
 from mavlink_bridge.wire.modes import PlaneMode
 from tests.polling import wait_until
 
 GPI = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+REPO = Path(__file__).resolve().parents[2]
+TRIANGLE = REPO / "missions" / "j3cub-triangle.yaml"
+CACHE = REPO / ".formation-cache" / "gains"
+HEARTBEAT_PERIOD_S = 1.0
+"""The endpoint's HEARTBEAT period (autopilot clock), s: how late a node hears of a mode."""
 
 
 def _pack(gcs: mavlink.MAVLink, message: mavlink.MAVLink_message) -> bytes:
@@ -185,3 +196,111 @@ def test_mavproxy_sees_the_fleet_and_its_mode_change_reaches_vehicle_2_only(
             if proc.stdin is not None:
                 proc.stdin.close()
             stop_process(proc)
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+def _guide(agent: int, port: int, log: Path) -> subprocess.Popen[str]:
+    """``formation guide`` of the J3Cub triangle's agent ``agent`` on a stand-in aircraft."""
+    with log.open("w") as stderr:
+        return subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "formation_cli.main",
+                "guide",
+                "--mission",
+                str(TRIANGLE),
+                "--agent",
+                str(agent),
+                "--link",
+                f"udpout:127.0.0.1:{port}",
+                "--cache-dir",
+                str(CACHE),
+            ],
+            cwd=REPO,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=stderr,
+            text=True,
+            env={**os.environ, "PYTHONPATH": str(REPO)},
+        )
+
+
+@pytest.mark.slow
+@pytest.mark.network
+def test_a_pilots_mode_change_from_mavproxy_stops_only_that_vehicles_guidance(
+    tmp_path: Path,
+) -> None:
+    # Issue 9 item 7: MAVProxy listening as a ground station (udpin, where the fleet's
+    # --gcs udpout sends), `formation guide` flying vehicles 1 and 2; the pilot switches
+    # vehicle 2 to LOITER from MAVProxy. Its node logs the change, stops steering and does
+    # not take GUIDED back; vehicle 1's node steers on.
+    if mavproxy_script() is None:
+        pytest.skip("MAVProxy is not installed (pip install MAVProxy): real-client test skipped")
+    station_port = _free_udp_port()
+    proxy = start_mavproxy(station_port, tmp_path, master="udpin")
+    guides: list[subprocess.Popen[str]] = []
+    config = SitlConfig(
+        base_port=0,
+        speedup=4.0,
+        gcs=f"udpout:127.0.0.1:{station_port}",
+        tlog_dir=tmp_path / "tlogs",
+    )
+    logs = [tmp_path / f"guide{agent}.log" for agent in (0, 1)]
+    try:
+        with SitlThread(line_abreast(3, spacing_m=100.0), config) as sitl:
+            station = Lines(proxy)
+            for system_id in (1, 2, 3):
+                station.wait_for(f"Detected vehicle {system_id}:1", 30)
+            guides = [_guide(agent, sitl.ports[agent], logs[agent]) for agent in (0, 1)]
+            for agent, guide in enumerate(guides):
+                Lines(guide, f"guide {agent}").wait_for(steering_line(agent), 60)
+            endpoints = sitl.runner.endpoints
+            assert endpoints[0].mode == endpoints[1].mode == PlaneMode.GUIDED
+            # Past the node's grace after engaging (heartbeats may lag the engagement).
+            engaged_s = sitl.runner.fleet.time_s
+            wait_until(lambda: sitl.runner.fleet.time_s > engaged_s + 5.0, 20, "5 s of GUIDED")
+            assert proxy.stdin is not None
+            proxy.stdin.write("vehicle 2\n")
+            proxy.stdin.flush()
+            proxy.stdin.write("mode LOITER\n")
+            proxy.stdin.flush()
+            wait_until(lambda: endpoints[1].mode == PlaneMode.LOITER, 20, "vehicle 2 in LOITER")
+            wait_until(
+                lambda: "by someone else" in logs[1].read_text(), 10, "node 2 logging the change"
+            )
+            # 20 s of simulated time for the node to (wrongly) take GUIDED back.
+            changed_s = sitl.runner.fleet.time_s
+            wait_until(lambda: sitl.runner.fleet.time_s > changed_s + 20.0, 30, "20 s more")
+            assert endpoints[1].mode == PlaneMode.LOITER
+            assert endpoints[0].mode == PlaneMode.GUIDED
+            assert all(g.poll() is None for g in guides)
+    finally:
+        for guide in guides:
+            if guide.poll() is None:
+                guide.send_signal(signal.SIGINT)
+        statuses = [g.wait(timeout=15) for g in guides]
+        if proxy.stdin is not None:
+            proxy.stdin.close()
+        stop_process(proxy)
+    assert statuses == [0, 0]
+    assert "by someone else" not in logs[0].read_text()
+    # What the autopilots received, from their own logs (flight_log, the report's decoder).
+    flight = decode_flight_log(sorted((tmp_path / "tlogs").glob("sysid*.tlog")))
+    one, two = flight.aircraft[1], flight.aircraft[2]
+    loiter_s = float(two.modes.time_s[two.modes.custom_mode == int(PlaneMode.LOITER)][0])
+    assert two.modes.custom_mode[-1] == int(PlaneMode.LOITER)  # GUIDED never came back
+    # Steering stops when the node hears of the change: the next HEARTBEAT, up to 1 s (of
+    # the autopilot's clock) after the ACK of MAVProxy's command...
+    late = two.bank_commands.time_s[two.bank_commands.time_s > loiter_s + HEARTBEAT_PERIOD_S + 0.5]
+    assert late.size == 0, (late, loiter_s)
+    # ...while vehicle 1 goes on receiving its 10 Hz attitude targets to the end.
+    on_reference = one.clock.to_boot_s(two.clock.to_log_s([loiter_s]))[0]
+    after = one.bank_commands.time_s[one.bank_commands.time_s > on_reference + 1.0]
+    assert after.size > 100
+    assert one.modes.custom_mode[-1] == int(PlaneMode.GUIDED)
