@@ -18,6 +18,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from closed_loop.runner import fly_mission
+from formation_cli.main import main
 from guidance.gain_cache import designed_gains
 from guidance.kinematic_run import run_kinematic
 from guidance.metrics import neighbour_distances_m
@@ -85,6 +86,13 @@ def test_triangle_converges_with_ardupilot_profile_and_adsb(tmp_path: Path) -> N
     assert metrics["failsafe_fraction"] < 0.01
     assert "converged (<1 % size)" in output and "airspeed rms" in output
     _check_artefacts(out, 6)
+    # One metrics path: a report of the run directory (its mission.yaml, its endpoints'
+    # logs) gives the run's own numbers on every key both have.
+    assert main(["--log-level", "WARNING", "report", str(out)]) == 0
+    report = json.loads((out / "report" / "metrics.json").read_text())
+    shared = (set(metrics) & set(report)) - {"wall_time_s"}
+    assert {"convergence_time_s", "airspeed_tracking_rms_m_s", "failsafe_fraction"} <= shared
+    assert {k: metrics[k] for k in shared} == {k: report[k] for k in shared}
     # The roll-only attitude target reached the autopilot at >= 10 Hz of simulated time.
     times = []
     parser = mavlink.MAVLink(None, 255, 0)
