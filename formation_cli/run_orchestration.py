@@ -377,7 +377,7 @@ def read_sitl_announcement(child: Child, n: int, timeout_s: float) -> list[str]:
         strings: dict[int, str] = {}
         for line in lines:
             words = line.split()
-            if len(words) >= 5 and words[0] == "agent" and words[2] == "sysid":
+            if len(words) == 5 and words[0] == "agent" and words[2] == "sysid":
                 strings[int(words[1])] = words[4]
         return [strings.get(i, "") for i in range(max(n, len(strings)))]
 
