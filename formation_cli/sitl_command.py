@@ -136,6 +136,14 @@ def register(subparsers: Any) -> None:
         "commands by target system, e.g. udpout:127.0.0.1:14550 (QGroundControl, Mission "
         "Planner) or udpin:HOST:PORT (default: off)",
     )
+    parser.add_argument(
+        "--clock",
+        choices=("realtime", "lockstep"),
+        default="realtime",
+        help="realtime: pace the fleet at --speedup; lockstep: step only when every guidance "
+        "node has answered the step's telemetry (TIMESYNC barrier), as fast as they allow "
+        "(default: %(default)s)",
+    )
     parser.set_defaults(handler=sitl_command)
 
 
@@ -205,6 +213,7 @@ def sitl_command(args: argparse.Namespace) -> int:
             on_started=announce,
             step_s=FLEET_STEP_S,
             gcs=args.gcs,
+            lockstep=args.clock == "lockstep",
         )
     except (SitlConfigError, SigningKeyError) as exc:
         return _usage_error(str(exc))
@@ -216,4 +225,11 @@ def sitl_command(args: argparse.Namespace) -> int:
         stats.wall_time_s,
         stats.real_time_factor,
     )
+    if stats.lockstep is not None:
+        logger.info(
+            "lockstep: %d barrier rounds; stalls by agent %s; never connected %s",
+            stats.lockstep.rounds,
+            stats.lockstep.stalls or "none",
+            stats.lockstep.never_connected or "none",
+        )
     return 0

@@ -345,6 +345,8 @@ class AutopilotEndpoint:
             self._encoder.signing.sign_outgoing = True
             self._verifier = SignatureVerifier(config.signing)
         self._counts = _Counts()
+        self.timesync_answered = -1
+        """The largest ts1 of the TIMESYNC answers received to our requests (-1: none)."""
         self._armed = config.start_armed
         self._mode = config.start_mode
         self._airspeed_target_m_s = initial_state.airspeed_m_s
@@ -980,6 +982,14 @@ class AutopilotEndpoint:
             self._emit(
                 self._encoder.timesync_encode(units.s_to_ns(now_s - self._boot_s), message.ts1)
             )
+        else:  # an answer to our own request (the lockstep barrier's)
+            self.timesync_answered = max(self.timesync_answered, int(message.ts1))
+
+    def timesync_request(self, token: int) -> list[bytes]:
+        """A TIMESYNC request carrying ``token`` in ts1 (a MAVLink component answers it with
+        the same ts1, after everything it received before it); returns the packet."""
+        self._emit(self._encoder.timesync_encode(0, token))
+        return self._take_pending()
 
     def _param_value(self, name: str) -> Message:
         spec = self.params.spec(name)

@@ -30,6 +30,7 @@ import numpy as np
 from mavlink_bridge.autopilot.adsb import AdsbConfig, TrafficTarget
 from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint, EndpointConfig, EndpointCounters
 from mavlink_bridge.autopilot.gcs import GcsProtocol, open_gcs
+from mavlink_bridge.autopilot.lockstep import Lockstep, LockstepStats
 from mavlink_bridge.autopilot.udp import EndpointProtocol
 from mavlink_bridge.autopilot.vehicle import (
     AircraftState,
@@ -92,6 +93,15 @@ class SitlConfig:
     called in it (see
     :meth:`mavlink_bridge.autopilot.fleet_vehicle.FdmFleetVehicle.release_thread`)."""
 
+    lockstep: bool = False
+    """Advance simulated time only when every guidance node has answered each step
+    (:mod:`mavlink_bridge.autopilot.lockstep`); ``speedup`` is then ignored."""
+    lockstep_deadline_s: float = 2.0
+    """Lockstep: wall time a node may take to answer one step before it is a stall, s."""
+    lockstep_connect_s: float = 8.0
+    """Lockstep: wall time to wait for every node's first datagram before the first step, s
+    (under the nodes' own 10 s HEARTBEAT timeout)."""
+
     def __post_init__(self) -> None:
         if not 0 <= self.base_port <= 65535:
             raise SitlConfigError(f"base_port must be 0..65535, got {self.base_port}")
@@ -111,6 +121,8 @@ class SitlStats:
     datagrams_sent: int
     bytes_sent: int
     counters: tuple[EndpointCounters, ...]
+    lockstep: LockstepStats | None = None
+    """What the lockstep barrier waited for; None when free-running."""
 
     @property
     def real_time_factor(self) -> float:
@@ -303,10 +315,16 @@ class SitlRunner:
         if not self._protocols:
             await self.start()
         loop = asyncio.get_running_loop()
+        lockstep = None
+        if self.config.lockstep:
+            lockstep = Lockstep(
+                self._protocols, self.config.lockstep_deadline_s, self.config.lockstep_connect_s
+            )
+            await lockstep.wait_for_clients()
         wall0 = loop.time()
         sim0 = self.fleet.time_s
         last_flush = wall0
-        speedup = self.config.speedup
+        speedup = math.inf if lockstep is not None else self.config.speedup
         try:
             while not self._stop.is_set():
                 if duration_s is not None and self.fleet.time_s - sim0 >= duration_s - 1e-9:
@@ -315,6 +333,8 @@ class SitlRunner:
                     await self._step_offloaded(loop)
                 else:
                     self._step_once()
+                if lockstep is not None:
+                    await lockstep.barrier(self.fleet.time_s)
                 wall = loop.time()
                 if wall - last_flush >= TLOG_FLUSH_INTERVAL_S:
                     for tlog in self._tlogs:
@@ -335,6 +355,7 @@ class SitlRunner:
             datagrams_sent=sum(p.datagrams_sent for p in self._protocols),
             bytes_sent=sum(p.bytes_sent for p in self._protocols),
             counters=tuple(e.counters for e in self.endpoints),
+            lockstep=None if lockstep is None else lockstep.stats,
         )
 
 
@@ -353,6 +374,7 @@ async def run_sitl(
     offload_fleet_step: bool = False,
     step_s: float = SitlConfig.step_s,
     gcs: str | None = None,
+    lockstep: bool = False,
 ) -> SitlStats:
     """Serve ``fleet`` until ``stop_event`` is set (or ``duration_s`` simulated seconds).
 
@@ -369,6 +391,7 @@ async def run_sitl(
         offload_fleet_step=offload_fleet_step,
         step_s=step_s,
         gcs=gcs,
+        lockstep=lockstep,
     )
     runner = SitlRunner(fleet, config, rng)
     strings = await runner.start()
@@ -406,6 +429,7 @@ def serve_sitl(
     offload_fleet_step: bool = False,
     step_s: float = SitlConfig.step_s,
     gcs: str | None = None,
+    lockstep: bool = False,
 ) -> SitlStats:
     """Blocking form for the command line: serve until SIGINT/SIGTERM (or ``duration_s``).
 
@@ -434,6 +458,7 @@ def serve_sitl(
                 offload_fleet_step=offload_fleet_step,
                 step_s=step_s,
                 gcs=gcs,
+                lockstep=lockstep,
             )
         finally:
             for sig in (signal.SIGINT, signal.SIGTERM):

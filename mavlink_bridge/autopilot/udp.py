@@ -38,6 +38,8 @@ class EndpointProtocol(asyncio.DatagramProtocol):
         self.peer: Address | None = None
         self.mirror: Callable[[list[bytes]], None] | None = None
         """A second output that gets every packet sent (a ground station); never the peer."""
+        self.on_received: Callable[[], None] | None = None
+        """Called after each datagram is handled (the lockstep barrier waits on it)."""
         self.datagrams_sent = 0
         self.bytes_sent = 0
         self.send_errors = 0
@@ -58,6 +60,8 @@ class EndpointProtocol(asyncio.DatagramProtocol):
             for packet in received.packets:
                 self._tlog.write(stamp_us, packet)
         self.send(received.replies, now_s)
+        if self.on_received is not None:
+            self.on_received()
 
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable after a client went away: keep serving, it may come back.

@@ -60,6 +60,7 @@ from mavlink_bridge.companion.profiles import (
     set_mode_command,
 )
 from mavlink_bridge.errors import MavlinkBridgeError
+from mavlink_bridge.wire import units
 from mavlink_bridge.wire.framing import decode_datagram
 from mavlink_bridge.wire.messages import decode_flight_sw_version
 from mavlink_bridge.wire.signing import SignatureVerifier, SigningConfig
@@ -352,6 +353,10 @@ class GuidanceLink:
             self._params[message.param_id] = float(message.param_value)
         elif kind == "COMMAND_ACK":
             self._on_ack(message, local_s)
+        elif kind == "TIMESYNC" and message.tc1 == 0:
+            # Every MAVLink component answers a timesync request with its own clock and the
+            # request's ts1; a lockstep simulator uses the answer as its barrier.
+            self._send(out, self._encoder.timesync_encode(units.s_to_ns(local_s), message.ts1))
         elif kind == "STATUSTEXT":
             logger.info("sysid %d says: %s", self.config.target_system, message.text)
         elif kind == "AUTOPILOT_VERSION" and not self._version_logged:
