@@ -2,7 +2,8 @@
 
 What would run on the companion computer: it loads the mission and its designed gains,
 keeps only this agent's share, and flies the law over MAVLink to its autopilot through
-:mod:`mavlink_bridge.companion.link` (sans-I/O) and its asyncio UDP adapter.
+:mod:`mavlink_bridge.companion.link` (sans-I/O) and its asyncio adapter
+(:mod:`mavlink_bridge.companion.transport`: UDP, TCP client and server, serial).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from guidance.gain_cache import designed_gains
 from guidance.gain_file import load_design
 from guidance.mission import Mission, formation_law, load_mission
 from guidance.node import GuidanceNode, NodeConfig
+from mavlink_bridge.companion.connection import FORMS
 from mavlink_bridge.companion.link import (
     AutopilotNotFoundError,
     GuidanceLink,
@@ -33,7 +35,7 @@ from mavlink_bridge.companion.profiles import (
     STANDARD_GRAVITY_M_S2,
     VehicleLimits,
 )
-from mavlink_bridge.companion.transport import ConnectionStringError, run_link
+from mavlink_bridge.companion.transport import ConnectionStringError, LinkOpenError, run_link
 from mavlink_bridge.wire.signing import SigningConfig, current_signing_timestamp, load_key
 
 logger = logging.getLogger(__name__)
@@ -58,14 +60,17 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument(
         "--link",
         required=True,
-        help="connection to the autopilot: udpout:HOST:PORT or udpin:HOST:PORT",
+        help=f"connection to the autopilot, in pymavlink's spelling: {FORMS} (serial default "
+        "57600 baud; tcp: reconnects with back-off; tcpin: one client at a time). "
+        "Examples: tcp:127.0.0.1:5760, /dev/ttyAMA0,921600, udpout:127.0.0.1:15500",
     )
     parser.add_argument("--profile", choices=PROFILES, default="ardupilot")
     parser.add_argument("--neighbours", choices=NEIGHBOUR_SOURCES, default="adsb")
     parser.add_argument(
         "--shared",
         default=None,
-        help="shared network for --neighbours telemetry (udpout:HOST:PORT of a relay)",
+        help="shared network for --neighbours telemetry (udpout:HOST:PORT of a relay; "
+        "any --link form is accepted)",
     )
     parser.add_argument(
         "--rate-hz", type=float, default=10.0, help="decision rate (autopilot clock)"
@@ -216,7 +221,7 @@ def guide_command(args: argparse.Namespace) -> int:
     except AutopilotNotFoundError as err:
         logger.error("agent %d: %s", args.agent, err)
         return EXIT_NO_AUTOPILOT
-    except (ConnectionStringError, GuidanceLinkError) as err:
+    except (ConnectionStringError, LinkOpenError, GuidanceLinkError) as err:
         logger.error("agent %d: %s", args.agent, err)
         return 2
     return 0

@@ -1,18 +1,22 @@
-"""Asyncio UDP adapter of :class:`~mavlink_bridge.companion.link.GuidanceLink`.
+"""Asyncio adapter of :class:`~mavlink_bridge.companion.link.GuidanceLink`: every link.
 
-Connection strings (pymavlink's spelling):
+:func:`run_link` opens the autopilot's link (and the optional shared network) from a
+connection string (forms: :mod:`mavlink_bridge.companion.connection`), feeds the link
+what arrives with the local time, polls its timers and sends what it returns:
 
-- ``udpout:HOST:PORT``: send to HOST:PORT and take replies from there (the SITL endpoint
-  and ArduPilot's ``udpin`` ports; the node sends first, its HEARTBEAT).
-- ``udpin:HOST:PORT`` (or ``udp:HOST:PORT``): bind HOST:PORT and answer whoever sent
-  last (an autopilot or a router configured to send to this port, e.g. ArduPilot
-  ``--serial1 udpclient:...`` or mavlink-router).
+- UDP (:class:`UdpLink`): ``udpout:HOST:PORT`` sends to HOST:PORT and takes replies from
+  there (the SITL endpoint and ArduPilot's ``udpin`` ports; the node sends first, its
+  HEARTBEAT); ``udpin:HOST:PORT`` / ``udp:HOST:PORT`` binds and answers whoever sent last
+  (an autopilot or a router sending to this port, e.g. ArduPilot
+  ``--serial1 udpclient:...`` or mavlink-router). Each datagram goes to the link whole.
+- TCP and serial (:mod:`mavlink_bridge.companion.stream_link`): ``tcp:`` (client, kept up
+  with back-off), ``tcpin:`` (server, one client at a time) and serial ports; the stream
+  is cut into whole packets, so the link decodes them exactly as it decodes a datagram.
 
-TCP and serial links are not implemented (a stream needs its own packet framing): put
-mavlink-router or MAVProxy in front of such a link and give the node a UDP port.
-
-The local clock is the wall clock (Unix seconds), so the optional .tlog written here
-carries the usual Unix microsecond stamps and a replay can feed the same times.
+The .tlog and the command log are written here, the same for every transport: the
+packets the link accepted and the packets it sent, on the local clock. That clock is the
+wall clock (Unix seconds), so the .tlog carries the usual Unix microsecond stamps and a
+replay can feed the same times.
 """
 
 from __future__ import annotations
@@ -20,17 +24,36 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import socket
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import TextIO, cast
+from typing import Protocol, TextIO, cast
 
 from guidance.node import Decision
-from mavlink_bridge.companion.link import GuidanceLink, LinkOutput
-from mavlink_bridge.errors import MavlinkBridgeError
+from mavlink_bridge.companion.connection import (
+    Connection,
+    ConnectionStringError,
+    LinkOpenError,
+    TcpConnection,
+    UdpConnection,
+    parse_connection,
+)
+from mavlink_bridge.companion.link import AutopilotNotFoundError, GuidanceLink, LinkOutput
+from mavlink_bridge.companion.stream_link import ReconnectingLink, TcpServerLink
 from mavlink_bridge.wire import units
 from mavlink_bridge.wire.tlog import TlogWriter
+
+__all__ = [
+    "CommandLog",
+    "ConnectionStringError",
+    "LinkOpenError",
+    "LinkTransport",
+    "UdpLink",
+    "open_link",
+    "parse_connection",
+    "run_link",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -39,41 +62,22 @@ POLL_INTERVAL_S = 0.01
 Address = tuple[str, int]
 
 
-class ConnectionStringError(MavlinkBridgeError, ValueError):
-    """A connection string the node cannot use."""
+class LinkTransport(Protocol):
+    """What :func:`run_link` needs of a link, whatever carries it."""
 
+    @property
+    def problem(self) -> str | None:
+        """What keeps the link from carrying packets now; None when it can."""
 
-@dataclass(frozen=True)
-class UdpAddress:
-    """A parsed UDP connection string."""
+    def send(self, packets: Iterable[bytes]) -> None:
+        """Send packets to the peer (dropped while there is none)."""
 
-    mode: str
-    """"out" (send to the address) or "in" (bind the address)."""
-    host: str
-    port: int
-
-
-def parse_connection(text: str) -> UdpAddress:
-    """Parse ``udpout:HOST:PORT``, ``udpin:HOST:PORT`` or ``udp:HOST:PORT``."""
-    parts = text.split(":")
-    if len(parts) != 3 or parts[0] not in ("udpout", "udpin", "udp"):
-        raise ConnectionStringError(
-            f"unsupported connection {text!r}: expected udpout:HOST:PORT or udpin:HOST:PORT "
-            "(TCP and serial: put mavlink-router or MAVProxy in front and use UDP)"
-        )
-    kind, host, port_text = parts
-    host = host.removeprefix("//")
-    try:
-        port = int(port_text)
-    except ValueError as err:
-        raise ConnectionStringError(f"{text!r}: port {port_text!r} is not a number") from err
-    if not 0 <= port <= 65535:
-        raise ConnectionStringError(f"{text!r}: port {port} out of range")
-    return UdpAddress("out" if kind == "udpout" else "in", host or "0.0.0.0", port)
+    async def close(self) -> None:
+        """Close the link."""
 
 
 class _Datagrams(asyncio.DatagramProtocol):
-    def __init__(self, on_datagram: Callable[[bytes, Address], None]) -> None:
+    def __init__(self, on_datagram: Callable[[bytes], None]) -> None:
         self._on_datagram = on_datagram
         self.transport: asyncio.DatagramTransport | None = None
         self.peer: Address | None = None
@@ -83,30 +87,84 @@ class _Datagrams(asyncio.DatagramProtocol):
 
     def datagram_received(self, data: bytes, addr: Address) -> None:
         self.peer = (addr[0], addr[1])
-        self._on_datagram(data, addr)
+        self._on_datagram(data)
 
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable while the autopilot is not up yet: keep trying.
         logger.debug("UDP error %s", exc)
 
-    def send(self, packets: list[bytes], fixed: Address | None) -> None:
-        target = fixed or self.peer
-        if self.transport is None or target is None:
+
+class UdpLink:
+    """``udpout:`` (fixed peer) or ``udpin:`` (answers whoever sent last)."""
+
+    def __init__(self, connection: UdpConnection, on_data: Callable[[bytes], None]) -> None:
+        """``on_data`` receives each datagram."""
+        self.connection = connection
+        self._protocol = _Datagrams(on_data)
+        self._target: Address | None = None
+
+    @property
+    def problem(self) -> str | None:
+        """None once a peer is known (udpout: always); else what is missing."""
+        if self._target is None and self._protocol.peer is None:
+            return f"nothing received on port {self.connection.port}"
+        return None
+
+    async def open(self) -> None:
+        """Resolve and bind (raises LinkOpenError naming the connection string)."""
+        loop = asyncio.get_running_loop()
+        connection = self.connection
+        try:
+            if connection.mode == "out":
+                # Resolved once here: sendto() would resolve a name on every datagram.
+                infos = await loop.getaddrinfo(
+                    connection.host, connection.port, type=socket.SOCK_DGRAM
+                )
+                family, _, _, _, address = infos[0]
+                self._target = (str(address[0]), int(address[1]))
+                local = ("::", 0) if family == socket.AF_INET6 else ("0.0.0.0", 0)
+                await loop.create_datagram_endpoint(lambda: self._protocol, local_addr=local)
+            else:
+                await loop.create_datagram_endpoint(
+                    lambda: self._protocol, local_addr=(connection.host, connection.port)
+                )
+        except socket.gaierror as err:
+            raise LinkOpenError(
+                f"cannot resolve host {connection.host!r} in {connection.text}: {err.strerror}"
+            ) from err
+        except OSError as err:
+            raise LinkOpenError(f"cannot open {connection.text}: {err.strerror or err}") from err
+
+    def send(self, packets: Iterable[bytes]) -> None:
+        """Send each packet as one datagram to the peer."""
+        transport = self._protocol.transport
+        target = self._target or self._protocol.peer
+        if transport is None or target is None:
             return
         for packet in packets:
-            self.transport.sendto(packet, target)
+            transport.sendto(packet, target)
+
+    async def close(self) -> None:
+        """Close the socket."""
+        if self._protocol.transport is not None:
+            self._protocol.transport.close()
 
 
-async def _open(
-    address: UdpAddress, on_datagram: Callable[[bytes, Address], None]
-) -> tuple[_Datagrams, Address | None]:
-    loop = asyncio.get_running_loop()
-    protocol = _Datagrams(on_datagram)
-    if address.mode == "out":
-        await loop.create_datagram_endpoint(lambda: protocol, local_addr=("0.0.0.0", 0))
-        return protocol, (address.host, address.port)
-    await loop.create_datagram_endpoint(lambda: protocol, local_addr=(address.host, address.port))
-    return protocol, None
+async def open_link(
+    connection: str | Connection, on_data: Callable[[bytes], None]
+) -> UdpLink | ReconnectingLink | TcpServerLink:
+    """Open the link a connection string names; ``on_data`` gets what arrives (a datagram,
+    or a stream chunk's whole packets). Raises ConnectionStringError or LinkOpenError."""
+    parsed = parse_connection(connection) if isinstance(connection, str) else connection
+    link: UdpLink | ReconnectingLink | TcpServerLink
+    if isinstance(parsed, UdpConnection):
+        link = UdpLink(parsed, on_data)
+    elif isinstance(parsed, TcpConnection) and parsed.mode == "server":
+        link = TcpServerLink(parsed, on_data)
+    else:
+        link = ReconnectingLink(parsed, on_data)
+    await link.open()
+    return link
 
 
 class CommandLog:
@@ -149,19 +207,19 @@ async def run_link(
     tlog_path: Path | None = None,
     command_log_path: Path | None = None,
 ) -> None:
-    """Move datagrams between the link and its sockets until ``stop`` is set.
+    """Move packets between the link and its transports until ``stop`` is set.
 
-    Raises what the link raises (e.g. AutopilotNotFoundError at start-up).
+    Raises what the link raises (e.g. AutopilotNotFoundError at start-up, its message
+    then also saying what the transport saw, e.g. a TCP connection refused), and
+    ConnectionStringError or LinkOpenError for a connection that cannot be used.
     """
-    autopilot_address = parse_connection(connection)
-    shared_address = parse_connection(shared) if shared is not None else None
+    autopilot_connection = parse_connection(connection)
+    shared_connection = parse_connection(shared) if shared is not None else None
     tlog = TlogWriter(tlog_path) if tlog_path is not None else None
     commands = CommandLog(command_log_path) if command_log_path is not None else None
     failure: list[BaseException] = []
-    autopilot: _Datagrams | None = None
-    shared_socket: _Datagrams | None = None
-    autopilot_target: Address | None = None
-    shared_target: Address | None = None
+    autopilot: LinkTransport | None = None
+    shared_link: LinkTransport | None = None
 
     def dispatch(out: LinkOutput, stamp: int) -> None:
         if tlog is not None:
@@ -170,15 +228,15 @@ async def run_link(
             for packet in out.to_autopilot:
                 tlog.write(stamp, packet)
         if autopilot is not None:
-            autopilot.send(out.to_autopilot, autopilot_target)
-        if shared_socket is not None and out.to_shared:
-            shared_socket.send(out.to_shared, shared_target)
+            autopilot.send(out.to_autopilot)
+        if shared_link is not None and out.to_shared:
+            shared_link.send(out.to_shared)
         if commands is not None:
             for decision in out.decisions:
                 commands.write(decision)
 
-    def guarded(fn: Callable[[bytes, float], LinkOutput]) -> Callable[[bytes, Address], None]:
-        def handler(data: bytes, addr: Address) -> None:
+    def guarded(fn: Callable[[bytes, float], LinkOutput]) -> Callable[[bytes], None]:
+        def handler(data: bytes) -> None:
             stamp, now = _local_time()
             try:
                 dispatch(fn(data, now), stamp)
@@ -189,9 +247,9 @@ async def run_link(
         return handler
 
     try:
-        autopilot, autopilot_target = await _open(autopilot_address, guarded(link.receive))
-        if shared_address is not None:
-            shared_socket, shared_target = await _open(shared_address, guarded(link.receive_shared))
+        autopilot = await open_link(autopilot_connection, guarded(link.receive))
+        if shared_connection is not None:
+            shared_link = await open_link(shared_connection, guarded(link.receive_shared))
         stamp, now = _local_time()
         dispatch(link.start(now), stamp)
         last_flush = now
@@ -199,7 +257,13 @@ async def run_link(
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(stop.wait(), POLL_INTERVAL_S)
             stamp, now = _local_time()
-            dispatch(link.poll(now), stamp)
+            try:
+                dispatch(link.poll(now), stamp)
+            except AutopilotNotFoundError as err:
+                problem = autopilot.problem
+                if problem is None:
+                    raise
+                raise AutopilotNotFoundError(f"{err} ({connection}: {problem})") from err
             if now - last_flush > 0.5:
                 if tlog is not None:
                     tlog.flush()
@@ -207,9 +271,9 @@ async def run_link(
                     commands.flush()
                 last_flush = now
     finally:
-        for sock in (autopilot, shared_socket):
-            if sock is not None and sock.transport is not None:
-                sock.transport.close()
+        for transport in (autopilot, shared_link):
+            if transport is not None:
+                await transport.close()
         if tlog is not None:
             tlog.close()
         if commands is not None:
