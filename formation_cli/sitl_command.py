@@ -7,8 +7,11 @@ bound it prints, on stdout and nothing else, one line per aircraft and then ``re
     agent 1 sysid 2 udpout:127.0.0.1:15501
     ready
 
-(``formation run`` parses these lines; logging goes to stderr.) It runs until SIGINT or
-SIGTERM, or until ``--duration-s`` of simulated time, and exits 0 with the tlogs flushed.
+(``formation run`` parses these lines; logging goes to stderr.) With ``--tcp-base-port``,
+one ``agent 0 sysid 1 also tcp:127.0.0.1:5760`` line per aircraft follows the UDP lines,
+before ``ready`` (six words, so that readers of the five-word lines pass over them).
+It runs until SIGINT or SIGTERM, or until ``--duration-s`` of simulated time, and exits 0
+with the tlogs flushed.
 Base port, signing key and ADS-B settings come from the flags, else from the mission's
 optional ``links`` section, else from the defaults.
 """
@@ -49,6 +52,11 @@ def agent_line(index: int, connection: str) -> str:
     return f"agent {index} sysid {index + 1} {connection}"
 
 
+def tcp_line(index: int, connection: str) -> str:
+    """The TCP announcement of agent ``index``: ``agent i sysid i+1 also tcp:HOST:PORT``."""
+    return f"agent {index} sysid {index + 1} also {connection}"
+
+
 def register(subparsers: Any) -> None:
     """Add the ``sitl`` subcommand to ``formation``'s subparsers."""
     adsb_defaults = AdsbConfig()
@@ -68,6 +76,13 @@ def register(subparsers: Any) -> None:
         default=None,
         help="UDP port of agent 0 (sysid 1); agent i gets base-port + i; 0 takes any free "
         f"ports (default: the mission's links.base_port, else {DEFAULT_BASE_PORT})",
+    )
+    parser.add_argument(
+        "--tcp-base-port",
+        type=int,
+        default=None,
+        help="also serve TCP (tcp:127.0.0.1:PORT, one client at a time, as ArduPilot SITL's "
+        "5760): agent i on tcp-base-port + i; 0 takes any free ports (default: off)",
     )
     parser.add_argument(
         "--speedup",
@@ -172,9 +187,13 @@ def sitl_command(args: argparse.Namespace) -> int:
         tlog_dir = new_run_directory(args.runs_dir, f"{mission.name}-sitl")
     logger.info("tlogs in %s", tlog_dir)
 
+    tcp_connections: list[str] = []
+
     def announce(connections: list[str]) -> None:
         for index, connection in enumerate(connections):
             sys.stdout.write(agent_line(index, connection) + "\n")
+        for index, connection in enumerate(tcp_connections):
+            sys.stdout.write(tcp_line(index, connection) + "\n")
         sys.stdout.write(READY_LINE + "\n")
         sys.stdout.flush()
 
@@ -190,11 +209,14 @@ def sitl_command(args: argparse.Namespace) -> int:
             duration_s=args.duration_s,
             on_started=announce,
             step_s=FLEET_STEP_S,
+            tcp_base_port=args.tcp_base_port,
+            on_tcp_started=tcp_connections.extend,
         )
     except (SitlConfigError, SigningKeyError) as exc:
         return _usage_error(str(exc))
     except OSError as exc:  # a port taken, typically
-        return _usage_error(f"cannot serve on base port {base_port}: {exc}")
+        tcp = "" if args.tcp_base_port is None else f" or TCP base port {args.tcp_base_port}"
+        return _usage_error(f"cannot serve on base port {base_port}{tcp}: {exc}")
     logger.info(
         "served %.1f s simulated in %.1f s (%.1fx real time)",
         stats.sim_time_s,

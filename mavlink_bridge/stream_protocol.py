@@ -40,7 +40,7 @@ class PacketStreamProtocol(asyncio.Protocol):
         self._on_lost = on_lost
         self._on_made = on_made
         self.splitter = StreamSplitter()
-        self.transport: asyncio.WriteTransport | None = None
+        self.transport: asyncio.Transport | None = None
         self.peer = "?"
         """The peer's address (``HOST:PORT``) or device, for messages."""
         self.drops: dict[DropReason, int] = {}
@@ -49,7 +49,7 @@ class PacketStreamProtocol(asyncio.Protocol):
         """Packets dropped because :data:`MAX_WRITE_BUFFER_BYTES` were queued."""
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        self.transport = cast(asyncio.WriteTransport, transport)
+        self.transport = cast(asyncio.Transport, transport)
         peer = transport.get_extra_info("peername")
         if isinstance(peer, tuple) and len(peer) >= 2:
             self.peer = f"{peer[0]}:{peer[1]}"

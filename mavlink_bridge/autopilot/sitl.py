@@ -7,6 +7,9 @@ simulators use by default (QGroundControl/MAVProxy 14550, PX4 offboard 14540-145
 14580+, PX4 SITL 18570+, ArduPilot TCP 5760+). A client connects with
 ``udpout:HOST:PORT`` (pymavlink, MAVProxy) or ``udpout://HOST:PORT`` (MAVSDK) and must
 send first (any message, e.g. its HEARTBEAT): the endpoint answers to whoever last sent.
+With :attr:`SitlConfig.tcp_base_port` set, aircraft ``i`` also listens on TCP
+``tcp_base_port + i`` (``tcp:HOST:PORT``, one client at a time as ArduPilot's TCP ports:
+:mod:`mavlink_bridge.autopilot.tcp`); off by default.
 
 Everything runs in one process and one event loop. The fleet is stepped at ``step_s`` of
 simulated time, paced to real time times ``speedup`` (``math.inf``: as fast as possible).
@@ -29,6 +32,7 @@ import numpy as np
 
 from mavlink_bridge.autopilot.adsb import AdsbConfig, TrafficTarget
 from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint, EndpointConfig, EndpointCounters
+from mavlink_bridge.autopilot.tcp import EndpointTcpServer
 from mavlink_bridge.autopilot.udp import EndpointProtocol
 from mavlink_bridge.autopilot.vehicle import (
     AircraftState,
@@ -60,6 +64,9 @@ class SitlConfig:
 
     base_port: int = DEFAULT_BASE_PORT
     """UDP port of system id 1; aircraft i listens on base_port + i (0: any free ports)."""
+    tcp_base_port: int | None = None
+    """TCP port of system id 1 (aircraft i: tcp_base_port + i; 0: any free ports); None:
+    no TCP. Off by default: ArduPilot's 5760 is where a real SITL may already listen."""
     host: str = "127.0.0.1"
     """Address the endpoints bind."""
     speedup: float = 1.0
@@ -92,6 +99,8 @@ class SitlConfig:
     def __post_init__(self) -> None:
         if not 0 <= self.base_port <= 65535:
             raise SitlConfigError(f"base_port must be 0..65535, got {self.base_port}")
+        if self.tcp_base_port is not None and not 0 <= self.tcp_base_port <= 65535:
+            raise SitlConfigError(f"tcp_base_port must be 0..65535, got {self.tcp_base_port}")
         if not self.speedup > 0:
             raise SitlConfigError(f"speedup must be > 0, got {self.speedup}")
         if not 0 < self.step_s <= 0.1:
@@ -126,6 +135,8 @@ class SitlRunner:
         self.config = config
         self._stop = asyncio.Event()
         self._protocols: list[EndpointProtocol] = []
+        self.tcp_servers: list[EndpointTcpServer] = []
+        """The TCP ports (empty unless tcp_base_port is set), index = agent index."""
         self._tlogs: list[TlogWriter] = []
         self._last_commands: list[AutopilotCommand | None] = []
         self._rng = rng
@@ -162,6 +173,10 @@ class SitlRunner:
     def connection_strings(self) -> list[str]:
         """One pymavlink/MAVProxy connection string per aircraft (MAVSDK: udpout://)."""
         return [f"udpout:{self.config.host}:{port}" for port in self.ports]
+
+    def tcp_connection_strings(self) -> list[str]:
+        """``tcp:HOST:PORT`` per aircraft (empty unless tcp_base_port is set)."""
+        return [tcp.connection_string for tcp in self.tcp_servers]
 
     def _log_time_us(self, sim_time_s: float) -> int:
         return units.s_to_us(self._unix_start_s + sim_time_s - self._sim_start_s)
@@ -211,12 +226,21 @@ class SitlRunner:
                 )
                 self._protocols.append(protocol)
                 self._last_commands.append(None)
+                if self.config.tcp_base_port is not None:
+                    tcp = EndpointTcpServer(
+                        endpoint, lambda: self.fleet.time_s, self._log_time_us, tlog, protocol
+                    )
+                    self.tcp_servers.append(tcp)
+                    base = self.config.tcp_base_port
+                    await tcp.start(self.config.host, 0 if base == 0 else base + index)
         except OSError:
             self.close()
             raise
         strings = self.connection_strings()
         for system_id, text in enumerate(strings, start=1):
             logger.info("sysid %d: %s", system_id, text)
+        for system_id, tcp in enumerate(self.tcp_servers, start=1):
+            logger.info("sysid %d: %s", system_id, tcp.connection_string)
         return strings
 
     def stop(self) -> None:
@@ -227,6 +251,8 @@ class SitlRunner:
         """Close sockets and tlogs, and end the fleet-step worker (idempotent)."""
         for protocol in self._protocols:
             protocol.close()
+        for tcp in self.tcp_servers:
+            tcp.close()
         for tlog in self._tlogs:
             tlog.close()
         executor, self._executor = self._executor, None
@@ -265,7 +291,10 @@ class SitlRunner:
         states: list[AircraftState] = aircraft_states(fleet.state())
         traffic = [TrafficTarget(i + 1, s) for i, s in enumerate(states)]
         for index, protocol in enumerate(self._protocols):
-            protocol.send(protocol.endpoint.tick(now_s, states[index], traffic), now_s)
+            telemetry = protocol.endpoint.tick(now_s, states[index], traffic)
+            protocol.send(telemetry, now_s)
+            if self.tcp_servers:
+                self.tcp_servers[index].send(telemetry, now_s)
 
     async def run(self, duration_s: float | None = None) -> SitlStats:
         """Step and serve until :meth:`stop` or ``duration_s`` of simulated time."""
@@ -321,11 +350,14 @@ async def run_sitl(
     on_started: Callable[[list[str]], None] | None = None,
     offload_fleet_step: bool = False,
     step_s: float = SitlConfig.step_s,
+    tcp_base_port: int | None = None,
+    on_tcp_started: Callable[[list[str]], None] | None = None,
 ) -> SitlStats:
     """Serve ``fleet`` until ``stop_event`` is set (or ``duration_s`` simulated seconds).
 
     ``on_started`` receives one connection string per aircraft (index = agent index) once
-    every port is bound, e.g. to print them. Sockets and tlogs are closed on return.
+    every port is bound, e.g. to print them; ``on_tcp_started`` the TCP ones (with
+    ``tcp_base_port``), just before. Sockets and tlogs are closed on return.
     """
     config = SitlConfig(
         base_port=base_port,
@@ -336,9 +368,12 @@ async def run_sitl(
         adsb=adsb or AdsbConfig(),
         offload_fleet_step=offload_fleet_step,
         step_s=step_s,
+        tcp_base_port=tcp_base_port,
     )
     runner = SitlRunner(fleet, config, rng)
     strings = await runner.start()
+    if on_tcp_started is not None:
+        on_tcp_started(runner.tcp_connection_strings())
     if on_started is not None:
         on_started(strings)
     watcher: asyncio.Task[None] | None = None
@@ -372,6 +407,8 @@ def serve_sitl(
     on_started: Callable[[list[str]], None] | None = None,
     offload_fleet_step: bool = False,
     step_s: float = SitlConfig.step_s,
+    tcp_base_port: int | None = None,
+    on_tcp_started: Callable[[list[str]], None] | None = None,
 ) -> SitlStats:
     """Blocking form for the command line: serve until SIGINT/SIGTERM (or ``duration_s``).
 
@@ -399,6 +436,8 @@ def serve_sitl(
                 on_started=on_started,
                 offload_fleet_step=offload_fleet_step,
                 step_s=step_s,
+                tcp_base_port=tcp_base_port,
+                on_tcp_started=on_tcp_started,
             )
         finally:
             for sig in (signal.SIGINT, signal.SIGTERM):
