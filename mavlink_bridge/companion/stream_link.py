@@ -25,6 +25,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import socket
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -85,6 +86,9 @@ class Backoff:
 def _reason(exc: BaseException | None) -> str:
     if exc is None:
         return "closed by the peer"
+    if isinstance(exc, OSError) and exc.errno:
+        # asyncio says "Connect call failed ('127.0.0.1', 5760)"; the errno says why.
+        return os.strerror(exc.errno)
     return str(exc) or type(exc).__name__
 
 

@@ -199,6 +199,30 @@ def _local_time() -> tuple[int, float]:
     return stamp_us, units.us_to_s(stamp_us)
 
 
+async def _pump(
+    link: GuidanceLink,
+    stop: asyncio.Event,
+    dispatch: Callable[[LinkOutput, int], None],
+    tlog: TlogWriter | None,
+    commands: CommandLog | None,
+) -> None:
+    """Start the link, then poll its timers until ``stop`` is set."""
+    stamp, now = _local_time()
+    dispatch(link.start(now), stamp)
+    last_flush = now
+    while not stop.is_set():
+        with contextlib.suppress(asyncio.TimeoutError):
+            await asyncio.wait_for(stop.wait(), POLL_INTERVAL_S)
+        stamp, now = _local_time()
+        dispatch(link.poll(now), stamp)
+        if now - last_flush > 0.5:
+            if tlog is not None:
+                tlog.flush()
+            if commands is not None:
+                commands.flush()
+            last_flush = now
+
+
 async def run_link(
     link: GuidanceLink,
     connection: str,
@@ -250,26 +274,13 @@ async def run_link(
         autopilot = await open_link(autopilot_connection, guarded(link.receive))
         if shared_connection is not None:
             shared_link = await open_link(shared_connection, guarded(link.receive_shared))
-        stamp, now = _local_time()
-        dispatch(link.start(now), stamp)
-        last_flush = now
-        while not stop.is_set():
-            with contextlib.suppress(asyncio.TimeoutError):
-                await asyncio.wait_for(stop.wait(), POLL_INTERVAL_S)
-            stamp, now = _local_time()
-            try:
-                dispatch(link.poll(now), stamp)
-            except AutopilotNotFoundError as err:
-                problem = autopilot.problem
-                if problem is None:
-                    raise
-                raise AutopilotNotFoundError(f"{err} ({connection}: {problem})") from err
-            if now - last_flush > 0.5:
-                if tlog is not None:
-                    tlog.flush()
-                if commands is not None:
-                    commands.flush()
-                last_flush = now
+        try:
+            await _pump(link, stop, dispatch, tlog, commands)
+        except AutopilotNotFoundError as err:
+            problem = autopilot.problem
+            if problem is None:
+                raise
+            raise AutopilotNotFoundError(f"{err} ({connection}: {problem})") from err
     finally:
         for transport in (autopilot, shared_link):
             if transport is not None:

@@ -7,6 +7,7 @@ whatever the chunking, and that what it yields decodes as a datagram would.
 from __future__ import annotations
 
 import hashlib
+import itertools
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -21,8 +22,9 @@ def _packets() -> list[bytes]:
     mav = mavlink.MAVLink(None, 1, 1)
     packets = [
         mav.heartbeat_encode(1, 3, 0, 15, 4).pack(mav),
-        mav.global_position_int_encode(1234, 515000000, -1000000, 100000, 50000, 10, -20, 0, 9000)
-        .pack(mav),
+        mav.global_position_int_encode(
+            1234, 515000000, -1000000, 100000, 50000, 10, -20, 0, 9000
+        ).pack(mav),
         mav.statustext_encode(6, b"a statustext with a \xfd and a \xfe in it").pack(mav),
         mav.param_value_encode(b"ROLL_LIMIT_DEG", 65.0, 9, 300, 12).pack(mav),
     ]
@@ -146,7 +148,7 @@ def test_any_chunking_with_leading_garbage_yields_every_packet(
 ) -> None:
     stream = garbage + STREAM
     points = sorted({0, len(stream), *(c + len(garbage) for c in cuts)})
-    chunks = [stream[a:b] for a, b in zip(points, points[1:], strict=False)]
+    chunks = [stream[a:b] for a, b in itertools.pairwise(points)]
     packets, drops, splitter = _split(chunks)
     assert packets == PACKETS
     assert set(drops) <= {DropReason.GARBAGE}
