@@ -54,8 +54,8 @@ class PacketStreamProtocol(asyncio.Protocol):
         if isinstance(peer, tuple) and len(peer) >= 2:
             self.peer = f"{peer[0]}:{peer[1]}"
         else:
-            serial = transport.get_extra_info("serial")
-            self.peer = str(getattr(serial, "port", None) or peer or "?")
+            serial = getattr(transport, "serial", None)  # serial_asyncio_fast's transport
+            self.peer = str(getattr(serial, "port", None) or "serial port")
         if self._on_made is not None:
             self._on_made(self)
 

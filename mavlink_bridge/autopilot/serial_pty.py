@@ -62,7 +62,7 @@ class PtyTcpBridge:
                 if not data:
                     logger.info("tcp:%s:%d closed", host, port)
                     break
-                self._to_pty(data)
+                await self._to_pty(data)
             stop_wait.cancel()
         finally:
             loop.remove_reader(self._master)
@@ -81,11 +81,26 @@ class PtyTcpBridge:
             self.to_tcp_bytes += len(data)
             self._writer.write(data)
 
-    def _to_pty(self, data: bytes) -> None:
-        # A pty buffers a few KiB; when no one reads the serial side, drop what does not
-        # fit, as a UART with no listener would.
-        with contextlib.suppress(BlockingIOError):
-            self.to_pty_bytes += os.write(self._master, data)
+    async def _to_pty(self, data: bytes) -> None:
+        # A pty holds only about 4 KiB for its reader; when the serial side falls behind
+        # (a busy machine), wait until it drains instead of dropping the rest of the chunk
+        # mid-packet. TCP then holds the backlog, as the SITL's port buffer would a UART's.
+        view = memoryview(data)
+        loop = asyncio.get_running_loop()
+        while view:
+            try:
+                written = os.write(self._master, view)
+            except BlockingIOError:
+                written = 0
+            self.to_pty_bytes += written
+            view = view[written:]
+            if view:
+                writable = loop.create_future()
+                loop.add_writer(self._master, writable.set_result, None)
+                try:
+                    await writable
+                finally:
+                    loop.remove_writer(self._master)
 
     def close(self) -> None:
         """Close both ends of the pty."""

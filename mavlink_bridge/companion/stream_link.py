@@ -188,7 +188,7 @@ class ReconnectingLink:
             self.connections += 1
             self.problem = None
             if down_since is None:
-                logger.info("%s: connected (%s)", text, protocol.peer)
+                logger.info("%s: connected", text)
             else:
                 logger.warning(
                     "%s: link back after %.1f s (%d attempt%s)",
