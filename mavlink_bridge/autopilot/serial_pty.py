@@ -96,7 +96,7 @@ class PtyTcpBridge:
             view = view[written:]
             if view:
                 writable = loop.create_future()
-                loop.add_writer(self._master, writable.set_result, None)
+                loop.add_writer(self._master, _resolve, writable)
                 try:
                     await writable
                 finally:
@@ -107,6 +107,11 @@ class PtyTcpBridge:
         for fd in (self._master, self._slave):
             with contextlib.suppress(OSError):
                 os.close(fd)
+
+
+def _resolve(future: asyncio.Future[None]) -> None:
+    if not future.done():  # the writer may fire again before it is removed
+        future.set_result(None)
 
 
 def main(argv: list[str] | None = None) -> int:
