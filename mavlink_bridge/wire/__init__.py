@@ -8,6 +8,8 @@
 - :mod:`~mavlink_bridge.wire.ardupilot`, :mod:`~mavlink_bridge.wire.modes`: ArduPilot's
   command ids, type masks, frames and Plane modes.
 - :mod:`~mavlink_bridge.wire.tlog`: .tlog reading and writing.
+- :mod:`~mavlink_bridge.wire.stream_protocol`: the asyncio adapter of a byte stream (TCP,
+  serial) that both ends use.
 
 Nothing here imports the flight-dynamics model or the gain-design solver.
 """
