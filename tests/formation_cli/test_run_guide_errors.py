@@ -56,7 +56,7 @@ def test_guide_without_an_autopilot_times_out_with_a_clear_error() -> None:
 
 @pytest.mark.parametrize(
     ("link", "message"),
-    [("tcp:127.0.0.1:5760", "unsupported connection"), ("udpout:127.0.0.1:x", "not a number")],
+    [("ftp:127.0.0.1:5760", "unsupported connection"), ("udpout:127.0.0.1:x", "not a number")],
 )
 def test_guide_rejects_links_it_cannot_use(link: str, message: str) -> None:
     result = _formation(
