@@ -238,6 +238,8 @@ class GuidanceLink:
         for message in result.messages:
             self.counters.packets_received += 1
             self._handle(message, local_s, out)
+        if result.messages:
+            self._progress(local_s, out)
         return out
 
     def receive_shared(self, data: bytes, local_s: float) -> LinkOutput:
@@ -287,19 +289,16 @@ class GuidanceLink:
                     "connection string right, and does the autopilot send to this address?"
                 )
             return out
-        if self.phase is LinkPhase.CONFIGURE:
-            self._configure(local_s, out)
-        elif self._telemetry_missing(local_s):
+        if self.phase is not LinkPhase.CONFIGURE and self._telemetry_missing(local_s):
             logger.info(
                 "sysid %d: no own position: asking for telemetry again", self.config.target_system
             )
             self._request_streams(out)
             self._next_stream_retry_local_s = local_s + STREAM_RETRY_S
+        self._progress(local_s, out)
         now_s = self.clock.now(local_s)
         if now_s is None:
             return out
-        if self.phase is LinkPhase.ENGAGE:
-            self._engage(now_s, out)
         if (
             self.phase in (LinkPhase.STEERING, LinkPhase.ENGAGE)
             and self.node.due(now_s)
@@ -311,6 +310,20 @@ class GuidanceLink:
             # No fresh own state to trigger the tick: the node decides to stop steering.
             self._decide(now_s, out)
         return out
+
+    def _progress(self, local_s: float, out: LinkOutput) -> None:
+        """Configure and engage as far as what has arrived allows.
+
+        Run after every received datagram as well as from :meth:`poll`, so that each step
+        answers the packet that made it possible (the last parameter, the ACK) at once:
+        faster against a real autopilot, and a pure function of the packets received, which
+        a lockstep simulator relies on."""
+        if self.phase is LinkPhase.CONFIGURE:
+            self._configure(local_s, out)
+        if self.phase is LinkPhase.ENGAGE:
+            now_s = self.clock.now(local_s)
+            if now_s is not None:
+                self._engage(now_s, out)
 
     # ---- handling
 
@@ -339,7 +352,12 @@ class GuidanceLink:
             self._last_own_local_s = local_s
             self._on_own_position(message, out)
         elif kind == "ADSB_VEHICLE" and self.config.neighbours == "adsb":
-            now_s = self.clock.now(local_s)
+            # Stamped with the autopilot time of the latest time-stamped message, not
+            # extrapolated on the local clock: an autopilot sends its reports of one instant
+            # together, and the local time between their arrivals is processing jitter (which
+            # would make a lockstep run depend on the machine's load), while tslc already
+            # rounds the report's age to whole seconds.
+            now_s = self.clock.latest_autopilot_s
             if now_s is not None:
                 report = neighbour_from_adsb(message, now_s)
                 if report is not None:
@@ -604,7 +622,7 @@ class GuidanceLink:
     def _on_ack(self, ack: Message, local_s: float) -> None:
         if ack.command == mavlink.MAV_CMD_DO_SET_MODE and self.phase is LinkPhase.ENGAGE:
             if ack.result == mavlink.MAV_RESULT_ACCEPTED:
-                self._enter_steering(self.clock.now(local_s))
+                self._enter_steering(self.clock.latest_autopilot_s)
             else:
                 self.counters.acks_refused += 1
                 logger.warning(
@@ -616,7 +634,7 @@ class GuidanceLink:
         if self.profile is not None:
             p = self.profile
             before = p.speed_commands_refused + p.reposition_commands_refused
-            p.on_ack(ack, self.clock.now(local_s) or 0.0)
+            p.on_ack(ack, self.clock.latest_autopilot_s or 0.0)
             after = p.speed_commands_refused + p.reposition_commands_refused
             self.counters.acks_refused += after - before
 
