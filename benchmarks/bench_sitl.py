@@ -106,7 +106,7 @@ def step_s(kind: str, given: float | None) -> float:
     if given is not None:
         return given
     if kind == "jsbsim":
-        from formation_cli.sitl_command import FLEET_STEP_S
+        from mavlink_bridge.autopilot.fleet_vehicle import FLEET_STEP_S
 
         return FLEET_STEP_S
     return SitlConfig.step_s

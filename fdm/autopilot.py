@@ -39,7 +39,7 @@ import numpy.typing as npt
 
 from fdm.envelope import Envelope
 from fdm.trim_data import TrimTable
-from fdm.units import STANDARD_GRAVITY_M_S2
+from guidance.frames import STANDARD_GRAVITY_M_S2
 
 _log = logging.getLogger(__name__)
 

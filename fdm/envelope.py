@@ -15,7 +15,8 @@ from typing import Any
 import yaml
 
 from fdm.errors import ConfigError, ModelNotFoundError
-from fdm.units import STANDARD_GRAVITY_M_S2, deg_to_rad
+from fdm.units import deg_to_rad
+from guidance.frames import STANDARD_GRAVITY_M_S2
 
 _log = logging.getLogger(__name__)
 

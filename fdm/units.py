@@ -25,9 +25,6 @@ LBF_TO_N: float = 4.4482216152605
 SLUG_FT2_TO_KG_M2: float = SLUG_TO_KG * FT_TO_M * FT_TO_M
 """kg m^2 per slug ft^2 (moments of inertia)."""
 
-STANDARD_GRAVITY_M_S2: float = 9.80665
-"""Standard gravity, m/s^2."""
-
 
 def ft_to_m(value_ft: float) -> float:
     """Feet to metres."""

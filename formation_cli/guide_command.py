@@ -13,7 +13,6 @@ import asyncio
 import dataclasses
 import gc
 import logging
-import math
 import signal
 import time
 from pathlib import Path
@@ -21,8 +20,9 @@ from typing import Any
 
 from guidance.gain_cache import designed_gains
 from guidance.gain_file import load_design
-from guidance.mission import Mission, formation_law, load_mission
+from guidance.mission import Mission, load_mission
 from guidance.node import GuidanceNode, NodeConfig
+from mavlink_bridge.companion import mission_config
 from mavlink_bridge.companion.connection import FORMS
 from mavlink_bridge.companion.link import (
     AutopilotNotFoundError,
@@ -33,8 +33,6 @@ from mavlink_bridge.companion.link import (
 from mavlink_bridge.companion.neighbours import NEIGHBOUR_SOURCES
 from mavlink_bridge.companion.profiles import (
     PROFILES,
-    STANDARD_GRAVITY_M_S2,
-    VehicleLimits,
 )
 from mavlink_bridge.companion.transport import ConnectionStringError, LinkOpenError, run_link
 from mavlink_bridge.wire.signing import SigningConfig, current_signing_timestamp, load_key
@@ -151,14 +149,6 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.set_defaults(handler=guide_command)
 
 
-def mission_limits(mission: Mission) -> VehicleLimits:
-    """The limits the mission itself implies: its airspeed range and the bank of its
-    largest turn rate at its largest speed."""
-    limits = mission.law.limits
-    roll = math.atan(limits.v_max_m_s * limits.omega_max_rad_s / STANDARD_GRAVITY_M_S2)
-    return VehicleLimits(roll, limits.v_min_m_s, limits.v_max_m_s)
-
-
 def node_config(
     mission: Mission,
     agent: int,
@@ -181,16 +171,8 @@ def node_config(
         if gains_file is None
         else load_design(mission, gains_file)
     )
-    law = formation_law(mission, design)
-    origin = mission.aircraft.origin if mission.aircraft is not None else None
-    return NodeConfig(
-        agent=agent,
-        gains=law.agent_gains(agent),
-        law=mission.law,
-        plan=mission.plan,
-        origin=origin,
-        rate_hz=rate_hz,
-        neighbour_timeout_s=timeout_s,
+    return mission_config.node_config(
+        mission, design, agent, rate_hz=rate_hz, neighbour_timeout_s=timeout_s
     )
 
 
@@ -199,11 +181,11 @@ def guide_link_config(
 ) -> LinkConfig:
     """The link configuration of ``formation guide``'s arguments (``formation replay``
     builds its link with this too, so both fly the same link)."""
-    return LinkConfig(
-        target_system=args.agent + 1,
+    return mission_config.link_config(
+        mission,
+        args.agent,
         profile=args.profile,
         neighbours=args.neighbours,
-        fallback_limits=mission_limits(mission),
         heartbeat_timeout_s=args.heartbeat_timeout_s,
         speed_threshold_m_s=args.speed_threshold_m_s,
         reposition_period_s=args.reposition_period_s,

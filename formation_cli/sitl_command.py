@@ -31,7 +31,7 @@ from closed_loop.mission_fleet import build_fleet
 from formation_cli.run_directory import new_run_directory
 from guidance.mission import LinksConfig, load_mission
 from mavlink_bridge.autopilot.adsb import AdsbConfig, AdsbConfigError
-from mavlink_bridge.autopilot.fleet_vehicle import FdmFleetVehicle
+from mavlink_bridge.autopilot.fleet_vehicle import FLEET_STEP_S, FdmFleetVehicle
 from mavlink_bridge.autopilot.gcs import GcsConnectionError, parse_gcs_connection
 from mavlink_bridge.autopilot.sitl import DEFAULT_BASE_PORT, SitlConfigError, serve_sitl
 from mavlink_bridge.wire.signing import SigningKeyError
@@ -42,10 +42,6 @@ T = TypeVar("T")
 
 READY_LINE = "ready"
 """Last line printed once every aircraft's port is bound."""
-FLEET_STEP_S = 1.0 / 30.0
-"""Simulated time per fleet step and endpoint tick, s: one cycle of fdm's 30 Hz autopilot
-(4 JSBSim steps), so a new command meets the next autopilot cycle; measured about 20 %
-faster than the runner's default 0.02 s with 10 aircraft (benchmarks/bench_sitl.py)."""
 
 
 def agent_line(index: int, connection: str) -> str:

@@ -22,6 +22,9 @@ WGS84_A_M = 6378137.0
 WGS84_F = 1.0 / 298.257223563
 WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
 
+STANDARD_GRAVITY_M_S2 = 9.80665
+"""Standard gravity (the one value every module uses: bank for a turn rate, and back), m/s^2."""
+
 
 def compass_deg_to_enu_yaw_rad(heading_deg: ArrayLike) -> FloatArray:
     """Compass heading (degrees from north, clockwise) to ENU yaw (rad from east, CCW)."""

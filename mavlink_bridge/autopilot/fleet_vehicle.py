@@ -18,6 +18,11 @@ from mavlink_bridge.autopilot.vehicle import (
     VehicleInterfaceError,
 )
 
+FLEET_STEP_S = 1.0 / 30.0
+"""Simulated time per fleet step and endpoint tick for fdm's fleet, s: one cycle of its 30 Hz
+autopilot (4 JSBSim steps), so a new command meets the next autopilot cycle; measured about
+20 % faster than the runner's default 0.02 s with 10 aircraft (benchmarks/bench_sitl.py)."""
+
 
 class FdmFleetVehicle:
     """Wraps an ``fdm`` fleet so the SITL runner can serve it."""

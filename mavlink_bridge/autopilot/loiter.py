@@ -23,11 +23,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from guidance.frames import geodetic_to_ned_flat_m
+from guidance.frames import STANDARD_GRAVITY_M_S2, geodetic_to_ned_flat_m
 from mavlink_bridge.autopilot.vehicle import AircraftState
 from mavlink_bridge.errors import MavlinkBridgeError
 
-GRAVITY_M_S2 = 9.80665
 APPROACH_GAIN = 2.0
 """k of the vector field: how sharply the desired course turns from radial (far) to
 tangential (on the circle); larger converges faster onto the circle."""
@@ -105,6 +104,6 @@ def loiter_bank_rad(target: LoiterTarget, state: AircraftState, roll_limit_rad: 
     # The circle's own turn, faded in near it, so that no course error is needed to hold it.
     near = max(0.0, 1.0 - abs(d - radius) / radius)
     lateral_m_s2 = speed * COURSE_GAIN_1_S * error + sense * near * speed * speed / radius
-    bank = math.atan(lateral_m_s2 / GRAVITY_M_S2)
+    bank = math.atan(lateral_m_s2 / STANDARD_GRAVITY_M_S2)
     bank = max(-roll_limit_rad, min(roll_limit_rad, bank))
     return round(bank / BANK_STEP_RAD) * BANK_STEP_RAD

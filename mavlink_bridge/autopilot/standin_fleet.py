@@ -16,10 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from guidance.frames import ned_offset_to_geodetic_flat_rad
+from guidance.frames import STANDARD_GRAVITY_M_S2, ned_offset_to_geodetic_flat_rad
 from mavlink_bridge.autopilot.vehicle import AutopilotCommand, FloatArray, VehicleInterfaceError
-
-GRAVITY_M_S2 = 9.80665
 
 
 @dataclass(frozen=True)
@@ -126,14 +124,16 @@ class StandInFleet:
         env = self.envelope
         v_cmd = np.clip(self._cmd_airspeed_m_s, env.v_min_m_s, env.v_max_m_s)
         self._tas_m_s += (v_cmd - self._tas_m_s) * min(1.0, dt_s / self._airspeed_tau_s)
-        turn_bank = np.arctan(self._tas_m_s * np.nan_to_num(self._cmd_turn_rad_s) / GRAVITY_M_S2)
+        turn_bank = np.arctan(
+            self._tas_m_s * np.nan_to_num(self._cmd_turn_rad_s) / STANDARD_GRAVITY_M_S2
+        )
         bank_cmd = np.where(np.isnan(self._cmd_bank_rad), turn_bank, self._cmd_bank_rad)
         bank_cmd = np.clip(bank_cmd, -env.bank_limit_rad, env.bank_limit_rad)
         new_bank = self._bank_rad + (bank_cmd - self._bank_rad) * min(1.0, dt_s / self._bank_tau_s)
         self._roll_rate_rad_s = (new_bank - self._bank_rad) / dt_s
         self._bank_rad = new_bank
         self._turn_rate_rad_s = np.clip(
-            GRAVITY_M_S2 * np.tan(self._bank_rad) / self._tas_m_s,
+            STANDARD_GRAVITY_M_S2 * np.tan(self._bank_rad) / self._tas_m_s,
             -env.omega_max_rad_s,
             env.omega_max_rad_s,
         )

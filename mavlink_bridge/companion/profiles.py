@@ -35,7 +35,7 @@ from typing import Literal
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
 
-from guidance.frames import ned_offset_to_geodetic_flat_rad
+from guidance.frames import STANDARD_GRAVITY_M_S2, ned_offset_to_geodetic_flat_rad
 from guidance.node import Decision
 from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire import units
@@ -50,7 +50,6 @@ logger = logging.getLogger(__name__)
 
 ProfileName = Literal["ardupilot", "velocity", "px4"]
 PROFILES: tuple[ProfileName, ...] = ("ardupilot", "velocity", "px4")
-STANDARD_GRAVITY_M_S2 = 9.80665
 POSITION_VELOCITY_ACCEL_TYPE_MASK = 1024 | 2048
 """SET_POSITION_TARGET_LOCAL_NED: position, velocity and acceleration used, yaw ignored."""
 PX4_MAIN_MODE_OFFBOARD = 6

@@ -147,6 +147,10 @@ class MemoryNetwork:
         """The nodes' local clock (and every tlog's stamp) at ``sim_time_s``, Unix us."""
         return units.s_to_us(self._unix_start_s + sim_time_s - self._sim_start_s)
 
+    def in_flight(self, destination: Destination, agent: int) -> int:
+        """Datagrams sent towards ``destination`` of ``agent`` that have not arrived yet."""
+        return sum(1 for d in self._queue if d.destination == destination and d.agent == agent)
+
     # -- the network ----------------------------------------------------------------------
     def _send(
         self, ch: FaultChannel, destination: Destination, agent: int, data: bytes, now_s: float

@@ -8,7 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from mavlink_bridge.autopilot.standin_fleet import GRAVITY_M_S2, line_abreast
+from guidance.frames import STANDARD_GRAVITY_M_S2 as GRAVITY_M_S2
+from mavlink_bridge.autopilot.standin_fleet import line_abreast
 from mavlink_bridge.autopilot.vehicle import AutopilotCommand, aircraft_states
 
 

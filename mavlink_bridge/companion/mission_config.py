@@ -1,0 +1,51 @@
+"""A mission's guidance node and link settings for one agent: the one place they are built.
+
+``formation guide``, ``formation replay``, the in-memory network and the tests all build a
+UAV's :class:`~guidance.node.NodeConfig` and :class:`~mavlink_bridge.companion.link.LinkConfig`
+here, so every caller flies the same settings (defaults are the dataclasses' own).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from guidance.frames import STANDARD_GRAVITY_M_S2
+from guidance.gain_record import GainDesign
+from guidance.mission import Mission, formation_law
+from guidance.node import NodeConfig
+from mavlink_bridge.companion.link import GuidanceLinkError, LinkConfig
+from mavlink_bridge.companion.profiles import VehicleLimits
+
+
+def mission_limits(mission: Mission) -> VehicleLimits:
+    """The limits the mission itself implies: its airspeed range and the bank of its
+    largest turn rate at its largest speed."""
+    limits = mission.law.limits
+    roll = math.atan(limits.v_max_m_s * limits.omega_max_rad_s / STANDARD_GRAVITY_M_S2)
+    return VehicleLimits(roll, limits.v_min_m_s, limits.v_max_m_s)
+
+
+def node_config(mission: Mission, design: GainDesign, agent: int, **settings: Any) -> NodeConfig:
+    """The on-board configuration of ``agent``: its share of ``design``'s gains and the
+    mission's law and plan; ``settings`` are other NodeConfig fields (rate_hz, ...)."""
+    if not 0 <= agent < mission.agent_count:
+        raise GuidanceLinkError(
+            f"agent {agent}: the mission has agents 0..{mission.agent_count - 1}"
+        )
+    law = formation_law(mission, design)
+    origin = mission.aircraft.origin if mission.aircraft is not None else None
+    return NodeConfig(
+        agent=agent,
+        gains=law.agent_gains(agent),
+        law=mission.law,
+        plan=mission.plan,
+        origin=origin,
+        **settings,
+    )
+
+
+def link_config(mission: Mission, agent: int, **settings: Any) -> LinkConfig:
+    """The link of ``agent`` (system id agent + 1) with the mission's limits as the fallback;
+    ``settings`` are other LinkConfig fields (profile, neighbours, signing, ...)."""
+    return LinkConfig(target_system=agent + 1, fallback_limits=mission_limits(mission), **settings)
