@@ -2,9 +2,10 @@
 
 What would run on the companion computer: it loads the mission and its designed gains,
 keeps only this agent's share, and flies the law over MAVLink to its autopilot through
-:mod:`mavlink_bridge.companion.link` (sans-I/O) and its asyncio UDP adapter. Logging goes
-to stderr; stdout carries the two lines of :mod:`formation_cli.guide_lines` (loaded and
-waiting for the autopilot; steering), which ``formation run`` waits for.
+:mod:`mavlink_bridge.companion.link` (sans-I/O) and its asyncio adapter
+(:mod:`mavlink_bridge.companion.transport`: UDP, TCP client and server, serial). Logging
+goes to stderr; stdout carries the two lines of :mod:`formation_cli.guide_lines` (loaded
+and waiting for the autopilot; steering), which ``formation run`` waits for.
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ import asyncio
 import dataclasses
 import gc
 import logging
-import math
 import signal
 import sys
 import time
@@ -24,8 +24,10 @@ from typing import Any
 from formation_cli.guide_lines import steering_line, waiting_line
 from guidance.gain_cache import designed_gains
 from guidance.gain_file import load_design
-from guidance.mission import Mission, formation_law, load_mission
+from guidance.mission import Mission, load_mission
 from guidance.node import GuidanceNode, NodeConfig
+from mavlink_bridge.companion import mission_config
+from mavlink_bridge.companion.connection import FORMS
 from mavlink_bridge.companion.link import (
     AutopilotNotFoundError,
     GuidanceLink,
@@ -35,10 +37,8 @@ from mavlink_bridge.companion.link import (
 from mavlink_bridge.companion.neighbours import NEIGHBOUR_SOURCES
 from mavlink_bridge.companion.profiles import (
     PROFILES,
-    STANDARD_GRAVITY_M_S2,
-    VehicleLimits,
 )
-from mavlink_bridge.companion.transport import ConnectionStringError, run_link
+from mavlink_bridge.companion.transport import ConnectionStringError, LinkOpenError, run_link
 from mavlink_bridge.wire.signing import SigningConfig, current_signing_timestamp, load_key
 
 logger = logging.getLogger(__name__)
@@ -142,13 +142,16 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument(
         "--link",
         required=True,
-        help="connection to the autopilot: udpout:HOST:PORT or udpin:HOST:PORT",
+        help=f"connection to the autopilot, in pymavlink's spelling: {FORMS} (serial default "
+        "57600 baud; tcp: reconnects with back-off; tcpin: one client at a time). "
+        "Examples: tcp:127.0.0.1:5760, /dev/ttyAMA0,921600, udpout:127.0.0.1:15500",
     )
     add_link_arguments(parser)
     parser.add_argument(
         "--shared",
         default=None,
-        help="shared network for --neighbours telemetry (udpout:HOST:PORT of a relay)",
+        help="shared network for --neighbours telemetry (udpout:HOST:PORT of a relay; "
+        "any --link form is accepted)",
     )
     parser.add_argument("--tlog", type=Path, default=None, help="write this link's .tlog")
     parser.add_argument("--command-log", type=Path, default=None, help="CSV of the decisions")
@@ -165,14 +168,6 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--cache-dir", type=Path, default=Path(".formation-cache/gains"), help="designed gains"
     )
     parser.set_defaults(handler=guide_command)
-
-
-def mission_limits(mission: Mission) -> VehicleLimits:
-    """The limits the mission itself implies: its airspeed range and the bank of its
-    largest turn rate at its largest speed."""
-    limits = mission.law.limits
-    roll = math.atan(limits.v_max_m_s * limits.omega_max_rad_s / STANDARD_GRAVITY_M_S2)
-    return VehicleLimits(roll, limits.v_min_m_s, limits.v_max_m_s)
 
 
 def node_config(
@@ -197,16 +192,8 @@ def node_config(
         if gains_file is None
         else load_design(mission, gains_file)
     )
-    law = formation_law(mission, design)
-    origin = mission.aircraft.origin if mission.aircraft is not None else None
-    return NodeConfig(
-        agent=agent,
-        gains=law.agent_gains(agent),
-        law=mission.law,
-        plan=mission.plan,
-        origin=origin,
-        rate_hz=rate_hz,
-        neighbour_timeout_s=timeout_s,
+    return mission_config.node_config(
+        mission, design, agent, rate_hz=rate_hz, neighbour_timeout_s=timeout_s
     )
 
 
@@ -215,11 +202,11 @@ def guide_link_config(
 ) -> LinkConfig:
     """The link configuration of ``formation guide``'s arguments (``formation replay``
     builds its link with this too, so both fly the same link)."""
-    return LinkConfig(
-        target_system=args.agent + 1,
+    return mission_config.link_config(
+        mission,
+        args.agent,
         profile=args.profile,
         neighbours=args.neighbours,
-        fallback_limits=mission_limits(mission),
         heartbeat_timeout_s=args.heartbeat_timeout_s,
         speed_threshold_m_s=args.speed_threshold_m_s,
         reposition_period_s=args.reposition_period_s,
@@ -293,7 +280,7 @@ def guide_command(args: argparse.Namespace) -> int:
     except AutopilotNotFoundError as err:
         logger.error("agent %d: %s", args.agent, err)
         return EXIT_NO_AUTOPILOT
-    except (ConnectionStringError, GuidanceLinkError) as err:
+    except (ConnectionStringError, LinkOpenError, GuidanceLinkError) as err:
         logger.error("agent %d: %s", args.agent, err)
         return 2
     return 0

@@ -7,8 +7,11 @@ bound it prints, on stdout and nothing else, one line per aircraft and then ``re
     agent 1 sysid 2 udpout:127.0.0.1:15501
     ready
 
-(``formation run`` parses these lines; logging goes to stderr.) It runs until SIGINT or
-SIGTERM, or until ``--duration-s`` of simulated time, and exits 0 with the tlogs flushed.
+(``formation run`` parses these lines; logging goes to stderr.) With ``--tcp-base-port``,
+one ``agent 0 sysid 1 also tcp:127.0.0.1:5760`` line per aircraft follows the UDP lines,
+before ``ready`` (six words, so that readers of the five-word lines pass over them).
+It runs until SIGINT or SIGTERM, or until ``--duration-s`` of simulated time, and exits 0
+with the tlogs flushed.
 Base port, signing key and ADS-B settings come from the flags, else from the mission's
 optional ``links`` section, else from the defaults.
 """
@@ -28,7 +31,7 @@ from closed_loop.mission_fleet import build_fleet
 from formation_cli.run_directory import new_run_directory
 from guidance.mission import LinksConfig, load_mission
 from mavlink_bridge.autopilot.adsb import AdsbConfig, AdsbConfigError
-from mavlink_bridge.autopilot.fleet_vehicle import FdmFleetVehicle
+from mavlink_bridge.autopilot.fleet_vehicle import FLEET_STEP_S, FdmFleetVehicle
 from mavlink_bridge.autopilot.gcs import GcsConnectionError, parse_gcs_connection
 from mavlink_bridge.autopilot.sitl import DEFAULT_BASE_PORT, SitlConfigError, serve_sitl
 from mavlink_bridge.wire.signing import SigningKeyError
@@ -39,15 +42,16 @@ T = TypeVar("T")
 
 READY_LINE = "ready"
 """Last line printed once every aircraft's port is bound."""
-FLEET_STEP_S = 1.0 / 30.0
-"""Simulated time per fleet step and endpoint tick, s: one cycle of fdm's 30 Hz autopilot
-(4 JSBSim steps), so a new command meets the next autopilot cycle; measured about 20 %
-faster than the runner's default 0.02 s with 10 aircraft (benchmarks/bench_sitl.py)."""
 
 
 def agent_line(index: int, connection: str) -> str:
     """The announcement of agent ``index`` (0-based): ``agent i sysid i+1 CONNECTION``."""
     return f"agent {index} sysid {index + 1} {connection}"
+
+
+def tcp_line(index: int, connection: str) -> str:
+    """The TCP announcement of agent ``index``: ``agent i sysid i+1 also tcp:HOST:PORT``."""
+    return f"agent {index} sysid {index + 1} also {connection}"
 
 
 def register(subparsers: Any) -> None:
@@ -69,6 +73,13 @@ def register(subparsers: Any) -> None:
         default=None,
         help="UDP port of agent 0 (sysid 1); agent i gets base-port + i; 0 takes any free "
         f"ports (default: the mission's links.base_port, else {DEFAULT_BASE_PORT})",
+    )
+    parser.add_argument(
+        "--tcp-base-port",
+        type=int,
+        default=None,
+        help="also serve TCP (tcp:127.0.0.1:PORT, one client at a time, as ArduPilot SITL's "
+        "5760): agent i on tcp-base-port + i; 0 takes any free ports (default: off)",
     )
     parser.add_argument(
         "--speedup",
@@ -136,6 +147,14 @@ def register(subparsers: Any) -> None:
         "commands by target system, e.g. udpout:127.0.0.1:14550 (QGroundControl, Mission "
         "Planner) or udpin:HOST:PORT (default: off)",
     )
+    parser.add_argument(
+        "--clock",
+        choices=("realtime", "lockstep"),
+        default="realtime",
+        help="realtime: pace the fleet at --speedup; lockstep: step only when every guidance "
+        "node has answered the step's telemetry (TIMESYNC barrier), as fast as they allow "
+        "(default: %(default)s)",
+    )
     parser.set_defaults(handler=sitl_command)
 
 
@@ -186,9 +205,13 @@ def sitl_command(args: argparse.Namespace) -> int:
         tlog_dir = new_run_directory(args.runs_dir, f"{mission.name}-sitl")
     logger.info("tlogs in %s", tlog_dir)
 
+    tcp_connections: list[str] = []
+
     def announce(connections: list[str]) -> None:
         for index, connection in enumerate(connections):
             sys.stdout.write(agent_line(index, connection) + "\n")
+        for index, connection in enumerate(tcp_connections):
+            sys.stdout.write(tcp_line(index, connection) + "\n")
         sys.stdout.write(READY_LINE + "\n")
         sys.stdout.flush()
 
@@ -205,15 +228,26 @@ def sitl_command(args: argparse.Namespace) -> int:
             on_started=announce,
             step_s=FLEET_STEP_S,
             gcs=args.gcs,
+            lockstep=args.clock == "lockstep",
+            tcp_base_port=args.tcp_base_port,
+            on_tcp_started=tcp_connections.extend,
         )
     except (SitlConfigError, SigningKeyError) as exc:
         return _usage_error(str(exc))
     except OSError as exc:  # a port taken, typically
-        return _usage_error(f"cannot serve on base port {base_port}: {exc}")
+        tcp = "" if args.tcp_base_port is None else f" or TCP base port {args.tcp_base_port}"
+        return _usage_error(f"cannot serve on base port {base_port}{tcp}: {exc}")
     logger.info(
         "served %.1f s simulated in %.1f s (%.1fx real time)",
         stats.sim_time_s,
         stats.wall_time_s,
         stats.real_time_factor,
     )
+    if stats.lockstep is not None:
+        logger.info(
+            "lockstep: %d barrier rounds; stalls by agent %s; never connected %s",
+            stats.lockstep.rounds,
+            stats.lockstep.stalls or "none",
+            stats.lockstep.never_connected or "none",
+        )
     return 0
