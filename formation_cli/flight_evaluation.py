@@ -67,7 +67,9 @@ class FlightSeries:
     autopilot_time_s: FloatArray
     """(T,) the same instants on system id 1's autopilot clock (merged boot clock), s."""
     log_time_s: FloatArray
-    """(T,) the same instants on the tlog clock, Unix s."""
+    """(T,) the same instants on the tlog clock, s after ``log_epoch_unix_s``."""
+    log_epoch_unix_s: float
+    """The Unix time the tlog clock counts from (a whole second), s."""
     poses: FloatArray
     """(T, n, 3) east m, north m (from the mission origin), ENU yaw of the heading rad."""
     altitude_msl_m: FloatArray
@@ -298,6 +300,7 @@ def flight_series(
         times_s=grid - grid[0],
         autopilot_time_s=grid,
         log_time_s=grid_log,
+        log_epoch_unix_s=log.log_epoch_unix_s,
         poses=poses,
         altitude_msl_m=stack("altitude"),
         airspeed_m_s=stack("airspeed"),
@@ -356,7 +359,7 @@ def analyse_flight(series: FlightSeries, mission: Mission) -> FlightReport:
         "sample_step_s": float(series.times_s[1] - series.times_s[0]),
         "clock": CLOCK,
         "start_autopilot_time_s": float(series.autopilot_time_s[0]),
-        "start_unix_s": float(series.log_time_s[0]),
+        "start_unix_s": series.log_epoch_unix_s + float(series.log_time_s[0]),
         **metrics.as_dict(),
         "max_formation_error_m": float(np.max(fit.error_m)),
         "max_neighbour_distance_error_m": float(abs(edge_error[worst])),

@@ -35,6 +35,7 @@ from formation_cli.run_orchestration import (
     RunSettings,
     exit_status,
     fly,
+    fly_in_memory,
 )
 from guidance.gain_cache import designed_gains
 from guidance.mission import Mission, load_mission
@@ -63,7 +64,35 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     parser.add_argument("--profile", choices=("ardupilot", "velocity", "px4"), default="ardupilot")
     parser.add_argument("--neighbours", choices=("adsb", "telemetry"), default="adsb")
-    parser.add_argument("--speedup", type=float, default=10.0, help="simulated s per wall s")
+    parser.add_argument(
+        "--clock",
+        choices=("lockstep", "realtime"),
+        default="lockstep",
+        help="lockstep: the SITL steps only when every guide has answered each step and "
+        "stops itself at convergence plus the margin, so the run is the same whatever the "
+        "machine's load; realtime: the SITL runs at --speedup (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--network",
+        choices=("udp", "memory"),
+        default="udp",
+        help="udp: formation sitl and one formation guide process per UAV over UDP; memory: "
+        "the same endpoints, links and bytes in one process on the simulated clock, no "
+        "sockets, bit-reproducible and as fast as the CPU allows (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--speedup",
+        type=float,
+        default=10.0,
+        help="simulated s per wall s with --clock realtime (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the turbulence, ADS-B noise and link faults, --network memory "
+        "(default: %(default)s)",
+    )
     parser.add_argument(
         "--margin-s", type=float, default=20.0, help="simulated s after convergence"
     )
@@ -105,10 +134,15 @@ def run_command(args: argparse.Namespace) -> int:
         wall_timeout_s=args.wall_timeout_s,
         stop_at_convergence=not args.no_stop_at_convergence,
         gcs=args.gcs,
+        clock=args.clock,
+        network=args.network,
     )
     out = new_run_directory(args.runs_dir, mission.name).resolve()
     shutil.copyfile(mission_path, out / MISSION_FILE_NAME)
-    outcome = fly(settings, mission, out)
+    if args.network == "memory":
+        outcome = fly_in_memory(settings, mission, design, out, seed=args.seed)
+    else:
+        outcome = fly(settings, mission, out)
     evaluated = evaluate_run(out, mission, settings, design.gamma, outcome)
     if evaluated is None:
         return exit_status(outcome, converged=False)
@@ -149,7 +183,9 @@ def run_summary(settings: RunSettings, gamma_per_s: float, outcome: RunOutcome) 
     return {
         "profile": settings.profile,
         "neighbours": settings.neighbours,
-        "speedup": settings.speedup,
+        "run_clock": "memory" if settings.network == "memory" else settings.clock,
+        "network": settings.network,
+        "speedup": settings.speedup if settings.clock == "realtime" else None,
         "gamma_per_s": gamma_per_s,
         "stopped": outcome.reason,
         "wall_time_s": outcome.wall_time_s,

@@ -39,11 +39,21 @@ from typing import IO, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from closed_loop.mavlink_memory import memory_network
+from closed_loop.mission_fleet import enu_state
 from formation_cli.guide_lines import GuideState, parse_guide_line
-from formation_cli.sitl_command import READY_LINE
+from formation_cli.sitl_command import READY_LINE, STOPPED_LINE
 from guidance.frames import geodetic_to_enu_m
-from guidance.metrics import CONVERGENCE_FRACTION, fit_formation, neighbour_distances_m
+from guidance.gain_record import GainDesign
+from guidance.metrics import (
+    CONVERGENCE_FRACTION,
+    ConvergenceWatch,
+    fit_formation,
+    neighbour_distances_m,
+)
 from guidance.mission import Mission
+from guidance.node import Decision
+from mavlink_bridge.companion.transport import CommandLog
 from mavlink_bridge.logs.follower import LiveAircraft, TlogFollower
 
 logger = logging.getLogger(__name__)
@@ -107,6 +117,12 @@ class RunSettings:
     """False: fly the whole duration."""
     gcs: str | None = None
     """Ground station connection of the SITL (see ``formation sitl --gcs``); None: off."""
+    clock: str = "lockstep"
+    """lockstep: the SITL steps when every guide has answered, and itself stops at
+    convergence plus the margin on the simulated clock (a run is then the same whatever the
+    machine's load); realtime: it runs at ``speedup`` and the monitor decides the stop."""
+    network: str = "udp"
+    """udp: processes and sockets (:func:`fly`); memory: one process (:func:`fly_in_memory`)."""
 
 
 @dataclass
@@ -177,9 +193,18 @@ def sitl_argv(
     adsb_rate_hz: float,
     duration_s: float,
     gcs: str | None = None,
+    clock: str = "realtime",
+    stop_margin_s: float | None = None,
 ) -> list[str]:
     """Command line of the SITL fleet: ``formation sitl`` in a child process."""
     flags = [
+        "--clock",
+        clock,
+        *(
+            ["--stop-at-convergence-margin-s", f"{stop_margin_s:g}"]
+            if stop_margin_s is not None
+            else []
+        ),
         "--base-port",
         str(base_port),
         "--speedup",
@@ -494,19 +519,43 @@ class Progress:
         )
 
 
+def sitl_stop_reason(sitl: Child) -> str:
+    """Why a SITL that exited by itself stopped, from its ``stopped REASON`` line."""
+    sitl.output.join(STOP_TIMEOUT_S)
+
+    def stopped(lines: Sequence[str]) -> str | None:
+        for line in reversed(lines):
+            words = line.split()
+            if len(words) == 2 and words[0] == STOPPED_LINE:
+                return words[1]
+        return None
+
+    word = sitl.output.wait_for(stopped, 0.0)
+    return {"converged": "converged", "duration": "mission duration reached"}.get(
+        word or "", f"SITL stopped ({word or 'no reason given'})"
+    )
+
+
 def monitor(
     mission: Mission,
     followers: Sequence[TlogFollower],
     children: Sequence[Child],
     settings: RunSettings,
     progress: Progress,
+    sitl: Child | None = None,
 ) -> RunOutcome:
     """Follow the logs until a reason to stop; log progress every PROGRESS_PERIOD_S."""
     next_report = time.monotonic()
+    lockstep = settings.clock == "lockstep"
     while True:
         time.sleep(MONITOR_PERIOD_S)
         logs = [f.poll() for f in followers]
         dead = [c for c in children if c.process.poll() is not None]
+        if lockstep and sitl in dead and sitl.process.returncode == 0:
+            # In lockstep the SITL decides the stop, on the simulated clock.
+            reason = sitl_stop_reason(sitl)
+            progress.sim_time_s = min(f.poll().latest_time_s or 0.0 for f in followers)
+            return progress.outcome(reason)
         if dead:
             return progress.outcome("process ended: " + ", ".join(c.failure() for c in dead))
         positions = snapshot_positions(mission, logs)
@@ -534,13 +583,15 @@ def monitor(
             )
             next_report = time.monotonic() + PROGRESS_PERIOD_S
         since = progress.converged_since_s
-        if (
+        if lockstep:
+            pass  # the SITL stops by itself (converged or at the duration)
+        elif (
             settings.stop_at_convergence
             and since is not None
             and progress.sim_time_s - since >= settings.margin_s
         ):
             return progress.outcome("converged")
-        if progress.sim_time_s >= settings.duration_s:
+        elif progress.sim_time_s >= settings.duration_s:
             return progress.outcome("mission duration reached")
         if progress.wall_s() > settings.wall_timeout_s:
             return progress.outcome("wall-clock timeout")
@@ -593,8 +644,14 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
             settings.speedup,
             out / "tlogs",
             settings.adsb_rate_hz,
-            settings.duration_s + 60.0,  # the run stops it; this bounds an orphaned SITL
+            # realtime: the run stops it, this bounds an orphaned SITL; lockstep: it stops
+            # itself at the duration (or at convergence plus the margin)
+            settings.duration_s + (60.0 if settings.clock == "realtime" else 0.0),
             settings.gcs,
+            settings.clock,
+            settings.margin_s
+            if settings.clock == "lockstep" and settings.stop_at_convergence
+            else None,
         )
         sitls.append(start_child("sitl", argv, out / "logs" / "sitl.log"))
         links = read_sitl_announcement(sitls[0], n, SITL_READY_TIMEOUT_S)
@@ -604,7 +661,7 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
         logger.info("%d guidance processes steering; logs in %s", n, out / "logs")
         followers = [TlogFollower(out / "tlogs" / f"sysid{i + 1}.tlog", i + 1) for i in range(n)]
         progress = Progress()
-        outcome = monitor(mission, followers, [*guides, *sitls], settings, progress)
+        outcome = monitor(mission, followers, [*guides, *sitls], settings, progress, sitls[0])
     except RunError as err:
         logger.error("%s (logs in %s)", err, out / "logs")
         outcome = progress.outcome(f"failed: {err}")
@@ -616,3 +673,75 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
             hub.stop()
     logger.info("stopped: %s", outcome.reason)
     return outcome
+
+
+# ---------------------------------------------------------------- the run in memory
+
+
+def fly_in_memory(
+    settings: RunSettings, mission: Mission, design: GainDesign, out: Path, seed: int = 0
+) -> RunOutcome:
+    """Fly ``mission`` on the in-memory network (one process, no sockets, the simulated
+    clock): the same endpoints, links and bytes as over UDP, tlogs and command logs laid
+    out as :func:`fly` lays them out, and the same stop rule, decided on the simulated
+    clock, so the run is the same to the bit whatever the machine."""
+    (out / "tlogs").mkdir(exist_ok=True)
+    network = memory_network(
+        mission,
+        design,
+        seed=seed,
+        tlog_dir=out / "tlogs",
+        link_settings={"profile": settings.profile, "neighbours": settings.neighbours},
+    )
+    commands = [CommandLog(out / f"commands-agent{i}.csv") for i in range(mission.agent_count)]
+
+    def log_decisions(agent: int, decisions: list[Decision]) -> None:
+        for decision in decisions:
+            commands[agent].write(decision)
+
+    network.on_decisions = log_decisions
+    assert mission.aircraft is not None  # run_command refuses missions without one
+    origin = mission.aircraft.origin
+    watch = ConvergenceWatch(mission, settings.margin_s)
+    progress = Progress()
+    next_check = [0.0]
+    next_report = [time.monotonic()]
+    reason = ["mission duration reached"]
+
+    def stop(t_s: float) -> bool:
+        if t_s < next_check[0] - 1e-9:
+            return False
+        next_check[0] = t_s + 0.1
+        state = enu_state(network.fleet.fdm_fleet.state(), origin)  # type: ignore[attr-defined]
+        stopping = watch.update(t_s, state.position_m[:, :2])
+        progress.sim_time_s = t_s
+        progress.converged_since_s = watch.converged_since_s
+        if time.monotonic() >= next_report[0]:
+            logger.info(
+                "t = %6.1f s (wall %5.1f s): formation error %6.2f %% of size (in memory)",
+                t_s,
+                progress.wall_s(),
+                100 * watch.error_fraction,
+            )
+            next_report[0] = time.monotonic() + PROGRESS_PERIOD_S
+        if stopping and settings.stop_at_convergence:
+            reason[0] = "converged"
+            return True
+        return False
+
+    try:
+        network.run(settings.duration_s, stop=stop)
+    except KeyboardInterrupt:
+        return progress.outcome("interrupted (Ctrl-C)", interrupted=True)
+    finally:
+        network.close()
+        for log in commands:
+            log.close()
+    logger.info(
+        "in memory: %.1f s simulated in %.1f s wall (%.1fx); stopped: %s",
+        progress.sim_time_s,
+        progress.wall_s(),
+        progress.sim_time_s / max(progress.wall_s(), 1e-9),
+        reason[0],
+    )
+    return progress.outcome(reason[0])

@@ -22,18 +22,25 @@ import argparse
 import logging
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
 
-from closed_loop.mission_fleet import build_fleet
+from closed_loop.mission_fleet import build_fleet, enu_state
 from formation_cli.run_directory import new_run_directory
-from guidance.mission import LinksConfig, load_mission
+from guidance.metrics import ConvergenceWatch
+from guidance.mission import LinksConfig, Mission, load_mission
 from mavlink_bridge.autopilot.adsb import AdsbConfig, AdsbConfigError
 from mavlink_bridge.autopilot.fleet_vehicle import FLEET_STEP_S, FdmFleetVehicle
 from mavlink_bridge.autopilot.gcs import GcsConnectionError, parse_gcs_connection
-from mavlink_bridge.autopilot.sitl import DEFAULT_BASE_PORT, SitlConfigError, serve_sitl
+from mavlink_bridge.autopilot.sitl import (
+    DEFAULT_BASE_PORT,
+    SitlConfig,
+    SitlConfigError,
+    serve_sitl,
+)
 from mavlink_bridge.wire.signing import SigningKeyError
 
 logger = logging.getLogger(__name__)
@@ -42,6 +49,31 @@ T = TypeVar("T")
 
 READY_LINE = "ready"
 """Last line printed once every aircraft's port is bound."""
+STOPPED_LINE = "stopped"
+"""First word of the line printed when the fleet stops: ``stopped converged``, ``stopped
+duration`` or ``stopped stopped`` (a signal)."""
+CONVERGENCE_CHECK_PERIOD_S = 0.1
+"""Simulated time between two looks at the formation error by --stop-at-convergence-margin-s."""
+
+
+def convergence_stop(
+    mission: Mission, fleet: FdmFleetVehicle, margin_s: float
+) -> Callable[[float], bool]:
+    """A ``stop_when`` for the runner: true once the aircraft's true positions have held the
+    formation (error < 1 % of its size) for ``margin_s`` (looked at every 0.1 s simulated)."""
+    if mission.aircraft is None:
+        raise ValueError(f"{mission.source}: no aircraft section")
+    origin = mission.aircraft.origin
+    watch = ConvergenceWatch(mission, margin_s)
+    next_check = [0.0]
+
+    def stop_when(time_s: float) -> bool:
+        if time_s < next_check[0] - 1e-9:
+            return False
+        next_check[0] = time_s + CONVERGENCE_CHECK_PERIOD_S
+        return watch.update(time_s, enu_state(fleet.fdm_fleet.state(), origin).position_m[:, :2])
+
+    return stop_when
 
 
 def agent_line(index: int, connection: str) -> str:
@@ -148,6 +180,15 @@ def register(subparsers: Any) -> None:
         "Planner) or udpin:HOST:PORT (default: off)",
     )
     parser.add_argument(
+        "--stop-at-convergence-margin-s",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop S simulated seconds after the formation error (from the aircraft's true "
+        "positions) stays below 1 %% of its size; decided on the simulated clock, so a "
+        "lockstep run stops at the same step every time (default: off)",
+    )
+    parser.add_argument(
         "--clock",
         choices=("realtime", "lockstep"),
         default="realtime",
@@ -215,21 +256,28 @@ def sitl_command(args: argparse.Namespace) -> int:
         sys.stdout.write(READY_LINE + "\n")
         sys.stdout.flush()
 
+    stop_when = None
+    if args.stop_at_convergence_margin_s is not None:
+        stop_when = convergence_stop(mission, fleet, args.stop_at_convergence_margin_s)
     try:
-        stats = serve_sitl(
-            fleet,
+        config = SitlConfig(
             base_port=base_port,
             speedup=args.speedup if args.speedup > 0 else math.inf,
             tlog_dir=tlog_dir,
             signing_key_file=signing_key,
             adsb=adsb,
-            rng=adsb_rng,
-            duration_s=args.duration_s,
-            on_started=announce,
             step_s=FLEET_STEP_S,
             gcs=args.gcs,
             lockstep=args.clock == "lockstep",
             tcp_base_port=args.tcp_base_port,
+        )
+        stats = serve_sitl(
+            fleet,
+            config,
+            adsb_rng,
+            duration_s=args.duration_s,
+            stop_when=stop_when,
+            on_started=announce,
             on_tcp_started=tcp_connections.extend,
         )
     except (SitlConfigError, SigningKeyError) as exc:
@@ -243,6 +291,9 @@ def sitl_command(args: argparse.Namespace) -> int:
         stats.wall_time_s,
         stats.real_time_factor,
     )
+    reason = "converged" if stats.reason == "condition" else stats.reason
+    sys.stdout.write(f"{STOPPED_LINE} {reason}\n")
+    sys.stdout.flush()
     if stats.lockstep is not None:
         logger.info(
             "lockstep: %d barrier rounds; stalls by agent %s; never connected %s",

@@ -188,3 +188,38 @@ def mission_run_metrics(
         fit_scale=mission.scale_term is None,
         edge_distances_m=distances,
     )
+
+
+@dataclass
+class ConvergenceWatch:
+    """Decides, sample by sample, when a live flight may stop: once the formation error has
+    stayed below CONVERGENCE_FRACTION of its size for ``margin_s``.
+
+    Fed true or logged positions in the mission's frame; used by ``formation run``'s
+    monitor, by the SITL in lockstep and by the in-memory network, so that all three stop
+    on the same rule.
+    """
+
+    mission: Mission
+    margin_s: float
+    """Time to keep flying after convergence, s."""
+    converged_since_s: float | None = None
+    """Time since which the error has stayed below the threshold, s (None: it is above)."""
+    error_fraction: float = float("nan")
+    """The latest formation error as a fraction of the fitted size."""
+
+    def update(self, time_s: float, positions_m: ArrayLike) -> bool:
+        """One sample of (n, 2) positions at ``time_s``; True once the flight may stop."""
+        fit = fit_formation(
+            np.asarray(positions_m, dtype=float),
+            self.mission.formation,
+            self.mission.scale_term is None,
+        )
+        self.error_fraction = float(fit.relative_error[0])
+        if self.error_fraction < CONVERGENCE_FRACTION:
+            if self.converged_since_s is None:
+                self.converged_since_s = time_s
+        else:
+            self.converged_since_s = None
+        since = self.converged_since_s
+        return since is not None and time_s - since >= self.margin_s - 1e-9

@@ -12,7 +12,7 @@ import math
 import sys
 from pathlib import Path
 
-from mavlink_bridge.autopilot.sitl import DEFAULT_BASE_PORT, serve_sitl
+from mavlink_bridge.autopilot.sitl import DEFAULT_BASE_PORT, SitlConfig, serve_sitl
 from mavlink_bridge.autopilot.standin_fleet import line_abreast
 
 logger = logging.getLogger("mavlink_bridge")
@@ -38,14 +38,14 @@ def main(argv: list[str] | None = None) -> int:
             sys.stdout.write(f"sysid {system_id}: {text}\n")
         sys.stdout.flush()
 
-    stats = serve_sitl(
-        line_abreast(args.aircraft),
+    config = SitlConfig(
         base_port=args.base_port,
         speedup=args.speedup if args.speedup > 0 else math.inf,
         tlog_dir=args.tlog_dir,
         signing_key_file=args.signing_key,
-        duration_s=args.duration_s,
-        on_started=announce,
+    )
+    stats = serve_sitl(
+        line_abreast(args.aircraft), config, duration_s=args.duration_s, on_started=announce
     )
     logger.info(
         "served %.1f s simulated in %.1f s (%.1fx)",

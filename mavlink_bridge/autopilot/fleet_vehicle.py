@@ -41,6 +41,11 @@ class FdmFleetVehicle:
         self._command_type = command_type
 
     @property
+    def fdm_fleet(self) -> Any:
+        """The wrapped ``fdm`` fleet itself (for what reads its own state type)."""
+        return self._fleet
+
+    @property
     def time_s(self) -> float:
         """Simulated time of the fleet, s."""
         return float(self._fleet.time_s)

@@ -132,6 +132,8 @@ class SitlStats:
     counters: tuple[EndpointCounters, ...]
     lockstep: LockstepStats | None = None
     """What the lockstep barrier waited for; None when free-running."""
+    reason: str = "stopped"
+    """Why it stopped: "duration", "condition" (``stop_when``) or "stopped" (asked to)."""
 
     @property
     def real_time_factor(self) -> float:
@@ -200,7 +202,9 @@ class SitlRunner:
         self._steps = 0
         self._sim_start_s = fleet.time_s
         self._unix_start_s = (
-            config.unix_time_at_start_s if config.unix_time_at_start_s is not None else time.time()
+            config.unix_time_at_start_s
+            if config.unix_time_at_start_s is not None
+            else float(math.floor(time.time()))  # a whole second: logs of two runs align
         )
         self._executor: ThreadPoolExecutor | None = None
         self.gcs: GcsProtocol | None = None
@@ -339,8 +343,12 @@ class SitlRunner:
             if self.tcp_servers:
                 self.tcp_servers[index].send(telemetry, now_s)
 
-    async def run(self, duration_s: float | None = None) -> SitlStats:
-        """Step and serve until :meth:`stop` or ``duration_s`` of simulated time."""
+    async def run(
+        self, duration_s: float | None = None, stop_when: Callable[[float], bool] | None = None
+    ) -> SitlStats:
+        """Step and serve until :meth:`stop`, ``duration_s`` of simulated time, or
+        ``stop_when(t)`` is true after a step (a decision on the simulated clock, so a
+        lockstep run stops at the same step every time)."""
         if not self._protocols:
             await self.start()
         loop = asyncio.get_running_loop()
@@ -354,9 +362,11 @@ class SitlRunner:
         sim0 = self.fleet.time_s
         last_flush = wall0
         speedup = math.inf if lockstep is not None else self.config.speedup
+        reason = "stopped"
         try:
             while not self._stop.is_set():
                 if duration_s is not None and self.fleet.time_s - sim0 >= duration_s - 1e-9:
+                    reason = "duration"
                     break
                 if self.config.offload_fleet_step:
                     await self._step_offloaded(loop)
@@ -364,6 +374,9 @@ class SitlRunner:
                     self._step_once()
                 if lockstep is not None:
                     await lockstep.barrier(self.fleet.time_s)
+                if stop_when is not None and stop_when(self.fleet.time_s):
+                    reason = "condition"
+                    break
                 wall = loop.time()
                 if wall - last_flush >= TLOG_FLUSH_INTERVAL_S:
                     for tlog in self._tlogs:
@@ -385,47 +398,28 @@ class SitlRunner:
             bytes_sent=sum(p.bytes_sent for p in self._protocols),
             counters=tuple(e.counters for e in self.endpoints),
             lockstep=None if lockstep is None else lockstep.stats,
+            reason=reason,
         )
 
 
 async def run_sitl(
     fleet: VehicleFleet,
-    base_port: int = DEFAULT_BASE_PORT,
-    speedup: float = 1.0,
-    tlog_dir: Path | None = None,
-    signing_key_file: Path | None = None,
-    adsb: AdsbConfig | None = None,
+    config: SitlConfig,
     rng: np.random.Generator | None = None,
+    *,
     duration_s: float | None = None,
     stop_event: asyncio.Event | None = None,
-    host: str = "127.0.0.1",
+    stop_when: Callable[[float], bool] | None = None,
     on_started: Callable[[list[str]], None] | None = None,
-    offload_fleet_step: bool = False,
-    step_s: float = SitlConfig.step_s,
-    gcs: str | None = None,
-    lockstep: bool = False,
-    tcp_base_port: int | None = None,
     on_tcp_started: Callable[[list[str]], None] | None = None,
 ) -> SitlStats:
-    """Serve ``fleet`` until ``stop_event`` is set (or ``duration_s`` simulated seconds).
+    """Serve ``fleet`` as ``config`` says until ``stop_event`` is set, ``stop_when(t)`` says
+    so after a step, or ``duration_s`` simulated seconds have passed.
 
     ``on_started`` receives one connection string per aircraft (index = agent index) once
     every port is bound, e.g. to print them; ``on_tcp_started`` the TCP ones (with
-    ``tcp_base_port``), just before. Sockets and tlogs are closed on return.
+    ``config.tcp_base_port``), just before. Sockets and tlogs are closed on return.
     """
-    config = SitlConfig(
-        base_port=base_port,
-        host=host,
-        speedup=speedup,
-        tlog_dir=tlog_dir,
-        signing_key_file=signing_key_file,
-        adsb=adsb or AdsbConfig(),
-        offload_fleet_step=offload_fleet_step,
-        step_s=step_s,
-        gcs=gcs,
-        lockstep=lockstep,
-        tcp_base_port=tcp_base_port,
-    )
     runner = SitlRunner(fleet, config, rng)
     strings = await runner.start()
     if on_tcp_started is not None:
@@ -441,7 +435,7 @@ async def run_sitl(
 
         watcher = asyncio.create_task(_watch())
     try:
-        return await runner.run(duration_s)
+        return await runner.run(duration_s, stop_when)
     finally:
         if watcher is not None:
             watcher.cancel()
@@ -452,23 +446,15 @@ async def run_sitl(
 
 def serve_sitl(
     fleet: VehicleFleet,
-    base_port: int = DEFAULT_BASE_PORT,
-    speedup: float = 1.0,
-    tlog_dir: Path | None = None,
-    signing_key_file: Path | None = None,
-    adsb: AdsbConfig | None = None,
+    config: SitlConfig,
     rng: np.random.Generator | None = None,
+    *,
     duration_s: float | None = None,
-    host: str = "127.0.0.1",
+    stop_when: Callable[[float], bool] | None = None,
     on_started: Callable[[list[str]], None] | None = None,
-    offload_fleet_step: bool = False,
-    step_s: float = SitlConfig.step_s,
-    gcs: str | None = None,
-    lockstep: bool = False,
-    tcp_base_port: int | None = None,
     on_tcp_started: Callable[[list[str]], None] | None = None,
 ) -> SitlStats:
-    """Blocking form for the command line: serve until SIGINT/SIGTERM (or ``duration_s``).
+    """Blocking form for the command line: serve until SIGINT/SIGTERM (or as run_sitl).
 
     ``formation sitl MISSION`` builds the fleet of the mission and calls this, printing
     the connection strings from ``on_started``. Ctrl-C stops it cleanly (tlogs flushed).
@@ -482,21 +468,12 @@ def serve_sitl(
         try:
             return await run_sitl(
                 fleet,
-                base_port=base_port,
-                speedup=speedup,
-                tlog_dir=tlog_dir,
-                signing_key_file=signing_key_file,
-                adsb=adsb,
-                rng=rng,
+                config,
+                rng,
                 duration_s=duration_s,
                 stop_event=stop,
-                host=host,
+                stop_when=stop_when,
                 on_started=on_started,
-                offload_fleet_step=offload_fleet_step,
-                step_s=step_s,
-                gcs=gcs,
-                lockstep=lockstep,
-                tcp_base_port=tcp_base_port,
                 on_tcp_started=on_tcp_started,
             )
         finally:

@@ -295,6 +295,8 @@ class FlightLog:
     """Records read from all files."""
     duplicates: int = 0
     """Packets found in two logs of one link, used once."""
+    log_epoch_unix_s: float = 0.0
+    """The Unix time (a whole second) that tlog times in this log count from, s."""
 
     @property
     def system_ids(self) -> tuple[int, ...]:
@@ -433,8 +435,10 @@ class _Timeline:
 
 
 def _decode_file(
-    path: Path, file_index: int, strict: bool
+    path: Path, file_index: int, strict: bool, epoch_us: list[int]
 ) -> tuple[list[_Record], int, tuple[TlogDamage, ...]]:
+    """The records of one file, their tlog stamps in seconds after ``epoch_us[0]`` (set
+    from the first record of the first file when empty)."""
     scan = scan_tlog(path)
     if strict and scan.damage:
         raise scan.damage[0].error()
@@ -448,7 +452,12 @@ def _decode_file(
             continue
         if isinstance(message, mavlink.MAVLink_unknown):
             continue
-        log_s = units.us_to_s(record.timestamp_us)
+        if not epoch_us:
+            epoch_us.append(record.timestamp_us - record.timestamp_us % 1_000_000)
+        # Integers first: seconds since a whole-second epoch keep every stamp's
+        # microseconds, and two runs whose logs start at different Unix times compute the
+        # same times to the bit.
+        log_s = units.us_to_s(record.timestamp_us - epoch_us[0])
         out.append(_Record(file_index, len(out), log_s, message, record.packet))
     return out, len(scan.records), scan.damage
 
@@ -724,9 +733,10 @@ def decode_flight_log(paths: Iterable[Path], strict: bool = False) -> FlightLog:
     decoded: list[list[_Record]] = []
     segments: list[_Segment] = []
     placed: dict[tuple[int, int], tuple[_Segment, float]] = {}
+    epoch_us: list[int] = []
     for file_index, path in enumerate(files):
         try:
-            file_records, count, spans = _decode_file(path, file_index, strict)
+            file_records, count, spans = _decode_file(path, file_index, strict, epoch_us)
         except OSError as exc:
             raise FlightLogError(f"{path}: cannot read: {exc.strerror or exc}") from exc
         records += count
@@ -791,4 +801,5 @@ def decode_flight_log(paths: Iterable[Path], strict: bool = False) -> FlightLog:
         f"; {duplicates} packets logged twice, used once" if duplicates else "",
         f"; {len(damage)} damaged spans" if damage else "",
     )
-    return FlightLog(aircraft, files, tuple(damage), records, duplicates)
+    epoch_s = units.us_to_s(epoch_us[0]) if epoch_us else 0.0
+    return FlightLog(aircraft, files, tuple(damage), records, duplicates, epoch_s)

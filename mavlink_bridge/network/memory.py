@@ -107,7 +107,8 @@ class MemoryNetwork:
         self._order = 0
         self._last_commands: list[AutopilotCommand | None] = [None] * len(endpoints)
         self._peer_known = [False] * len(endpoints)
-        self._on_decisions = on_decisions
+        self.on_decisions = on_decisions
+        """Called with (agent, decisions) as each link decides (e.g. a command log)."""
         self.stats = MemoryStats()
         n = len(endpoints)
         generators = (rng or np.random.default_rng(0)).spawn(4 * n)
@@ -189,8 +190,8 @@ class MemoryNetwork:
                         heapq.heappush(
                             self._queue, _InFlight(arrival_s, self._order, "shared", other, copy)
                         )
-        if out.decisions and self._on_decisions is not None:
-            self._on_decisions(agent, out.decisions)
+        if out.decisions and self.on_decisions is not None:
+            self.on_decisions(agent, out.decisions)
 
     def _deliver(self, item: _InFlight, now_s: float) -> None:
         agent = item.agent

@@ -53,7 +53,9 @@ def report(mission: Mission) -> FlightReport:
 
 
 def _sim_time_s(report: FlightReport) -> np.ndarray:
-    return report.series.log_time_s - SCRIPT["unix_time_at_start_s"]
+    return (
+        report.series.log_epoch_unix_s + report.series.log_time_s - SCRIPT["unix_time_at_start_s"]
+    )
 
 
 def _run(argv: list[str]) -> int:
@@ -211,7 +213,11 @@ def test_damaged_logs_are_reported_and_the_rest_is_used(
     # the readable part is used: the span ends where sysid3's log now ends, and on it the
     # formation error is the intact logs' own
     cut_sim_s = cut.timestamp_us * 1e-6 - SCRIPT["unix_time_at_start_s"]
-    start_sim_s = report.series.log_time_s[0] - SCRIPT["unix_time_at_start_s"]
+    start_sim_s = (
+        report.series.log_epoch_unix_s
+        + report.series.log_time_s[0]
+        - SCRIPT["unix_time_at_start_s"]
+    )
     assert metrics["duration_s"] == pytest.approx(cut_sim_s - start_sim_s, abs=0.5)
     mission = load_mission(DATA / "mission.yaml")
     damaged = analyse_flight(
@@ -261,7 +267,7 @@ def test_from_guided_starts_when_the_last_aircraft_entered_guided(mission: Missi
     log = decode_flight_log(TLOGS)
     series = flight_series(log, mission, from_mode=PlaneMode.GUIDED)
     guided = [e["time_s"] for e in SCRIPT["sent"] if e["kind"] == "mode" and e["mode"] == "GUIDED"]
-    start_sim_s = series.log_time_s[0] - SCRIPT["unix_time_at_start_s"]
+    start_sim_s = series.log_epoch_unix_s + series.log_time_s[0] - SCRIPT["unix_time_at_start_s"]
     assert start_sim_s == pytest.approx(max(guided), abs=0.05)
     # nothing of the CRUISE part is left, and steering is in force from the start
     assert np.isfinite(series.commanded_turn_rate_rad_s[2:]).all(axis=1)[:100].all()

@@ -87,6 +87,8 @@ def test_report_of_a_run_directory_equals_the_runs_own_metrics(
     assert set(live) - set(report) == {
         "profile",
         "neighbours",
+        "run_clock",
+        "network",
         "speedup",
         "gamma_per_s",
         "stopped",

@@ -40,12 +40,9 @@ def test_run_sitl_paces_to_the_speedup_and_stops_on_the_event(
         task = asyncio.create_task(
             run_sitl(
                 fleet,
-                base_port=0,
-                speedup=5.0,
-                tlog_dir=tmp_path,
+                SitlConfig(base_port=0, speedup=5.0, tlog_dir=tmp_path, offload_fleet_step=offload),
                 stop_event=stop,
                 on_started=started.append,
-                offload_fleet_step=offload,
             )
         )
         t0 = time.monotonic()

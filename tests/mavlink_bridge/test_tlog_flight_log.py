@@ -76,7 +76,7 @@ def test_one_aircraft_per_link_and_the_clocks_agree(flight: FlightLog) -> None:
         # The SITL runner stamps its tlogs with Unix time = start + simulated time, and the
         # autopilot's boot clock is simulated time: the offset is the start, to the 1 ms
         # of time_boot_ms.
-        offset = a.clock.offset_s - SCRIPT["unix_time_at_start_s"]
+        offset = flight.log_epoch_unix_s + a.clock.offset_s - SCRIPT["unix_time_at_start_s"]
         assert np.all((offset >= -1e-6) & (offset <= 1.001e-3))
         boot = a.clock.to_boot_s(a.clock.log_time_s)
         np.testing.assert_allclose(a.clock.to_log_s(boot), a.clock.log_time_s, atol=1e-6)
