@@ -1,7 +1,10 @@
-"""`formation run` end to end: JSBSim fleet in SITL, one guidance process per UAV, sped up.
+"""`formation run` end to end: JSBSim fleet in SITL, one guidance process per UAV.
 
-Each run is bounded: convergence plus a 10 s margin (simulated) or the mission's
-duration, at 12x real time, and a wall-clock timeout around the subprocess.
+In lockstep (the default) the SITL steps only when every guidance process has answered,
+and stops at convergence plus a 10 s margin on the simulated clock: the run's results do
+not depend on the machine's load, so they are asserted exactly, and the in-memory network
+must give the same numbers. One smoke test runs free (``--clock realtime``, 12x) with
+tolerances that a loaded machine keeps. Every run has a wall-clock timeout around it.
 """
 
 from __future__ import annotations
@@ -28,7 +31,11 @@ from mavlink_bridge.wire.tlog import read_tlog
 REPO = Path(__file__).resolve().parents[2]
 TRIANGLE = REPO / "missions" / "j3cub-triangle.yaml"
 FIXED_SCALE_TRIANGLE = REPO / "missions" / "j3cub-triangle-fixed-scale.yaml"
-SPEEDUP = "12"
+REALTIME = ("--clock", "realtime", "--speedup", "12")
+RUN_ONLY_KEYS = {"wall_time_s", "start_unix_s", "tlog_records", "network", "run_clock"}
+"""Metrics that say how the run was made, not what it flew: wall times, and the count of
+records, which includes the guides' HEARTBEATs at 1 Hz of the wall clock and the barrier's
+TIMESYNC rounds."""
 
 
 def _run(tmp_path: Path, *args: str, timeout_s: float = 150.0) -> tuple[dict[str, Any], Path, str]:
@@ -42,8 +49,6 @@ def _run(tmp_path: Path, *args: str, timeout_s: float = 150.0) -> tuple[dict[str
             *args,
             "--runs-dir",
             str(runs),
-            "--speedup",
-            SPEEDUP,
             "--margin-s",
             "10",
             "--cache-dir",
@@ -81,9 +86,9 @@ def test_triangle_converges_with_ardupilot_profile_and_adsb(tmp_path: Path) -> N
     assert metrics["convergence_time_s"] is not None
     assert metrics["formation_error_fraction"] < 0.01
     assert metrics["max_heading_error_deg"] < 5.0
-    # No aircraft left without steering (a loaded machine may stall a node for a moment:
-    # 0.3 s of wall time is the 3 s failsafe at 12x).
-    assert metrics["failsafe_fraction"] < 0.01
+    assert metrics["run_clock"] == "lockstep"
+    # In lockstep no node can fall behind its aircraft: never a moment of failsafe.
+    assert metrics["failsafe_fraction"] == 0.0
     assert "converged (<1 % size)" in output and "airspeed rms" in output
     _check_artefacts(out, 6)
     # One metrics path: a report of the run directory (its mission.yaml, its endpoints'
@@ -114,13 +119,39 @@ def test_triangle_converges_with_ardupilot_profile_and_adsb(tmp_path: Path) -> N
         kinematic.metrics.convergence_time_s, rel=0.3
     )
     assert metrics["fitted_scale"] == pytest.approx(kinematic.metrics.fitted_scale, rel=0.15)
+    # The in-memory network flies the same bytes on the same clock: the same numbers, to
+    # the bit, with no sockets and no processes.
+    memory, _, memory_output = _run(tmp_path / "memory", str(TRIANGLE), "--network", "memory")
+    assert "[exit 0]" in memory_output, memory_output[-3000:]
+    assert memory["run_clock"] == "memory"
+    same = (set(metrics) & set(memory)) - RUN_ONLY_KEYS
+    assert set(metrics) ^ set(memory) == set()
+    assert {k: metrics[k] for k in same} == {k: memory[k] for k in same}
+
+
+@pytest.mark.slow
+def test_in_memory_runs_repeat_exactly_and_a_gain_change_changes_them(tmp_path: Path) -> None:
+    first, _, output = _run(tmp_path / "a", str(TRIANGLE), "--network", "memory")
+    assert "[exit 0]" in output, output[-3000:]
+    second, _, _ = _run(tmp_path / "b", str(TRIANGLE), "--network", "memory")
+    keys = set(first) - RUN_ONLY_KEYS
+    assert {k: first[k] for k in keys} == {k: second[k] for k in keys}
+    changed = tmp_path / "changed.yaml"
+    changed.write_text(
+        TRIANGLE.read_text().replace("gain_scale: 0.08", "gain_scale: 0.088"), encoding="utf-8"
+    )
+    third, _, _ = _run(tmp_path / "c", str(changed), "--network", "memory")
+    assert third["convergence_time_s"] != first["convergence_time_s"]
+    assert third["airspeed_tracking_rms_m_s"] != first["airspeed_tracking_rms_m_s"]
 
 
 @pytest.mark.slow
 @pytest.mark.network
-def test_triangle_converges_with_velocity_profile_and_telemetry(tmp_path: Path) -> None:
+def test_free_running_smoke_velocity_profile_and_telemetry(tmp_path: Path) -> None:
+    # Free-running at 12x over real sockets, telemetry neighbours through the shared relay
+    # (whose hop the lockstep barrier does not cover): converged, with no exact numbers.
     metrics, out, output = _run(
-        tmp_path, str(TRIANGLE), "--profile", "velocity", "--neighbours", "telemetry"
+        tmp_path, str(TRIANGLE), "--profile", "velocity", "--neighbours", "telemetry", *REALTIME
     )
     assert "[exit 0]" in output, output[-3000:]
     assert metrics["profile"] == "velocity" and metrics["neighbours"] == "telemetry"
@@ -143,11 +174,10 @@ def test_fixed_scale_reaches_its_edge_lengths_within_3_percent(tmp_path: Path) -
     assert np.max(np.abs(over_mavlink / desired - 1)) < 0.03
     # The same guidance on the same JSBSim aircraft without MAVLink (formation compare's
     # closed loop) reaches the same formation: every edge within 3 % of the MAVLink run's.
-    # Convergence over MAVLink lags and varies: neighbours come from 5 Hz ADS-B reports
-    # predicted forward, steering is a bank angle rather than a turn rate, the speed command
-    # moves only past a threshold, and at 12x on two shared cores seven processes jitter.
-    # Measured: 64.6 s direct; over MAVLink within 1.5x in two runs, 120 s in a third.
-    # Allowed: a factor 2.5.
+    # Convergence over MAVLink lags: neighbours come from 5 Hz ADS-B reports predicted
+    # forward, steering is a bank angle rather than a turn rate, and the speed command moves
+    # only past a threshold. In lockstep the value is the same on every machine; measured
+    # 64.6 s direct against the MAVLink run's below. Allowed: a factor 2.5.
     design = designed_gains(mission, REPO / ".formation-cache" / "gains")
     direct = fly_mission(mission, design)
     assert direct.metrics.convergence_time_s is not None
