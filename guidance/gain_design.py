@@ -8,8 +8,15 @@ the problem is unbounded: as the authors do, the spectral norm of A is bounded.
 A is negative semidefinite at any feasible point (A = Q (Q^T A Q) Q^T), so the
 bound ||A||_2 <= bound is the LMI Q^T A Q + bound I >= 0 on the reduced matrix.
 
-Two equivalent forms are solved: the paper's real 2n x 2n form, and the
-complex Hermitian n x n form of the authors' code (N = [z, 1]).
+Two methods solve it. The exact one hands the SDP to a conic solver (Clarabel
+or SCS through cvxpy) in one of two equivalent forms: the paper's real 2n x 2n
+form, or the complex Hermitian n x n form of the authors' code (N = [z, 1]).
+It is the reference, and it stops scaling near 50 agents: the solver is given
+a dense map from the edge gains to the (2n - 4)^2 entries of the reduced
+matrix. The fast one (guidance/gain_design_fast.py) solves the same complex
+problem by a structured barrier method that never forms that map. Whichever
+runs, the gains are verified with numpy against Theorem 1 before they are
+returned.
 """
 
 from __future__ import annotations
@@ -27,6 +34,13 @@ from numpy.typing import NDArray
 
 from guidance.errors import GainDesignError
 from guidance.formation import Formation
+from guidance.gain_design_fast import (
+    BarrierSettings,
+    barrier_design,
+    edge_array,
+    kernel_constraint,
+    null_space_basis,
+)
 from guidance.gains import EdgeGains
 from guidance.graph import SensingGraph
 
@@ -35,6 +49,16 @@ logger = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 DesignForm = Literal["complex", "real"]
 DESIGN_FORMS: tuple[DesignForm, ...] = ("complex", "real")
+DesignMethod = Literal["exact", "fast"]
+MethodChoice = Literal["auto", "exact", "fast"]
+METHOD_CHOICES: tuple[MethodChoice, ...] = ("auto", "exact", "fast")
+
+# "auto" runs the exact SDP up to this many agents and the fast method above.
+# Measured by benchmarks/bench_design.py on the 2-core machine: both reach the
+# same gamma (to 1e-6) at n = 6, 9 and 20, where the exact solve takes 0.1-3 s
+# and the fast one 0.02-0.2 s; at n = 50 the exact one takes 10-15 s (SCS).
+# The small formations stay on the reference, the paper's among them.
+AUTO_EXACT_MAX_AGENTS = 20
 
 # The default solver order: Clarabel first, SCS if Clarabel is missing or fails.
 DEFAULT_SOLVERS: tuple[str, ...] = ("CLARABEL", "SCS")
@@ -66,15 +90,18 @@ class GainDesign:
     eigenvalues: FloatArray
     """(2n,) eigenvalues of the real A, ascending, 1/s."""
     form: DesignForm
-    """Which SDP form was solved."""
+    """Which SDP form was solved (the fast method always solves the complex one)."""
     solver: str
-    """The solver that produced the accepted solution."""
+    """The solver that produced the accepted solution (barrier for the fast method)."""
     status: str
-    """cvxpy's status for that solve (optimal or optimal_inaccurate)."""
+    """optimal, or optimal_inaccurate (cvxpy's word; for the fast method: the
+    step budget ran out before the gap bound met its tolerance)."""
     solve_time_s: float
-    """Wall time of the accepted solve, s."""
+    """Wall time of the accepted solve, s (for the fast method including its setup)."""
     norm_bound: float
     """The bound on the spectral norm of A used in the design, 1/s."""
+    method: DesignMethod = "exact"
+    """exact (the SDP through cvxpy) or fast (the structured barrier method)."""
 
 
 _HOPELESS_STATUSES = (
@@ -182,7 +209,6 @@ def _design_problem(
     formation: Formation, graph: SensingGraph, norm_bound: float, form: DesignForm
 ) -> tuple[cp.Problem, cp.Variable, cp.Variable, FloatArray]:
     """The SDP in the chosen form over y, with (a, b) = basis @ y; returns basis (2m, k)."""
-    m = len(graph.edges)
     if form == "real":
         n2 = 2 * formation.agent_count
         ma, mb = _real_gain_operators(graph)
@@ -203,10 +229,7 @@ def _design_problem(
         side = n
     basis = _kernel_free_basis(constraint)
     if basis.shape[1] == 0:
-        raise GainDesignError(
-            f"cannot stabilise this formation: the graph's {m} edges are too few or badly "
-            "placed: no nonzero gain on them has the formation in its kernel (A N = 0 forces A = 0)"
-        )
+        raise GainDesignError(_no_gain_message(graph))
     full_op = _reduced_operator(operator, q, side) @ basis
     reduced_op = full_op.real if form == "real" else full_op
     d = q.shape[1]
@@ -244,6 +267,15 @@ def structural_problems(formation: Formation, graph: SensingGraph) -> list[str]:
     return problems
 
 
+def design_method(method: MethodChoice, agent_count: int) -> DesignMethod:
+    """The method ``method`` stands for at ``agent_count`` agents (resolves "auto")."""
+    if method not in METHOD_CHOICES:
+        raise ValueError(f"design method must be one of {METHOD_CHOICES}, got {method!r}")
+    if method == "auto":
+        return "exact" if agent_count <= AUTO_EXACT_MAX_AGENTS else "fast"
+    return method
+
+
 def design_gains(
     formation: Formation,
     graph: SensingGraph,
@@ -252,11 +284,18 @@ def design_gains(
     form: DesignForm = "complex",
     solvers: tuple[str, ...] | None = None,
     gamma_tolerance: float | None = None,
+    method: MethodChoice = "auto",
+    fast_settings: BarrierSettings | None = None,
 ) -> GainDesign:
     """Solve Algorithm 1 and verify the result; raise GainDesignError if it cannot stabilise.
 
-    ``solvers`` are tried in order until one returns an optimum; by default
-    Clarabel then SCS, or SCS first above LARGE_FORMATION_AGENTS agents.
+    ``method``: exact (the SDP through cvxpy), fast (the structured barrier
+    method), or auto: exact up to AUTO_EXACT_MAX_AGENTS agents, fast above.
+
+    ``form`` and ``solvers`` belong to the exact method. ``solvers`` are tried
+    in order until one returns an optimum; by default Clarabel then SCS, or SCS
+    first above LARGE_FORMATION_AGENTS agents. ``fast_settings`` belong to the
+    fast method; giving an option to the method that does not run is an error.
 
     ``gamma_tolerance`` defaults to 1e-5 times the norm bound: below it the
     formation is taken as not stabilisable by this graph.
@@ -265,10 +304,17 @@ def design_gains(
         raise ValueError(f"design form must be one of {DESIGN_FORMS}, got {form!r}")
     if not (np.isfinite(norm_bound) and norm_bound > 0):
         raise ValueError(f"norm bound must be positive and finite, got {norm_bound}")
+    chosen = design_method(method, formation.agent_count)
+    if chosen == "fast" and solvers is not None:
+        raise ValueError(f"solvers {solvers} apply to the exact method only (method {method!r})")
+    if chosen == "exact" and fast_settings is not None:
+        raise ValueError(f"fast_settings apply to the fast method only (method {method!r})")
     tolerance = 1e-5 * norm_bound if gamma_tolerance is None else gamma_tolerance
     problems = structural_problems(formation, graph)
     if problems:
         raise GainDesignError("cannot stabilise this formation: " + "; ".join(problems))
+    if chosen == "fast":
+        return _design_fast(formation, graph, norm_bound, tolerance, fast_settings)
 
     if solvers is None:
         large = formation.agent_count > LARGE_FORMATION_AGENTS
@@ -302,7 +348,7 @@ def design_gains(
         achieved = float(np.asarray(gamma.value))
         if achieved <= tolerance:
             raise GainDesignError(_not_stabilisable_message(formation, graph, achieved, tolerance))
-        eigenvalues = verify_gains(formation, gains, tolerance)
+        eigenvalues = verify_gains(formation, gains, tolerance, norm_bound=norm_bound)
         return GainDesign(
             gains=gains,
             gamma=achieved,
@@ -312,8 +358,62 @@ def design_gains(
             status=status,
             solve_time_s=elapsed,
             norm_bound=norm_bound,
+            method="exact",
         )
     raise GainDesignError("every solver failed: " + "; ".join(failures))
+
+
+def _design_fast(
+    formation: Formation,
+    graph: SensingGraph,
+    norm_bound: float,
+    tolerance: float,
+    settings: BarrierSettings | None,
+) -> GainDesign:
+    """The fast method: the complex problem by the structured barrier method, then verified."""
+    start = time.perf_counter()
+    edges = edge_array(graph.edges)
+    basis = null_space_basis(kernel_constraint(formation.complex_positions(), edges))
+    if basis.shape[1] == 0:
+        raise GainDesignError(_no_gain_message(graph))
+    if settings is None:
+        # Stop once the optimum provably cannot reach the stabilisability tolerance.
+        settings = BarrierSettings(absolute_gap_per_s=0.1 * tolerance)
+    solution = barrier_design(edges, basis, complex_reduced_basis(formation), norm_bound, settings)
+    elapsed = time.perf_counter() - start
+    if solution.gamma_per_s <= tolerance:
+        raise GainDesignError(
+            _not_stabilisable_message(formation, graph, solution.gamma_per_s, tolerance)
+        )
+    status = cp.OPTIMAL if solution.converged else cp.OPTIMAL_INACCURATE
+    if not solution.converged:
+        logger.warning(
+            "gain design: the barrier method stopped after %d Newton steps with gamma "
+            "within %.2g 1/s of the optimum",
+            solution.newton_steps,
+            solution.gap_bound_per_s,
+        )
+    gains = EdgeGains(graph, solution.a, solution.b)
+    eigenvalues = verify_gains(formation, gains, tolerance, norm_bound=norm_bound)
+    return GainDesign(
+        gains=gains,
+        gamma=solution.gamma_per_s,
+        eigenvalues=eigenvalues,
+        form="complex",
+        solver="barrier",
+        status=str(status),
+        solve_time_s=elapsed,
+        norm_bound=norm_bound,
+        method="fast",
+    )
+
+
+def _no_gain_message(graph: SensingGraph) -> str:
+    return (
+        f"cannot stabilise this formation: the graph's {len(graph.edges)} edges are too few or "
+        "badly placed: no nonzero gain on them has the formation in its kernel "
+        "(A N = 0 forces A = 0)"
+    )
 
 
 def _not_stabilisable_message(
@@ -331,11 +431,15 @@ def _not_stabilisable_message(
     return " ".join(reasons)
 
 
-def verify_gains(formation: Formation, gains: EdgeGains, tolerance: float) -> FloatArray:
+def verify_gains(
+    formation: Formation, gains: EdgeGains, tolerance: float, *, norm_bound: float | None = None
+) -> FloatArray:
     """Check Theorem 1's conditions with numpy; return the eigenvalues, ascending.
 
     A must be symmetric, have exactly four eigenvalues within ``tolerance`` of
-    zero whose eigenvectors span range(N), and all others below -tolerance.
+    zero whose eigenvectors span range(N), and all others below -tolerance;
+    with ``norm_bound``, no eigenvalue may exceed it in magnitude by more than
+    ``tolerance``. Dense eigh of the real (2n, 2n) A: 0.3 s at n = 500.
     """
     matrix = gains.real_matrix()
     scale = max(float(np.max(np.abs(matrix))), 1.0)
@@ -353,6 +457,11 @@ def verify_gains(formation: Formation, gains: EdgeGains, tolerance: float) -> Fl
     if np.any(eigenvalues[~near_zero] >= 0):
         raise GainDesignError(
             f"verification: positive eigenvalue {float(eigenvalues.max()):.3g} outside the kernel"
+        )
+    if norm_bound is not None and float(np.max(np.abs(eigenvalues))) > norm_bound + tolerance:
+        raise GainDesignError(
+            f"verification: ||A||_2 = {float(np.max(np.abs(eigenvalues))):.6g} exceeds the "
+            f"bound {norm_bound:g}"
         )
     kernel = formation.kernel_basis()
     basis, _ = np.linalg.qr(kernel)

@@ -25,6 +25,7 @@ a (k+1)-sized Cholesky solve; measured, under a second a step at n = 200.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,7 +58,7 @@ class BarrierSettings:
 
 @dataclass(frozen=True, eq=False)
 class BarrierSolution:
-    """The barrier method's last iterate: strictly feasible, within ``gap_bound_per_s`` of optimal."""
+    """The barrier method's last iterate: strictly feasible, ``gap_bound_per_s`` from optimal."""
 
     a: FloatArray
     """(m,) symmetric part of each edge's gain, 1/s."""
@@ -159,6 +160,29 @@ def _inverse(factor: ComplexArray) -> ComplexArray:
     return np.asarray(0.5 * (inv + inv.conj().T))
 
 
+@dataclass(frozen=True, eq=False)
+class _Iterate:
+    """A strictly feasible point with the Cholesky factors of its two blocks."""
+
+    y: FloatArray
+    gamma: float
+    s: ComplexArray
+    l1: ComplexArray
+    l2: ComplexArray
+
+
+def _iterate(y: FloatArray, gamma: float, s: ComplexArray, norm_bound: float) -> _Iterate | None:
+    """The iterate at (y, gamma) with reduced matrix s, or None if it is not strictly feasible."""
+    eye = np.eye(s.shape[0])
+    l1 = _cholesky(-s - gamma * eye)
+    if l1 is None:
+        return None
+    l2 = _cholesky(s + norm_bound * eye)
+    if l2 is None:
+        return None
+    return _Iterate(y, gamma, s, l1, l2)
+
+
 def barrier_design(
     edges: IntArray,
     basis: FloatArray,
@@ -169,41 +193,32 @@ def barrier_design(
     """Maximise gamma over x = basis @ y by the barrier method (see the module docstring).
 
     edges: (m, 2) agent pairs (i < j); basis: (2m, k) orthonormal basis of the
-    edge gains (a; b) with W z = 0; q: (n, d) orthonormal basis of the complement
-    of [z, 1]; norm_bound: the bound on ||A||_2, 1/s.
+    edge gains (a; b) with W z = 0 and W 1 = 0; q: (n, d) orthonormal basis of
+    the complement of [z, 1]; norm_bound: the bound on ||A||_2, 1/s.
     """
     cfg = BarrierSettings() if settings is None else settings
     reduced = _Reduced(edges, q)
     d = q.shape[1]
     k = basis.shape[1]
     nu = 2.0 * d
-    eye = np.eye(d)
-
-    y = np.zeros(k)
-    gamma = -1.0
-    s_now = np.zeros((d, d), dtype=complex)
-    # At y = 0, gamma = -1 both blocks are multiples of I: start where the gap
-    # bound nu / t is about the size gamma can have.
+    # At y = 0, gamma = -1 both blocks are multiples of I (strictly feasible);
+    # start t where the gap bound nu / t is about as large as gamma can be.
+    point = _iterate(np.zeros(k), -1.0, np.zeros((d, d), dtype=complex), norm_bound)
+    if point is None:  # pragma: no cover - the start is feasible by construction
+        raise RuntimeError("the barrier method's start is infeasible")
     t = nu / norm_bound
     steps = 0
     converged = False
 
-    def blocks(s: ComplexArray, g: float) -> tuple[ComplexArray | None, ComplexArray | None]:
-        return _cholesky(-s - g * eye), _cholesky(s + norm_bound * eye)
+    def objective(p: _Iterate) -> float:
+        return -t * p.gamma - _log_det(p.l1) - _log_det(p.l2)
 
-    def objective(f1: ComplexArray, f2: ComplexArray, g: float) -> float:
-        return -t * g - _log_det(f1) - _log_det(f2)
-
-    l1, l2 = blocks(s_now, gamma)
-    if l1 is None or l2 is None:  # pragma: no cover - the start is feasible by construction
-        raise RuntimeError("barrier start is infeasible")
-    achieved = 0.0
     while True:
         # Centering: damped Newton on the barrier for this t.
         while steps < cfg.max_newton_steps:
             steps += 1
-            inv1 = _inverse(l1)
-            inv2 = _inverse(l2)
+            inv1 = _inverse(point.l1)
+            inv2 = _inverse(point.l2)
             y1 = q @ inv1 @ reduced.qh
             y2 = q @ inv2 @ reduced.qh
             y1sq = q @ (inv1 @ inv1) @ reduced.qh
@@ -211,13 +226,11 @@ def barrier_design(
             grad_g = -t + float(np.trace(inv1).real)
             hess_x = edge_hessian(y1, edges)
             hess_x += edge_hessian(y2, edges)
-            cross_x = edge_traces(y1sq, edges)
-            hess_gg = float(np.sum(np.abs(inv1) ** 2))
             system = np.empty((k + 1, k + 1))
             system[:k, :k] = basis.T @ hess_x @ basis
-            system[:k, k] = basis.T @ cross_x
+            system[:k, k] = basis.T @ edge_traces(y1sq, edges)
             system[k, :k] = system[:k, k]
-            system[k, k] = hess_gg
+            system[k, k] = float(np.sum(np.abs(inv1) ** 2))
             rhs = -np.concatenate([basis.T @ grad_x, [grad_g]])
             try:
                 step = sla.cho_solve(sla.cho_factor(system, check_finite=False), rhs)
@@ -226,28 +239,13 @@ def barrier_design(
             decrement_sq = float(rhs @ step)
             if decrement_sq / 2.0 <= cfg.centering_decrement:
                 break
-            dy, dg = step[:k], float(step[k])
-            ds = reduced(basis @ dy)
-            f_now = objective(l1, l2, gamma)
-            alpha = 1.0
-            while True:
-                s_try = s_now + alpha * ds
-                g_try = gamma + alpha * dg
-                t1, t2 = blocks(s_try, g_try)
-                if t1 is not None and t2 is not None:
-                    if objective(t1, t2, g_try) <= f_now - 0.01 * alpha * decrement_sq:
-                        break
-                alpha *= 0.5
-                if alpha < 1e-12:
-                    break
-            if alpha < 1e-12:
+            ds = reduced(basis @ step[:k])
+            moved = _line_search(point, step, ds, decrement_sq, objective, norm_bound)
+            if moved is None:
                 logger.debug("barrier: line search stalled at t = %.3g", t)
                 break
-            y = y + alpha * dy
-            gamma = g_try
-            s_now = s_try
-            l1, l2 = t1, t2  # type: ignore[assignment]
-        achieved = -float(np.linalg.eigvalsh(s_now)[-1])
+            point = moved
+        achieved = -float(np.linalg.eigvalsh(point.s)[-1])
         gap = nu / t
         logger.info(
             "barrier: t = %.3g, gamma = %.6g 1/s, gap bound %.2g, %d Newton steps",
@@ -259,7 +257,7 @@ def barrier_design(
         if steps >= cfg.max_newton_steps:
             break
         t *= cfg.t_growth
-    x = basis @ y
+    x = basis @ point.y
     m = edges.shape[0]
     return BarrierSolution(
         a=np.asarray(x[:m].copy()),
@@ -269,6 +267,29 @@ def barrier_design(
         newton_steps=steps,
         converged=converged,
     )
+
+
+def _line_search(
+    point: _Iterate,
+    step: FloatArray,
+    ds: ComplexArray,
+    decrement_sq: float,
+    objective: Callable[[_Iterate], float],
+    norm_bound: float,
+) -> _Iterate | None:
+    """Backtracking along ``step`` (dy; dgamma), ds = S(dy): feasible and Armijo, or None."""
+    k = point.y.shape[0]
+    dy, dg = step[:k], float(step[k])
+    f_now = objective(point)
+    alpha = 1.0
+    while alpha >= 1e-12:
+        trial = _iterate(
+            point.y + alpha * dy, point.gamma + alpha * dg, point.s + alpha * ds, norm_bound
+        )
+        if trial is not None and objective(trial) <= f_now - 0.01 * alpha * decrement_sq:
+            return trial
+        alpha *= 0.5
+    return None
 
 
 def edge_array(edges: tuple[tuple[int, int], ...]) -> IntArray:
@@ -308,4 +329,3 @@ def null_space_basis(constraint: FloatArray) -> FloatArray:
 def barrier_parameter(agent_count: int) -> float:
     """nu of the two reduced log-det barriers, 2 (n - 2)."""
     return float(2 * (agent_count - 2))
-
