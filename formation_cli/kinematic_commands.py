@@ -16,6 +16,7 @@ from formation_cli.figures import (
 )
 from formation_cli.run_directory import new_run_directory, write_metrics
 from guidance.gain_cache import designed_gains, gains_path
+from guidance.gain_design import AUTO_EXACT_MAX_AGENTS
 from guidance.kinematic_run import run_kinematic
 from guidance.mission import load_mission
 
@@ -37,11 +38,17 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
 def design_command(args: argparse.Namespace) -> int:
     """Design (or re-design with --redesign) the mission's gains and print the result."""
     mission = load_mission(args.mission)
-    design = designed_gains(mission, args.cache_dir, redesign=args.redesign)
+    design = designed_gains(mission, args.cache_dir, redesign=args.redesign, method=args.method)
     print(
         f"mission      {mission.name} "
         f"({mission.agent_count} agents, {len(mission.graph.edges)} edges)"
     )
+    picked = (
+        f" (auto: exact up to {AUTO_EXACT_MAX_AGENTS} agents, fast above)"
+        if args.method == "auto"
+        else ""
+    )
+    print(f"method       {design.method}{picked}")
     print(f"form         {design.form}, ||A||_2 <= {design.norm_bound:g}")
     print(f"solver       {design.solver} ({design.status}), {design.solve_time_s * 1e3:.1f} ms")
     print(f"gamma        {design.gamma:.6f} 1/s")

@@ -46,6 +46,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     kinematic_commands.add_common_arguments(design)
     design.add_argument("--redesign", action="store_true", help="ignore cached gains")
+    design.add_argument(
+        "--method",
+        choices=("auto", "exact", "fast"),
+        default="auto",
+        help="exact: the SDP through cvxpy; fast: the structured barrier method; auto: exact "
+        "up to 20 agents, fast above (default: %(default)s)",
+    )
     design.set_defaults(handler=kinematic_commands.design_command)
 
     sim = sub.add_parser(

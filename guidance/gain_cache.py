@@ -14,12 +14,21 @@ from pathlib import Path
 import numpy as np
 
 from guidance.errors import GainDesignError
-from guidance.gain_design import GainDesign, design_gains, verify_gains
+from guidance.gain_design import (
+    GainDesign,
+    MethodChoice,
+    design_gains,
+    design_method,
+    verify_gains,
+)
 from guidance.gains import EdgeGains
 from guidance.mission import Mission
 
 logger = logging.getLogger(__name__)
 
+# Format 1 files written before the fast method came have no "method" and were
+# all designed by the exact SDP; the field was added without a format change
+# (readers of format 1 ignore keys they do not know).
 CACHE_FORMAT = 1
 
 
@@ -44,6 +53,7 @@ def save_design(mission: Mission, design: GainDesign, path: Path) -> None:
         "status": design.status,
         "solve_time_s": design.solve_time_s,
         "norm_bound_per_s": design.norm_bound,
+        "method": design.method,
     }
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".json.tmp")
@@ -67,6 +77,9 @@ def load_design(mission: Mission, path: Path) -> GainDesign:
         )
         tolerance = 1e-5 * float(payload["norm_bound_per_s"])
         eigenvalues = verify_gains(mission.formation, gains, tolerance)
+        method = payload.get("method", "exact")
+        if method not in ("exact", "fast"):
+            raise ValueError(f"unknown design method {method!r}")
         return GainDesign(
             gains=gains,
             gamma=float(payload["gamma_per_s"]),
@@ -76,24 +89,39 @@ def load_design(mission: Mission, path: Path) -> GainDesign:
             status=str(payload["status"]),
             solve_time_s=float(payload["solve_time_s"]),
             norm_bound=float(payload["norm_bound_per_s"]),
+            method=method,
         )
     except (KeyError, TypeError, ValueError) as err:
         raise GainDesignError(f"{path}: malformed gains file: {err}") from err
 
 
-def designed_gains(mission: Mission, cache_dir: Path, redesign: bool = False) -> GainDesign:
-    """The mission's gains from the cache, or designed now and cached."""
+def designed_gains(
+    mission: Mission, cache_dir: Path, redesign: bool = False, method: MethodChoice = "auto"
+) -> GainDesign:
+    """The mission's gains from the cache, or designed now and cached.
+
+    With ``method`` exact or fast, cached gains of the other method are designed again.
+    """
     path = gains_path(mission, cache_dir)
     if path.exists() and not redesign:
         try:
             design = load_design(mission, path)
-            logger.info("gains for %s read from %s", mission.name, path)
-            return design
+            if method in ("auto", design.method):
+                logger.info("gains for %s read from %s", mission.name, path)
+                return design
+            logger.info("cached gains are %s, %s asked for: designing again", design.method, method)
         except GainDesignError as err:
             logger.warning("%s; designing again", err)
-    logger.info("designing gains for %s (%d agents)", mission.name, mission.agent_count)
+    chosen = design_method(method, mission.agent_count)
+    logger.info(
+        "designing gains for %s (%d agents, %s method)", mission.name, mission.agent_count, chosen
+    )
     design = design_gains(
-        mission.formation, mission.graph, norm_bound=mission.norm_bound, form=mission.design_form
+        mission.formation,
+        mission.graph,
+        norm_bound=mission.norm_bound,
+        form=mission.design_form,
+        method=chosen,
     )
     save_design(mission, design, path)
     logger.info("gains for %s written to %s", mission.name, path)
