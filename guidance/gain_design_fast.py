@@ -85,18 +85,25 @@ class _Reduced:
         self.j = edges[:, 1]
         self.m = edges.shape[0]
 
-    def w_matrix(self, x: FloatArray) -> sp.csr_matrix:
-        """W of gains x (2m,): W_ij = a - i b, W_ji = conj(W_ij), rows summing to zero."""
-        a, b = x[: self.m], x[self.m :]
-        w = a - 1j * b
-        rows = np.concatenate([self.i, self.j, self.i, self.j])
-        cols = np.concatenate([self.j, self.i, self.i, self.j])
-        vals = np.concatenate([w, w.conj(), -a.astype(complex), -a.astype(complex)])
-        return sp.csr_matrix((vals, (rows, cols)), shape=(self.n, self.n))
-
     def __call__(self, x: FloatArray) -> ComplexArray:
-        s = self.qh @ (self.w_matrix(x) @ self.q)
+        s = self.qh @ (gain_matrix(self.i, self.j, self.n, x) @ self.q)
         return np.asarray(0.5 * (s + s.conj().T))
+
+
+def gain_matrix(i: IntArray, j: IntArray, n: int, x: FloatArray) -> sp.csr_matrix:
+    """The SDP's W (n, n) of edge gains x = (a; b), (2m,), on edges (i, j), i < j.
+
+    W_ij = a - i b, W_ji = conj(W_ij), and the diagonal takes only the a's,
+    -sum a: W is Hermitian and linear in x, and equals EdgeGains.complex_matrix
+    wherever W 1 = 0 (the b's cancel on every row).
+    """
+    m = i.shape[0]
+    a, b = x[:m], x[m:]
+    w = a - 1j * b
+    rows = np.concatenate([i, j, i, j])
+    cols = np.concatenate([j, i, i, j])
+    vals = np.concatenate([w, w.conj(), -a.astype(complex), -a.astype(complex)])
+    return sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
 
 
 def edge_traces(y: ComplexArray, edges: IntArray) -> FloatArray:
