@@ -251,30 +251,53 @@ class FormationLaw:
         return AgentGains.for_agent(self.gains, agent, self.edge_distances_m)
 
     def formation_term(self, positions_m: ArrayLike) -> FloatArray:
-        """u of (2) or (9) for all agents, (n, 2), from positions (n, 2) in one frame."""
+        """u of (2) or (9) for all agents, (..., n, 2), from positions (..., n, 2) in one frame.
+
+        Any leading batch shape (flights) passes through; each flight's u is
+        computed with the same operations in the same order as a lone flight's,
+        so a batch gives bit for bit what its flights give one at a time.
+        """
         q = np.asarray(positions_m, dtype=float)
-        check_shape("positions_m", q.shape, (self.agent_count, 2))
+        n = self.agent_count
+        if q.ndim < 2 or q.shape[-2:] != (n, 2):
+            raise ShapeError(f"positions_m: expected shape (..., {n}, 2), got {q.shape}")
+        batch = q.shape[:-2]
+        flights = q.reshape(-1, n, 2)
+        count = flights.shape[0]
         owner, neighbour, blocks = self.gains.directed_blocks()
+        k = owner.shape[0]
         distances = (
             None
             if self.edge_distances_m is None
-            else np.concatenate([self.edge_distances_m, self.edge_distances_m])
+            else np.tile(np.concatenate([self.edge_distances_m, self.edge_distances_m]), count)
         )
-        terms = edge_terms(q[neighbour] - q[owner], blocks, distances, self.params.scale_term)
-        u = np.zeros_like(q)
-        np.add.at(u, owner, terms)
-        return u
+        # edge_terms works on a flat list of directed edges: flights' edges one after another.
+        relative = (flights[:, neighbour] - flights[:, owner]).reshape(count * k, 2)
+        terms = edge_terms(
+            relative, np.tile(blocks, (count, 1, 1)), distances, self.params.scale_term
+        )
+        u = np.zeros((count * n, 2))
+        rows = (owner[None, :] + n * np.arange(count)[:, None]).reshape(-1)
+        np.add.at(u, rows, terms)
+        return u.reshape(*batch, n, 2)
 
     def commands(self, poses: ArrayLike, directions: ArrayLike) -> FloatArray:
-        """(n, 2) commands [v in m/s, omega in rad/s] from poses (n, 3) [east_m, north_m, yaw_rad].
+        """(..., n, 2) commands [v in m/s, omega in rad/s] from poses (..., n, 3).
 
-        directions: (n, 2) unit desired direction of each agent, ENU.
+        poses: [east_m, north_m, yaw_rad] of each agent, ENU; directions: (..., n, 2)
+        unit desired direction of each agent, ENU. Any leading batch shape
+        (flights) passes through, the same for both.
         """
         x = np.asarray(poses, dtype=float)
-        check_shape("poses", x.shape, (self.agent_count, 3))
+        n = self.agent_count
+        if x.ndim < 2 or x.shape[-2:] != (n, 3):
+            raise ShapeError(f"poses: expected shape (..., {n}, 3), got {x.shape}")
         p = np.asarray(directions, dtype=float)
-        check_shape("directions", p.shape, (self.agent_count, 2))
-        u = self.formation_term(x[:, :2])
-        heading = np.stack([np.cos(x[:, 2]), np.sin(x[:, 2])], axis=1)
+        expected_shape = (*x.shape[:-1], 2)
+        if p.shape != expected_shape:
+            expected = ", ".join(str(d) for d in expected_shape)
+            raise ShapeError(f"directions: expected shape ({expected}), got {p.shape}")
+        u = self.formation_term(x[..., :2])
+        heading = np.stack([np.cos(x[..., 2]), np.sin(x[..., 2])], axis=-1)
         v, omega = unicycle_command(u, heading, p, self.params)
-        return np.stack([v, omega], axis=1)
+        return np.stack([v, omega], axis=-1)

@@ -2,6 +2,20 @@
 
 State: poses (n, 3) [east_m, north_m, yaw_rad] in ENU, yaw from east,
 counter-clockwise. Vectorised over agents: no loop over agents inside a step.
+
+simulate_batch flies B flights at once: initial poses (B, n, 3), and per flight
+a gain scale and a desired speed. Its fixed-step RK4 evaluates the law and (14)
+for every agent of every flight in one pass of array operations, on arrays
+laid out (n, 3, B): agent, component, flight. The sums over each agent's edges
+are sparse (2m, n) and (n, 2m) products with B contiguous columns, which
+accumulate the edges in the order np.add.at does in FormationLaw.formation_term,
+and the law (20)/(21) repeats unicycle_command's operations, in its order, on
+split components. A flight of a batch is therefore bit for bit the flight
+alone (tests/guidance/test_simulator_batch.py checks both against
+FormationLaw.commands). The copy exists because numpy's per-call overhead
+dominates: unicycle_command on (..., 2) arrays costs about 100 us per call at
+1000 agents, where this pass costs a few tens of microseconds.
+simulate (one flight) runs the same RK4 with B = 1.
 """
 
 from __future__ import annotations
@@ -12,11 +26,12 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
 from guidance.control_laws import FormationLaw
-from guidance.errors import check_shape
+from guidance.errors import ShapeError, check_shape
 from guidance.navigation import DirectionPlan
 
 logger = logging.getLogger(__name__)
@@ -40,6 +55,35 @@ class SimulationResult:
     """(T, n, 2) the unit desired direction p of each agent at each sample."""
 
 
+@dataclass(frozen=True, eq=False)
+class BatchSimulationResult:
+    """B flights of one formation, sampled at the same times."""
+
+    times_s: FloatArray
+    """(T,) sample times, s."""
+    poses: FloatArray
+    """(B, T, n, 3) poses [east_m, north_m, yaw_rad] (ENU, yaw from east, CCW)."""
+    commands: FloatArray
+    """(B, T, n, 2) commands in force at each sample: [v_m_s, omega_rad_s]."""
+    directions: FloatArray
+    """(B, T, n, 2) the unit desired direction p of each agent at each sample."""
+    gain_scales: FloatArray
+    """(B,) factor on the law's gains in each flight."""
+    speeds_m_s: FloatArray
+    """(B,) desired speed c of each flight, m/s."""
+
+    @property
+    def flight_count(self) -> int:
+        """Number of flights B."""
+        return int(self.poses.shape[0])
+
+    def flight(self, index: int) -> SimulationResult:
+        """Flight ``index`` as a SimulationResult (views, no copy)."""
+        return SimulationResult(
+            self.times_s, self.poses[index], self.commands[index], self.directions[index]
+        )
+
+
 def unicycle_rates(poses: FloatArray, commands: FloatArray) -> FloatArray:
     """(14): d/dt [x, y, theta] for poses (n, 3) under commands (n, 2) [v, omega]."""
     theta = poses[:, 2]
@@ -59,17 +103,20 @@ def simulate(
     """Fly ``law`` on Dubins unicycles from ``initial_poses`` (n, 3) for ``duration_s``.
 
     rk4 is a fixed-step classical Runge-Kutta with the law evaluated at every
-    stage (continuous feedback); ode45 is scipy's adaptive RK45 with
-    rtol = atol = 1e-6, as the authors' MATLAB runs. Samples every ``step_s``.
-    ``progress`` is called with the simulated time after each sample.
+    stage (continuous feedback), run as a batch of one flight (simulate_batch);
+    ode45 is scipy's adaptive RK45 with rtol = atol = 1e-6, as the authors'
+    MATLAB runs. Samples every ``step_s``. ``progress`` is called with the
+    simulated time after each sample.
     """
     if integrator not in INTEGRATORS:
         raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
-    if not (np.isfinite(duration_s) and duration_s > 0 and np.isfinite(step_s) and step_s > 0):
-        raise ValueError(f"duration and step must be positive, got {duration_s}, {step_s}")
+    _check_span(duration_s, step_s)
     x0 = np.array(initial_poses, dtype=float)
     n = law.agent_count
     check_shape("initial_poses", x0.shape, (n, 3))
+    if integrator == "rk4":
+        batch = simulate_batch(law, plan, x0[None], duration_s, step_s, progress=progress)
+        return batch.flight(0)
     steps = round(duration_s / step_s)
     times = np.arange(steps + 1, dtype=float) * step_s
     poses = np.empty((steps + 1, n, 3))
@@ -85,7 +132,7 @@ def simulate(
 
     x = x0
     dense: FloatArray | None = None
-    if integrator == "ode45" and plan.waypoints_m is None:
+    if plan.waypoints_m is None:
         # One adaptive solve over the whole span when p never changes.
         p0 = plan.directions(legs)
         solution = solve_ivp(
@@ -106,18 +153,267 @@ def simulate(
             progress(float(times[k]))
         if k == steps or dense is not None:
             continue
-        if integrator == "rk4":
-            k1 = rates(x, p)
-            k2 = rates(x + 0.5 * step_s * k1, p)
-            k3 = rates(x + 0.5 * step_s * k2, p)
-            k4 = rates(x + step_s * k3, p)
-            x = x + (step_s / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        else:
-            solution = solve_ivp(
-                flat_rates(p), (0.0, step_s), x.reshape(-1), method="RK45", rtol=1e-6, atol=1e-6
-            )
-            if not solution.success:
-                raise RuntimeError(f"ode45 failed at t = {times[k]:.2f} s: {solution.message}")
-            x = solution.y[:, -1].reshape(n, 3)
+        solution = solve_ivp(
+            flat_rates(p), (0.0, step_s), x.reshape(-1), method="RK45", rtol=1e-6, atol=1e-6
+        )
+        if not solution.success:
+            raise RuntimeError(f"ode45 failed at t = {times[k]:.2f} s: {solution.message}")
+        x = solution.y[:, -1].reshape(n, 3)
         legs = plan.advance(x[:, :2], legs)
     return SimulationResult(times, poses, commands, directions)
+
+
+def _check_span(duration_s: float, step_s: float) -> None:
+    if not (np.isfinite(duration_s) and duration_s > 0 and np.isfinite(step_s) and step_s > 0):
+        raise ValueError(f"duration and step must be positive, got {duration_s}, {step_s}")
+
+
+def _per_flight(name: str, values: ArrayLike | None, default: float, flights: int) -> FloatArray:
+    """A (B,) array of positive finite values, ``default`` for each flight if None."""
+    if values is None:
+        return np.full(flights, default)
+    out = np.array(values, dtype=float)
+    check_shape(name, out.shape, (flights,))
+    if not np.all(np.isfinite(out) & (out > 0)):
+        raise ValueError(f"{name} must be positive and finite, got {out.tolist()}")
+    return out
+
+
+def simulate_batch(
+    law: FormationLaw,
+    plan: DirectionPlan,
+    initial_poses: ArrayLike,
+    duration_s: float,
+    step_s: float,
+    *,
+    gain_scales: ArrayLike | None = None,
+    speeds_m_s: ArrayLike | None = None,
+    sample_every_steps: int = 1,
+    progress: Callable[[float], None] | None = None,
+) -> BatchSimulationResult:
+    """Fly B flights of ``law`` at once with fixed-step RK4, from ``initial_poses`` (B, n, 3).
+
+    gain_scales: (B,) factor on the law's gains per flight (default 1: the
+    law's gains as they are); speeds_m_s: (B,) desired speed c per flight, m/s
+    (default the law's). Each flight follows ``plan``, every agent tracking its
+    own leg of a route. A sample is kept every ``sample_every_steps`` steps of
+    ``step_s`` and at the end: the history takes B T n 56 bytes, so thin it for
+    large batches. ``progress`` is called with the simulated time after each sample.
+
+    A flight gives the same numbers, bit for bit, as simulate() of the law with
+    its gains scaled by the flight's factor and its speed set to the flight's.
+    """
+    _check_span(duration_s, step_s)
+    if not (isinstance(sample_every_steps, int) and sample_every_steps >= 1):
+        raise ValueError(f"sample_every_steps must be a positive integer, got {sample_every_steps}")
+    x0 = np.array(initial_poses, dtype=float)
+    n = law.agent_count
+    check_shape("initial_poses", x0.shape, (None, n, 3))
+    flights = x0.shape[0]
+    if flights == 0:
+        raise ShapeError("initial_poses: a batch needs at least one flight")
+    if not np.all(np.isfinite(x0)):
+        raise ValueError("initial_poses must be finite")
+    scales = None if gain_scales is None else _per_flight("gain_scales", gain_scales, 1.0, flights)
+    speeds = _per_flight("speeds_m_s", speeds_m_s, law.params.speed_m_s, flights)
+    loop = _ClosedLoop(law, flights, scales, None if speeds_m_s is None else speeds)
+
+    steps = round(duration_s / step_s)
+    kept = [k for k in range(steps + 1) if k % sample_every_steps == 0 or k == steps]
+    times = np.asarray(kept, dtype=float) * step_s
+    poses = np.empty((flights, len(kept), n, 3))
+    commands = np.empty((flights, len(kept), n, 2))
+    directions = np.empty((flights, len(kept), n, 2))
+
+    state = np.ascontiguousarray(x0.transpose(1, 2, 0))  # (n, 3, B)
+    route = plan.waypoints_m is not None
+    legs = plan.advance(x0[..., :2].reshape(-1, 2), np.zeros(flights * n, dtype=np.int64))
+    half = 0.5 * step_s
+    sixth = step_s / 6.0
+    k1, k2, k3, k4 = (np.empty_like(state) for _ in range(4))
+    stage = np.empty_like(state)
+    sample = 0
+    p = plan.directions(legs)  # (B n, 2)
+    px, py = loop.directions(p)
+    for k in range(steps + 1):
+        if route and k > 0:
+            p = plan.directions(legs)
+            px, py = loop.directions(p)
+        loop.rates(state, px, py, k1)
+        if k == kept[sample]:
+            poses[:, sample] = state.transpose(2, 0, 1)
+            commands[:, sample, :, 0] = loop.v.T
+            commands[:, sample, :, 1] = loop.omega.T
+            directions[:, sample] = p.reshape(flights, n, 2)
+            sample += 1
+            if progress is not None:
+                progress(float(k * step_s))
+        if k == steps:
+            break
+        np.multiply(k1, half, out=stage)
+        stage += state
+        loop.rates(stage, px, py, k2)
+        np.multiply(k2, half, out=stage)
+        stage += state
+        loop.rates(stage, px, py, k3)
+        np.multiply(k3, step_s, out=stage)
+        stage += state
+        loop.rates(stage, px, py, k4)
+        # x + (h / 6) (k1 + 2 k2 + 2 k3 + k4), summed left to right as simulate always has.
+        np.multiply(k2, 2.0, out=stage)
+        np.add(k1, stage, out=stage)
+        np.multiply(k3, 2.0, out=k1)
+        stage += k1
+        stage += k4
+        stage *= sixth
+        state += stage
+        if route:
+            positions = state[:, :2, :].transpose(2, 0, 1).reshape(-1, 2)
+            legs = plan.advance(positions, legs)
+    return BatchSimulationResult(
+        times, poses, commands, directions, np.ones(flights) if scales is None else scales, speeds
+    )
+
+
+class _ClosedLoop:
+    """The law (2) or (9) with (20) or (21), closed with (14), for B flights at once.
+
+    Arrays are laid out agent first, then component, then flight: state
+    (n, 3, B), commands (n, B), edge quantities (2m, B). See the module
+    docstring for why the law is restated here and how it stays identical.
+    """
+
+    def __init__(
+        self,
+        law: FormationLaw,
+        flights: int,
+        gain_scales: FloatArray | None,
+        speeds_m_s: FloatArray | None,
+    ) -> None:
+        n = law.agent_count
+        owner, neighbour, blocks = law.gains.directed_blocks()
+        edges = owner.shape[0]
+        self.n = n
+        self.flights = flights
+        self.params = law.params
+        # The blocks' four entries per directed edge, (2m, 1), or (2m, B) with a
+        # gain scale per flight (a * s is what EdgeGains.scaled computes).
+        entries = [blocks[:, r, c][:, None] for r, c in ((0, 0), (0, 1), (1, 0), (1, 1))]
+        if gain_scales is not None:
+            entries = [e * gain_scales[None, :] for e in entries]
+        self.b00, self.b01, self.b10, self.b11 = entries
+        # q_neighbour - q_owner: +1 and -1 in each row, so the product is the exact difference.
+        rows = np.repeat(np.arange(edges), 2)
+        cols = np.stack([neighbour, owner], axis=1).reshape(-1)
+        signs = np.tile([1.0, -1.0], edges)
+        self.difference = sp.csr_matrix((signs, (rows, cols)), shape=(edges, n))
+        # u_i = sum of its edges' terms, accumulated in directed-edge order as np.add.at does.
+        self.gather = sp.csr_matrix((np.ones(edges), (owner, np.arange(edges))), shape=(n, edges))
+        self.gather.sort_indices()
+        self.scale_term = law.params.scale_term
+        self.desired = None
+        if law.edge_distances_m is not None:
+            self.desired = np.concatenate([law.edge_distances_m, law.edge_distances_m])[:, None]
+        c = law.params.speed_m_s if speeds_m_s is None else speeds_m_s[None, :]
+        self.speed: float | FloatArray = c
+        self.turn_speed: float | FloatArray = law.params.turn_gain_rad_per_m * c
+        shape = (n, flights)
+        self.cos = np.empty(shape)
+        self.sin = np.empty(shape)
+        self.along = np.empty(shape)
+        self.across = np.empty(shape)
+        self.tmp = np.empty(shape)
+        self.v = np.empty(shape)
+        self.omega = np.empty(shape)
+        self.terms = np.empty((edges, 2 * flights))
+        self.edge_tmp = np.empty((edges, flights))
+
+    def directions(self, p: FloatArray) -> tuple[FloatArray | float, FloatArray | float]:
+        """p (B n, 2) as (n, B) east and north components (floats when all agents share one)."""
+        if np.all(p == p[0]):
+            return float(p[0, 0]), float(p[0, 1])
+        per_agent = p.reshape(self.flights, self.n, 2)
+        return np.ascontiguousarray(per_agent[..., 0].T), np.ascontiguousarray(per_agent[..., 1].T)
+
+    def formation_term(self, state: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(u_east, u_north), each (n, B), from the state (n, 3, B)."""
+        b = self.flights
+        positions = state[:, :2, :].reshape(self.n, 2 * b)
+        relative = self.difference @ positions  # (2m, 2B): east then north
+        rx, ry = relative[:, :b], relative[:, b:]
+        tx, ty = self.terms[:, :b], self.terms[:, b:]
+        tmp = self.edge_tmp
+        # einsum("kab,kb->ka"): row a is block[a, 0] rx + block[a, 1] ry.
+        np.multiply(self.b00, rx, out=tx)
+        np.multiply(self.b01, ry, out=tmp)
+        tx += tmp
+        np.multiply(self.b10, rx, out=ty)
+        np.multiply(self.b11, ry, out=tmp)
+        ty += tmp
+        if self.scale_term is not None and self.desired is not None:
+            distance = np.sqrt(rx * rx + ry * ry)
+            shaped = self.scale_term.f(distance - self.desired)
+            tx += shaped * rx
+            ty += shaped * ry
+        u = self.gather @ self.terms  # (n, 2B)
+        return u[:, :b], u[:, b:]
+
+    def rates(
+        self,
+        state: FloatArray,
+        px: FloatArray | float,
+        py: FloatArray | float,
+        out: FloatArray,
+    ) -> None:
+        """(14) under the law: d/dt of the state (n, 3, B) into ``out``; keeps v and omega."""
+        ux, uy = self.formation_term(state)
+        theta = state[:, 2, :]
+        c, s = self.cos, self.sin
+        np.cos(theta, out=c)
+        np.sin(theta, out=s)
+        along, across, tmp = self.along, self.across, self.tmp
+        params = self.params
+        k = params.turn_gain_rad_per_m
+        # unicycle_command, component by component: h = (c, s), h_perp = (-s, c).
+        np.multiply(c, ux, out=along)
+        np.multiply(s, uy, out=tmp)
+        along += tmp  # h . u
+        np.multiply(c, uy, out=across)
+        np.multiply(s, ux, out=tmp)
+        across -= tmp  # h_perp . u
+        across *= k
+        v, omega = self.v, self.omega
+        if params.saturated:
+            limits = params.limits
+            np.clip(along, -limits.u_max_m_s, limits.u_max_m_s, out=along)
+            np.clip(across, -limits.omega_max_rad_s, limits.omega_max_rad_s, out=across)
+        self._direction_terms(c, s, px, py, v, omega)
+        v += along
+        omega += across
+        if params.saturated:
+            limits = params.limits
+            np.clip(v, limits.v_min_m_s, limits.v_max_m_s, out=v)
+            np.clip(omega, -limits.omega_max_rad_s, limits.omega_max_rad_s, out=omega)
+        np.multiply(v, c, out=out[:, 0, :])
+        np.multiply(v, s, out=out[:, 1, :])
+        out[:, 2, :] = omega
+
+    def _direction_terms(
+        self,
+        c: FloatArray,
+        s: FloatArray,
+        px: FloatArray | float,
+        py: FloatArray | float,
+        along_out: FloatArray,
+        across_out: FloatArray,
+    ) -> None:
+        """c (h . p) into ``along_out`` and k c (h_perp . p) into ``across_out``."""
+        tmp = self.tmp
+        np.multiply(c, px, out=along_out)
+        np.multiply(s, py, out=tmp)
+        along_out += tmp
+        along_out *= self.speed
+        np.multiply(c, py, out=across_out)
+        np.multiply(s, px, out=tmp)
+        across_out -= tmp
+        across_out *= self.turn_speed
