@@ -275,6 +275,13 @@ def simulate_batch(
     )
 
 
+def _clip(x: FloatArray, limit: float) -> None:
+    """np.clip(x, -limit, limit) in place: max then min, as np.clip computes it, without
+    np.clip's Python-level dispatch (a few microseconds a call)."""
+    np.maximum(x, -limit, out=x)
+    np.minimum(x, limit, out=x)
+
+
 class _ClosedLoop:
     """The law (2) or (9) with (20) or (21), closed with (14), for B flights at once.
 
@@ -292,28 +299,34 @@ class _ClosedLoop:
     ) -> None:
         n = law.agent_count
         owner, neighbour, blocks = law.gains.directed_blocks()
-        edges = owner.shape[0]
+        m = owner.shape[0] // 2
         self.n = n
+        self.m = m
         self.flights = flights
         self.params = law.params
-        # The blocks' four entries per directed edge, (2m, 1), or (2m, B) with a
-        # gain scale per flight (a * s is what EdgeGains.scaled computes).
-        entries = [blocks[:, r, c][:, None] for r, c in ((0, 0), (0, 1), (1, 0), (1, 1))]
+        # directed_blocks lists each edge (i, j), i < j, as i -> j with [[a, b], [-b, a]],
+        # then as j -> i with the transpose; the relative position flips sign.
+        a = blocks[:m, 0, 0][:, None]
+        b = blocks[:m, 0, 1][:, None]
         if gain_scales is not None:
-            entries = [e * gain_scales[None, :] for e in entries]
-        self.b00, self.b01, self.b10, self.b11 = entries
-        # q_neighbour - q_owner: +1 and -1 in each row, so the product is the exact difference.
-        rows = np.repeat(np.arange(edges), 2)
-        cols = np.stack([neighbour, owner], axis=1).reshape(-1)
-        signs = np.tile([1.0, -1.0], edges)
-        self.difference = sp.csr_matrix((signs, (rows, cols)), shape=(edges, n))
-        # u_i = sum of its edges' terms, accumulated in directed-edge order as np.add.at does.
-        self.gather = sp.csr_matrix((np.ones(edges), (owner, np.arange(edges))), shape=(n, edges))
+            # What EdgeGains.scaled computes: a * s and b * s.
+            a = a * gain_scales[None, :]
+            b = b * gain_scales[None, :]
+        self.a, self.b = a, b
+        # q_j - q_i per edge: -1 and +1 in each row, so the product is the exact difference.
+        pairs = np.stack([owner[:m], neighbour[:m]], axis=1).reshape(-1)
+        self.difference = sp.csr_matrix(
+            (np.tile([-1.0, 1.0], m), (np.repeat(np.arange(m), 2), pairs)), shape=(m, n)
+        )
+        # u_i = the sum of its directed edges' terms, in directed-edge order (as np.add.at).
+        self.gather = sp.csr_matrix((np.ones(2 * m), (owner, np.arange(2 * m))), shape=(n, 2 * m))
         self.gather.sort_indices()
         self.scale_term = law.params.scale_term
-        self.desired = None
-        if law.edge_distances_m is not None:
-            self.desired = np.concatenate([law.edge_distances_m, law.edge_distances_m])[:, None]
+        self.desired: FloatArray | None = None
+        if self.scale_term is not None and law.edge_distances_m is not None:
+            self.desired = np.asarray(law.edge_distances_m, dtype=float)[:, None]
+        self.terms = np.empty((2 * m, 2 * flights))
+        self.products = np.empty((4, m, flights))
         c = law.params.speed_m_s if speeds_m_s is None else speeds_m_s[None, :]
         self.speed: float | FloatArray = c
         self.turn_speed: float | FloatArray = law.params.turn_gain_rad_per_m * c
@@ -325,8 +338,6 @@ class _ClosedLoop:
         self.tmp = np.empty(shape)
         self.v = np.empty(shape)
         self.omega = np.empty(shape)
-        self.terms = np.empty((edges, 2 * flights))
-        self.edge_tmp = np.empty((edges, flights))
 
     def directions(self, p: FloatArray) -> tuple[FloatArray | float, FloatArray | float]:
         """p (B n, 2) as (n, B) east and north components (floats when all agents share one)."""
@@ -336,26 +347,36 @@ class _ClosedLoop:
         return np.ascontiguousarray(per_agent[..., 0].T), np.ascontiguousarray(per_agent[..., 1].T)
 
     def formation_term(self, state: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """(u_east, u_north), each (n, B), from the state (n, 3, B)."""
-        b = self.flights
-        positions = state[:, :2, :].reshape(self.n, 2 * b)
-        relative = self.difference @ positions  # (2m, 2B): east then north
+        """(u_east, u_north), each (n, B), from the state (n, 3, B).
+
+        Per directed edge, A_owner,neighbour (q_neighbour - q_owner) as edge_terms
+        computes it, both directions from one set of products: for i -> j,
+        (a rx + b ry, a ry - b rx); for j -> i, (b ry - a rx, -(b rx + a ry)).
+        """
+        m, b = self.m, self.flights
+        relative = self.difference @ state[:, :2, :].reshape(self.n, 2 * b)  # (m, 2B)
         rx, ry = relative[:, :b], relative[:, b:]
-        tx, ty = self.terms[:, :b], self.terms[:, b:]
-        tmp = self.edge_tmp
-        # einsum("kab,kb->ka"): row a is block[a, 0] rx + block[a, 1] ry.
-        np.multiply(self.b00, rx, out=tx)
-        np.multiply(self.b01, ry, out=tmp)
-        tx += tmp
-        np.multiply(self.b10, rx, out=ty)
-        np.multiply(self.b11, ry, out=tmp)
-        ty += tmp
+        p1, p2, p3, p4 = self.products
+        np.multiply(self.a, rx, out=p1)
+        np.multiply(self.b, ry, out=p2)
+        np.multiply(self.b, rx, out=p3)
+        np.multiply(self.a, ry, out=p4)
+        t = self.terms
+        fwd_x, fwd_y, rev_x, rev_y = t[:m, :b], t[:m, b:], t[m:, :b], t[m:, b:]
+        np.add(p1, p2, out=fwd_x)
+        np.subtract(p4, p3, out=fwd_y)
+        np.subtract(p2, p1, out=rev_x)
+        np.add(p3, p4, out=rev_y)
+        np.negative(rev_y, out=rev_y)
         if self.scale_term is not None and self.desired is not None:
-            distance = np.sqrt(rx * rx + ry * ry)
-            shaped = self.scale_term.f(distance - self.desired)
-            tx += shaped * rx
-            ty += shaped * ry
-        u = self.gather @ self.terms  # (n, 2B)
+            shaped = self.scale_term.f(np.sqrt(rx * rx + ry * ry) - self.desired)
+            np.multiply(shaped, rx, out=p1)
+            np.multiply(shaped, ry, out=p2)
+            fwd_x += p1
+            fwd_y += p2
+            rev_x -= p1
+            rev_y -= p2
+        u = self.gather @ t  # (n, 2B)
         return u[:, :b], u[:, b:]
 
     def rates(
@@ -385,15 +406,16 @@ class _ClosedLoop:
         v, omega = self.v, self.omega
         if params.saturated:
             limits = params.limits
-            np.clip(along, -limits.u_max_m_s, limits.u_max_m_s, out=along)
-            np.clip(across, -limits.omega_max_rad_s, limits.omega_max_rad_s, out=across)
+            _clip(along, limits.u_max_m_s)
+            _clip(across, limits.omega_max_rad_s)
         self._direction_terms(c, s, px, py, v, omega)
         v += along
         omega += across
         if params.saturated:
             limits = params.limits
-            np.clip(v, limits.v_min_m_s, limits.v_max_m_s, out=v)
-            np.clip(omega, -limits.omega_max_rad_s, limits.omega_max_rad_s, out=omega)
+            np.maximum(v, limits.v_min_m_s, out=v)
+            np.minimum(v, limits.v_max_m_s, out=v)
+            _clip(omega, limits.omega_max_rad_s)
         np.multiply(v, c, out=out[:, 0, :])
         np.multiply(v, s, out=out[:, 1, :])
         out[:, 2, :] = omega
