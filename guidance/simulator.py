@@ -225,7 +225,7 @@ def simulate_batch(
     commands = np.empty((flights, len(kept), n, 2))
     directions = np.empty((flights, len(kept), n, 2))
 
-    state = np.ascontiguousarray(x0.transpose(1, 2, 0))  # (n, 3, B)
+    state = np.ascontiguousarray(x0.transpose(2, 1, 0))  # (3, n, B)
     route = plan.waypoints_m is not None
     legs = plan.advance(x0[..., :2].reshape(-1, 2), np.zeros(flights * n, dtype=np.int64))
     half = 0.5 * step_s
@@ -234,16 +234,15 @@ def simulate_batch(
     stage = np.empty_like(state)
     sample = 0
     p = plan.directions(legs)  # (B n, 2)
-    px, py = loop.directions(p)
+    direction = loop.directions(p)
     for k in range(steps + 1):
         if route and k > 0:
             p = plan.directions(legs)
-            px, py = loop.directions(p)
-        loop.rates(state, px, py, k1)
+            direction = loop.directions(p)
+        loop.rates(state, direction, k1)
         if k == kept[sample]:
-            poses[:, sample] = state.transpose(2, 0, 1)
-            commands[:, sample, :, 0] = loop.v.T
-            commands[:, sample, :, 1] = loop.omega.T
+            poses[:, sample] = state.transpose(2, 1, 0)
+            commands[:, sample] = loop.command.transpose(2, 1, 0)
             directions[:, sample] = p.reshape(flights, n, 2)
             sample += 1
             if progress is not None:
@@ -252,13 +251,13 @@ def simulate_batch(
             break
         np.multiply(k1, half, out=stage)
         stage += state
-        loop.rates(stage, px, py, k2)
+        loop.rates(stage, direction, k2)
         np.multiply(k2, half, out=stage)
         stage += state
-        loop.rates(stage, px, py, k3)
+        loop.rates(stage, direction, k3)
         np.multiply(k3, step_s, out=stage)
         stage += state
-        loop.rates(stage, px, py, k4)
+        loop.rates(stage, direction, k4)
         # x + (h / 6) (k1 + 2 k2 + 2 k3 + k4), summed left to right as simulate always has.
         np.multiply(k2, 2.0, out=stage)
         np.add(k1, stage, out=stage)
@@ -268,25 +267,20 @@ def simulate_batch(
         stage *= sixth
         state += stage
         if route:
-            positions = state[:, :2, :].transpose(2, 0, 1).reshape(-1, 2)
+            positions = state[:2].transpose(2, 1, 0).reshape(-1, 2)
             legs = plan.advance(positions, legs)
     return BatchSimulationResult(
         times, poses, commands, directions, np.ones(flights) if scales is None else scales, speeds
     )
 
 
-def _clip(x: FloatArray, limit: float) -> None:
-    """np.clip(x, -limit, limit) in place: max then min, as np.clip computes it, without
-    np.clip's Python-level dispatch (a few microseconds a call)."""
-    np.maximum(x, -limit, out=x)
-    np.minimum(x, limit, out=x)
-
-
 class _ClosedLoop:
     """The law (2) or (9) with (20) or (21), closed with (14), for B flights at once.
 
-    Arrays are laid out agent first, then component, then flight: state
-    (n, 3, B), commands (n, B), edge quantities (2m, B). See the module
+    Arrays are laid out component first, then agent, then flight: state
+    (3, n, B) [east, north, yaw], (east, north) pairs and commands (2, n, B),
+    so every operation runs over n B contiguous numbers; the sums over edges
+    take positions as (n, 2B). See the module
     docstring for why the law is restated here and how it stays identical.
     """
 
@@ -326,37 +320,56 @@ class _ClosedLoop:
         if self.scale_term is not None and law.edge_distances_m is not None:
             self.desired = np.asarray(law.edge_distances_m, dtype=float)[:, None]
         self.terms = np.empty((2 * m, 2 * flights))
-        self.products = np.empty((4, m, flights))
-        c = law.params.speed_m_s if speeds_m_s is None else speeds_m_s[None, :]
-        self.speed: float | FloatArray = c
-        self.turn_speed: float | FloatArray = law.params.turn_gain_rad_per_m * c
-        shape = (n, flights)
-        self.cos = np.empty(shape)
-        self.sin = np.empty(shape)
-        self.along = np.empty(shape)
-        self.across = np.empty(shape)
-        self.tmp = np.empty(shape)
-        self.v = np.empty(shape)
-        self.omega = np.empty(shape)
+        self.edge_products = np.empty((4, m, flights))
+        self.positions = np.empty((n, 2, flights))
+        params = law.params
+        speed = params.speed_m_s if speeds_m_s is None else speeds_m_s[None, :]
+        # Factors on (h . p, h_perp . p): c and k c, as unicycle_command forms them.
+        self.direction_gain = np.stack(
+            np.broadcast_arrays(speed, params.turn_gain_rad_per_m * speed)
+        ).reshape(2, 1, -1)
+        self.turn_gain = params.turn_gain_rad_per_m
+        limits = params.limits
+        # (along, across) saturation of (21)-(24), then v in [v_min, v_max], |omega| <= omega_max.
+        self.term_low = np.array([-limits.u_max_m_s, -limits.omega_max_rad_s]).reshape(2, 1, 1)
+        self.term_high = -self.term_low
+        self.command_low = np.array([limits.v_min_m_s, -limits.omega_max_rad_s]).reshape(2, 1, 1)
+        self.command_high = np.array([limits.v_max_m_s, limits.omega_max_rad_s]).reshape(2, 1, 1)
+        shape = (2, n, flights)
+        self.u = np.empty(shape)
+        self.heading = np.empty(shape)  # (cos, sin) of the yaw
+        self.products = np.empty(shape)
+        self.formation = np.empty(shape)  # (h . u, h_perp . u)
+        self.command = np.empty(shape)  # (v, omega)
 
-    def directions(self, p: FloatArray) -> tuple[FloatArray | float, FloatArray | float]:
-        """p (B n, 2) as (n, B) east and north components (floats when all agents share one)."""
+    @property
+    def v(self) -> FloatArray:
+        """(n, B) speed commands of the last evaluation, m/s."""
+        return self.command[0]
+
+    @property
+    def omega(self) -> FloatArray:
+        """(n, B) turn-rate commands of the last evaluation, rad/s."""
+        return self.command[1]
+
+    def directions(self, p: FloatArray) -> FloatArray:
+        """p (B n, 2) as (2, n, B), or (2, 1, 1) when every agent has the same."""
         if np.all(p == p[0]):
-            return float(p[0, 0]), float(p[0, 1])
-        per_agent = p.reshape(self.flights, self.n, 2)
-        return np.ascontiguousarray(per_agent[..., 0].T), np.ascontiguousarray(per_agent[..., 1].T)
+            return p[0].reshape(2, 1, 1).copy()
+        return np.ascontiguousarray(p.reshape(self.flights, self.n, 2).transpose(2, 1, 0))
 
-    def formation_term(self, state: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """(u_east, u_north), each (n, B), from the state (n, 3, B).
+    def formation_term(self, state: FloatArray) -> FloatArray:
+        """u (2, n, B) [east, north], from the state (3, n, B).
 
         Per directed edge, A_owner,neighbour (q_neighbour - q_owner) as edge_terms
         computes it, both directions from one set of products: for i -> j,
         (a rx + b ry, a ry - b rx); for j -> i, (b ry - a rx, -(b rx + a ry)).
         """
         m, b = self.m, self.flights
-        relative = self.difference @ state[:, :2, :].reshape(self.n, 2 * b)  # (m, 2B)
+        np.copyto(self.positions, state[:2].transpose(1, 0, 2))
+        relative = self.difference @ self.positions.reshape(self.n, 2 * b)  # (m, 2B)
         rx, ry = relative[:, :b], relative[:, b:]
-        p1, p2, p3, p4 = self.products
+        p1, p2, p3, p4 = self.edge_products
         np.multiply(self.a, rx, out=p1)
         np.multiply(self.b, ry, out=p2)
         np.multiply(self.b, rx, out=p3)
@@ -376,66 +389,41 @@ class _ClosedLoop:
             fwd_y += p2
             rev_x -= p1
             rev_y -= p2
-        u = self.gather @ t  # (n, 2B)
-        return u[:, :b], u[:, b:]
+        np.copyto(self.u, (self.gather @ t).reshape(self.n, 2, b).transpose(1, 0, 2))
+        return self.u
 
-    def rates(
-        self,
-        state: FloatArray,
-        px: FloatArray | float,
-        py: FloatArray | float,
-        out: FloatArray,
-    ) -> None:
-        """(14) under the law: d/dt of the state (n, 3, B) into ``out``; keeps v and omega."""
-        ux, uy = self.formation_term(state)
-        theta = state[:, 2, :]
-        c, s = self.cos, self.sin
-        np.cos(theta, out=c)
-        np.sin(theta, out=s)
-        along, across, tmp = self.along, self.across, self.tmp
-        params = self.params
-        k = params.turn_gain_rad_per_m
-        # unicycle_command, component by component: h = (c, s), h_perp = (-s, c).
-        np.multiply(c, ux, out=along)
-        np.multiply(s, uy, out=tmp)
-        along += tmp  # h . u
-        np.multiply(c, uy, out=across)
-        np.multiply(s, ux, out=tmp)
-        across -= tmp  # h_perp . u
-        across *= k
-        v, omega = self.v, self.omega
-        if params.saturated:
-            limits = params.limits
-            _clip(along, limits.u_max_m_s)
-            _clip(across, limits.omega_max_rad_s)
-        self._direction_terms(c, s, px, py, v, omega)
-        v += along
-        omega += across
-        if params.saturated:
-            limits = params.limits
-            np.maximum(v, limits.v_min_m_s, out=v)
-            np.minimum(v, limits.v_max_m_s, out=v)
-            _clip(omega, limits.omega_max_rad_s)
-        np.multiply(v, c, out=out[:, 0, :])
-        np.multiply(v, s, out=out[:, 1, :])
-        out[:, 2, :] = omega
+    def rates(self, state: FloatArray, direction: FloatArray, out: FloatArray) -> None:
+        """(14) under the law: d/dt of the state (3, n, B) into ``out``; keeps the commands.
 
-    def _direction_terms(
-        self,
-        c: FloatArray,
-        s: FloatArray,
-        px: FloatArray | float,
-        py: FloatArray | float,
-        along_out: FloatArray,
-        across_out: FloatArray,
-    ) -> None:
-        """c (h . p) into ``along_out`` and k c (h_perp . p) into ``across_out``."""
-        tmp = self.tmp
-        np.multiply(c, px, out=along_out)
-        np.multiply(s, py, out=tmp)
-        along_out += tmp
-        along_out *= self.speed
-        np.multiply(c, py, out=across_out)
-        np.multiply(s, px, out=tmp)
-        across_out -= tmp
-        across_out *= self.turn_speed
+        direction: (2, n, B) or (2, 1, 1) unit desired direction p. The steps are
+        unicycle_command's, on (east, north) pairs held along axis 0: h = (c, s),
+        h . x = c x_e + s x_n and h_perp . x = c x_n - s x_e.
+        """
+        u = self.formation_term(state)
+        h = self.heading
+        np.cos(state[2], out=h[0])
+        np.sin(state[2], out=h[1])
+        prod = self.products
+        term = self.formation
+        np.multiply(h, u, out=prod)
+        np.add(prod[0], prod[1], out=term[0])
+        np.multiply(h, u[::-1], out=prod)
+        np.subtract(prod[0], prod[1], out=term[1])
+        if self.turn_gain != 1.0:
+            term[1] *= self.turn_gain
+        saturated = self.params.saturated
+        if saturated:
+            np.maximum(term, self.term_low, out=term)
+            np.minimum(term, self.term_high, out=term)
+        command = self.command
+        np.multiply(h, direction, out=prod)
+        np.add(prod[0], prod[1], out=command[0])
+        np.multiply(h, direction[::-1], out=prod)
+        np.subtract(prod[0], prod[1], out=command[1])
+        command *= self.direction_gain
+        command += term
+        if saturated:
+            np.maximum(command, self.command_low, out=command)
+            np.minimum(command, self.command_high, out=command)
+        np.multiply(command[0], h, out=out[:2])
+        out[2] = command[1]
