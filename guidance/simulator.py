@@ -6,16 +6,17 @@ counter-clockwise. Vectorised over agents: no loop over agents inside a step.
 simulate_batch flies B flights at once: initial poses (B, n, 3), and per flight
 a gain scale and a desired speed. Its fixed-step RK4 evaluates the law and (14)
 for every agent of every flight in one pass of array operations, on arrays
-laid out (n, 3, B): agent, component, flight. The sums over each agent's edges
-are sparse (2m, n) and (n, 2m) products with B contiguous columns, which
-accumulate the edges in the order np.add.at does in FormationLaw.formation_term,
-and the law (20)/(21) repeats unicycle_command's operations, in its order, on
-split components. A flight of a batch is therefore bit for bit the flight
-alone (tests/guidance/test_simulator_batch.py checks both against
-FormationLaw.commands). The copy exists because numpy's per-call overhead
-dominates: unicycle_command on (..., 2) arrays costs about 100 us per call at
-1000 agents, where this pass costs a few tens of microseconds.
-simulate (one flight) runs the same RK4 with B = 1.
+laid out (3, n, B): component, agent, flight. The sums over each agent's edges
+are sparse (m, n) and (n, 2m) products with B contiguous columns, which form
+each edge's term as edge_terms does and accumulate them in the order np.add.at
+does in FormationLaw.formation_term; the law (20)/(21) repeats
+unicycle_command's operations, in its order, on split components. A flight of
+a batch is therefore bit for bit that flight alone, and bit for bit the RK4 on
+FormationLaw.commands that simulate ran before (tests/guidance/test_simulator_batch.py
+checks both). The law is restated here, not called, because numpy's per-call
+overhead dominates: unicycle_command on (..., 2) arrays costs about 100 us a call
+at 1000 agents, this whole pass a few tens. simulate (one flight) runs the
+same RK4 with B = 1.
 """
 
 from __future__ import annotations
