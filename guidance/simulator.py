@@ -307,7 +307,7 @@ class _ClosedLoop:
             # What EdgeGains.scaled computes: a * s and b * s.
             a = a * gain_scales[None, :]
             b = b * gain_scales[None, :]
-        self.a, self.b = a, b
+        self.a, self.b, self.minus_b = a, b, -b
         # q_j - q_i per edge: -1 and +1 in each row, so the product is the exact difference.
         pairs = np.stack([owner[:m], neighbour[:m]], axis=1).reshape(-1)
         self.difference = sp.csr_matrix(
@@ -364,7 +364,7 @@ class _ClosedLoop:
 
         Per directed edge, A_owner,neighbour (q_neighbour - q_owner) as edge_terms
         computes it, both directions from one set of products: for i -> j,
-        (a rx + b ry, a ry - b rx); for j -> i, (b ry - a rx, -(b rx + a ry)).
+        (a rx + b ry, a ry - b rx); for j -> i, (b ry - a rx, -b rx - a ry).
         """
         m, b = self.m, self.flights
         np.copyto(self.positions, state[:2].transpose(1, 0, 2))
@@ -373,15 +373,14 @@ class _ClosedLoop:
         p1, p2, p3, p4 = self.edge_products
         np.multiply(self.a, rx, out=p1)
         np.multiply(self.b, ry, out=p2)
-        np.multiply(self.b, rx, out=p3)
+        np.multiply(self.minus_b, rx, out=p3)  # -b rx
         np.multiply(self.a, ry, out=p4)
         t = self.terms
         fwd_x, fwd_y, rev_x, rev_y = t[:m, :b], t[:m, b:], t[m:, :b], t[m:, b:]
         np.add(p1, p2, out=fwd_x)
-        np.subtract(p4, p3, out=fwd_y)
+        np.add(p3, p4, out=fwd_y)
         np.subtract(p2, p1, out=rev_x)
-        np.add(p3, p4, out=rev_y)
-        np.negative(rev_y, out=rev_y)
+        np.subtract(p3, p4, out=rev_y)
         if self.scale_term is not None and self.desired is not None:
             shaped = self.scale_term.f(np.sqrt(rx * rx + ry * ry) - self.desired)
             np.multiply(shaped, rx, out=p1)
