@@ -14,7 +14,9 @@ from formation_cli.figures import (
 )
 from formation_cli.run_directory import new_run_directory, write_metrics
 from guidance.gain_cache import designed_gains
+from guidance.gain_design import AUTO_EXACT_MAX_AGENTS
 from guidance.gain_file import gains_path, save_design
+from guidance.gain_record import METHOD_CHOICES
 from guidance.kinematic_run import run_kinematic
 from guidance.mission import load_mission
 
@@ -47,6 +49,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     add_common_arguments(design)
     design.add_argument("--redesign", action="store_true", help="ignore cached gains")
     design.add_argument(
+        "--method",
+        choices=METHOD_CHOICES,
+        default="auto",
+        help="exact: the SDP through cvxpy; fast: the structured barrier method; auto: exact "
+        f"up to {AUTO_EXACT_MAX_AGENTS} agents, fast above (default: %(default)s)",
+    )
+    design.add_argument(
         "--export",
         type=Path,
         default=None,
@@ -70,13 +79,19 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 def design_command(args: argparse.Namespace) -> int:
     """Design (or re-design with --redesign) the mission's gains and print the result."""
     mission = load_mission(args.mission)
-    design = designed_gains(mission, args.cache_dir, redesign=args.redesign)
+    design = designed_gains(mission, args.cache_dir, redesign=args.redesign, method=args.method)
     if args.export is not None:
         save_design(mission, design, args.export)
     print(
         f"mission      {mission.name} "
         f"({mission.agent_count} agents, {len(mission.graph.edges)} edges)"
     )
+    picked = (
+        f" (auto: exact up to {AUTO_EXACT_MAX_AGENTS} agents, fast above)"
+        if args.method == "auto"
+        else ""
+    )
+    print(f"method       {design.method}{picked}")
     print(f"form         {design.form}, ||A||_2 <= {design.norm_bound:g}")
     print(f"solver       {design.solver} ({design.status}), {design.solve_time_s * 1e3:.1f} ms")
     print(f"gamma        {design.gamma:.6f} 1/s")

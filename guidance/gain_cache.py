@@ -12,20 +12,27 @@ from pathlib import Path
 
 from guidance.errors import GainDesignError
 from guidance.gain_file import gains_path, load_design, save_design
-from guidance.gain_record import GainDesign
+from guidance.gain_record import GainDesign, MethodChoice
 from guidance.mission import Mission
 
 logger = logging.getLogger(__name__)
 
 
-def designed_gains(mission: Mission, cache_dir: Path, redesign: bool = False) -> GainDesign:
-    """The mission's gains from the cache, or designed now and cached."""
+def designed_gains(
+    mission: Mission, cache_dir: Path, redesign: bool = False, method: MethodChoice = "auto"
+) -> GainDesign:
+    """The mission's gains from the cache, or designed now and cached.
+
+    With ``method`` exact or fast, cached gains of the other method are designed again.
+    """
     path = gains_path(mission, cache_dir)
     if path.exists() and not redesign:
         try:
             design = load_design(mission, path)
-            logger.info("gains for %s read from %s", mission.name, path)
-            return design
+            if method in ("auto", design.method):
+                logger.info("gains for %s read from %s", mission.name, path)
+                return design
+            logger.info("cached gains are %s, %s asked for: designing again", design.method, method)
         except GainDesignError as err:
             logger.warning("%s; designing again", err)
     # Imported here, not at the top: a companion computer flies cached or exported gains
@@ -39,9 +46,16 @@ def designed_gains(mission: Mission, cache_dir: Path, redesign: bool = False) ->
             "(pip install 'formation-guidance[sim]'), or design elsewhere with "
             "`formation design MISSION --export gains.json` and fly with --gains gains.json"
         ) from err
-    logger.info("designing gains for %s (%d agents)", mission.name, mission.agent_count)
+    chosen = gain_design.design_method(method, mission.agent_count)
+    logger.info(
+        "designing gains for %s (%d agents, %s method)", mission.name, mission.agent_count, chosen
+    )
     design = gain_design.design_gains(
-        mission.formation, mission.graph, norm_bound=mission.norm_bound, form=mission.design_form
+        mission.formation,
+        mission.graph,
+        norm_bound=mission.norm_bound,
+        form=mission.design_form,
+        method=chosen,
     )
     save_design(mission, design, path)
     logger.info("gains for %s written to %s", mission.name, path)

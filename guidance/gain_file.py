@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from guidance.errors import GainDesignError
-from guidance.gain_record import DESIGN_FORMS, GainDesign, verify_gains
+from guidance.gain_record import DESIGN_FORMS, DESIGN_METHODS, GainDesign, verify_gains
 from guidance.gains import EdgeGains
 from guidance.mission import Mission
 
@@ -45,6 +45,7 @@ def save_design(mission: Mission, design: GainDesign, path: Path) -> None:
         "status": design.status,
         "solve_time_s": design.solve_time_s,
         "norm_bound_per_s": design.norm_bound,
+        "method": design.method,
         "verification": {
             "passed": True,
             "conditions": "A symmetric; exactly 4 zero eigenvalues spanning range(N); "
@@ -91,7 +92,13 @@ def load_design(mission: Mission, path: Path) -> GainDesign:
         form = payload["form"]
         if form not in DESIGN_FORMS:
             raise ValueError(f"form {form!r} is not one of {DESIGN_FORMS}")
-        eigenvalues = verify_gains(mission.formation, gains, 1e-5 * norm_bound)
+        eigenvalues = verify_gains(
+            mission.formation, gains, 1e-5 * norm_bound, norm_bound=norm_bound
+        )
+        # Files written before the fast method existed have no method: they were exact.
+        method = payload.get("method", "exact")
+        if method not in DESIGN_METHODS:
+            raise ValueError(f"method {method!r} is not one of {DESIGN_METHODS}")
         return GainDesign(
             gains=gains,
             gamma=float(payload["gamma_per_s"]),
@@ -101,6 +108,7 @@ def load_design(mission: Mission, path: Path) -> GainDesign:
             status=str(payload["status"]),
             solve_time_s=float(payload["solve_time_s"]),
             norm_bound=norm_bound,
+            method=method,
         )
     except GainDesignError as err:
         raise GainDesignError(f"{path}: {err}") from err

@@ -19,6 +19,10 @@ from guidance.gains import EdgeGains
 FloatArray = NDArray[np.float64]
 DesignForm = Literal["complex", "real"]
 DESIGN_FORMS: tuple[DesignForm, ...] = ("complex", "real")
+DesignMethod = Literal["exact", "fast"]
+DESIGN_METHODS: tuple[DesignMethod, ...] = ("exact", "fast")
+MethodChoice = Literal["auto", "exact", "fast"]
+METHOD_CHOICES: tuple[MethodChoice, ...] = ("auto", "exact", "fast")
 
 
 @dataclass(frozen=True, eq=False)
@@ -32,22 +36,29 @@ class GainDesign:
     eigenvalues: FloatArray
     """(2n,) eigenvalues of the real A, ascending, 1/s."""
     form: DesignForm
-    """Which SDP form was solved."""
+    """Which SDP form was solved (the fast method always solves the complex one)."""
     solver: str
-    """The solver that produced the accepted solution."""
+    """The solver that produced the accepted solution (barrier for the fast method)."""
     status: str
-    """cvxpy's status for that solve (optimal or optimal_inaccurate)."""
+    """optimal, or optimal_inaccurate (cvxpy's word; for the fast method: the
+    step budget ran out before the gap bound met its tolerance)."""
     solve_time_s: float
-    """Wall time of the accepted solve, s."""
+    """Wall time of the accepted solve, s (for the fast method including its setup)."""
     norm_bound: float
     """The bound on the spectral norm of A used in the design, 1/s."""
+    method: DesignMethod = "exact"
+    """exact (the SDP through cvxpy) or fast (the structured barrier method)."""
 
 
-def verify_gains(formation: Formation, gains: EdgeGains, tolerance: float) -> FloatArray:
+def verify_gains(
+    formation: Formation, gains: EdgeGains, tolerance: float, *, norm_bound: float | None = None
+) -> FloatArray:
     """Check Theorem 1's conditions with numpy; return the eigenvalues, ascending.
 
     A must be symmetric, have exactly four eigenvalues within ``tolerance`` of
-    zero whose eigenvectors span range(N), and all others below -tolerance.
+    zero whose eigenvectors span range(N), and all others below -tolerance;
+    with ``norm_bound``, no eigenvalue may exceed it in magnitude by more than
+    ``tolerance``. Dense eigh of the real (2n, 2n) A: 0.3 s at n = 500.
     """
     matrix = gains.real_matrix()
     scale = max(float(np.max(np.abs(matrix))), 1.0)
@@ -65,6 +76,11 @@ def verify_gains(formation: Formation, gains: EdgeGains, tolerance: float) -> Fl
     if np.any(eigenvalues[~near_zero] >= 0):
         raise GainDesignError(
             f"verification: positive eigenvalue {float(eigenvalues.max()):.3g} outside the kernel"
+        )
+    if norm_bound is not None and float(np.max(np.abs(eigenvalues))) > norm_bound + tolerance:
+        raise GainDesignError(
+            f"verification: ||A||_2 = {float(np.max(np.abs(eigenvalues))):.6g} exceeds the "
+            f"bound {norm_bound:g}"
         )
     kernel = formation.kernel_basis()
     basis, _ = np.linalg.qr(kernel)

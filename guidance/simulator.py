@@ -2,6 +2,21 @@
 
 State: poses (n, 3) [east_m, north_m, yaw_rad] in ENU, yaw from east,
 counter-clockwise. Vectorised over agents: no loop over agents inside a step.
+
+simulate_batch flies B flights at once: initial poses (B, n, 3), and per flight
+a gain scale and a desired speed. Its fixed-step RK4 evaluates the law and (14)
+for every agent of every flight in one pass of array operations, on arrays
+laid out (3, n, B): component, agent, flight. The sums over each agent's edges
+are sparse (m, n) and (n, 2m) products with B contiguous columns, which form
+each edge's term as edge_terms does and accumulate them in the order np.add.at
+does in FormationLaw.formation_term; the law (20)/(21) repeats
+unicycle_command's operations, in its order, on split components. A flight of
+a batch is therefore bit for bit that flight alone, and bit for bit the RK4 on
+FormationLaw.commands that simulate ran before (tests/guidance/test_simulator_batch.py
+checks both). The law is restated here, not called, because numpy's per-call
+overhead dominates: unicycle_command on (..., 2) arrays costs about 100 us a call
+at 1000 agents, this whole pass a few tens. simulate (one flight) runs the
+same RK4 with B = 1.
 """
 
 from __future__ import annotations
@@ -11,11 +26,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
 from guidance.control_laws import FormationLaw
-from guidance.errors import check_shape
+from guidance.errors import ShapeError, check_shape
 from guidance.mission import INTEGRATORS, IntegratorName
 from guidance.navigation import DirectionPlan
 
@@ -38,6 +54,35 @@ class SimulationResult:
     """(T, n, 2) the unit desired direction p of each agent at each sample."""
 
 
+@dataclass(frozen=True, eq=False)
+class BatchSimulationResult:
+    """B flights of one formation, sampled at the same times."""
+
+    times_s: FloatArray
+    """(T,) sample times, s."""
+    poses: FloatArray
+    """(B, T, n, 3) poses [east_m, north_m, yaw_rad] (ENU, yaw from east, CCW)."""
+    commands: FloatArray
+    """(B, T, n, 2) commands in force at each sample: [v_m_s, omega_rad_s]."""
+    directions: FloatArray
+    """(B, T, n, 2) the unit desired direction p of each agent at each sample."""
+    gain_scales: FloatArray
+    """(B,) factor on the law's gains in each flight."""
+    speeds_m_s: FloatArray
+    """(B,) desired speed c of each flight, m/s."""
+
+    @property
+    def flight_count(self) -> int:
+        """Number of flights B."""
+        return int(self.poses.shape[0])
+
+    def flight(self, index: int) -> SimulationResult:
+        """Flight ``index`` as a SimulationResult (views, no copy)."""
+        return SimulationResult(
+            self.times_s, self.poses[index], self.commands[index], self.directions[index]
+        )
+
+
 def unicycle_rates(poses: FloatArray, commands: FloatArray) -> FloatArray:
     """(14): d/dt [x, y, theta] for poses (n, 3) under commands (n, 2) [v, omega]."""
     theta = poses[:, 2]
@@ -57,17 +102,20 @@ def simulate(
     """Fly ``law`` on Dubins unicycles from ``initial_poses`` (n, 3) for ``duration_s``.
 
     rk4 is a fixed-step classical Runge-Kutta with the law evaluated at every
-    stage (continuous feedback); ode45 is scipy's adaptive RK45 with
-    rtol = atol = 1e-6, as the authors' MATLAB runs. Samples every ``step_s``.
-    ``progress`` is called with the simulated time after each sample.
+    stage (continuous feedback), run as a batch of one flight (simulate_batch);
+    ode45 is scipy's adaptive RK45 with rtol = atol = 1e-6, as the authors'
+    MATLAB runs. Samples every ``step_s``. ``progress`` is called with the
+    simulated time after each sample.
     """
     if integrator not in INTEGRATORS:
         raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
-    if not (np.isfinite(duration_s) and duration_s > 0 and np.isfinite(step_s) and step_s > 0):
-        raise ValueError(f"duration and step must be positive, got {duration_s}, {step_s}")
+    _check_span(duration_s, step_s)
     x0 = np.array(initial_poses, dtype=float)
     n = law.agent_count
     check_shape("initial_poses", x0.shape, (n, 3))
+    if integrator == "rk4":
+        batch = simulate_batch(law, plan, x0[None], duration_s, step_s, progress=progress)
+        return batch.flight(0)
     steps = round(duration_s / step_s)
     times = np.arange(steps + 1, dtype=float) * step_s
     poses = np.empty((steps + 1, n, 3))
@@ -83,7 +131,7 @@ def simulate(
 
     x = x0
     dense: FloatArray | None = None
-    if integrator == "ode45" and plan.waypoints_m is None:
+    if plan.waypoints_m is None:
         # One adaptive solve over the whole span when p never changes.
         p0 = plan.directions(legs)
         solution = solve_ivp(
@@ -104,18 +152,276 @@ def simulate(
             progress(float(times[k]))
         if k == steps or dense is not None:
             continue
-        if integrator == "rk4":
-            k1 = rates(x, p)
-            k2 = rates(x + 0.5 * step_s * k1, p)
-            k3 = rates(x + 0.5 * step_s * k2, p)
-            k4 = rates(x + step_s * k3, p)
-            x = x + (step_s / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        else:
-            solution = solve_ivp(
-                flat_rates(p), (0.0, step_s), x.reshape(-1), method="RK45", rtol=1e-6, atol=1e-6
-            )
-            if not solution.success:
-                raise RuntimeError(f"ode45 failed at t = {times[k]:.2f} s: {solution.message}")
-            x = solution.y[:, -1].reshape(n, 3)
+        solution = solve_ivp(
+            flat_rates(p), (0.0, step_s), x.reshape(-1), method="RK45", rtol=1e-6, atol=1e-6
+        )
+        if not solution.success:
+            raise RuntimeError(f"ode45 failed at t = {times[k]:.2f} s: {solution.message}")
+        x = solution.y[:, -1].reshape(n, 3)
         legs = plan.advance(x[:, :2], legs)
     return SimulationResult(times, poses, commands, directions)
+
+
+def _check_span(duration_s: float, step_s: float) -> None:
+    if not (np.isfinite(duration_s) and duration_s > 0 and np.isfinite(step_s) and step_s > 0):
+        raise ValueError(f"duration and step must be positive, got {duration_s}, {step_s}")
+
+
+def _per_flight(name: str, values: ArrayLike | None, default: float, flights: int) -> FloatArray:
+    """A (B,) array of positive finite values, ``default`` for each flight if None."""
+    if values is None:
+        return np.full(flights, default)
+    out = np.array(values, dtype=float)
+    check_shape(name, out.shape, (flights,))
+    if not np.all(np.isfinite(out) & (out > 0)):
+        raise ValueError(f"{name} must be positive and finite, got {out.tolist()}")
+    return out
+
+
+def simulate_batch(
+    law: FormationLaw,
+    plan: DirectionPlan,
+    initial_poses: ArrayLike,
+    duration_s: float,
+    step_s: float,
+    *,
+    gain_scales: ArrayLike | None = None,
+    speeds_m_s: ArrayLike | None = None,
+    sample_every_steps: int = 1,
+    progress: Callable[[float], None] | None = None,
+) -> BatchSimulationResult:
+    """Fly B flights of ``law`` at once with fixed-step RK4, from ``initial_poses`` (B, n, 3).
+
+    gain_scales: (B,) factor on the law's gains per flight (default 1: the
+    law's gains as they are); speeds_m_s: (B,) desired speed c per flight, m/s
+    (default the law's). Each flight follows ``plan``, every agent tracking its
+    own leg of a route. A sample is kept every ``sample_every_steps`` steps of
+    ``step_s`` and at the end: the history takes B T n 56 bytes, so thin it for
+    large batches. ``progress`` is called with the simulated time after each sample.
+
+    A flight gives the same numbers, bit for bit, as simulate() of the law with
+    its gains scaled by the flight's factor and its speed set to the flight's.
+    """
+    _check_span(duration_s, step_s)
+    if not (isinstance(sample_every_steps, int) and sample_every_steps >= 1):
+        raise ValueError(f"sample_every_steps must be a positive integer, got {sample_every_steps}")
+    x0 = np.array(initial_poses, dtype=float)
+    n = law.agent_count
+    check_shape("initial_poses", x0.shape, (None, n, 3))
+    flights = x0.shape[0]
+    if flights == 0:
+        raise ShapeError("initial_poses: a batch needs at least one flight")
+    if not np.all(np.isfinite(x0)):
+        raise ValueError("initial_poses must be finite")
+    scales = None if gain_scales is None else _per_flight("gain_scales", gain_scales, 1.0, flights)
+    speeds = _per_flight("speeds_m_s", speeds_m_s, law.params.speed_m_s, flights)
+    loop = _ClosedLoop(law, flights, scales, None if speeds_m_s is None else speeds)
+
+    steps = round(duration_s / step_s)
+    kept = [k for k in range(steps + 1) if k % sample_every_steps == 0 or k == steps]
+    times = np.asarray(kept, dtype=float) * step_s
+    poses = np.empty((flights, len(kept), n, 3))
+    commands = np.empty((flights, len(kept), n, 2))
+    directions = np.empty((flights, len(kept), n, 2))
+
+    state = np.ascontiguousarray(x0.transpose(2, 1, 0))  # (3, n, B)
+    route = plan.waypoints_m is not None
+    legs = plan.advance(x0[..., :2].reshape(-1, 2), np.zeros(flights * n, dtype=np.int64))
+    half = 0.5 * step_s
+    sixth = step_s / 6.0
+    k1, k2, k3, k4 = (np.empty_like(state) for _ in range(4))
+    stage = np.empty_like(state)
+    sample = 0
+    p = plan.directions(legs)  # (B n, 2)
+    direction = loop.directions(p)
+    for k in range(steps + 1):
+        if route and k > 0:
+            p = plan.directions(legs)
+            direction = loop.directions(p)
+        loop.rates(state, direction, k1)
+        if k == kept[sample]:
+            poses[:, sample] = state.transpose(2, 1, 0)
+            commands[:, sample] = loop.command.transpose(2, 1, 0)
+            directions[:, sample] = p.reshape(flights, n, 2)
+            sample += 1
+            if progress is not None:
+                progress(float(k * step_s))
+        if k == steps:
+            break
+        np.multiply(k1, half, out=stage)
+        stage += state
+        loop.rates(stage, direction, k2)
+        np.multiply(k2, half, out=stage)
+        stage += state
+        loop.rates(stage, direction, k3)
+        np.multiply(k3, step_s, out=stage)
+        stage += state
+        loop.rates(stage, direction, k4)
+        # x + (h / 6) (k1 + 2 k2 + 2 k3 + k4), summed left to right as simulate always has.
+        np.multiply(k2, 2.0, out=stage)
+        np.add(k1, stage, out=stage)
+        np.multiply(k3, 2.0, out=k1)
+        stage += k1
+        stage += k4
+        stage *= sixth
+        state += stage
+        if route:
+            positions = state[:2].transpose(2, 1, 0).reshape(-1, 2)
+            legs = plan.advance(positions, legs)
+    return BatchSimulationResult(
+        times, poses, commands, directions, np.ones(flights) if scales is None else scales, speeds
+    )
+
+
+class _ClosedLoop:
+    """The law (2) or (9) with (20) or (21), closed with (14), for B flights at once.
+
+    Arrays are laid out component first, then agent, then flight: state
+    (3, n, B) [east, north, yaw], (east, north) pairs and commands (2, n, B),
+    so every operation runs over n B contiguous numbers; the sums over edges
+    take positions as (n, 2B). See the module
+    docstring for why the law is restated here and how it stays identical.
+    """
+
+    def __init__(
+        self,
+        law: FormationLaw,
+        flights: int,
+        gain_scales: FloatArray | None,
+        speeds_m_s: FloatArray | None,
+    ) -> None:
+        n = law.agent_count
+        owner, neighbour, blocks = law.gains.directed_blocks()
+        m = owner.shape[0] // 2
+        self.n = n
+        self.m = m
+        self.flights = flights
+        self.params = law.params
+        # directed_blocks lists each edge (i, j), i < j, as i -> j with [[a, b], [-b, a]],
+        # then as j -> i with the transpose; the relative position flips sign.
+        a = blocks[:m, 0, 0][:, None]
+        b = blocks[:m, 0, 1][:, None]
+        if gain_scales is not None:
+            # What EdgeGains.scaled computes: a * s and b * s.
+            a = a * gain_scales[None, :]
+            b = b * gain_scales[None, :]
+        self.a, self.b, self.minus_b = a, b, -b
+        # q_j - q_i per edge: -1 and +1 in each row, so the product is the exact difference.
+        pairs = np.stack([owner[:m], neighbour[:m]], axis=1).reshape(-1)
+        self.difference = sp.csr_matrix(
+            (np.tile([-1.0, 1.0], m), (np.repeat(np.arange(m), 2), pairs)), shape=(m, n)
+        )
+        # u_i = the sum of its directed edges' terms, in directed-edge order (as np.add.at).
+        self.gather = sp.csr_matrix((np.ones(2 * m), (owner, np.arange(2 * m))), shape=(n, 2 * m))
+        self.gather.sort_indices()
+        self.scale_term = law.params.scale_term
+        self.desired: FloatArray | None = None
+        if self.scale_term is not None and law.edge_distances_m is not None:
+            self.desired = np.asarray(law.edge_distances_m, dtype=float)[:, None]
+        self.terms = np.empty((2 * m, 2 * flights))
+        self.edge_products = np.empty((4, m, flights))
+        self.positions = np.empty((n, 2, flights))
+        params = law.params
+        speed = params.speed_m_s if speeds_m_s is None else speeds_m_s[None, :]
+        # Factors on (h . p, h_perp . p): c and k c, as unicycle_command forms them.
+        self.direction_gain = np.stack(
+            np.broadcast_arrays(speed, params.turn_gain_rad_per_m * speed)
+        ).reshape(2, 1, -1)
+        self.turn_gain = params.turn_gain_rad_per_m
+        limits = params.limits
+        # (along, across) saturation of (21)-(24), then v in [v_min, v_max], |omega| <= omega_max.
+        self.term_low = np.array([-limits.u_max_m_s, -limits.omega_max_rad_s]).reshape(2, 1, 1)
+        self.term_high = -self.term_low
+        self.command_low = np.array([limits.v_min_m_s, -limits.omega_max_rad_s]).reshape(2, 1, 1)
+        self.command_high = np.array([limits.v_max_m_s, limits.omega_max_rad_s]).reshape(2, 1, 1)
+        shape = (2, n, flights)
+        self.u = np.empty(shape)
+        self.heading = np.empty(shape)  # (cos, sin) of the yaw
+        self.products = np.empty(shape)
+        self.formation = np.empty(shape)  # (h . u, h_perp . u)
+        self.command = np.empty(shape)  # (v, omega)
+
+    @property
+    def v(self) -> FloatArray:
+        """(n, B) speed commands of the last evaluation, m/s."""
+        return self.command[0]
+
+    @property
+    def omega(self) -> FloatArray:
+        """(n, B) turn-rate commands of the last evaluation, rad/s."""
+        return self.command[1]
+
+    def directions(self, p: FloatArray) -> FloatArray:
+        """p (B n, 2) as (2, n, B), or (2, 1, 1) when every agent has the same."""
+        if np.all(p == p[0]):
+            return p[0].reshape(2, 1, 1).copy()
+        return np.ascontiguousarray(p.reshape(self.flights, self.n, 2).transpose(2, 1, 0))
+
+    def formation_term(self, state: FloatArray) -> FloatArray:
+        """u (2, n, B) [east, north], from the state (3, n, B).
+
+        Per directed edge, A_owner,neighbour (q_neighbour - q_owner) as edge_terms
+        computes it, both directions from one set of products: for i -> j,
+        (a rx + b ry, a ry - b rx); for j -> i, (b ry - a rx, -b rx - a ry).
+        """
+        m, b = self.m, self.flights
+        np.copyto(self.positions, state[:2].transpose(1, 0, 2))
+        relative = self.difference @ self.positions.reshape(self.n, 2 * b)  # (m, 2B)
+        rx, ry = relative[:, :b], relative[:, b:]
+        p1, p2, p3, p4 = self.edge_products
+        np.multiply(self.a, rx, out=p1)
+        np.multiply(self.b, ry, out=p2)
+        np.multiply(self.minus_b, rx, out=p3)  # -b rx
+        np.multiply(self.a, ry, out=p4)
+        t = self.terms
+        fwd_x, fwd_y, rev_x, rev_y = t[:m, :b], t[:m, b:], t[m:, :b], t[m:, b:]
+        np.add(p1, p2, out=fwd_x)
+        np.add(p3, p4, out=fwd_y)
+        np.subtract(p2, p1, out=rev_x)
+        np.subtract(p3, p4, out=rev_y)
+        if self.scale_term is not None and self.desired is not None:
+            shaped = self.scale_term.f(np.sqrt(rx * rx + ry * ry) - self.desired)
+            np.multiply(shaped, rx, out=p1)
+            np.multiply(shaped, ry, out=p2)
+            fwd_x += p1
+            fwd_y += p2
+            rev_x -= p1
+            rev_y -= p2
+        np.copyto(self.u, (self.gather @ t).reshape(self.n, 2, b).transpose(1, 0, 2))
+        return self.u
+
+    def rates(self, state: FloatArray, direction: FloatArray, out: FloatArray) -> None:
+        """(14) under the law: d/dt of the state (3, n, B) into ``out``; keeps the commands.
+
+        direction: (2, n, B) or (2, 1, 1) unit desired direction p. The steps are
+        unicycle_command's, on (east, north) pairs held along axis 0: h = (c, s),
+        h . x = c x_e + s x_n and h_perp . x = c x_n - s x_e.
+        """
+        u = self.formation_term(state)
+        h = self.heading
+        np.cos(state[2], out=h[0])
+        np.sin(state[2], out=h[1])
+        prod = self.products
+        term = self.formation
+        np.multiply(h, u, out=prod)
+        np.add(prod[0], prod[1], out=term[0])
+        np.multiply(h, u[::-1], out=prod)
+        np.subtract(prod[0], prod[1], out=term[1])
+        if self.turn_gain != 1.0:
+            term[1] *= self.turn_gain
+        saturated = self.params.saturated
+        if saturated:
+            np.maximum(term, self.term_low, out=term)
+            np.minimum(term, self.term_high, out=term)
+        command = self.command
+        np.multiply(h, direction, out=prod)
+        np.add(prod[0], prod[1], out=command[0])
+        np.multiply(h, direction[::-1], out=prod)
+        np.subtract(prod[0], prod[1], out=command[1])
+        command *= self.direction_gain
+        command += term
+        if saturated:
+            np.maximum(command, self.command_low, out=command)
+            np.minimum(command, self.command_high, out=command)
+        np.multiply(command[0], h, out=out[:2])
+        out[2] = command[1]
