@@ -257,7 +257,9 @@ class MemoryNetwork:
     ) -> MemoryStats:
         """Step until ``duration_s`` of simulated time or until ``stop(t)`` says so.
 
-        ``progress(t)`` is called after every step (keep it cheap).
+        ``progress(t)`` is called after every step (keep it cheap). The tlogs are flushed
+        when it returns (readable at once) and stay open for another run; :meth:`close`
+        closes them.
         """
         end_s = self.time_s + duration_s
         try:
@@ -268,8 +270,14 @@ class MemoryNetwork:
                 if stop is not None and stop(self.time_s):
                     break
         finally:
-            self.close()
+            self.flush()
         return self.stats
+
+    def flush(self) -> None:
+        """Push every tlog's buffered records to the operating system."""
+        for tlog in (*self._endpoint_tlogs, *self._link_tlogs):
+            if tlog is not None:
+                tlog.flush()
 
     def close(self) -> None:
         """Flush and close every tlog (idempotent)."""

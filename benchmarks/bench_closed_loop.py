@@ -1,0 +1,166 @@
+"""Real-time factor of `formation run` for n aircraft: in memory, lockstep over UDP, free.
+
+For each formation size n (a jittered grid of J3Cub 100 m apart, 4-neighbour plus one
+diagonal edge per cell, the J3Cub triangle's gains and speeds, ADS-B neighbours), one
+table row with, all measured in the same run:
+
+- bound: the JSBSim fleet with its low-level autopilot alone (``fdm.Fleet.step`` at
+  ``formation sitl``'s step), holding its start commands: what no MAVLink loop can beat;
+- memory: ``formation run --network memory`` (endpoints, links and nodes in one process);
+- lockstep: ``formation run`` over UDP, lockstep (n + 1 processes), for the sizes in
+  --udp-counts;
+- free: ``formation run --clock realtime --speedup 10`` over UDP (today's free-running loop,
+  paced at 10x), for the sizes in --udp-counts.
+
+Each figure is simulated seconds per wall second over --sim-seconds (flown after start-up,
+without stopping at convergence); memory and lockstep also as a share of the bound.
+``--adsb-radius-m`` (default: the endpoint's default) limits the traffic each aircraft
+reports, as ArduPilot's ADSB_LIST_RADIUS does; the ``adsb`` column says which.
+
+Usage: PYTHONPATH=. python benchmarks/bench_closed_loop.py [--sim-seconds 20]
+       [--counts 6 20 50 100] [--udp-counts 6] [--adsb-radius-m R]
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from closed_loop.mission_fleet import build_fleet
+from fdm import AutopilotCommand
+from formation_cli.run_orchestration import RunSettings, fly, fly_in_memory
+from guidance.gain_cache import designed_gains
+from guidance.mission import Mission, load_mission
+from mavlink_bridge.autopilot.adsb import AdsbConfig
+from mavlink_bridge.autopilot.fleet_vehicle import FLEET_STEP_S
+
+REPO = Path(__file__).resolve().parents[1]
+TEMPLATE = REPO / "missions" / "j3cub-triangle.yaml"
+SPACING_M = 100.0
+
+
+def grid_mission(n: int, directory: Path, rng: np.random.Generator, radius_m: float | None) -> Path:
+    """A mission of n J3Cub on a jittered grid, written to ``directory``; returns its path."""
+    data: dict[str, Any] = yaml.safe_load(TEMPLATE.read_text(encoding="utf-8"))
+    cols = math.ceil(math.sqrt(n))
+    idx = np.arange(n)
+    positions = np.column_stack([idx % cols, idx // cols]).astype(float) * SPACING_M
+    positions += rng.normal(scale=5.0, size=positions.shape)
+    edges = []
+    for k in range(n):
+        r, c = divmod(k, cols)
+        for dr, dc in ((0, 1), (1, 0), (1, 1)):
+            j = (r + dr) * cols + (c + dc)
+            if c + dc < cols and j < n:
+                edges.append([k, j])
+    starts = positions * 1.3 + rng.normal(scale=20.0, size=positions.shape)
+    headings = 90.0 + rng.uniform(-30.0, 30.0, size=n)
+    data["name"] = f"bench-grid-{n}"
+    data["description"] = f"{n} J3Cub on a jittered grid (benchmarks/bench_closed_loop.py)"
+    data["formation"] = {"positions_m": positions.round(3).tolist()}
+    data["graph"] = {"edges": edges}
+    data["initial"] = {
+        "poses": [
+            [float(x), float(y), float(h)] for (x, y), h in zip(starts, headings, strict=True)
+        ]
+    }
+    if radius_m is not None:
+        data["links"] = {"adsb_radius_m": radius_m}
+    path = directory / f"bench-grid-{n}.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    return path
+
+
+def bound_factor(mission: Mission, sim_s: float) -> float:
+    """Simulated s per wall s of the JSBSim fleet with its autopilot alone."""
+    fleet = build_fleet(mission, rng=np.random.default_rng(0))
+    assert mission.aircraft is not None
+    hold = AutopilotCommand(
+        airspeed_m_s=mission.law.speed_m_s,
+        altitude_msl_m=mission.aircraft.altitude_msl_m,
+        turn_rate_rad_s=0.0,
+    )
+    for i in range(mission.agent_count):
+        fleet.set_command(i, hold)
+    steps = round(sim_s / FLEET_STEP_S)
+    start = time.perf_counter()
+    for _ in range(steps):
+        fleet.step(FLEET_STEP_S)
+    return steps * FLEET_STEP_S / (time.perf_counter() - start)
+
+
+def run_factor(
+    mission_path: Path, mission: Mission, sim_s: float, network: str, clock: str, out: Path
+) -> float:
+    """Simulated s per wall s of one `formation run` flight of ``sim_s`` (no early stop)."""
+    cache = out / "gains"
+    design = designed_gains(mission, cache)
+    settings = RunSettings(
+        mission_path=mission_path,
+        profile="ardupilot",
+        neighbours="adsb",
+        speedup=10.0,
+        margin_s=20.0,
+        duration_s=sim_s,
+        adsb_rate_hz=AdsbConfig().rate_hz,
+        cache_dir=cache,
+        wall_timeout_s=1200.0,
+        stop_at_convergence=False,
+        clock=clock,
+        network=network,
+    )
+    run_dir = out / f"{network}-{clock}-{mission.agent_count}"
+    run_dir.mkdir(parents=True)
+    if network == "memory":
+        start = time.perf_counter()
+        outcome = fly_in_memory(settings, mission, design, run_dir)
+        return outcome.sim_time_s / (time.perf_counter() - start)
+    outcome = fly(settings, mission, run_dir)
+    return outcome.sim_time_s / max(outcome.wall_time_s, 1e-9)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sim-seconds", type=float, default=20.0)
+    parser.add_argument("--counts", type=int, nargs="+", default=[6, 20, 50, 100])
+    parser.add_argument("--udp-counts", type=int, nargs="*", default=[6])
+    parser.add_argument("--adsb-radius-m", type=float, default=None)
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+    rng = np.random.default_rng(1)
+    radius = "default" if args.adsb_radius_m is None else f"{args.adsb_radius_m:g} m"
+    print(
+        f"formation run real-time factor, {args.sim_seconds:g} s simulated, ADS-B radius {radius}"
+    )
+    print(
+        f"{'n':>4} {'bound':>8} {'memory':>8} {'% bound':>8} {'lockstep':>9} {'% bound':>8} "
+        f"{'free':>6}"
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        directory = Path(tmp)
+        for n in args.counts:
+            path = grid_mission(n, directory, rng, args.adsb_radius_m)
+            mission = load_mission(path)
+            bound = bound_factor(mission, args.sim_seconds)
+            memory = run_factor(path, mission, args.sim_seconds, "memory", "lockstep", directory)
+            lockstep = free = math.nan
+            if n in args.udp_counts:
+                lockstep = run_factor(path, mission, args.sim_seconds, "udp", "lockstep", directory)
+                free = run_factor(path, mission, args.sim_seconds, "udp", "realtime", directory)
+            print(
+                f"{n:>4} {bound:>7.1f}x {memory:>7.1f}x {100 * memory / bound:>7.0f}% "
+                f"{lockstep:>8.1f}x {100 * lockstep / bound:>7.0f}% {free:>5.1f}x",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()
