@@ -54,10 +54,11 @@ MethodChoice = Literal["auto", "exact", "fast"]
 METHOD_CHOICES: tuple[MethodChoice, ...] = ("auto", "exact", "fast")
 
 # "auto" runs the exact SDP up to this many agents and the fast method above.
-# Measured by benchmarks/bench_design.py on the 2-core machine: both reach the
-# same gamma (to 1e-6) at n = 6, 9 and 20, where the exact solve takes 0.1-3 s
-# and the fast one 0.02-0.2 s; at n = 50 the exact one takes 10-15 s (SCS).
-# The small formations stay on the reference, the paper's among them.
+# Measured by benchmarks/bench_design.py on the shared 2-core machine: both
+# reach the same gamma (to 1e-6) at n = 6, 9 and 20, where the exact solve
+# takes 0.03-2.2 s and the fast one 0.02-0.08 s; at n = 50 the exact one takes
+# 19-23 s, at n = 100 7-14 minutes, the fast one 0.2-0.3 s and 0.9 s. The
+# small formations, the paper's among them, stay on the reference.
 AUTO_EXACT_MAX_AGENTS = 20
 
 # The default solver order: Clarabel first, SCS if Clarabel is missing or fails.
