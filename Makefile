@@ -33,9 +33,11 @@ test-fast: lint
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_guidance.py
+	$(BIN)/python benchmarks/bench_design.py --max-n 200
 	$(BIN)/python benchmarks/bench_fdm.py
 	$(BIN)/python benchmarks/bench_sitl.py
 	$(BIN)/python benchmarks/bench_node.py
+	$(BIN)/python benchmarks/bench_closed_loop.py
 
 clean:
 	rm -rf $(VENV) runs .formation-cache
