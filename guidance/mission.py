@@ -27,6 +27,7 @@ from guidance.frames import GeodeticOrigin, compass_deg_to_enu_yaw_rad, unit_vec
 from guidance.gain_record import DESIGN_FORMS, DesignForm, GainDesign
 from guidance.graph import SensingGraph
 from guidance.navigation import DirectionPlan
+from guidance.safety import SafetyConfig
 
 logger = logging.getLogger(__name__)
 
@@ -224,6 +225,8 @@ class Mission:
     """SHA-256 of the mission's content (not of its formatting)."""
     links: LinksConfig | None = None
     """MAVLink link settings of the flight runs, or None for the tools' defaults."""
+    safety: SafetyConfig | None = None
+    """The horizontal safety filter (``safety``), or None: off unless the mission enables it."""
 
     @property
     def agent_count(self) -> int:
@@ -547,6 +550,8 @@ def parse_mission(data: Any, source: str) -> Mission:
         _links(root.section("links"), source, formation.agent_count) if root.has("links") else None
     )
     root.used.add("links")
+    safety = _safety(root.section("safety"), formation, plan) if root.has("safety") else None
+    root.used.add("safety")
     root.close()
 
     content_hash = hashlib.sha256(
@@ -572,6 +577,7 @@ def parse_mission(data: Any, source: str) -> Mission:
         wind=wind,
         content_hash=content_hash,
         links=links,
+        safety=safety,
     )
 
 
@@ -814,6 +820,40 @@ def _link_fault(section: _Section, agent_count: int) -> LinkFault:
     )
     section.close()
     return fault
+
+
+def _safety(section: _Section, formation: Formation, plan: DirectionPlan) -> SafetyConfig:
+    """``safety: {distance_m, lookahead_m, gamma_per_s}``: the filter must leave the desired
+    formation itself admissible, or it would fight the law for ever."""
+    distance = section.number("distance_m", positive=True)
+    lookahead = section.number("lookahead_m", positive=True)
+    gamma = section.number("gamma_per_s", positive=True)
+    section.close()
+    config = SafetyConfig(distance, lookahead, gamma)
+    q = formation.positions_m
+    n = q.shape[0]
+    gaps = np.linalg.norm(q[None, :, :] - q[:, None, :], axis=-1)[~np.eye(n, dtype=bool)]
+    closest = float(np.min(gaps))
+    if distance >= closest:
+        section.fail(
+            section.key("distance_m"),
+            f"{distance} m is not less than the formation's smallest distance between two "
+            f"aircraft, {closest:.1f} m: the filter would keep the formation from forming",
+        )
+    # In formation, flying along each leg's p, every look-ahead point must clear D + l.
+    for direction in plan.leg_directions():
+        ahead = q[:, None, :] + lookahead * np.asarray(direction)[None, None, :]
+        clearance = np.linalg.norm(q[None, :, :] - ahead, axis=-1)
+        clearance[np.eye(n, dtype=bool)] = np.inf
+        i, j = np.unravel_index(int(np.argmin(clearance)), clearance.shape)
+        if clearance[i, j] < config.barrier_radius_m:
+            section.fail(
+                section.key("lookahead_m"),
+                f"in the desired formation agent {int(j)} is {clearance[i, j]:.1f} m from "
+                f"agent {int(i)}'s look-ahead point, less than distance_m + lookahead_m = "
+                f"{config.barrier_radius_m:.1f} m: reduce lookahead_m or distance_m",
+            )
+    return config
 
 
 def formation_law(mission: Mission, design: GainDesign) -> FormationLaw:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 
 import numpy as np
@@ -35,6 +35,7 @@ from guidance.frames import (
     rotate_into_frame,
 )
 from guidance.navigation import DirectionPlan
+from guidance.safety import SafetyConfig, filter_command
 
 logger = logging.getLogger(__name__)
 
@@ -132,6 +133,10 @@ class Decision:
     """Neighbours whose data was older than the timeout (or missing)."""
     direction_enu: tuple[float, float] | None = None
     """The desired direction p (east, north unit vector) of the decision; None with STOP."""
+    safety_modified: bool = False
+    """True when the safety filter changed the law's command (guidance.safety)."""
+    safety_feasible: bool = True
+    """False when the filter found no command meeting every constraint (safest one sent)."""
 
     @property
     def steering(self) -> bool:
@@ -159,6 +164,9 @@ class NodeConfig:
     """Neighbour data older than this (autopilot clock) turns the formation term off, s."""
     own_state_timeout_s: float = 1.0
     """Own state older than this stops steering, s."""
+    safety: SafetyConfig | None = None
+    """The horizontal safety filter on every aircraft heard (reports no older than
+    neighbour_timeout_s), or None: off."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
@@ -212,6 +220,8 @@ class GuidanceNode:
         self.config = config
         self._own: OwnState | None = None
         self._neighbours: dict[int, NeighbourReport] = {}
+        self._traffic: dict[int, NeighbourReport] = {}
+        self._safety_infeasible = False
         self._next_tick_s: float | None = None
         self._leg = 0
         self._last_mode: SteeringMode | None = None
@@ -235,6 +245,7 @@ class GuidanceNode:
         on the new clock is taken and a decision falls due at once."""
         self._own = None
         self._neighbours.clear()
+        self._traffic.clear()
         self._next_tick_s = None
         self._first_decision_s = None
         self._waiting_reported = False
@@ -248,13 +259,18 @@ class GuidanceNode:
         self._own = state
 
     def observe_neighbour(self, report: NeighbourReport) -> None:
-        """A neighbour report; reports of agents that are not neighbours are ignored."""
-        if report.agent not in self.config.gains.neighbours:
+        """A report of another aircraft: the law uses its neighbours', the safety filter
+        (when on) every aircraft's but its own."""
+        if report.agent in self.config.gains.neighbours:
+            reports = self._neighbours
+        elif self.config.safety is not None and report.agent != self.config.agent:
+            reports = self._traffic
+        else:
             return
-        previous = self._neighbours.get(report.agent)
+        previous = reports.get(report.agent)
         if previous is not None and report.time_s < previous.time_s:
             return
-        self._neighbours[report.agent] = report
+        reports[report.agent] = report
 
     def due(self, now_s: float) -> bool:
         """Whether a decision is due at ``now_s`` (autopilot clock)."""
@@ -306,8 +322,57 @@ class GuidanceNode:
             decision = Decision(
                 now_s, SteeringMode.FORMATION, v_f, omega_f, own, direction_enu=p_enu
             )
+        if cfg.safety is not None:
+            decision = self._filtered(decision, own, cfg.safety)
         self._report_transition(decision)
         return decision
+
+    def _filtered(self, decision: Decision, own: OwnState, safety: SafetyConfig) -> Decision:
+        """The decision with the safety filter applied against every aircraft heard."""
+        cfg = self.config
+        now_s = decision.time_s
+        heard = [
+            r
+            for r in (*self._neighbours.values(), *self._traffic.values())
+            if now_s - r.time_s <= cfg.neighbour_timeout_s
+        ]
+        relative = relative_positions_in_own_frame(own, heard, now_s)
+        yaw = float(compass_rad_to_enu_yaw_rad(own.heading_rad))
+        velocity = rotate_into_frame(
+            np.array([[r.velocity_east_m_s, r.velocity_north_m_s] for r in heard]).reshape(-1, 2),
+            yaw,
+        )
+        result = filter_command(
+            decision.speed_m_s,
+            decision.turn_rate_rad_s,
+            relative,
+            velocity,
+            safety,
+            cfg.law.limits,
+        )
+        if result.feasible == self._safety_infeasible:
+            self._safety_infeasible = not result.feasible
+            if result.feasible:
+                logger.warning(
+                    "agent %d: safety filter feasible again at t = %.2f s", cfg.agent, now_s
+                )
+            else:
+                logger.warning(
+                    "agent %d: safety filter infeasible at t = %.2f s (closest barrier %.0f m^2): "
+                    "flying the safest command v = %.1f m/s, omega = %.3f rad/s",
+                    cfg.agent,
+                    now_s,
+                    result.min_barrier_m2,
+                    result.speed_m_s,
+                    result.turn_rate_rad_s,
+                )
+        return replace(
+            decision,
+            speed_m_s=result.speed_m_s,
+            turn_rate_rad_s=result.turn_rate_rad_s,
+            safety_modified=result.modified,
+            safety_feasible=result.feasible,
+        )
 
     def _direction(self, own: OwnState) -> FloatArray:
         plan = self.config.plan

@@ -41,6 +41,7 @@ def node_config(mission: Mission, design: GainDesign, agent: int, **settings: An
         law=mission.law,
         plan=mission.plan,
         origin=origin,
+        safety=mission.safety,
         **settings,
     )
 

@@ -1,0 +1,363 @@
+"""A horizontal safety filter on the command (v, omega): a control-barrier-function QP.
+
+Each UAV, on its own and from what it measures (the relative position and ground velocity of
+every aircraft it hears, graph neighbour or not), replaces the command (v0, omega0) of (21) by
+the closest command (v, omega) within the Dubins limits (15) that keeps a barrier function of
+each pair non-negative. The same functions run on board (:class:`guidance.node.GuidanceNode`)
+and in the batched unicycle simulator (:func:`guidance.simulator.simulate_batch`).
+
+The barrier (the Robotarium's unicycle barrier certificates): a point a_i = q_i + l h_i a
+look-ahead l ahead of the UAV moves as da_i/dt = v h_i + l omega h_perp_i, linear in both
+inputs. For each other aircraft j at q_j with ground velocity w_j,
+
+    B_ij = |q_j - a_i|^2 - (D + l)^2,
+    dB_ij/dt = 2 (q_j - a_i) . (w_j - v h_i - l omega h_perp_i)  >=  -gamma B_ij,
+
+a constraint linear in (v, omega). B_ij >= 0 implies |q_j - q_i| >= |q_j - a_i| - l >= D.
+In the UAV's own frame (x along its heading), with d = q_j - q_i - [l, 0]:
+
+    2 d_x v + 2 l d_y omega  <=  2 d . w_j + gamma B_ij.
+
+The QP  min ((v - v0) / (v_max - v_min))^2 + ((omega - omega0) / (2 omega_max))^2  subject
+to these constraints and v_min <= v <= v_max, |omega| <= omega_max has two variables; it is
+solved in closed form by enumerating its candidate optima (the unconstrained one, the
+projection on each constraint's line, the intersection of each pair of lines, box edges
+included) and keeping the feasible one of least cost. No solver, no scipy: the node on a
+companion computer runs it with numpy alone.
+
+What is guaranteed (for the Dubins unicycle (14)-(15), continuous time, exact measurements):
+if B_ij >= 0 at the start for every pair and the QP stays feasible, B_ij stays >= 0 and the
+separation stays >= D, whatever the other aircraft does: its measured ground velocity is
+exactly dq_j/dt, so no assumption on its future manoeuvres enters (it need not run the
+filter). With both running it, each takes the whole constraint (conservative, not halved).
+
+What is not guaranteed:
+
+- Feasibility. v >= v_min > 0 (a fixed-wing cannot stop) and the turn acts only through the
+  lever l omega_max, so an encounter can leave no command satisfying every constraint: a
+  head-on approach at v_min is the typical one (on the line of approach the turn rate drops
+  out of the constraint). The filter then returns the *safest* feasible command: on a grid
+  of the Dubins box, the command that maximises the smallest margin of the constraints,
+  (2 d . w_j + gamma B_ij - A_j . (v, omega)) / |A_j| with A_j = [2 d_x, 2 l d_y], ties broken
+  towards a right turn (the rules of the air: head-on, both turn right; on the line of
+  approach the turn rate does not change the margin) and then towards the nominal command. It is
+  reported as infeasible (the node logs it with agent and time), never NaN.
+- Discrete time and latency. The node decides at its rate and the other's position is
+  predicted from a report along its reported velocity (constant between reports); the
+  simulator evaluates the other's velocity from its previous command. Both err by the
+  distance flown in one period; a margin in D covers it.
+- The flight-dynamics model: the autopilot follows (v, omega) with a lag; the filter is
+  computed on the unicycle, so on JSBSim the separation is measured, not guaranteed.
+- Wind: own motion is taken as airspeed along the heading, the other's as ground velocity.
+- Altitude: the filter is horizontal; aircraft on altitude layers are still separated by it.
+
+Units: m, m/s, rad/s; own frame x forward, y left; omega positive counter-clockwise (ENU).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from guidance.control_laws import DubinsLimits
+from guidance.errors import check_shape
+
+logger = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+SELECTED_CONSTRAINTS = 3
+"""The batched solver first tries the most violated constraints only, then checks the rest."""
+FEASIBILITY_TOLERANCE = 1e-9
+"""Slack below which a constraint counts as violated, in the scaled units of the QP."""
+FALLBACK_GRID = (9, 41)
+"""Points on the (v, omega) box searched for the safest command when the QP is infeasible."""
+
+
+class SafetyConfigError(ValueError):
+    """A safety-filter setting is out of range."""
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """The horizontal safety filter's settings (mission key ``safety``)."""
+
+    distance_m: float
+    """Safety distance D: the horizontal separation to keep from every aircraft heard, m."""
+    lookahead_m: float
+    """Look-ahead l of the barrier's point a_i = q_i + l h_i, m (> 0: the turn acts through it)."""
+    gamma_per_s: float
+    """Class-K rate gamma of dB/dt >= -gamma B, 1/s (larger: the filter acts later, harder)."""
+
+    def __post_init__(self) -> None:
+        for name in ("distance_m", "lookahead_m", "gamma_per_s"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise SafetyConfigError(f"safety.{name} must be positive and finite, got {value}")
+
+    @property
+    def barrier_radius_m(self) -> float:
+        """D + l: the radius the look-ahead point keeps from the other aircraft, m."""
+        return self.distance_m + self.lookahead_m
+
+
+@dataclass(frozen=True)
+class FilteredCommand:
+    """The outcome of the filter for one UAV."""
+
+    speed_m_s: float
+    """Filtered v, m/s."""
+    turn_rate_rad_s: float
+    """Filtered omega, rad/s (ENU sense)."""
+    modified: bool
+    """True when the nominal command violated a constraint and was changed."""
+    feasible: bool
+    """False when no command met every constraint (the safest command was returned)."""
+    min_barrier_m2: float
+    """Smallest B_ij over the aircraft heard, m^2 (inf with none)."""
+
+
+def barrier_constraints(
+    relative_m: ArrayLike, other_velocity_m_s: ArrayLike, config: SafetyConfig
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The constraints A [v, omega] <= b, for any leading batch shape.
+
+    relative_m: (..., k, 2) q_j - q_i in the UAV's own frame (x forward, y left), m;
+    other_velocity_m_s: (..., k, 2) ground velocity of each j in the same frame, m/s.
+    Returns A (..., k, 2), b (..., k) and the barrier values B (..., k) in m^2.
+    """
+    r = np.asarray(relative_m, dtype=float)
+    w = np.asarray(other_velocity_m_s, dtype=float)
+    if r.shape != w.shape or r.ndim < 2 or r.shape[-1] != 2:
+        raise ValueError(
+            f"relative_m and other_velocity_m_s: expected equal shapes (..., k, 2), "
+            f"got {r.shape} and {w.shape}"
+        )
+    lookahead = config.lookahead_m
+    dx = r[..., 0] - lookahead
+    dy = r[..., 1]
+    barrier = dx * dx + dy * dy - config.barrier_radius_m**2
+    a = np.stack([2.0 * dx, 2.0 * lookahead * dy], axis=-1)
+    b = 2.0 * (dx * w[..., 0] + dy * w[..., 1]) + config.gamma_per_s * barrier
+    return a, b, barrier
+
+
+def _box_rows(
+    x0: FloatArray, scale: FloatArray, limits: DubinsLimits
+) -> tuple[FloatArray, FloatArray]:
+    """The Dubins box as four rows G z <= c in the scaled variable z = (x - x0) / scale."""
+    low = np.array([limits.v_min_m_s, -limits.omega_max_rad_s])
+    high = np.array([limits.v_max_m_s, limits.omega_max_rad_s])
+    n = x0.shape[0]
+    g = np.zeros((n, 4, 2))
+    g[:, 0, 0] = 1.0
+    g[:, 1, 0] = -1.0
+    g[:, 2, 1] = 1.0
+    g[:, 3, 1] = -1.0
+    c = np.stack(
+        [
+            (high[0] - x0[:, 0]) / scale[0],
+            (x0[:, 0] - low[0]) / scale[0],
+            (high[1] - x0[:, 1]) / scale[1],
+            (x0[:, 1] - low[1]) / scale[1],
+        ],
+        axis=1,
+    )
+    return g, c
+
+
+def _least_norm_point(g: FloatArray, c: FloatArray) -> tuple[FloatArray, BoolArray]:
+    """argmin |z| subject to G z <= c, for N problems: g (N, M, 2), c (N, M).
+
+    The optimum of a two-variable QP is z = 0, the projection of 0 on one constraint's line
+    or the intersection of two lines; every candidate is formed and the feasible one of least
+    norm kept. Rows with g = 0 and c = +inf are padding. Returns z (N, 2) and feasible (N,).
+    """
+    n, m = c.shape
+    norm2 = np.einsum("nmk,nmk->nm", g, g)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        factor = np.where(norm2 > 0, c / np.where(norm2 > 0, norm2, 1.0), np.nan)
+    projections = g * factor[..., None]  # (N, M, 2)
+    first, second = np.triu_indices(m, k=1)
+    g1, g2 = g[:, first], g[:, second]
+    det = g1[..., 0] * g2[..., 1] - g1[..., 1] * g2[..., 0]
+    c1, c2 = c[:, first], c[:, second]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        safe = np.where(np.abs(det) > 1e-12, det, np.nan)
+        vx = (c1 * g2[..., 1] - c2 * g1[..., 1]) / safe
+        vy = (g1[..., 0] * c2 - g2[..., 0] * c1) / safe
+    vertices = np.stack([vx, vy], axis=-1)
+    candidates = np.concatenate([np.zeros((n, 1, 2)), projections, vertices], axis=1)
+    valid = np.all(np.isfinite(candidates), axis=-1)
+    candidates = np.where(valid[..., None], candidates, 0.0)
+    slack = c[:, None, :] - np.einsum("npk,nmk->npm", candidates, g)
+    tol = FEASIBILITY_TOLERANCE * (1.0 + np.abs(c[:, None, :]))
+    ok = valid & np.all(slack >= -np.where(np.isfinite(tol), tol, 0.0), axis=-1)
+    cost = np.where(ok, np.einsum("npk,npk->np", candidates, candidates), np.inf)
+    best = np.argmin(cost, axis=1)
+    z = candidates[np.arange(n), best]
+    return z, np.any(ok, axis=1)
+
+
+def _safest(
+    x0: FloatArray, a: FloatArray, b: FloatArray, scale: FloatArray, limits: DubinsLimits
+) -> FloatArray:
+    """The command of a grid on the Dubins box with the largest smallest margin (m/s).
+
+    x0 (N, 2), a (N, K, 2), b (N, K). Ties: a right turn, then nearest the nominal command.
+    """
+    v = np.linspace(limits.v_min_m_s, limits.v_max_m_s, FALLBACK_GRID[0])
+    w = np.linspace(-limits.omega_max_rad_s, limits.omega_max_rad_s, FALLBACK_GRID[1])
+    grid = np.stack(np.meshgrid(v, w, indexing="ij"), axis=-1).reshape(-1, 2)  # (P, 2)
+    # Normalised by |A_j| so that near and far aircraft count alike (A_j grows with |d|).
+    norm = np.sqrt(np.einsum("nkc,nkc->nk", a, a))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        margin = (b[:, None, :] - np.einsum("pc,nkc->npk", grid, a)) / norm[:, None, :]
+    margin = np.where(np.isfinite(margin), margin, np.inf)
+    worst = np.min(margin, axis=2)  # (N, P)
+    z = (grid[None, :, :] - x0[:, None, :]) / scale
+    right_turn = -grid[None, :, 1] / limits.omega_max_rad_s
+    score = worst + 1e-6 * right_turn - 1e-8 * np.einsum("npc,npc->np", z, z)
+    return np.asarray(grid[np.argmax(score, axis=1)])
+
+
+def solve_filter(
+    nominal: ArrayLike, a: ArrayLike, b: ArrayLike, limits: DubinsLimits
+) -> tuple[FloatArray, BoolArray, BoolArray]:
+    """The filtered commands of N UAVs: nominal (N, 2) [v, omega], constraints a (N, K, 2),
+    b (N, K) (padding rows: a = 0, b = +inf).
+
+    Returns the commands (N, 2), whether each was modified (N,) and whether its QP was
+    feasible (N,). A command that meets every constraint is returned unchanged, bit for bit.
+    """
+    x0 = np.asarray(nominal, dtype=float)
+    a_ = np.asarray(a, dtype=float)
+    b_ = np.asarray(b, dtype=float)
+    n = x0.shape[0]
+    check_shape("nominal", x0.shape, (None, 2))
+    check_shape("a", a_.shape, (n, None, 2))
+    check_shape("b", b_.shape, (n, a_.shape[1]))
+    low = np.array([limits.v_min_m_s, -limits.omega_max_rad_s])
+    high = np.array([limits.v_max_m_s, limits.omega_max_rad_s])
+    x0 = np.clip(x0, low, high)
+    out = x0.copy()
+    modified = np.zeros(n, dtype=bool)
+    feasible = np.ones(n, dtype=bool)
+    if a_.shape[1] == 0 or n == 0:
+        return out, modified, feasible
+    slack0 = b_ - np.einsum("nkc,nc->nk", a_, x0)
+    violated = np.any(slack0 < 0, axis=1)
+    if not np.any(violated):
+        return out, modified, feasible
+    rows = np.nonzero(violated)[0]
+    scale = high - low
+    x = x0[rows]
+    ar, br = a_[rows], b_[rows]
+    g_all = ar * scale
+    c_all = br - np.einsum("nkc,nc->nk", ar, x)
+    box_g, box_c = _box_rows(x, scale, limits)
+    k = ar.shape[1]
+    if k > SELECTED_CONSTRAINTS:
+        # The most violated few first (scaled slack); the full set only where they miss.
+        norm = np.sqrt(np.einsum("nkc,nkc->nk", g_all, g_all))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ranked = np.where(norm > 0, c_all / np.where(norm > 0, norm, 1.0), np.inf)
+        pick = np.argsort(ranked, axis=1)[:, :SELECTED_CONSTRAINTS]
+        g = np.take_along_axis(g_all, pick[..., None], axis=1)
+        c = np.take_along_axis(c_all, pick, axis=1)
+        z, ok = _least_norm_point(
+            np.concatenate([g, box_g], axis=1), np.concatenate([c, box_c], axis=1)
+        )
+        slack = c_all - np.einsum("nkc,nc->nk", g_all, z)
+        tol = FEASIBILITY_TOLERANCE * (1.0 + np.abs(np.where(np.isfinite(c_all), c_all, 0.0)))
+        redo = ~ok | np.any(slack < -tol, axis=1)
+        if np.any(redo):
+            z_full, ok_full = _least_norm_point(
+                np.concatenate([g_all[redo], box_g[redo]], axis=1),
+                np.concatenate([c_all[redo], box_c[redo]], axis=1),
+            )
+            z[redo] = z_full
+            ok[redo] = ok_full
+    else:
+        z, ok = _least_norm_point(
+            np.concatenate([g_all, box_g], axis=1), np.concatenate([c_all, box_c], axis=1)
+        )
+    solved = np.clip(x + z * scale, low, high)
+    if not np.all(ok):
+        bad = ~ok
+        solved[bad] = _safest(x[bad], ar[bad], br[bad], scale, limits)
+    out[rows] = solved
+    modified[rows] = True
+    feasible[rows] = ok
+    return out, modified, feasible
+
+
+def filter_command(
+    nominal_speed_m_s: float,
+    nominal_turn_rate_rad_s: float,
+    relative_m: ArrayLike,
+    other_velocity_m_s: ArrayLike,
+    config: SafetyConfig,
+    limits: DubinsLimits,
+) -> FilteredCommand:
+    """The on-board filter of one UAV: relative positions (k, 2) and ground velocities (k, 2)
+    of the aircraft it hears, in its own frame (x forward, y left)."""
+    r = np.asarray(relative_m, dtype=float).reshape(-1, 2)
+    w = np.asarray(other_velocity_m_s, dtype=float).reshape(-1, 2)
+    check_shape("other_velocity_m_s", w.shape, (r.shape[0], 2))
+    a, b, barrier = barrier_constraints(r, w, config)
+    x, modified, feasible = solve_filter(
+        np.array([[nominal_speed_m_s, nominal_turn_rate_rad_s]]), a[None], b[None], limits
+    )
+    return FilteredCommand(
+        speed_m_s=float(x[0, 0]),
+        turn_rate_rad_s=float(x[0, 1]),
+        modified=bool(modified[0]),
+        feasible=bool(feasible[0]),
+        min_barrier_m2=float(np.min(barrier)) if barrier.size else float("inf"),
+    )
+
+
+def filter_fleet(
+    positions_m: ArrayLike,
+    yaw_rad: ArrayLike,
+    nominal: ArrayLike,
+    speeds_m_s: ArrayLike,
+    config: SafetyConfig,
+    limits: DubinsLimits,
+) -> tuple[FloatArray, BoolArray]:
+    """The filter of every agent of B flights, each hearing all others of its flight.
+
+    positions_m (B, n, 2) ENU; yaw_rad (B, n) ENU yaw; nominal (B, n, 2) [v, omega];
+    speeds_m_s (B, n) the speed each agent is flying (its ground velocity is that along its
+    yaw). Returns the filtered commands (B, n, 2) and which QPs were infeasible (B, n).
+    """
+    q = np.asarray(positions_m, dtype=float)
+    yaw = np.asarray(yaw_rad, dtype=float)
+    x0 = np.asarray(nominal, dtype=float)
+    speed = np.asarray(speeds_m_s, dtype=float)
+    flights, n = yaw.shape
+    check_shape("positions_m", q.shape, (flights, n, 2))
+    check_shape("nominal", x0.shape, (flights, n, 2))
+    check_shape("speeds_m_s", speed.shape, (flights, n))
+    cos, sin = np.cos(yaw), np.sin(yaw)
+    rel = q[:, None, :, :] - q[:, :, None, :]  # (B, i, j, 2): q_j - q_i
+    ve = speed * cos
+    vn = speed * sin
+    c_i, s_i = cos[:, :, None], sin[:, :, None]
+    rx = c_i * rel[..., 0] + s_i * rel[..., 1]
+    ry = -s_i * rel[..., 0] + c_i * rel[..., 1]
+    wx = c_i * ve[:, None, :] + s_i * vn[:, None, :]
+    wy = -s_i * ve[:, None, :] + c_i * vn[:, None, :]
+    a, b, _ = barrier_constraints(np.stack([rx, ry], -1), np.stack([wx, wy], -1), config)
+    eye = np.eye(n, dtype=bool)[None]
+    a = np.where(eye[..., None], 0.0, a)
+    b = np.where(eye, np.inf, b)
+    x, _, feasible = solve_filter(
+        x0.reshape(-1, 2), a.reshape(flights * n, n, 2), b.reshape(flights * n, n), limits
+    )
+    return x.reshape(flights, n, 2), ~feasible.reshape(flights, n)
