@@ -74,7 +74,7 @@ SELECTED_CONSTRAINTS = 3
 """The batched solver first tries the most violated constraints only, then checks the rest."""
 FEASIBILITY_TOLERANCE = 1e-9
 """Slack below which a constraint counts as violated, in the scaled units of the QP."""
-FALLBACK_GRID = (9, 41)
+FALLBACK_GRID = (5, 21)
 """Points on the (v, omega) box searched for the safest command when the QP is infeasible."""
 
 
@@ -178,7 +178,8 @@ def _least_norm_point(g: FloatArray, c: FloatArray) -> tuple[FloatArray, BoolArr
     norm kept. Rows with g = 0 and c = +inf are padding. Returns z (N, 2) and feasible (N,).
     """
     n, m = c.shape
-    norm2 = np.einsum("nmk,nmk->nm", g, g)
+    gx, gy = g[..., 0], g[..., 1]
+    norm2 = gx * gx + gy * gy
     with np.errstate(divide="ignore", invalid="ignore"):
         factor = np.where(norm2 > 0, c / np.where(norm2 > 0, norm2, 1.0), np.nan)
     projections = g * factor[..., None]  # (N, M, 2)
@@ -194,10 +195,12 @@ def _least_norm_point(g: FloatArray, c: FloatArray) -> tuple[FloatArray, BoolArr
     candidates = np.concatenate([np.zeros((n, 1, 2)), projections, vertices], axis=1)
     valid = np.all(np.isfinite(candidates), axis=-1)
     candidates = np.where(valid[..., None], candidates, 0.0)
-    slack = c[:, None, :] - np.einsum("npk,nmk->npm", candidates, g)
+    slack = c[:, None, :] - (
+        candidates[:, :, None, 0] * gx[:, None, :] + candidates[:, :, None, 1] * gy[:, None, :]
+    )
     tol = FEASIBILITY_TOLERANCE * (1.0 + np.abs(c[:, None, :]))
     ok = valid & np.all(slack >= -np.where(np.isfinite(tol), tol, 0.0), axis=-1)
-    cost = np.where(ok, np.einsum("npk,npk->np", candidates, candidates), np.inf)
+    cost = np.where(ok, candidates[..., 0] ** 2 + candidates[..., 1] ** 2, np.inf)
     best = np.argmin(cost, axis=1)
     z = candidates[np.arange(n), best]
     return z, np.any(ok, axis=1)
@@ -214,14 +217,17 @@ def _safest(
     w = np.linspace(-limits.omega_max_rad_s, limits.omega_max_rad_s, FALLBACK_GRID[1])
     grid = np.stack(np.meshgrid(v, w, indexing="ij"), axis=-1).reshape(-1, 2)  # (P, 2)
     # Normalised by |A_j| so that near and far aircraft count alike (A_j grows with |d|).
-    norm = np.sqrt(np.einsum("nkc,nkc->nk", a, a))
+    norm = np.hypot(a[..., 0], a[..., 1])
     with np.errstate(divide="ignore", invalid="ignore"):
-        margin = (b[:, None, :] - np.einsum("pc,nkc->npk", grid, a)) / norm[:, None, :]
+        margin = (
+            b[:, None, :] - grid[None, :, None, 0] * a[:, None, :, 0]
+            - grid[None, :, None, 1] * a[:, None, :, 1]
+        ) / norm[:, None, :]  # fmt: skip
     margin = np.where(np.isfinite(margin), margin, np.inf)
     worst = np.min(margin, axis=2)  # (N, P)
     z = (grid[None, :, :] - x0[:, None, :]) / scale
     right_turn = -grid[None, :, 1] / limits.omega_max_rad_s
-    score = worst + 1e-6 * right_turn - 1e-8 * np.einsum("npc,npc->np", z, z)
+    score = worst + 1e-6 * right_turn - 1e-8 * (z[..., 0] ** 2 + z[..., 1] ** 2)
     return np.asarray(grid[np.argmax(score, axis=1)])
 
 

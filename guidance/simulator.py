@@ -34,6 +34,7 @@ from guidance.control_laws import FormationLaw
 from guidance.errors import ShapeError, check_shape
 from guidance.mission import INTEGRATORS, IntegratorName
 from guidance.navigation import DirectionPlan
+from guidance.safety import SafetyConfig, filter_fleet
 
 logger = logging.getLogger(__name__)
 
@@ -70,6 +71,9 @@ class BatchSimulationResult:
     """(B,) factor on the law's gains in each flight."""
     speeds_m_s: FloatArray
     """(B,) desired speed c of each flight, m/s."""
+    safety_infeasible_steps: FloatArray | None = None
+    """(B,) with the safety filter on: steps at which some agent's QP was infeasible (the
+    safest command flown instead); None with the filter off."""
 
     @property
     def flight_count(self) -> int:
@@ -189,6 +193,7 @@ def simulate_batch(
     speeds_m_s: ArrayLike | None = None,
     sample_every_steps: int = 1,
     progress: Callable[[float], None] | None = None,
+    safety: SafetyConfig | None = None,
 ) -> BatchSimulationResult:
     """Fly B flights of ``law`` at once with fixed-step RK4, from ``initial_poses`` (B, n, 3).
 
@@ -198,6 +203,9 @@ def simulate_batch(
     own leg of a route. A sample is kept every ``sample_every_steps`` steps of
     ``step_s`` and at the end: the history takes B T n 56 bytes, so thin it for
     large batches. ``progress`` is called with the simulated time after each sample.
+    ``safety`` applies the safety filter (guidance.safety) to every agent's command at every
+    evaluation of the law, each agent hearing every other of its flight, the others' ground
+    velocity taken from their previous evaluation's commands.
 
     A flight gives the same numbers, bit for bit, as simulate() of the law with
     its gains scaled by the flight's factor and its speed set to the flight's.
@@ -215,7 +223,7 @@ def simulate_batch(
         raise ValueError("initial_poses must be finite")
     scales = None if gain_scales is None else _per_flight("gain_scales", gain_scales, 1.0, flights)
     speeds = _per_flight("speeds_m_s", speeds_m_s, law.params.speed_m_s, flights)
-    loop = _ClosedLoop(law, flights, scales, None if speeds_m_s is None else speeds)
+    loop = _ClosedLoop(law, flights, scales, None if speeds_m_s is None else speeds, safety)
 
     steps = round(duration_s / step_s)
     kept = [k for k in range(steps + 1) if k % sample_every_steps == 0 or k == steps]
@@ -239,6 +247,8 @@ def simulate_batch(
             p = plan.directions(legs)
             direction = loop.directions(p)
         loop.rates(state, direction, k1)
+        if loop.infeasible is not None:
+            loop.infeasible_steps += np.any(loop.infeasible, axis=0)
         if k == kept[sample]:
             poses[:, sample] = state.transpose(2, 1, 0)
             commands[:, sample] = loop.command.transpose(2, 1, 0)
@@ -269,7 +279,13 @@ def simulate_batch(
             positions = state[:2].transpose(2, 1, 0).reshape(-1, 2)
             legs = plan.advance(positions, legs)
     return BatchSimulationResult(
-        times, poses, commands, directions, np.ones(flights) if scales is None else scales, speeds
+        times,
+        poses,
+        commands,
+        directions,
+        np.ones(flights) if scales is None else scales,
+        speeds,
+        None if safety is None else loop.infeasible_steps,
     )
 
 
@@ -289,8 +305,13 @@ class _ClosedLoop:
         flights: int,
         gain_scales: FloatArray | None,
         speeds_m_s: FloatArray | None,
+        safety: SafetyConfig | None = None,
     ) -> None:
         n = law.agent_count
+        self.safety = safety
+        self.flown_speed: FloatArray | None = None  # (n, B) last filtered v: others' speed
+        self.infeasible: NDArray[np.bool_] | None = None  # (n, B) of the last evaluation
+        self.infeasible_steps = np.zeros(flights)
         owner, neighbour, blocks = law.gains.directed_blocks()
         m = owner.shape[0] // 2
         self.n = n
@@ -423,5 +444,25 @@ class _ClosedLoop:
         if saturated:
             np.maximum(command, self.command_low, out=command)
             np.minimum(command, self.command_high, out=command)
+        if self.safety is not None:
+            self._filter(state, command)
         np.multiply(command[0], h, out=out[:2])
         out[2] = command[1]
+
+    def _filter(self, state: FloatArray, command: FloatArray) -> None:
+        """The safety filter on ``command`` (2, n, B), in place; the others' speeds are
+        their previous evaluation's (the first evaluation takes the nominal ones)."""
+        if self.safety is None:
+            return
+        speed = command[0].copy() if self.flown_speed is None else self.flown_speed
+        filtered, infeasible = filter_fleet(
+            state[:2].transpose(2, 1, 0),
+            state[2].T,
+            command.transpose(2, 1, 0),
+            speed.T,
+            self.safety,
+            self.params.limits,
+        )
+        np.copyto(command, filtered.transpose(2, 1, 0))
+        self.flown_speed = command[0].copy()
+        self.infeasible = infeasible.T
