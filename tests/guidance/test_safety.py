@@ -1,0 +1,249 @@
+"""The safety filter (guidance.safety): analytic encounters, the QP's optimum, the limits,
+no NaN; the filter in the unicycle simulator, in the node and in the mission file."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from guidance.control_laws import DubinsLimits
+from guidance.errors import MissionError
+from guidance.gain_cache import designed_gains
+from guidance.mission import formation_law, load_mission
+from guidance.node import GuidanceNode, NeighbourReport, NodeConfig, OwnState
+from guidance.safety import (
+    SafetyConfig,
+    SafetyConfigError,
+    barrier_constraints,
+    filter_command,
+    filter_fleet,
+)
+from guidance.simulator import simulate_batch
+
+MISSIONS = Path(__file__).resolve().parents[2] / "missions"
+LIMITS = DubinsLimits(24.0, 38.0, 0.15)
+CONFIG = SafetyConfig(distance_m=30.0, lookahead_m=15.0, gamma_per_s=0.3)
+
+
+def _slacks(v: float, omega: float, relative: Any, velocity: Any) -> np.ndarray:
+    a, b, _ = barrier_constraints(np.atleast_2d(relative), np.atleast_2d(velocity), CONFIG)
+    return np.asarray(b - a @ np.array([v, omega]))
+
+
+def test_far_traffic_leaves_the_command_unchanged_bit_for_bit() -> None:
+    nominal = (31.234567, 0.0123456)
+    out = filter_command(*nominal, [[800.0, 30.0]], [[-30.0, 0.0]], CONFIG, LIMITS)
+    assert (out.speed_m_s, out.turn_rate_rad_s) == nominal
+    assert not out.modified and out.feasible
+
+
+def test_no_traffic_leaves_the_command_unchanged() -> None:
+    out = filter_command(30.0, -0.1, np.zeros((0, 2)), np.zeros((0, 2)), CONFIG, LIMITS)
+    assert (out.speed_m_s, out.turn_rate_rad_s, out.modified) == (30.0, -0.1, False)
+    assert out.min_barrier_m2 == math.inf
+
+
+def test_overtaking_a_slower_aircraft_slows_down_to_the_constraint() -> None:
+    # Same heading, 70 m ahead, flying 24 m/s: with omega unchanged (d_y = 0) the only
+    # modification is v, to the value where the constraint is active.
+    out = filter_command(36.0, 0.0, [[70.0, 0.0]], [[24.0, 0.0]], CONFIG, LIMITS)
+    dx = 70.0 - CONFIG.lookahead_m
+    barrier = dx**2 - CONFIG.barrier_radius_m**2
+    expected_v = (2 * dx * 24.0 + CONFIG.gamma_per_s * barrier) / (2 * dx)
+    assert out.modified and out.feasible
+    assert out.turn_rate_rad_s == 0.0
+    assert out.speed_m_s == pytest.approx(expected_v, rel=1e-12)
+
+
+def test_crossing_traffic_gets_the_least_change_that_meets_the_constraint() -> None:
+    relative, velocity = [[225.0, 162.0]], [[0.0, -30.0]]  # from the left, crossing
+    out = filter_command(30.0, 0.0, relative, velocity, CONFIG, LIMITS)
+    assert out.modified and out.feasible
+    assert _slacks(out.speed_m_s, out.turn_rate_rad_s, relative, velocity)[0] >= -1e-9
+    # The optimum of the scaled QP against a fine brute-force search of the feasible box.
+    v = np.linspace(24.0, 38.0, 701)
+    w = np.linspace(-0.15, 0.15, 701)
+    vv, ww = np.meshgrid(v, w, indexing="ij")
+    a, b, _ = barrier_constraints(np.array(relative), np.array(velocity), CONFIG)
+    ok = a[0, 0] * vv + a[0, 1] * ww <= b[0]
+    cost = ((vv - 30.0) / 14.0) ** 2 + (ww / 0.3) ** 2
+    best = np.min(np.where(ok, cost, np.inf))
+    got = ((out.speed_m_s - 30.0) / 14.0) ** 2 + (out.turn_rate_rad_s / 0.3) ** 2
+    assert got <= best + 1e-9
+    assert got >= best - 1e-3  # the grid is 0.02 m/s by 0.0004 rad/s
+
+
+def test_head_on_at_v_min_is_infeasible_and_turns_right_at_the_safest_command() -> None:
+    # On the line of approach the turn rate drops out of the constraint and v >= v_min
+    # cannot close the gap: the QP has no solution.
+    out = filter_command(30.0, 0.0, [[150.0, 0.0]], [[-30.0, 0.0]], CONFIG, LIMITS)
+    assert not out.feasible and out.modified
+    assert out.speed_m_s == LIMITS.v_min_m_s
+    assert out.turn_rate_rad_s == -LIMITS.omega_max_rad_s  # a right turn (ENU: negative)
+
+
+def test_head_on_offset_at_long_range_is_feasible_by_turning() -> None:
+    relative, velocity = [[400.0, 20.0]], [[-30.0, 0.0]]
+    out = filter_command(30.0, 0.0, relative, velocity, CONFIG, LIMITS)
+    assert out.feasible and out.modified
+    assert _slacks(out.speed_m_s, out.turn_rate_rad_s, relative, velocity)[0] >= -1e-9
+    assert out.turn_rate_rad_s < 0.0  # away from the traffic on the left
+
+
+def test_commands_are_finite_and_within_the_dubins_limits_whatever_the_traffic() -> None:
+    rng = np.random.default_rng(12)
+    for _ in range(300):
+        k = int(rng.integers(1, 8))
+        relative = rng.uniform(-200.0, 200.0, (k, 2))
+        velocity = rng.uniform(-40.0, 40.0, (k, 2))
+        nominal = (rng.uniform(24.0, 38.0), rng.uniform(-0.15, 0.15))
+        out = filter_command(*nominal, relative, velocity, CONFIG, LIMITS)
+        assert math.isfinite(out.speed_m_s) and math.isfinite(out.turn_rate_rad_s)
+        assert 24.0 <= out.speed_m_s <= 38.0 and abs(out.turn_rate_rad_s) <= 0.15
+        if out.feasible:
+            assert np.all(_slacks(out.speed_m_s, out.turn_rate_rad_s, relative, velocity) >= -1e-6)
+
+
+def test_a_coincident_aircraft_gives_a_finite_command() -> None:
+    out = filter_command(30.0, 0.0, [[15.0, 0.0]], [[0.0, 0.0]], CONFIG, LIMITS)
+    assert math.isfinite(out.speed_m_s) and math.isfinite(out.turn_rate_rad_s)
+    assert not out.feasible
+
+
+def test_fleet_filter_equals_the_on_board_filter() -> None:
+    rng = np.random.default_rng(3)
+    q = rng.uniform(-150.0, 150.0, (2, 4, 2))
+    yaw = rng.uniform(-np.pi, np.pi, (2, 4))
+    nominal = np.stack([rng.uniform(24, 38, (2, 4)), rng.uniform(-0.15, 0.15, (2, 4))], -1)
+    speed = rng.uniform(24.0, 38.0, (2, 4))
+    fleet, _ = filter_fleet(q, yaw, nominal, speed, CONFIG, LIMITS)
+    for f in range(2):
+        for i in range(4):
+            others = [j for j in range(4) if j != i]
+            c, s = np.cos(yaw[f, i]), np.sin(yaw[f, i])
+            rot = np.array([[c, s], [-s, c]])
+            rel = (q[f, others] - q[f, i]) @ rot.T
+            vel = (speed[f, others, None] * np.stack([np.cos(yaw[f, others]),
+                   np.sin(yaw[f, others])], -1)) @ rot.T  # fmt: skip
+            one = filter_command(*nominal[f, i], rel, vel, CONFIG, LIMITS)
+            assert fleet[f, i] == pytest.approx([one.speed_m_s, one.turn_rate_rad_s], abs=1e-9)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, math.nan])
+def test_config_rejects_non_positive_values(bad: float) -> None:
+    with pytest.raises(SafetyConfigError, match=r"safety\.distance_m"):
+        SafetyConfig(bad, 15.0, 0.3)
+
+
+def _two_aircraft(encounter: str) -> np.ndarray:
+    """Poses (2, 3) [east, north, yaw] of a two-aircraft encounter."""
+    if encounter == "head-on":
+        return np.array([[0.0, 0.0, 0.0], [1500.0, 10.0, np.pi]])
+    if encounter == "crossing":
+        return np.array([[0.0, 0.0, 0.0], [600.0, -600.0, np.pi / 2]])
+    return np.array([[0.0, 0.0, 0.0], [150.0, 0.0, 0.0]])  # overtaking
+
+
+@pytest.mark.parametrize("encounter", ["head-on", "crossing", "overtaking"])
+def test_two_unicycles_keep_the_safety_distance(encounter: str) -> None:
+    # Both fly straight (nominal v, omega = 0) at each other; filter off they pass within D
+    # (or collide), on they keep D: both filter, each hearing the other.
+    poses = _two_aircraft(encounter)
+    nominal = np.array([[30.0, 0.0], [24.0 if encounter == "overtaking" else 30.0, 0.0]])
+    step = 0.02
+    gaps = {}
+    for on in (False, True):
+        x = poses.copy()
+        speed = nominal[:, 0].copy()
+        gap = np.inf
+        for _ in range(round(90.0 / step)):
+            command = nominal
+            if on:
+                command = filter_fleet(
+                    x[None, :, :2], x[None, :, 2], nominal[None], speed[None], CONFIG, LIMITS
+                )[0][0]
+            assert np.all(np.isfinite(command))
+            speed = command[:, 0]
+            x = x + step * np.column_stack(
+                [speed * np.cos(x[:, 2]), speed * np.sin(x[:, 2]), command[:, 1]]
+            )
+            gap = min(gap, float(np.linalg.norm(x[0, :2] - x[1, :2])))
+        gaps[on] = gap
+    assert gaps[False] < CONFIG.distance_m
+    assert gaps[True] >= CONFIG.distance_m
+
+
+def test_simulator_with_the_filter_keeps_the_triangle_apart(tmp_path: Path) -> None:
+    mission = load_mission(MISSIONS / "j3cub-triangle.yaml")
+    law = formation_law(mission, designed_gains(mission, tmp_path))
+    x0 = mission.initial.poses[None]
+    on = simulate_batch(law, mission.plan, x0, 120.0, 0.1, safety=CONFIG)
+    q = on.poses[0, :, :, :2]
+    gaps = np.linalg.norm(q[:, :, None] - q[:, None], axis=-1) + np.eye(6) * 1e9
+    assert np.min(gaps) >= CONFIG.distance_m
+    assert np.all(np.isfinite(on.commands))
+    assert on.safety_infeasible_steps is not None
+    limits = mission.law.limits
+    assert np.all(on.commands[..., 0] >= limits.v_min_m_s)
+    assert np.all(np.abs(on.commands[..., 1]) <= limits.omega_max_rad_s)
+
+
+def _mission_with(tmp_path: Path, safety: Any) -> Path:
+    data = yaml.safe_load((MISSIONS / "j3cub-triangle.yaml").read_text())
+    data["safety"] = safety
+    path = tmp_path / "safety.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_mission_safety_key_is_parsed(tmp_path: Path) -> None:
+    safety = {"distance_m": 30.0, "lookahead_m": 15.0, "gamma_per_s": 0.3}
+    mission = load_mission(_mission_with(tmp_path, safety))
+    assert mission.safety == SafetyConfig(30.0, 15.0, 0.3)
+    assert load_mission(MISSIONS / "j3cub-triangle.yaml").safety is None
+
+
+@pytest.mark.parametrize(
+    ("safety", "key"),
+    [
+        ({"distance_m": 120.0, "lookahead_m": 15.0, "gamma_per_s": 0.3}, "safety.distance_m"),
+        ({"distance_m": 60.0, "lookahead_m": 60.0, "gamma_per_s": 0.3}, "safety.lookahead_m"),
+        ({"distance_m": 0.0, "lookahead_m": 15.0, "gamma_per_s": 0.3}, "safety.distance_m"),
+        ({"distance_m": 30.0, "lookahead_m": 15.0}, "safety.gamma_per_s"),
+        ({"distance_m": 30.0, "lookahead_m": 15.0, "gamma_per_s": 0.3, "horizon": 1}, "horizon"),
+    ],
+)
+def test_mission_safety_errors_name_the_key(tmp_path: Path, safety: Any, key: str) -> None:
+    with pytest.raises(MissionError, match=key.replace(".", r"\.")):
+        load_mission(_mission_with(tmp_path, safety))
+
+
+def test_node_filters_against_traffic_that_is_not_a_neighbour(tmp_path: Path) -> None:
+    mission = load_mission(MISSIONS / "j3cub-triangle.yaml")
+    law = formation_law(mission, designed_gains(mission, tmp_path))
+    gains = law.agent_gains(0)
+    lat0, lon0 = math.radians(-35.36), math.radians(149.16)
+    metre = 1.0 / 6_371_000.0
+    own = OwnState(10.0, lat0, lon0, 400.0, 0.0, 30.0, math.pi / 2)  # east at 30 m/s
+
+    def report(agent: int, east_m: float, north_m: float, v_east: float) -> NeighbourReport:
+        lon = lon0 + east_m * metre / math.cos(lat0)
+        return NeighbourReport(agent, 10.0, lat0 + north_m * metre, lon, 400.0, 0.0, v_east)
+
+    decisions = []
+    for safety in (None, CONFIG):
+        node = GuidanceNode(NodeConfig(0, gains, mission.law, mission.plan, safety=safety))
+        node.observe_own(own)
+        for j in gains.neighbours:
+            node.observe_neighbour(report(j, -90.0, 45.0 * (1 if j % 2 else -1), 30.0))
+        node.observe_neighbour(report(5, 150.0, 0.0, -30.0))  # agent 5: not a neighbour of 0
+        decisions.append(node.decide(10.0))
+    off, on = decisions
+    assert not off.safety_modified and on.safety_modified
+    assert (on.speed_m_s, on.turn_rate_rad_s) != (off.speed_m_s, off.turn_rate_rad_s)
+    assert on.speed_m_s == LIMITS.v_min_m_s
