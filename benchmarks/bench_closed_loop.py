@@ -86,7 +86,7 @@ def bound_factor(mission: Mission, sim_s: float) -> float:
     hold = AutopilotCommand(
         airspeed_m_s=mission.law.speed_m_s,
         altitude_msl_m=mission.aircraft.altitude_msl_m,
-        turn_rate_rad_s=0.0,
+        turn_rate_ned_rad_s=0.0,
     )
     for i in range(mission.agent_count):
         fleet.set_command(i, hold)

@@ -67,7 +67,7 @@ def bench_fleet(model: str, n: int, sim_s: float) -> float:
     while fleet.time_s < sim_s - 1e-9:
         omega = 0.1 * math.sin(0.05 * k)
         for i in range(n):
-            fleet.set_command(i, AutopilotCommand(30.0, 400.0, turn_rate_rad_s=omega))
+            fleet.set_command(i, AutopilotCommand(30.0, 400.0, turn_rate_ned_rad_s=omega))
         fleet.step(step_s)
         fleet.state()
         k += 1
@@ -103,7 +103,7 @@ def tracking_table(model: str) -> str:
         for v in (25.0, 30.0, 35.0):
 
             def turn(t: float, v: float = v) -> AutopilotCommand:
-                return AutopilotCommand(v, 400.0, turn_rate_rad_s=0.15 if t >= 2.0 else 0.0)
+                return AutopilotCommand(v, 400.0, turn_rate_ned_rad_s=0.15 if t >= 2.0 else 0.0)
 
             r = _fly(model, v, turn, wind, 14.0)
             settle = settling_time_s(r["t"], r["omega"], 0.15, 0.015, 2.0)
@@ -116,7 +116,7 @@ def tracking_table(model: str) -> str:
         for v0, v1 in ((25.0, 30.0), (30.0, 35.0), (35.0, 30.0), (30.0, 25.0)):
 
             def speed(t: float, v0: float = v0, v1: float = v1) -> AutopilotCommand:
-                return AutopilotCommand(v1 if t >= 2.0 else v0, 400.0, turn_rate_rad_s=0.0)
+                return AutopilotCommand(v1 if t >= 2.0 else v0, 400.0, turn_rate_ned_rad_s=0.0)
 
             r = _fly(model, v0, speed, wind, 22.0)
             settle = settling_time_s(r["t"], r["v"], v1, 0.5, 2.0)
@@ -129,7 +129,7 @@ def tracking_table(model: str) -> str:
         for v in (25.0, 30.0, 35.0):
 
             def hold(t: float, v: float = v) -> AutopilotCommand:
-                return AutopilotCommand(v, 400.0, turn_rate_rad_s=0.0)
+                return AutopilotCommand(v, 400.0, turn_rate_ned_rad_s=0.0)
 
             r = _fly(model, v, hold, wind, 20.0)
             dh = float(np.max(np.abs(r["h"] - 400.0)))
@@ -139,7 +139,7 @@ def tracking_table(model: str) -> str:
 
         def altitude(t: float, climb_m: float = climb_m) -> AutopilotCommand:
             return AutopilotCommand(
-                24.0, 400.0 + (climb_m if t >= 2.0 else 0.0), turn_rate_rad_s=0.0
+                24.0, 400.0 + (climb_m if t >= 2.0 else 0.0), turn_rate_ned_rad_s=0.0
             )
 
         r = _fly(model, 24.0, altitude, CALM, 45.0)
@@ -171,7 +171,7 @@ def tracking_table(model: str) -> str:
     )
 
     def gentle_turn(t: float) -> AutopilotCommand:
-        return AutopilotCommand(30.0, 400.0, turn_rate_rad_s=0.1 if t >= 5.0 else 0.0)
+        return AutopilotCommand(30.0, 400.0, turn_rate_ned_rad_s=0.1 if t >= 5.0 else 0.0)
 
     r = _fly(model, 30.0, gentle_turn, turbulent, 60.0)
     lines.append(

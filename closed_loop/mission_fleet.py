@@ -17,8 +17,7 @@ from guidance.frames import (
     geodetic_to_enu_m,
     ned_to_enu,
 )
-from guidance.mission import AircraftConfig, Mission, TurbulenceConfig
-from guidance.mission import WindConfig as MissionWindConfig
+from guidance.mission import AircraftConfig, Mission, MissionTurbulence, MissionWind
 
 FloatArray = NDArray[np.float64]
 
@@ -129,9 +128,9 @@ def mission_with_wind(
         )
         if not (np.isfinite(windspeed) and windspeed >= 0.0):
             raise MissionError(f"turbulence wind speed must be >= 0 m/s, got {windspeed!r}")
-        turbulence = TurbulenceConfig(severity, float(windspeed)) if severity > 0 else None
+        turbulence = MissionTurbulence(severity, float(windspeed)) if severity > 0 else None
     for name, value in (("north", north), ("east", east)):
         if not np.isfinite(value):
             raise MissionError(f"wind {name} component must be finite, got {value!r}")
-    wind = MissionWindConfig(float(north), float(east), float(down), turbulence)
+    wind = MissionWind(float(north), float(east), float(down), turbulence)
     return replace(mission, wind=wind)

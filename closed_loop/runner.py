@@ -9,7 +9,7 @@ omega and the mission's altitude. Between ticks the fleet flies (JSBSim at
 
 Sign convention at the boundary: the law's omega is the rate of the ENU yaw
 (counter-clockwise positive), the autopilot's turn rate is the heading rate
-(clockwise positive), so the command sent is -omega.
+(clockwise positive): guidance.frames.enu_to_ned_turn_rate_rad_s converts.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from closed_loop.mission_fleet import EnuFleetState, aircraft_config, build_fleet, enu_state
 from fdm import AutopilotCommand, Fleet, FleetState, SimulationDivergedError
+from guidance.frames import enu_to_ned_turn_rate_rad_s
 from guidance.gain_record import GainDesign
 from guidance.metrics import FormationFit, RunMetrics, fit_formation, mission_run_metrics
 from guidance.mission import AircraftConfig, Mission, formation_law
@@ -187,7 +188,11 @@ def fly_mission(
             break
         fleet.set_commands(
             [
-                AutopilotCommand(float(v), aircraft.altitude_msl_m, turn_rate_rad_s=-float(w))
+                AutopilotCommand(
+                    float(v),
+                    aircraft.altitude_msl_m,
+                    turn_rate_ned_rad_s=float(enu_to_ned_turn_rate_rad_s(w)),
+                )
                 for v, w in commands
             ]
         )

@@ -55,7 +55,7 @@ _ROLL_BOUND_RAD = math.radians(70.0)
 class AutopilotCommand:
     """What one aircraft is asked to fly.
 
-    Exactly one of ``turn_rate_rad_s`` and ``bank_rad`` is given: the turn-rate
+    Exactly one of ``turn_rate_ned_rad_s`` and ``bank_rad`` is given: the turn-rate
     form is what a unicycle guidance law commands (and MAVLink velocity
     setpoints map to); the bank form is a direct roll command (MAVLink
     SET_ATTITUDE_TARGET roll).
@@ -65,18 +65,18 @@ class AutopilotCommand:
     """True airspeed, m/s (clamped to the envelope by the autopilot)."""
     altitude_msl_m: float
     """Altitude above mean sea level, m."""
-    turn_rate_rad_s: float | None = None
+    turn_rate_ned_rad_s: float | None = None
     """Heading rate, rad/s, positive turning right (clamped to the envelope)."""
     bank_rad: float | None = None
     """Bank (roll) angle, rad, positive right wing down (clamped to the envelope)."""
 
     def __post_init__(self) -> None:
-        if (self.turn_rate_rad_s is None) == (self.bank_rad is None):
+        if (self.turn_rate_ned_rad_s is None) == (self.bank_rad is None):
             raise ValueError(
-                "AutopilotCommand needs exactly one of turn_rate_rad_s and bank_rad, got "
-                f"turn_rate_rad_s={self.turn_rate_rad_s!r}, bank_rad={self.bank_rad!r}"
+                "AutopilotCommand needs exactly one of turn_rate_ned_rad_s and bank_rad, got "
+                f"turn_rate_ned_rad_s={self.turn_rate_ned_rad_s!r}, bank_rad={self.bank_rad!r}"
             )
-        for name in ("airspeed_m_s", "altitude_msl_m", "turn_rate_rad_s", "bank_rad"):
+        for name in ("airspeed_m_s", "altitude_msl_m", "turn_rate_ned_rad_s", "bank_rad"):
             value = getattr(self, name)
             if value is None:
                 continue
@@ -223,7 +223,7 @@ class Autopilot:
         self.rate_hz = rate_hz
         mid_speed = 0.5 * (envelope.v_min_m_s + envelope.v_max_m_s)
         self._commands: list[AutopilotCommand] = [
-            AutopilotCommand(mid_speed, 0.0, turn_rate_rad_s=0.0) for _ in range(n)
+            AutopilotCommand(mid_speed, 0.0, turn_rate_ned_rad_s=0.0) for _ in range(n)
         ]
         self._cmd_airspeed = np.full(n, mid_speed)
         self._cmd_altitude = np.zeros(n)
@@ -258,7 +258,7 @@ class Autopilot:
         else:
             self._bank_mode[index] = False
             self._cmd_bank[index] = 0.0
-            self._cmd_turn_rate[index] = float(command.turn_rate_rad_s or 0.0)
+            self._cmd_turn_rate[index] = float(command.turn_rate_ned_rad_s or 0.0)
 
     def set_commands(self, commands: Sequence[AutopilotCommand]) -> None:
         """Give every aircraft a command; ``len(commands)`` must be ``n``."""

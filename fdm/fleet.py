@@ -3,7 +3,7 @@
 The interface a simulator process drives::
 
     fleet = Fleet.from_poses("J3Cub", poses, airspeed_m_s=30.0, wind=WindConfig(...))
-    fleet.set_command(0, AutopilotCommand(30.0, 400.0, turn_rate_rad_s=0.1))
+    fleet.set_command(0, AutopilotCommand(30.0, 400.0, turn_rate_ned_rad_s=0.1))
     fleet.step(0.1)            # 12 JSBSim steps of 1/120 s, autopilot at 30 Hz
     s = fleet.state()          # FleetState: numpy arrays, agent axis first
 
@@ -116,7 +116,7 @@ class FleetState:
         return int(self.latitude_rad.shape[0])
 
     @property
-    def turn_rate_rad_s(self) -> FloatArray:
+    def turn_rate_ned_rad_s(self) -> FloatArray:
         """Alias of :attr:`heading_rate_rad_s` (heading rate, not ground-track rate)."""
         return self.heading_rate_rad_s
 
@@ -248,7 +248,7 @@ class Fleet:
             if flown is not None:
                 plane.initialise(pose, speed, trim=False, guess=trim_point_at(flown, speed))
             aircraft.append(plane)
-            commands.append(AutopilotCommand(speed, pose.altitude_msl_m, turn_rate_rad_s=0.0))
+            commands.append(AutopilotCommand(speed, pose.altitude_msl_m, turn_rate_ned_rad_s=0.0))
         if flown is not None:
             table = flown
         elif trim == "jsbsim":
@@ -365,7 +365,7 @@ class Fleet:
         course_rate = psidot * np.einsum("ij,ij->i", vg_h, va_h) / vg_sq
         commands = self._autopilot.commands
         turn = np.array(
-            [math.nan if c.turn_rate_rad_s is None else c.turn_rate_rad_s for c in commands]
+            [math.nan if c.turn_rate_ned_rad_s is None else c.turn_rate_ned_rad_s for c in commands]
         )
         bank = np.array([math.nan if c.bank_rad is None else c.bank_rad for c in commands])
         targets = self._autopilot.targets

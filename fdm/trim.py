@@ -85,7 +85,9 @@ def fly_to_trim(
         acceleration_limit_m_s2=envelope.acceleration_limit_m_s2,
     )
     autopilot = Autopilot(1, wide, _neutral_table(model, altitude_msl_m, wide), gains, _RATE_HZ)
-    autopilot.set_command(0, AutopilotCommand(airspeed_m_s, altitude_msl_m, turn_rate_rad_s=0.0))
+    autopilot.set_command(
+        0, AutopilotCommand(airspeed_m_s, altitude_msl_m, turn_rate_ned_rad_s=0.0)
+    )
     autopilot.reset(np.array([airspeed_m_s]), np.array([0.5]), 0.0)
     steps_per_cycle = round(120.0 / _RATE_HZ)
     cycles = round(settle_s * _RATE_HZ)

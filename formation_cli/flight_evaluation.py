@@ -34,7 +34,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from guidance.errors import MissionError
-from guidance.frames import compass_rad_to_enu_yaw_rad
+from guidance.frames import (
+    compass_rad_to_enu_yaw_rad,
+    ned_to_enu_turn_rate_rad_s,
+    turn_rate_for_bank_rad_s,
+)
 from guidance.metrics import FormationFit, RunMetrics, mission_run_metrics, neighbour_distances_m
 from guidance.mission import Mission
 from mavlink_bridge.autopilot.endpoint import GUIDED_STEERING_TIMEOUT_S
@@ -45,7 +49,6 @@ logger = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
 
-STANDARD_GRAVITY_M_S2 = 9.80665
 MISSION_FILE_NAME = "mission.yaml"
 """A run directory's copy of the mission flown (``formation report``'s default mission)."""
 ENDPOINT_TLOG_PATTERN = "sysid*.tlog"
@@ -78,9 +81,9 @@ class FlightSeries:
     """(T, n) airspeed (VFR_HUD), m/s."""
     commanded_airspeed_m_s: FloatArray
     """(T, n) airspeed target in force, m/s (NaN: none received since the last mode change)."""
-    turn_rate_rad_s: FloatArray
+    turn_rate_enu_rad_s: FloatArray
     """(T, n) rate of the course over ground, rad/s, ENU (counter-clockwise positive)."""
-    commanded_turn_rate_rad_s: FloatArray
+    commanded_turn_rate_enu_rad_s: FloatArray
     """(T, n) turn rate asked for, rad/s, ENU (NaN: no steering in force)."""
     roll_rad: FloatArray
     """(T, n) roll, rad, positive right wing down."""
@@ -165,7 +168,7 @@ def _agent_series(
     course_rate_ned = (
         np.gradient(course, pos.time_s) if pos.time_s.size > 1 else np.zeros_like(course)
     )
-    turn_rate = -np.interp(grid_boot_s, pos.time_s, course_rate_ned)
+    turn_rate = ned_to_enu_turn_rate_rad_s(np.interp(grid_boot_s, pos.time_s, course_rate_ned))
     # Any mode change drops steering and speed targets, as in ArduPlane.
     breaks = aircraft.modes.time_s[1:]
     bank_cmd = aircraft.bank_commands
@@ -175,8 +178,8 @@ def _agent_series(
         if air.time_s.size
         else np.full(bank_cmd.time_s.shape, mission.law.speed_m_s)
     )
-    bank_turn_enu = (
-        -STANDARD_GRAVITY_M_S2 * np.tan(bank_cmd.bank_rad) / np.maximum(bank_airspeed, 1.0)
+    bank_turn_enu = ned_to_enu_turn_rate_rad_s(
+        turn_rate_for_bank_rad_s(bank_cmd.bank_rad, np.maximum(bank_airspeed, 1.0))
     )
 
     # Steering outside GUIDED is ignored by the autopilot, so it commands nothing.
@@ -185,7 +188,9 @@ def _agent_series(
 
     bank_ok, vel_ok = guided(bank_cmd.time_s), guided(vel_cmd.time_s)
     steer_t = np.concatenate([bank_cmd.time_s[bank_ok], vel_cmd.time_s[vel_ok]])
-    steer_turn = np.concatenate([bank_turn_enu[bank_ok], -vel_cmd.yaw_rate_rad_s[vel_ok]])
+    steer_turn = np.concatenate(
+        [bank_turn_enu[bank_ok], ned_to_enu_turn_rate_rad_s(vel_cmd.yaw_rate_rad_s[vel_ok])]
+    )
     steer_bank = np.concatenate([bank_cmd.bank_rad[bank_ok], np.full(vel_ok.sum(), np.nan)])
     hold = GUIDED_STEERING_TIMEOUT_S
     speed_cmd = aircraft.speed_commands
@@ -305,8 +310,8 @@ def flight_series(
         altitude_msl_m=stack("altitude"),
         airspeed_m_s=stack("airspeed"),
         commanded_airspeed_m_s=stack("commanded_airspeed"),
-        turn_rate_rad_s=stack("turn_rate"),
-        commanded_turn_rate_rad_s=stack("commanded_turn_rate"),
+        turn_rate_enu_rad_s=stack("turn_rate"),
+        commanded_turn_rate_enu_rad_s=stack("commanded_turn_rate"),
         roll_rad=stack("roll"),
         commanded_bank_rad=stack("commanded_bank"),
         directions=_directions(mission, poses[..., :2]),
@@ -349,7 +354,7 @@ def analyse_flight(series: FlightSeries, mission: Mission) -> FlightReport:
     target_alt = None if mission.aircraft is None else mission.aircraft.altitude_msl_m
     altitude_error = None if target_alt is None else np.abs(series.altitude_msl_m - target_alt)
     airspeed_error = series.airspeed_m_s - series.commanded_airspeed_m_s
-    turn_error = series.turn_rate_rad_s - series.commanded_turn_rate_rad_s
+    turn_error = series.turn_rate_enu_rad_s - series.commanded_turn_rate_enu_rad_s
     bank_error = series.roll_rad - series.commanded_bank_rad
     summary: dict[str, Any] = {
         "mission": mission.name,
@@ -380,7 +385,7 @@ def analyse_flight(series: FlightSeries, mission: Mission) -> FlightReport:
         "turn_rate_tracking_rms_by_agent_rad_s": _rms_by_agent(turn_error),
         "turn_rate_tracking_max_rad_s": _max_where_finite(turn_error),
         "bank_tracking_rms_rad": _rms_where_finite(bank_error),
-        "steered_fraction": float(np.mean(np.isfinite(series.commanded_turn_rate_rad_s))),
+        "steered_fraction": float(np.mean(np.isfinite(series.commanded_turn_rate_enu_rad_s))),
     }
     return FlightReport(series, metrics, fit, edge_error, summary)
 

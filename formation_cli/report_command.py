@@ -129,8 +129,8 @@ def report_command(args: argparse.Namespace) -> int:
     plot_trajectories(out / "trajectories.png", s.times_s, s.poses, mission.graph, title)
     instants = snapshot_instants_s(float(s.times_s[-1]), report.metrics.convergence_time_s)
     plot_snapshots(out / "snapshots.png", s.times_s, s.poses, mission.graph, title, instants)
-    commands = np.stack([s.commanded_airspeed_m_s, s.commanded_turn_rate_rad_s], axis=-1)
-    achieved = np.stack([s.airspeed_m_s, s.turn_rate_rad_s], axis=-1)
+    commands = np.stack([s.commanded_airspeed_m_s, s.commanded_turn_rate_enu_rad_s], axis=-1)
+    achieved = np.stack([s.airspeed_m_s, s.turn_rate_enu_rad_s], axis=-1)
     plot_time_series(
         out / "time_series.png",
         s.times_s,

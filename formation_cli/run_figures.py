@@ -89,8 +89,8 @@ def plot_run(out: Path, mission: Mission, report: FlightReport, title: str) -> N
         title,
         bands=(CONVERGENCE_FRACTION,),
     )
-    commanded = np.stack([s.commanded_airspeed_m_s, s.commanded_turn_rate_rad_s], axis=-1)
-    achieved = np.stack([s.airspeed_m_s, s.turn_rate_rad_s], axis=-1)
+    commanded = np.stack([s.commanded_airspeed_m_s, s.commanded_turn_rate_enu_rad_s], axis=-1)
+    achieved = np.stack([s.airspeed_m_s, s.turn_rate_enu_rad_s], axis=-1)
     plot_tracking(out / "tracking.png", t, commanded, achieved, title)
     target = mission.aircraft.altitude_msl_m if mission.aircraft is not None else None
     plot_altitude(out / "altitude.png", t, s.altitude_msl_m, target, title)

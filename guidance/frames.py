@@ -26,6 +26,31 @@ STANDARD_GRAVITY_M_S2 = 9.80665
 """Standard gravity (the one value every module uses: bank for a turn rate, and back), m/s^2."""
 
 
+def enu_to_ned_turn_rate_rad_s(omega_enu_rad_s: ArrayLike) -> FloatArray:
+    """The law's turn rate (ENU: counter-clockwise positive, the paper's omega) as the
+    autopilots' turn rate (NED yaw sense: positive to the right), rad/s, any shape."""
+    return np.negative(np.asarray(omega_enu_rad_s, dtype=float))
+
+
+def ned_to_enu_turn_rate_rad_s(turn_rate_ned_rad_s: ArrayLike) -> FloatArray:
+    """An autopilot's turn rate (positive to the right) as the law's ENU omega, rad/s."""
+    return np.negative(np.asarray(turn_rate_ned_rad_s, dtype=float))
+
+
+def bank_for_turn_rad(speed_m_s: ArrayLike, turn_rate_ned_rad_s: ArrayLike) -> FloatArray:
+    """Bank of a coordinated turn at ``turn_rate_ned_rad_s`` (positive right) and speed,
+    phi = atan(V r / g), rad (positive right wing down)."""
+    v = np.asarray(speed_m_s, dtype=float)
+    return np.arctan(v * np.asarray(turn_rate_ned_rad_s, dtype=float) / STANDARD_GRAVITY_M_S2)
+
+
+def turn_rate_for_bank_rad_s(bank_rad: ArrayLike, speed_m_s: ArrayLike) -> FloatArray:
+    """Turn rate of a coordinated turn at ``bank_rad`` (positive right), r = g tan(phi) / V,
+    rad/s, positive right (the inverse of :func:`bank_for_turn_rad`)."""
+    v = np.asarray(speed_m_s, dtype=float)
+    return STANDARD_GRAVITY_M_S2 * np.tan(np.asarray(bank_rad, dtype=float)) / v
+
+
 def compass_deg_to_enu_yaw_rad(heading_deg: ArrayLike) -> FloatArray:
     """Compass heading (degrees from north, clockwise) to ENU yaw (rad from east, CCW)."""
     return np.asarray(wrap_angle_rad(np.deg2rad(90.0 - np.asarray(heading_deg, dtype=float))))

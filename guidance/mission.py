@@ -78,7 +78,7 @@ class AircraftConfig:
 
 
 @dataclass(frozen=True)
-class TurbulenceConfig:
+class MissionTurbulence:
     """JSBSim's milspec (Dryden) turbulence."""
 
     severity: int
@@ -88,7 +88,7 @@ class TurbulenceConfig:
 
 
 @dataclass(frozen=True)
-class WindConfig:
+class MissionWind:
     """Steady wind and optional turbulence."""
 
     north_m_s: float
@@ -97,7 +97,7 @@ class WindConfig:
     """Wind velocity towards east, m/s."""
     down_m_s: float
     """Wind velocity downwards, m/s."""
-    turbulence: TurbulenceConfig | None
+    turbulence: MissionTurbulence | None
     """Turbulence, or None for steady air."""
 
 
@@ -219,7 +219,7 @@ class Mission:
     """rk4 or ode45."""
     aircraft: AircraftConfig | None
     """Flight-dynamics settings, or None."""
-    wind: WindConfig | None
+    wind: MissionWind | None
     """Wind, or None for calm air."""
     content_hash: str
     """SHA-256 of the mission's content (not of its formatting)."""
@@ -662,7 +662,7 @@ def _aircraft(section: _Section) -> AircraftConfig:
     )
 
 
-def _wind(section: _Section) -> WindConfig:
+def _wind(section: _Section) -> MissionWind:
     north = section.number("north_m_s")
     east = section.number("east_m_s")
     down = section.number("down_m_s")
@@ -672,12 +672,12 @@ def _wind(section: _Section) -> WindConfig:
         severity = t.integer("severity")
         if not 0 <= severity <= 7:
             t.fail(t.key("severity"), f"expected 0..7, got {severity}")
-        turbulence = TurbulenceConfig(severity, t.number("windspeed_20ft_m_s"))
+        turbulence = MissionTurbulence(severity, t.number("windspeed_20ft_m_s"))
         t.close()
     else:
         section.used.add("turbulence")
     section.close()
-    return WindConfig(north, east, down, turbulence)
+    return MissionWind(north, east, down, turbulence)
 
 
 def _links(section: _Section, source: str, agent_count: int) -> LinksConfig:

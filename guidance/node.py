@@ -124,7 +124,7 @@ class Decision:
     """FORMATION, DIRECTION_ONLY or STOP."""
     speed_m_s: float
     """Commanded speed v, m/s (NaN with STOP)."""
-    turn_rate_rad_s: float
+    omega_enu_rad_s: float
     """Commanded turn rate omega, rad/s, positive counter-clockwise seen from above (ENU;
     a left turn); NaN with STOP."""
     own: OwnState | None
@@ -344,7 +344,7 @@ class GuidanceNode:
         )
         result = filter_command(
             decision.speed_m_s,
-            decision.turn_rate_rad_s,
+            decision.omega_enu_rad_s,
             relative,
             velocity,
             safety,
@@ -364,12 +364,12 @@ class GuidanceNode:
                     now_s,
                     result.min_barrier_m2,
                     result.speed_m_s,
-                    result.turn_rate_rad_s,
+                    result.omega_enu_rad_s,
                 )
         return replace(
             decision,
             speed_m_s=result.speed_m_s,
-            turn_rate_rad_s=result.turn_rate_rad_s,
+            omega_enu_rad_s=result.omega_enu_rad_s,
             safety_modified=result.modified,
             safety_feasible=result.feasible,
         )

@@ -111,7 +111,7 @@ class FilteredCommand:
 
     speed_m_s: float
     """Filtered v, m/s."""
-    turn_rate_rad_s: float
+    omega_enu_rad_s: float
     """Filtered omega, rad/s (ENU sense)."""
     modified: bool
     """True when the nominal command violated a constraint and was changed."""
@@ -304,7 +304,7 @@ def solve_filter(
 
 def filter_command(
     nominal_speed_m_s: float,
-    nominal_turn_rate_rad_s: float,
+    nominal_omega_enu_rad_s: float,
     relative_m: ArrayLike,
     other_velocity_m_s: ArrayLike,
     config: SafetyConfig,
@@ -317,11 +317,11 @@ def filter_command(
     check_shape("other_velocity_m_s", w.shape, (r.shape[0], 2))
     a, b, barrier = barrier_constraints(r, w, config)
     x, modified, feasible = solve_filter(
-        np.array([[nominal_speed_m_s, nominal_turn_rate_rad_s]]), a[None], b[None], limits
+        np.array([[nominal_speed_m_s, nominal_omega_enu_rad_s]]), a[None], b[None], limits
     )
     return FilteredCommand(
         speed_m_s=float(x[0, 0]),
-        turn_rate_rad_s=float(x[0, 1]),
+        omega_enu_rad_s=float(x[0, 1]),
         modified=bool(modified[0]),
         feasible=bool(feasible[0]),
         min_barrier_m2=float(np.min(barrier)) if barrier.size else float("inf"),

@@ -18,7 +18,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from guidance import frames
-from mavlink_bridge.autopilot.vehicle import AircraftState
+from mavlink_bridge.autopilot.vehicle import VehicleState
 from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire import units
 from mavlink_bridge.wire.messages import icao_address
@@ -65,7 +65,7 @@ class TrafficTarget:
     """Another aircraft of the simulation, as an ADS-B receiver would see it."""
 
     system_id: int
-    state: AircraftState
+    state: VehicleState
 
 
 AdsbReport = tuple[int, int, int, int, int, int, int, int, bytes, int, int, int, int]
@@ -86,7 +86,7 @@ class AdsbTraffic:
         self,
         now_s: float,
         own_system_id: int,
-        own: AircraftState,
+        own: VehicleState,
         traffic: Sequence[TrafficTarget],
         radius_m: float,
         rate_hz: float,

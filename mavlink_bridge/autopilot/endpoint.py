@@ -98,7 +98,7 @@ from mavlink_bridge.autopilot.streams import (
     TELEMETRY_MESSAGE_IDS,
     StreamScheduler,
 )
-from mavlink_bridge.autopilot.vehicle import AircraftState, AutopilotCommand
+from mavlink_bridge.autopilot.vehicle import AutopilotCommand, VehicleState
 from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire import units
 from mavlink_bridge.wire.ardupilot import (
@@ -239,7 +239,7 @@ class _Lateral:
 
     expires_s: float
     bank_rad: float | None = None
-    turn_rate_rad_s: float | None = None
+    turn_rate_ned_rad_s: float | None = None
     heading_rad: float | None = None
     """Heading (or course, with ``use_course``) to turn to, rad."""
     use_course: bool = False
@@ -304,7 +304,7 @@ class AutopilotEndpoint:
     def __init__(
         self,
         config: EndpointConfig,
-        initial_state: AircraftState,
+        initial_state: VehicleState,
         now_s: float,
         rng: np.random.Generator | None = None,
     ) -> None:
@@ -439,7 +439,7 @@ class AutopilotEndpoint:
         return Received(replies=self._take_pending(), packets=result.packets)
 
     def tick(
-        self, now_s: float, own: AircraftState, traffic: Sequence[TrafficTarget] = ()
+        self, now_s: float, own: VehicleState, traffic: Sequence[TrafficTarget] = ()
     ) -> list[bytes]:
         """Advance to ``now_s`` with the aircraft in ``own``; returns telemetry to send.
 
@@ -476,16 +476,16 @@ class AutopilotEndpoint:
             if lateral is not None and now_s < lateral.expires_s:
                 if lateral.heading_rad is not None:
                     return AutopilotCommand(
-                        airspeed, altitude, turn_rate_rad_s=self._heading_hold_rate(lateral)
+                        airspeed, altitude, turn_rate_ned_rad_s=self._heading_hold_rate(lateral)
                     )
                 return AutopilotCommand(
-                    airspeed, altitude, lateral.turn_rate_rad_s, lateral.bank_rad
+                    airspeed, altitude, lateral.turn_rate_ned_rad_s, lateral.bank_rad
                 )
             # No steering: ArduPlane navigates to its GUIDED destination at once.
             return AutopilotCommand(airspeed, altitude, bank_rad=self._loiter_bank())
         if self._mode == PlaneMode.LOITER:
             return AutopilotCommand(airspeed, altitude, bank_rad=self._loiter_bank())
-        return AutopilotCommand(airspeed, altitude, turn_rate_rad_s=self._cruise_rate())
+        return AutopilotCommand(airspeed, altitude, turn_rate_ned_rad_s=self._cruise_rate())
 
     def raise_stream_rates(self, message_ids: Iterable[int], rate_hz: float, now_s: float) -> None:
         """Stream these messages at ``rate_hz`` at least: a second output (a ground station)
@@ -952,7 +952,7 @@ class AutopilotEndpoint:
             turn_rate = max(-omega, min(omega, yaw_rate))
             self._airspeed_target_m_s = speed_m_s
             self._steer(
-                _Lateral(now_s + GUIDED_STEERING_TIMEOUT_S, turn_rate_rad_s=turn_rate), now_s
+                _Lateral(now_s + GUIDED_STEERING_TIMEOUT_S, turn_rate_ned_rad_s=turn_rate), now_s
             )
             return
         if not message.type_mask & 4 and message.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED:

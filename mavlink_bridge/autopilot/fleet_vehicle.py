@@ -13,8 +13,8 @@ from typing import Any
 
 from mavlink_bridge.autopilot.vehicle import (
     AutopilotCommand,
-    FleetState,
     FlightEnvelope,
+    VehicleFleetState,
     VehicleInterfaceError,
 )
 
@@ -67,7 +67,7 @@ class FdmFleetVehicle:
             self._command_type(
                 airspeed_m_s=command.airspeed_m_s,
                 altitude_msl_m=command.altitude_msl_m,
-                turn_rate_rad_s=command.turn_rate_rad_s,
+                turn_rate_ned_rad_s=command.turn_rate_ned_rad_s,
                 bank_rad=command.bank_rad,
             ),
         )
@@ -86,7 +86,7 @@ class FdmFleetVehicle:
         jsbsim = importlib.import_module("jsbsim")
         jsbsim.set_logger(jsbsim.DefaultLogger())
 
-    def state(self) -> FleetState:
+    def state(self) -> VehicleFleetState:
         """fdm's fleet state (a frozen dataclass of (n, ...) arrays), read as is."""
-        state: FleetState = self._fleet.state()
+        state: VehicleFleetState = self._fleet.state()
         return state

@@ -24,7 +24,7 @@ import math
 from dataclasses import dataclass
 
 from guidance.frames import STANDARD_GRAVITY_M_S2, geodetic_to_ned_flat_m
-from mavlink_bridge.autopilot.vehicle import AircraftState
+from mavlink_bridge.autopilot.vehicle import VehicleState
 from mavlink_bridge.errors import MavlinkBridgeError
 
 APPROACH_GAIN = 2.0
@@ -65,7 +65,7 @@ class LoiterTarget:
             raise LoiterError(f"loiter radius must be > 0 m, got {self.radius_m}")
 
 
-def distance_to_centre_m(target: LoiterTarget, state: AircraftState) -> float:
+def distance_to_centre_m(target: LoiterTarget, state: VehicleState) -> float:
     """Horizontal distance of the aircraft from the circle's centre, m (flat earth)."""
     north_m, east_m, _ = geodetic_to_ned_flat_m(
         state.latitude_rad,
@@ -78,7 +78,7 @@ def distance_to_centre_m(target: LoiterTarget, state: AircraftState) -> float:
     return math.hypot(north_m, east_m)
 
 
-def loiter_bank_rad(target: LoiterTarget, state: AircraftState, roll_limit_rad: float) -> float:
+def loiter_bank_rad(target: LoiterTarget, state: VehicleState, roll_limit_rad: float) -> float:
     """Bank (NED, positive right) that flies the aircraft to the circle and round it, rad.
 
     ``roll_limit_rad`` bounds it (ArduPlane's ROLL_LIMIT_DEG).

@@ -37,9 +37,9 @@ from mavlink_bridge.autopilot.lockstep import Lockstep, LockstepStats
 from mavlink_bridge.autopilot.tcp import EndpointTcpServer
 from mavlink_bridge.autopilot.udp import EndpointProtocol
 from mavlink_bridge.autopilot.vehicle import (
-    AircraftState,
     AutopilotCommand,
     VehicleFleet,
+    VehicleState,
     aircraft_states,
 )
 from mavlink_bridge.errors import MavlinkBridgeError
@@ -335,7 +335,7 @@ class SitlRunner:
         fleet = self.fleet
         self._steps += 1
         now_s = fleet.time_s
-        states: list[AircraftState] = aircraft_states(fleet.state())
+        states: list[VehicleState] = aircraft_states(fleet.state())
         traffic = [TrafficTarget(i + 1, s) for i, s in enumerate(states)]
         for index, protocol in enumerate(self._protocols):
             telemetry = protocol.endpoint.tick(now_s, states[index], traffic)

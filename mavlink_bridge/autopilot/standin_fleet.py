@@ -17,7 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from guidance.frames import STANDARD_GRAVITY_M_S2, ned_offset_to_geodetic_flat_rad
-from mavlink_bridge.autopilot.vehicle import AutopilotCommand, FloatArray, VehicleInterfaceError
+from mavlink_bridge.autopilot.vehicle import (
+    AutopilotCommand,
+    FloatArray,
+    VehicleInterfaceError,
+)
 
 
 @dataclass(frozen=True)
@@ -39,7 +43,7 @@ class StandInEnvelope:
 @dataclass(frozen=True)
 class StandInFleetState:
     """Fleet state, agent axis first; fields as
-    :class:`mavlink_bridge.autopilot.vehicle.FleetState`."""
+    :class:`mavlink_bridge.autopilot.vehicle.VehicleFleetState`."""
 
     latitude_rad: FloatArray
     longitude_rad: FloatArray
@@ -117,7 +121,7 @@ class StandInFleet:
             self._cmd_turn_rad_s[index] = np.nan
         else:
             self._cmd_bank_rad[index] = np.nan
-            self._cmd_turn_rad_s[index] = command.turn_rate_rad_s
+            self._cmd_turn_rad_s[index] = command.turn_rate_ned_rad_s
 
     def step(self, dt_s: float) -> None:
         """Advance all aircraft by ``dt_s`` s (explicit Euler on the lags, exact enough)."""
@@ -191,7 +195,7 @@ class StandInFleet:
         )
 
     @property
-    def turn_rate_rad_s(self) -> FloatArray:
+    def turn_rate_ned_rad_s(self) -> FloatArray:
         """(n,) current heading rate, rad/s (for tests)."""
         return self._turn_rate_rad_s.copy()
 

@@ -3,7 +3,7 @@
 The flight-dynamics side (``fdm``) knows nothing of MAVLink. It exposes a fleet that is
 stepped together; this module names the structural interface the MAVLink side relies
 on (:class:`VehicleFleet`), the command it sends down (``fdm``'s :class:`AutopilotCommand`) and the
-per-aircraft snapshot the endpoints read (:class:`AircraftState`). ``fdm``'s fleet
+per-aircraft snapshot the endpoints read (:class:`VehicleState`). ``fdm``'s fleet
 satisfies :class:`VehicleFleet` through the few lines of
 :mod:`mavlink_bridge.autopilot.fleet_vehicle`; tests use
 :mod:`mavlink_bridge.autopilot.standin_fleet`.
@@ -45,7 +45,7 @@ class FlightEnvelope(Protocol):
     def bank_limit_rad(self) -> float: ...
 
 
-class FleetState(Protocol):
+class VehicleFleetState(Protocol):
     """State of the whole fleet, agent axis first (read-only arrays)."""
 
     @property
@@ -113,11 +113,11 @@ class VehicleFleet(Protocol):
         """Give aircraft ``index`` (0-based agent index) a new command to hold."""
         ...
 
-    def state(self) -> FleetState: ...
+    def state(self) -> VehicleFleetState: ...
 
 
 @dataclass(frozen=True)
-class AircraftState:
+class VehicleState:
     """One aircraft's state as the endpoint reports it (SI, NED, radians)."""
 
     latitude_rad: float
@@ -150,7 +150,7 @@ class AircraftState:
         return -self.velocity_ned_m_s[2]
 
 
-def aircraft_states(state: FleetState) -> list[AircraftState]:
+def aircraft_states(state: VehicleFleetState) -> list[VehicleState]:
     """Split a fleet state into per-aircraft snapshots, checking the array shapes."""
     lat = np.asarray(state.latitude_rad, dtype=float)
     n = lat.shape[0] if lat.ndim == 1 else -1
@@ -176,7 +176,7 @@ def aircraft_states(state: FleetState) -> list[AircraftState]:
     rates, tas = arrays["body_rates_rad_s"].tolist(), arrays["airspeed_m_s"].tolist()
     gs, thr = arrays["groundspeed_m_s"].tolist(), arrays["throttle"].tolist()
     return [
-        AircraftState(
+        VehicleState(
             latitude_rad=la,
             longitude_rad=lon[i],
             altitude_msl_m=alt[i],

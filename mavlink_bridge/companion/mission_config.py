@@ -7,10 +7,9 @@ here, so every caller flies the same settings (defaults are the dataclasses' own
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
-from guidance.frames import STANDARD_GRAVITY_M_S2
+from guidance.frames import bank_for_turn_rad
 from guidance.gain_record import GainDesign
 from guidance.mission import Mission, formation_law
 from guidance.node import NodeConfig
@@ -22,7 +21,7 @@ def mission_limits(mission: Mission) -> VehicleLimits:
     """The limits the mission itself implies: its airspeed range and the bank of its
     largest turn rate at its largest speed."""
     limits = mission.law.limits
-    roll = math.atan(limits.v_max_m_s * limits.omega_max_rad_s / STANDARD_GRAVITY_M_S2)
+    roll = float(bank_for_turn_rad(limits.v_max_m_s, limits.omega_max_rad_s))
     return VehicleLimits(roll, limits.v_min_m_s, limits.v_max_m_s)
 
 

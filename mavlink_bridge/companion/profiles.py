@@ -35,7 +35,11 @@ from typing import Literal
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
 
-from guidance.frames import STANDARD_GRAVITY_M_S2, ned_offset_to_geodetic_flat_rad
+from guidance.frames import (
+    bank_for_turn_rad,
+    enu_to_ned_turn_rate_rad_s,
+    ned_offset_to_geodetic_flat_rad,
+)
 from guidance.node import Decision
 from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire import units
@@ -224,9 +228,11 @@ def mode_name(custom_mode: int, profile: ProfileName) -> str:
         return f"mode {custom_mode}"
 
 
-def bank_for_turn_rad(speed_m_s: float, turn_rate_rad_s: float, roll_limit_rad: float) -> float:
-    """NED bank (positive right) for an ENU turn rate (positive left), clipped to the limit."""
-    phi = math.atan(speed_m_s * -turn_rate_rad_s / STANDARD_GRAVITY_M_S2)
+def clipped_bank_for_omega_rad(
+    speed_m_s: float, omega_enu_rad_s: float, roll_limit_rad: float
+) -> float:
+    """NED bank (positive right) for the law's ENU omega (positive left), clipped to the limit."""
+    phi = float(bank_for_turn_rad(speed_m_s, enu_to_ned_turn_rate_rad_s(omega_enu_rad_s)))
     return max(-roll_limit_rad, min(roll_limit_rad, phi))
 
 
@@ -322,7 +328,9 @@ class SteeringProfile:
         out: list[Message] = []
         speed = self.clip_speed(decision.speed_m_s)
         airspeed = view.airspeed_m_s if view.airspeed_m_s and view.airspeed_m_s > 1.0 else speed
-        phi = bank_for_turn_rad(airspeed, decision.turn_rate_rad_s, self.limits.roll_limit_rad)
+        phi = clipped_bank_for_omega_rad(
+            airspeed, decision.omega_enu_rad_s, self.limits.roll_limit_rad
+        )
         q = units.euler_to_quaternion(phi, 0.0, 0.0)
         out.append(
             encoder.set_attitude_target_encode(
@@ -418,13 +426,13 @@ class SteeringProfile:
             0.0,
             0.0,
             0.0,
-            -decision.turn_rate_rad_s,
+            float(enu_to_ned_turn_rate_rad_s(decision.omega_enu_rad_s)),
         )
 
     def _px4(self, encoder: mavlink.MAVLink, decision: Decision, view: VehicleView) -> Message:
         assert decision.own is not None  # checked by steer()
         v = decision.speed_m_s
-        omega = decision.turn_rate_rad_s
+        omega = decision.omega_enu_rad_s
         psi = decision.own.heading_rad
         north_dir, east_dir = math.cos(psi), math.sin(psi)
         x, y, z = view.local_ned_m if view.local_ned_m is not None else (0.0, 0.0, 0.0)

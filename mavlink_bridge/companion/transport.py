@@ -170,7 +170,7 @@ async def open_link(
 class CommandLog:
     """CSV of every decision: autopilot time, mode, v, omega, stale neighbours."""
 
-    HEADER = "time_s,mode,speed_m_s,turn_rate_rad_s,stale_neighbours\n"
+    HEADER = "time_s,mode,speed_m_s,omega_enu_rad_s,stale_neighbours\n"
 
     def __init__(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -181,7 +181,7 @@ class CommandLog:
         stale = " ".join(str(j) for j in decision.stale_neighbours)
         self._file.write(
             f"{decision.time_s:.3f},{decision.mode.value},{decision.speed_m_s:.4f},"
-            f"{decision.turn_rate_rad_s:.6f},{stale}\n"
+            f"{decision.omega_enu_rad_s:.6f},{stale}\n"
         )
 
     def flush(self) -> None:

@@ -57,7 +57,7 @@ def make_autopilot(n: int = 2) -> Autopilot:
     ap = Autopilot(n, ENVELOPE, TRIM, rate_hz=RATE_HZ)
     ap.reset(np.full(n, 30.0), np.full(n, 0.6), 0.0)
     for i in range(n):
-        ap.set_command(i, AutopilotCommand(30.0, 400.0, turn_rate_rad_s=0.0))
+        ap.set_command(i, AutopilotCommand(30.0, 400.0, turn_rate_ned_rad_s=0.0))
     return ap
 
 
@@ -65,13 +65,18 @@ def make_autopilot(n: int = 2) -> Autopilot:
 @pytest.mark.parametrize(
     "kwargs",
     [
-        {"airspeed_m_s": math.nan, "altitude_msl_m": 400.0, "turn_rate_rad_s": 0.0},
-        {"airspeed_m_s": 30.0, "altitude_msl_m": math.inf, "turn_rate_rad_s": 0.0},
-        {"airspeed_m_s": 30.0, "altitude_msl_m": 400.0, "turn_rate_rad_s": math.nan},
+        {"airspeed_m_s": math.nan, "altitude_msl_m": 400.0, "turn_rate_ned_rad_s": 0.0},
+        {"airspeed_m_s": 30.0, "altitude_msl_m": math.inf, "turn_rate_ned_rad_s": 0.0},
+        {"airspeed_m_s": 30.0, "altitude_msl_m": 400.0, "turn_rate_ned_rad_s": math.nan},
         {"airspeed_m_s": 30.0, "altitude_msl_m": 400.0, "bank_rad": -math.inf},
         {"airspeed_m_s": 30.0, "altitude_msl_m": 400.0},  # neither form
-        {"airspeed_m_s": 30.0, "altitude_msl_m": 400.0, "turn_rate_rad_s": 0.1, "bank_rad": 0.2},
-        {"airspeed_m_s": -5.0, "altitude_msl_m": 400.0, "turn_rate_rad_s": 0.0},
+        {
+            "airspeed_m_s": 30.0,
+            "altitude_msl_m": 400.0,
+            "turn_rate_ned_rad_s": 0.1,
+            "bank_rad": 0.2,
+        },
+        {"airspeed_m_s": -5.0, "altitude_msl_m": 400.0, "turn_rate_ned_rad_s": 0.0},
     ],
 )
 def test_bad_command_is_a_value_error(kwargs: dict[str, float]) -> None:
@@ -95,8 +100,8 @@ def run_cycles(ap: Autopilot, state: AutopilotInput, cycles: int, t0: float = 0.
 
 def test_bank_from_turn_rate_is_coordinated_turn_formula() -> None:
     ap = make_autopilot(2)
-    ap.set_command(0, AutopilotCommand(30.0, 400.0, turn_rate_rad_s=0.1))
-    ap.set_command(1, AutopilotCommand(30.0, 400.0, turn_rate_rad_s=-0.05))
+    ap.set_command(0, AutopilotCommand(30.0, 400.0, turn_rate_ned_rad_s=0.1))
+    ap.set_command(1, AutopilotCommand(30.0, 400.0, turn_rate_ned_rad_s=-0.05))
     # heading rate measured equal to the command, so no integral correction
     state = level_state(2)
     state = AutopilotInput(**{**state.__dict__, "heading_rate_rad_s": np.array([0.1, -0.05])})
@@ -120,7 +125,7 @@ def test_bank_reference_is_rate_limited_then_angle_limited() -> None:
 
 def test_turn_rate_is_clamped_to_envelope() -> None:
     ap = make_autopilot(1)
-    ap.set_command(0, AutopilotCommand(30.0, 400.0, turn_rate_rad_s=1.0))
+    ap.set_command(0, AutopilotCommand(30.0, 400.0, turn_rate_ned_rad_s=1.0))
     state = level_state(1)
     state = AutopilotInput(**{**state.__dict__, "heading_rate_rad_s": np.array([0.15])})
     run_cycles(ap, state, 120)
@@ -130,7 +135,7 @@ def test_turn_rate_is_clamped_to_envelope() -> None:
 
 def test_airspeed_reference_ramps_and_is_clamped() -> None:
     ap = make_autopilot(1)
-    ap.set_command(0, AutopilotCommand(50.0, 400.0, turn_rate_rad_s=0.0))  # above v_max
+    ap.set_command(0, AutopilotCommand(50.0, 400.0, turn_rate_ned_rad_s=0.0))  # above v_max
     state = level_state(1)
     run_cycles(ap, state, 30)  # 1 s at 0.6 m/s^2
     assert ap.targets is not None
@@ -173,7 +178,7 @@ def test_energy_protection_limits_climb_and_descent(
     airspeed_m_s: float, target_m: float, expected_m_s: float
 ) -> None:
     ap = make_autopilot(1)
-    ap.set_command(0, AutopilotCommand(30.0, target_m, turn_rate_rad_s=0.0))
+    ap.set_command(0, AutopilotCommand(30.0, target_m, turn_rate_ned_rad_s=0.0))
     ap.update(level_state(1, airspeed_m_s=airspeed_m_s), 0.0)
     assert ap.targets is not None
     assert math.isclose(ap.targets.climb_rate_cmd_m_s[0], expected_m_s, abs_tol=1e-9)
@@ -191,7 +196,7 @@ def test_anti_windup_recovers_quickly() -> None:
 
 def test_throttle_is_rate_limited() -> None:
     ap = make_autopilot(1)
-    ap.set_command(0, AutopilotCommand(38.0, 400.0, turn_rate_rad_s=0.0))
+    ap.set_command(0, AutopilotCommand(38.0, 400.0, turn_rate_ned_rad_s=0.0))
     out = ap.update(level_state(1, airspeed_m_s=24.0), 0.0)
     assert out.throttle[0] <= 0.6 + 1.0 / RATE_HZ + 1e-12
 
@@ -204,7 +209,7 @@ def test_time_must_increase_and_shapes_are_checked() -> None:
     with pytest.raises(ValueError, match=r"\(2,\)"):
         ap.update(level_state(3), 2.0)
     with pytest.raises(IndexError):
-        ap.set_command(2, AutopilotCommand(30.0, 400.0, turn_rate_rad_s=0.0))
+        ap.set_command(2, AutopilotCommand(30.0, 400.0, turn_rate_ned_rad_s=0.0))
 
 
 def test_trim_table_is_validated_and_read_only() -> None:

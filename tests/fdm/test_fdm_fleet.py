@@ -29,7 +29,7 @@ def poses(n: int) -> list[Pose]:
 @pytest.fixture(scope="module")
 def fleet3_state() -> tuple[Fleet, FleetState]:
     fleet = Fleet.from_poses("J3Cub", poses(3), [26.0, 30.0, 34.0])
-    fleet.set_command(1, AutopilotCommand(30.0, 410.0, turn_rate_rad_s=0.1))
+    fleet.set_command(1, AutopilotCommand(30.0, 410.0, turn_rate_ned_rad_s=0.1))
     fleet.set_command(2, AutopilotCommand(34.0, 420.0, bank_rad=math.radians(-15.0)))
     fleet.step(8.0)
     return fleet, fleet.state()
@@ -72,7 +72,7 @@ def test_each_aircraft_flies_its_own_command(fleet3_state: tuple[Fleet, FleetSta
     assert s.command_altitude_msl_m.tolist() == [400.0, 410.0, 420.0]
     # in calm air the ground-track rate is the heading rate
     assert np.allclose(s.course_rate_rad_s, s.heading_rate_rad_s, atol=1e-3)
-    assert np.allclose(s.turn_rate_rad_s, s.heading_rate_rad_s)
+    assert np.allclose(s.turn_rate_ned_rad_s, s.heading_rate_rad_s)
 
 
 def test_fractional_steps_accumulate(fleet3_state: tuple[Fleet, FleetState]) -> None:
@@ -97,9 +97,9 @@ def test_envelope_and_bad_inputs() -> None:
     assert isinstance(fleet.envelope, Envelope) and fleet.envelope.v_max_m_s == 38.0
     assert len(fleet) == fleet.n == 2
     with pytest.raises(IndexError):
-        fleet.set_command(2, AutopilotCommand(30.0, 400.0, turn_rate_rad_s=0.0))
+        fleet.set_command(2, AutopilotCommand(30.0, 400.0, turn_rate_ned_rad_s=0.0))
     with pytest.raises(ValueError):
-        fleet.set_command(0, AutopilotCommand(30.0, math.nan, turn_rate_rad_s=0.0))
+        fleet.set_command(0, AutopilotCommand(30.0, math.nan, turn_rate_ned_rad_s=0.0))
     with pytest.raises(ModelNotFoundError, match="NoSuchPlane"):
         Fleet.from_poses("NoSuchPlane", poses(1), 30.0)
     with pytest.raises(ValueError, match="divide"):
@@ -123,7 +123,7 @@ def test_turbulence_is_independent_per_aircraft() -> None:
 def test_course_rate_differs_from_heading_rate_in_wind() -> None:
     wind = WindConfig(wind_north_m_s=8.0)
     fleet = Fleet.from_poses("J3Cub", [Pose(LAT0, LON0, 400.0, math.pi / 2)], 25.0, wind=wind)
-    fleet.set_command(0, AutopilotCommand(25.0, 400.0, turn_rate_rad_s=0.12))
+    fleet.set_command(0, AutopilotCommand(25.0, 400.0, turn_rate_ned_rad_s=0.12))
     fleet.step(6.0)
     s = fleet.state()
     # heading rate is the commanded one; the ground track turns at a different rate
@@ -141,7 +141,7 @@ def test_course_rate_differs_from_heading_rate_in_wind() -> None:
 def test_course_rate_matches_finite_difference_of_course() -> None:
     wind = WindConfig(wind_north_m_s=8.0)
     fleet = Fleet.from_poses("J3Cub", [Pose(LAT0, LON0, 400.0, math.pi / 2)], 25.0, wind=wind)
-    fleet.set_command(0, AutopilotCommand(25.0, 400.0, turn_rate_rad_s=0.12))
+    fleet.set_command(0, AutopilotCommand(25.0, 400.0, turn_rate_ned_rad_s=0.12))
     fleet.step(4.0)
     for _ in range(6):
         s0 = fleet.state()
@@ -170,7 +170,7 @@ def test_ten_aircraft_under_random_commands_stay_in_envelope() -> None:
                     AutopilotCommand(
                         float(rng.uniform(env.v_min_m_s, env.v_max_m_s)),
                         400.0 + 10.0 * i,
-                        turn_rate_rad_s=float(rng.uniform(-0.15, 0.15)),
+                        turn_rate_ned_rad_s=float(rng.uniform(-0.15, 0.15)),
                     ),
                 )
         fleet.step(0.1)

@@ -54,8 +54,8 @@ non_finite = st.sampled_from([math.nan, math.inf, -math.inf])
 
 @given(st.floats(min_value=1e-3, max_value=1e3), finite, finite)
 def test_any_finite_command_is_accepted(v: float, h: float, omega: float) -> None:
-    command = AutopilotCommand(v, h, turn_rate_rad_s=omega)
-    assert command.bank_rad is None and command.turn_rate_rad_s == omega
+    command = AutopilotCommand(v, h, turn_rate_ned_rad_s=omega)
+    assert command.bank_rad is None and command.turn_rate_ned_rad_s == omega
 
 
 @given(non_finite, st.integers(min_value=0, max_value=3))
@@ -66,4 +66,4 @@ def test_any_non_finite_field_is_rejected(bad: float, which: int) -> None:
         if which == 3:
             AutopilotCommand(30.0, 400.0, bank_rad=bad)
         else:
-            AutopilotCommand(fields[0], fields[1], turn_rate_rad_s=fields[2])
+            AutopilotCommand(fields[0], fields[1], turn_rate_ned_rad_s=fields[2])

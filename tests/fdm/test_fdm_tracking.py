@@ -79,14 +79,14 @@ def fly(
 def turn_rate_step(airspeed_m_s: float) -> Callable[[float], AutopilotCommand]:
     def schedule(t: float) -> AutopilotCommand:
         omega = 0.15 if t >= STEP_TIME_S else 0.0
-        return AutopilotCommand(airspeed_m_s, ALTITUDE_M, turn_rate_rad_s=omega)
+        return AutopilotCommand(airspeed_m_s, ALTITUDE_M, turn_rate_ned_rad_s=omega)
 
     return schedule
 
 
 def airspeed_step(v0: float, v1: float) -> Callable[[float], AutopilotCommand]:
     def schedule(t: float) -> AutopilotCommand:
-        return AutopilotCommand(v1 if t >= STEP_TIME_S else v0, ALTITUDE_M, turn_rate_rad_s=0.0)
+        return AutopilotCommand(v1 if t >= STEP_TIME_S else v0, ALTITUDE_M, turn_rate_ned_rad_s=0.0)
 
     return schedule
 
@@ -117,7 +117,7 @@ def test_airspeed_step(v0: float, v1: float, wind: WindConfig) -> None:
 @pytest.mark.parametrize("airspeed_m_s", [25.0, 30.0, 35.0])
 def test_straight_flight_holds_altitude(airspeed_m_s: float, wind: WindConfig) -> None:
     def hold(t: float) -> AutopilotCommand:
-        return AutopilotCommand(airspeed_m_s, ALTITUDE_M, turn_rate_rad_s=0.0)
+        return AutopilotCommand(airspeed_m_s, ALTITUDE_M, turn_rate_ned_rad_s=0.0)
 
     # heading 143 degrees: straight downwind in WIND_5
     r = fly(airspeed_m_s, hold, 20.0, wind, heading_rad=math.atan2(3.0, -4.0))
@@ -148,7 +148,7 @@ def test_altitude_step_is_flown_without_overshoot() -> None:
     # against regressions (the climb-rate loop's time constant is ~3 s).
     def schedule(t: float) -> AutopilotCommand:
         target = ALTITUDE_M + (10.0 if t >= STEP_TIME_S else 0.0)
-        return AutopilotCommand(30.0, target, turn_rate_rad_s=0.0)
+        return AutopilotCommand(30.0, target, turn_rate_ned_rad_s=0.0)
 
     r = fly(30.0, schedule, 20.0)
     settle = settling_time_s(r.time_s, r.altitude_msl_m, ALTITUDE_M + 10.0, 0.5, STEP_TIME_S)
@@ -162,7 +162,7 @@ def test_moderate_turbulence_stays_near_altitude_and_speed() -> None:
     )
 
     def schedule(t: float) -> AutopilotCommand:
-        return AutopilotCommand(30.0, ALTITUDE_M, turn_rate_rad_s=0.1 if t >= 5.0 else 0.0)
+        return AutopilotCommand(30.0, ALTITUDE_M, turn_rate_ned_rad_s=0.1 if t >= 5.0 else 0.0)
 
     r = fly(30.0, schedule, 30.0, turbulence)
     assert r.max_altitude_error_m <= 4.0
@@ -177,7 +177,7 @@ def test_large_altitude_change_at_low_speed_keeps_airspeed(climb_m: float) -> No
     # J3Cub down to 16.5 m/s (below its trim range) on full throttle.
     def schedule(t: float) -> AutopilotCommand:
         target = ALTITUDE_M + (climb_m if t >= STEP_TIME_S else 0.0)
-        return AutopilotCommand(24.0, target, turn_rate_rad_s=0.0)
+        return AutopilotCommand(24.0, target, turn_rate_ned_rad_s=0.0)
 
     r = fly(24.0, schedule, 45.0)
     assert 22.0 <= float(np.min(r.airspeed_m_s)) and float(np.max(r.airspeed_m_s)) <= 26.5

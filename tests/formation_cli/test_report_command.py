@@ -20,14 +20,13 @@ import numpy as np
 import pytest
 
 from formation_cli.flight_evaluation import (
-    STANDARD_GRAVITY_M_S2,
     FlightReport,
     ReportError,
     analyse_flight,
     flight_series,
 )
 from formation_cli.main import main
-from guidance.frames import enu_m_to_geodetic
+from guidance.frames import STANDARD_GRAVITY_M_S2, enu_m_to_geodetic
 from guidance.metrics import fit_formation
 from guidance.mission import Mission, load_mission
 from mavlink_bridge.logs.flight_log import decode_flight_log
@@ -143,18 +142,18 @@ def test_commanded_and_achieved_turn_rate_and_airspeed(report: FlightReport) -> 
     banks = [e for e in SCRIPT["sent"] if e["sysid"] == 1 and e["kind"] == "bank"]
     (first_bank,) = {e["bank_rad"] for e in banks if e["time_s"] < mid_first_leg}
     expected = -STANDARD_GRAVITY_M_S2 * math.tan(first_bank) / series.airspeed_m_s[k, 0]
-    assert series.commanded_turn_rate_rad_s[k, 0] == pytest.approx(expected, rel=0.01)
-    assert series.turn_rate_rad_s[k, 0] == pytest.approx(expected, abs=0.004)
+    assert series.commanded_turn_rate_enu_rad_s[k, 0] == pytest.approx(expected, rel=0.01)
+    assert series.turn_rate_enu_rad_s[k, 0] == pytest.approx(expected, abs=0.004)
     assert series.commanded_bank_rad[k, 0] == pytest.approx(first_bank, abs=1e-6)
     # agent 3 flies the velocity form: -0.08 rad/s (anticlockwise), +0.08 in ENU, at 30 m/s
-    assert series.commanded_turn_rate_rad_s[k, 3] == pytest.approx(0.08, abs=1e-6)
-    assert series.turn_rate_rad_s[k, 3] == pytest.approx(0.08, abs=0.004)
+    assert series.commanded_turn_rate_enu_rad_s[k, 3] == pytest.approx(0.08, abs=1e-6)
+    assert series.turn_rate_enu_rad_s[k, 3] == pytest.approx(0.08, abs=0.004)
     assert np.isnan(series.commanded_bank_rad[k, 3])
     assert series.commanded_airspeed_m_s[k, 3] == pytest.approx(30.0, abs=1e-4)
     # no steering before GUIDED; none 3 s after the script stopped sending
-    assert np.all(np.isnan(series.commanded_turn_rate_rad_s[sim_s < guided - 0.1]))
+    assert np.all(np.isnan(series.commanded_turn_rate_enu_rad_s[sim_s < guided - 0.1]))
     after = sim_s > guided + duration + 3.6
-    assert after.any() and np.all(np.isnan(series.commanded_turn_rate_rad_s[after]))
+    assert after.any() and np.all(np.isnan(series.commanded_turn_rate_enu_rad_s[after]))
     s = report.summary
     assert s["turn_rate_tracking_rms_rad_s"] < 0.03
     assert s["airspeed_tracking_rms_m_s"] < 1.5
@@ -270,7 +269,7 @@ def test_from_guided_starts_when_the_last_aircraft_entered_guided(mission: Missi
     start_sim_s = series.log_epoch_unix_s + series.log_time_s[0] - SCRIPT["unix_time_at_start_s"]
     assert start_sim_s == pytest.approx(max(guided), abs=0.05)
     # nothing of the CRUISE part is left, and steering is in force from the start
-    assert np.isfinite(series.commanded_turn_rate_rad_s[2:]).all(axis=1)[:100].all()
+    assert np.isfinite(series.commanded_turn_rate_enu_rad_s[2:]).all(axis=1)[:100].all()
     with pytest.raises(ReportError, match="never reported mode AUTO"):
         flight_series(log, mission, from_mode=PlaneMode.AUTO)
 

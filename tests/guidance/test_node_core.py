@@ -93,7 +93,7 @@ def _node_command(
         node.observe_neighbour(_report(j, states[j]))
     decision = node.tick(states[agent].time_s)
     assert decision is not None and decision.mode is SteeringMode.FORMATION
-    return decision.speed_m_s, decision.turn_rate_rad_s
+    return decision.speed_m_s, decision.omega_enu_rad_s
 
 
 def test_node_matches_the_vectorised_law_in_mission_enu(
@@ -182,7 +182,7 @@ def test_stale_neighbours_fly_along_p_at_c_and_resume(
     assert set(first.stale_neighbours) == set(node.config.gains.neighbours)
     # Heading along p: v = c, no turn (the formation term is off).
     assert first.speed_m_s == pytest.approx(mission.law.speed_m_s)
-    assert first.turn_rate_rad_s == pytest.approx(0.0, abs=1e-12)
+    assert first.omega_enu_rad_s == pytest.approx(0.0, abs=1e-12)
     # Just started, nothing heard yet: the fallback, announced without a warning.
     assert "waiting for neighbours" in caplog.text
     assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
@@ -266,7 +266,7 @@ def test_route_legs_change_from_the_own_position(mission: Mission, law: Formatio
     decision = node.tick(0.1)
     assert node.leg == 1 and decision is not None
     # Heading east, p north: a left turn (positive omega).
-    assert decision.turn_rate_rad_s > 0
+    assert decision.omega_enu_rad_s > 0
 
 
 def test_autopilot_clock_follows_a_speedup() -> None:

@@ -38,13 +38,13 @@ def _slacks(v: float, omega: float, relative: Any, velocity: Any) -> np.ndarray:
 def test_far_traffic_leaves_the_command_unchanged_bit_for_bit() -> None:
     nominal = (31.234567, 0.0123456)
     out = filter_command(*nominal, [[800.0, 30.0]], [[-30.0, 0.0]], CONFIG, LIMITS)
-    assert (out.speed_m_s, out.turn_rate_rad_s) == nominal
+    assert (out.speed_m_s, out.omega_enu_rad_s) == nominal
     assert not out.modified and out.feasible
 
 
 def test_no_traffic_leaves_the_command_unchanged() -> None:
     out = filter_command(30.0, -0.1, np.zeros((0, 2)), np.zeros((0, 2)), CONFIG, LIMITS)
-    assert (out.speed_m_s, out.turn_rate_rad_s, out.modified) == (30.0, -0.1, False)
+    assert (out.speed_m_s, out.omega_enu_rad_s, out.modified) == (30.0, -0.1, False)
     assert out.min_barrier_m2 == math.inf
 
 
@@ -56,7 +56,7 @@ def test_overtaking_a_slower_aircraft_slows_down_to_the_constraint() -> None:
     barrier = dx**2 - CONFIG.barrier_radius_m**2
     expected_v = (2 * dx * 24.0 + CONFIG.gamma_per_s * barrier) / (2 * dx)
     assert out.modified and out.feasible
-    assert out.turn_rate_rad_s == 0.0
+    assert out.omega_enu_rad_s == 0.0
     assert out.speed_m_s == pytest.approx(expected_v, rel=1e-12)
 
 
@@ -64,7 +64,7 @@ def test_crossing_traffic_gets_the_least_change_that_meets_the_constraint() -> N
     relative, velocity = [[225.0, 162.0]], [[0.0, -30.0]]  # from the left, crossing
     out = filter_command(30.0, 0.0, relative, velocity, CONFIG, LIMITS)
     assert out.modified and out.feasible
-    assert _slacks(out.speed_m_s, out.turn_rate_rad_s, relative, velocity)[0] >= -1e-9
+    assert _slacks(out.speed_m_s, out.omega_enu_rad_s, relative, velocity)[0] >= -1e-9
     # The optimum of the scaled QP against a fine brute-force search of the feasible box.
     v = np.linspace(24.0, 38.0, 701)
     w = np.linspace(-0.15, 0.15, 701)
@@ -73,7 +73,7 @@ def test_crossing_traffic_gets_the_least_change_that_meets_the_constraint() -> N
     ok = a[0, 0] * vv + a[0, 1] * ww <= b[0]
     cost = ((vv - 30.0) / 14.0) ** 2 + (ww / 0.3) ** 2
     best = np.min(np.where(ok, cost, np.inf))
-    got = ((out.speed_m_s - 30.0) / 14.0) ** 2 + (out.turn_rate_rad_s / 0.3) ** 2
+    got = ((out.speed_m_s - 30.0) / 14.0) ** 2 + (out.omega_enu_rad_s / 0.3) ** 2
     assert got <= best + 1e-9
     assert got >= best - 1e-3  # the grid is 0.02 m/s by 0.0004 rad/s
 
@@ -84,15 +84,15 @@ def test_head_on_at_v_min_is_infeasible_and_turns_right_at_the_safest_command() 
     out = filter_command(30.0, 0.0, [[150.0, 0.0]], [[-30.0, 0.0]], CONFIG, LIMITS)
     assert not out.feasible and out.modified
     assert out.speed_m_s == LIMITS.v_min_m_s
-    assert out.turn_rate_rad_s == -LIMITS.omega_max_rad_s  # a right turn (ENU: negative)
+    assert out.omega_enu_rad_s == -LIMITS.omega_max_rad_s  # a right turn (ENU: negative)
 
 
 def test_head_on_offset_at_long_range_is_feasible_by_turning() -> None:
     relative, velocity = [[400.0, 20.0]], [[-30.0, 0.0]]
     out = filter_command(30.0, 0.0, relative, velocity, CONFIG, LIMITS)
     assert out.feasible and out.modified
-    assert _slacks(out.speed_m_s, out.turn_rate_rad_s, relative, velocity)[0] >= -1e-9
-    assert out.turn_rate_rad_s < 0.0  # away from the traffic on the left
+    assert _slacks(out.speed_m_s, out.omega_enu_rad_s, relative, velocity)[0] >= -1e-9
+    assert out.omega_enu_rad_s < 0.0  # away from the traffic on the left
 
 
 def test_commands_are_finite_and_within_the_dubins_limits_whatever_the_traffic() -> None:
@@ -103,15 +103,15 @@ def test_commands_are_finite_and_within_the_dubins_limits_whatever_the_traffic()
         velocity = rng.uniform(-40.0, 40.0, (k, 2))
         nominal = (rng.uniform(24.0, 38.0), rng.uniform(-0.15, 0.15))
         out = filter_command(*nominal, relative, velocity, CONFIG, LIMITS)
-        assert math.isfinite(out.speed_m_s) and math.isfinite(out.turn_rate_rad_s)
-        assert 24.0 <= out.speed_m_s <= 38.0 and abs(out.turn_rate_rad_s) <= 0.15
+        assert math.isfinite(out.speed_m_s) and math.isfinite(out.omega_enu_rad_s)
+        assert 24.0 <= out.speed_m_s <= 38.0 and abs(out.omega_enu_rad_s) <= 0.15
         if out.feasible:
-            assert np.all(_slacks(out.speed_m_s, out.turn_rate_rad_s, relative, velocity) >= -1e-6)
+            assert np.all(_slacks(out.speed_m_s, out.omega_enu_rad_s, relative, velocity) >= -1e-6)
 
 
 def test_a_coincident_aircraft_gives_a_finite_command() -> None:
     out = filter_command(30.0, 0.0, [[15.0, 0.0]], [[0.0, 0.0]], CONFIG, LIMITS)
-    assert math.isfinite(out.speed_m_s) and math.isfinite(out.turn_rate_rad_s)
+    assert math.isfinite(out.speed_m_s) and math.isfinite(out.omega_enu_rad_s)
     assert not out.feasible
 
 
@@ -131,7 +131,7 @@ def test_fleet_filter_equals_the_on_board_filter() -> None:
             vel = (speed[f, others, None] * np.stack([np.cos(yaw[f, others]),
                    np.sin(yaw[f, others])], -1)) @ rot.T  # fmt: skip
             one = filter_command(*nominal[f, i], rel, vel, CONFIG, LIMITS)
-            assert fleet[f, i] == pytest.approx([one.speed_m_s, one.turn_rate_rad_s], abs=1e-9)
+            assert fleet[f, i] == pytest.approx([one.speed_m_s, one.omega_enu_rad_s], abs=1e-9)
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, math.nan])
@@ -245,5 +245,5 @@ def test_node_filters_against_traffic_that_is_not_a_neighbour(tmp_path: Path) ->
         decisions.append(node.decide(10.0))
     off, on = decisions
     assert not off.safety_modified and on.safety_modified
-    assert (on.speed_m_s, on.turn_rate_rad_s) != (off.speed_m_s, off.turn_rate_rad_s)
+    assert (on.speed_m_s, on.omega_enu_rad_s) != (off.speed_m_s, off.omega_enu_rad_s)
     assert on.speed_m_s == LIMITS.v_min_m_s

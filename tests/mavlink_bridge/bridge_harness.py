@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from mavlink_bridge.autopilot.adsb import AdsbConfig, TrafficTarget
 from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint, EndpointConfig
 from mavlink_bridge.autopilot.standin_fleet import StandInFleet, line_abreast
-from mavlink_bridge.autopilot.vehicle import AircraftState, AutopilotCommand, aircraft_states
+from mavlink_bridge.autopilot.vehicle import AutopilotCommand, VehicleState, aircraft_states
 from mavlink_bridge.wire.signing import SigningConfig
 
 GCS_SYSID = 255
@@ -43,7 +43,7 @@ class Harness:
     def now_s(self) -> float:
         return self.fleet.time_s
 
-    def states(self) -> list[AircraftState]:
+    def states(self) -> list[VehicleState]:
         return aircraft_states(self.fleet.state())
 
     def decode(self, packets: Iterable[bytes]) -> list[mavlink.MAVLink_message]:

@@ -225,7 +225,7 @@ def test_velocity_and_yaw_rate_set_airspeed_and_turn_rate() -> None:
     h.set_mode(PlaneMode.GUIDED)
     h.run_for(8.0, every_step=lambda: h.velocity_yaw_rate((15.0, 16.0, 0.0), 0.2))
     assert h.states()[0].airspeed_m_s == pytest.approx(math.hypot(15, 16), abs=0.1)
-    assert h.fleet.turn_rate_rad_s[0] == pytest.approx(0.2, abs=0.005)
+    assert h.fleet.turn_rate_ned_rad_s[0] == pytest.approx(0.2, abs=0.005)
     # out-of-range speed is dropped, never reaching the vehicle
     rejected = h.endpoints[0].counters.steering_rejected
     h.velocity_yaw_rate((40.0, 0.0, 0.0), 0.2)
@@ -423,7 +423,7 @@ def test_guided_change_heading_turns_to_the_course_at_the_lateral_acceleration_l
 
     h.run_for(2.0, every_step=steer)
     # turning at the limit a_lat / V = 4 / 20 rad/s while far from the target
-    assert h.fleet.turn_rate_rad_s[0] == pytest.approx(0.2, rel=0.02)
+    assert h.fleet.turn_rate_ned_rad_s[0] == pytest.approx(0.2, rel=0.02)
     h.run_for(20.0, every_step=steer)
     assert math.degrees(h.states()[0].course_rad) == pytest.approx(90.0, abs=0.5)
     assert not h.endpoints[0].failsafe_active
@@ -441,10 +441,10 @@ def test_cruise_turns_back_to_the_course_it_was_entered_on() -> None:
     )  # fmt: skip
     endpoint.tick(h.now_s, blown)
     # course 10 deg right of the start course (north): turn left at 0.5/s of the error
-    turn = endpoint.command(h.now_s).turn_rate_rad_s
+    turn = endpoint.command(h.now_s).turn_rate_ned_rad_s
     assert turn == pytest.approx(-0.5 * math.radians(10.0), abs=2.5e-4)
     # re-entering CRUISE locks the course of the moment
     assert h.set_mode(PlaneMode.GUIDED) == ACCEPTED
     endpoint.tick(h.now_s, blown)
     assert h.set_mode(PlaneMode.CRUISE) == ACCEPTED
-    assert endpoint.command(h.now_s).turn_rate_rad_s == pytest.approx(0.0, abs=1e-12)
+    assert endpoint.command(h.now_s).turn_rate_ned_rad_s == pytest.approx(0.0, abs=1e-12)

@@ -68,10 +68,10 @@ def test_envelope_becomes_the_airspeed_and_roll_limit_parameters(
 
 def test_commands_reach_fdm_as_its_own_type(vehicle: FdmFleetVehicle) -> None:
     vehicle.set_command(2, AutopilotCommand(33.0, 410.0, bank_rad=0.2))
-    vehicle.set_command(3, AutopilotCommand(28.0, 395.0, turn_rate_rad_s=-0.05))
+    vehicle.set_command(3, AutopilotCommand(28.0, 395.0, turn_rate_ned_rad_s=-0.05))
     inner = vehicle._fleet
     assert inner.commands[2] == fdm.AutopilotCommand(33.0, 410.0, bank_rad=0.2)
-    assert inner.commands[3] == fdm.AutopilotCommand(28.0, 395.0, turn_rate_rad_s=-0.05)
+    assert inner.commands[3] == fdm.AutopilotCommand(28.0, 395.0, turn_rate_ned_rad_s=-0.05)
     t0 = vehicle.time_s
     vehicle.step(0.5)
     assert vehicle.time_s == pytest.approx(t0 + 0.5)

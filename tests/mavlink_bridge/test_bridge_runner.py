@@ -161,7 +161,7 @@ class _FdmCommand:
 
     airspeed_m_s: float
     altitude_msl_m: float
-    turn_rate_rad_s: float | None
+    turn_rate_ned_rad_s: float | None
     bank_rad: float | None
 
 

@@ -17,7 +17,7 @@ def test_command_needs_exactly_one_lateral_target_and_finite_values() -> None:
     with pytest.raises(ValueError, match="exactly one"):
         AutopilotCommand(20.0, 700.0)
     with pytest.raises(ValueError, match="exactly one"):
-        AutopilotCommand(20.0, 700.0, turn_rate_rad_s=0.1, bank_rad=0.1)
+        AutopilotCommand(20.0, 700.0, turn_rate_ned_rad_s=0.1, bank_rad=0.1)
     with pytest.raises(ValueError, match="must be finite"):
         AutopilotCommand(math.nan, 700.0, bank_rad=0.0)
 
@@ -26,10 +26,10 @@ def test_stand_in_coordinated_turn_matches_g_tan_bank_over_v() -> None:
     fleet = line_abreast(2)
     bank = math.radians(20.0)
     fleet.set_command(0, AutopilotCommand(20.0, 700.0, bank_rad=bank))
-    fleet.set_command(1, AutopilotCommand(20.0, 700.0, turn_rate_rad_s=0.2))
+    fleet.set_command(1, AutopilotCommand(20.0, 700.0, turn_rate_ned_rad_s=0.2))
     for _ in range(500):
         fleet.step(0.02)
-    rates = fleet.turn_rate_rad_s
+    rates = fleet.turn_rate_ned_rad_s
     assert rates[0] == pytest.approx(GRAVITY_M_S2 * math.tan(bank) / 20.0, rel=1e-6)
     assert rates[1] == pytest.approx(0.2, rel=1e-6)
     state = fleet.state()

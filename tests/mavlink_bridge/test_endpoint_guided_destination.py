@@ -61,7 +61,7 @@ def _circles(h: Harness, target: LoiterTarget, radius_m: float) -> bool:
         if abs(distance_to_centre_m(target, h.states()[0]) - radius_m) > 0.1 * radius_m:
             return False
     rate = h.states()[0].airspeed_m_s / radius_m
-    return bool(h.fleet.turn_rate_rad_s[0] == pytest.approx(rate, rel=0.1))
+    return bool(h.fleet.turn_rate_ned_rad_s[0] == pytest.approx(rate, rel=0.1))
 
 
 def test_a_lapse_flies_back_to_where_guided_was_engaged_and_circles_it() -> None:
@@ -178,7 +178,7 @@ def test_do_reposition_cancels_a_heading_hold() -> None:
     h = make_harness()
     assert h.set_mode(PlaneMode.GUIDED) == ACCEPTED
     assert h.command_long(43002, 0, 90.0, 5.0).result == ACCEPTED
-    assert h.endpoints[0].command(h.now_s).turn_rate_rad_s is not None
+    assert h.endpoints[0].command(h.now_s).turn_rate_ned_rad_s is not None
     assert _reposition(h, 0.0, -500.0) == ACCEPTED
     command = h.endpoints[0].command(h.now_s)
     assert command.bank_rad is not None  # navigating to the destination

@@ -146,8 +146,8 @@ def test_velocity_link_turn_sign_reaches_the_aircraft() -> None:
     assert decision is not None and decision.steering
     command = loop.harness.endpoints[0].command(loop.harness.now_s)
     # The endpoint's turn rate is positive to the right; the node's omega to the left.
-    assert command.turn_rate_rad_s is not None
-    assert command.turn_rate_rad_s == pytest.approx(-decision.turn_rate_rad_s, abs=1e-6)
+    assert command.turn_rate_ned_rad_s is not None
+    assert command.turn_rate_ned_rad_s == pytest.approx(-decision.omega_enu_rad_s, abs=1e-6)
     # Kept 1 cm/s inside 24..30 m/s (mission v_min, stand-in AIRSPEED_MAX): VELOCITY_MARGIN_M_S.
     expected = min(29.99, max(24.01, decision.speed_m_s))
     assert command.airspeed_m_s == pytest.approx(expected, rel=1e-6)

@@ -7,21 +7,20 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from guidance.frames import geodetic_to_ned_flat_m
+from guidance.frames import STANDARD_GRAVITY_M_S2, geodetic_to_ned_flat_m
 from guidance.node import Decision, OwnState, SteeringMode
 from mavlink_bridge.companion.profiles import (
     MAV_CMD_GUIDED_CHANGE_SPEED,
     POSITION_VELOCITY_ACCEL_TYPE_MASK,
     PX4_MAIN_MODE_OFFBOARD,
     ROLL_ONLY_TYPE_MASK,
-    STANDARD_GRAVITY_M_S2,
     VELOCITY_YAW_RATE_TYPE_MASK,
     ProfileError,
     RepositionSettings,
     SteeringProfile,
     VehicleLimits,
     VehicleView,
-    bank_for_turn_rad,
+    clipped_bank_for_omega_rad,
     mode_engaged,
     set_mode_command,
 )
@@ -76,7 +75,7 @@ def test_ardupilot_bank_uses_the_measured_airspeed() -> None:
     attitude = _roundtrip(profile.steer(_encoder(), _decision(30.0, -0.1), view, 5.0)[0])
     roll, _, _ = units.quaternion_to_euler_rad(tuple(attitude.q))
     assert roll == pytest.approx(math.atan(2.5 / STANDARD_GRAVITY_M_S2), abs=1e-5)
-    assert bank_for_turn_rad(30.0, -0.1, 1.0) == pytest.approx(math.atan(3.0 / 9.80665))
+    assert clipped_bank_for_omega_rad(30.0, -0.1, 1.0) == pytest.approx(math.atan(3.0 / 9.80665))
 
 
 def _speed_commands(messages: list[mavlink.MAVLink_message]) -> list[mavlink.MAVLink_message]:
