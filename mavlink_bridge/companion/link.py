@@ -49,14 +49,20 @@ from mavlink_bridge.companion.profiles import (
     DEFAULT_REPOSITION_LEAD_S,
     DEFAULT_REPOSITION_PERIOD_S,
     DEFAULT_SPEED_THRESHOLD_M_S,
+    PX4_AIRSPEED_PARAMS,
+    PX4_ROLL_LIMIT_PARAM,
+    PX4_SPEED_PARAM,
     ProfileName,
     RepositionSettings,
     SteeringProfile,
     VehicleLimits,
     VehicleView,
+    autopilot_problem,
     loiter_radius_m,
     mode_engaged,
     mode_name,
+    px4_limits_from_params,
+    px4_missing_params,
     set_mode_command,
 )
 from mavlink_bridge.errors import MavlinkBridgeError
@@ -89,6 +95,11 @@ class GuidanceLinkError(MavlinkBridgeError, RuntimeError):
 
 class AutopilotNotFoundError(GuidanceLinkError, TimeoutError):
     """No HEARTBEAT from the autopilot within the start-up timeout."""
+
+
+class WrongAutopilotError(GuidanceLinkError):
+    """The HEARTBEAT names an autopilot the profile cannot steer: the node never steers an
+    autopilot it has not identified."""
 
 
 class LinkPhase(Enum):
@@ -369,6 +380,8 @@ class GuidanceLink:
             self._local_ned_m = (float(message.x), float(message.y), float(message.z))
         elif kind == "PARAM_VALUE":
             self._params[message.param_id] = float(message.param_value)
+            if self.profile is not None:
+                self.profile.on_param_value(message, self.clock.latest_autopilot_s or 0.0)
         elif kind == "COMMAND_ACK":
             self._on_ack(message, local_s)
         elif kind == "TIMESYNC" and message.tc1 == 0:
@@ -437,6 +450,9 @@ class GuidanceLink:
                 mode_name(self._custom_mode, self.config.profile),
             )
         if self.phase is LinkPhase.WAIT_HEARTBEAT:
+            problem = autopilot_problem(self.config.profile, int(message.autopilot))
+            if problem is not None:
+                raise WrongAutopilotError(f"sysid {self.config.target_system}: {problem}")
             logger.info(
                 "sysid %d: autopilot found (custom mode %d)",
                 self.config.target_system,
@@ -525,7 +541,14 @@ class GuidanceLink:
                 ),
             )
 
+    def _limit_param_names(self) -> list[str]:
+        if self.config.profile == "px4":
+            return [PX4_ROLL_LIMIT_PARAM, *PX4_AIRSPEED_PARAMS]
+        return [*_ROLL_PARAMS, *_AIRSPEED_MIN_PARAMS, *_AIRSPEED_MAX_PARAMS]
+
     def _limits_from_params(self) -> VehicleLimits | None:
+        if self.config.profile == "px4":
+            return px4_limits_from_params(self._params)
         roll_deg = next(
             (self._params[n] * f for n, f in _ROLL_PARAMS.items() if n in self._params), None
         )
@@ -549,22 +572,20 @@ class GuidanceLink:
         if local_s >= self._next_request_local_s:
             self._request_streams(out)
             self._next_stream_retry_local_s = local_s + STREAM_RETRY_S
-            if self.config.profile != "px4":
-                names = [*_ROLL_PARAMS, *_AIRSPEED_MIN_PARAMS, *_AIRSPEED_MAX_PARAMS]
-                for name in names:
-                    self._send(
-                        out,
-                        self._encoder.param_request_read_encode(
-                            self.config.target_system,
-                            mavlink.MAV_COMP_ID_AUTOPILOT1,
-                            name.encode("ascii"),
-                            -1,
-                        ),
-                    )
+            for name in self._limit_param_names():
+                self._send(
+                    out,
+                    self._encoder.param_request_read_encode(
+                        self.config.target_system,
+                        mavlink.MAV_COMP_ID_AUTOPILOT1,
+                        name.encode("ascii"),
+                        -1,
+                    ),
+                )
             self._next_request_local_s = local_s + 1.0
-        limits = self._limits_from_params() if self.config.profile != "px4" else None
+        limits = self._limits_from_params()
         started = self._configure_started_local_s or local_s
-        timed_out = local_s - started > self.config.param_timeout_s or self.config.profile == "px4"
+        timed_out = local_s - started > self.config.param_timeout_s
         if limits is None and timed_out:
             limits = self.config.fallback_limits
             if limits is None:
@@ -572,11 +593,26 @@ class GuidanceLink:
                     f"sysid {self.config.target_system}: the autopilot did not report its roll "
                     "and airspeed limits and no fallback limits were given"
                 )
-            if self.config.profile != "px4":
+            if self.config.profile == "px4":
+                logger.warning(
+                    "sysid %d: PX4 did not report %s within %.0f s; using the mission's limits",
+                    self.config.target_system,
+                    ", ".join(px4_missing_params(self._params)),
+                    self.config.param_timeout_s,
+                )
+            else:
                 logger.warning(
                     "sysid %d: roll/airspeed limits not reported; using the mission's",
                     self.config.target_system,
                 )
+        elif limits is not None and self.config.profile == "px4":
+            logger.warning(
+                "sysid %d: PX4's %s is %.1f m/s; the px4 profile writes it as the speed "
+                "command (TECS flies it in OFFBOARD): set it back after the flight",
+                self.config.target_system,
+                PX4_SPEED_PARAM,
+                self._params[PX4_SPEED_PARAM],
+            )
         if limits is None:
             return
         fallback = self.config.fallback_limits
@@ -625,10 +661,15 @@ class GuidanceLink:
                 self._enter_steering(self.clock.latest_autopilot_s)
             else:
                 self.counters.acks_refused += 1
+                entry = mavlink.enums["MAV_RESULT"].get(ack.result)
                 logger.warning(
-                    "sysid %d: mode change refused (result %d); retrying",
+                    "sysid %d: the autopilot refused %s (DO_SET_MODE result %s)%s; retrying",
                     self.config.target_system,
-                    ack.result,
+                    self._steering_mode_name(),
+                    entry.name if entry is not None else ack.result,
+                    " (PX4 takes OFFBOARD only while setpoints stream)"
+                    if self.config.profile == "px4"
+                    else "",
                 )
             return
         if self.profile is not None:
@@ -637,6 +678,11 @@ class GuidanceLink:
             p.on_ack(ack, self.clock.latest_autopilot_s or 0.0)
             after = p.speed_commands_refused + p.reposition_commands_refused
             self.counters.acks_refused += after - before
+
+    def _steering_mode_name(self) -> str:
+        if self.config.profile == "px4":
+            return "OFFBOARD"
+        return "GUIDED"
 
     def _on_own_position(self, message: Message, out: LinkOutput) -> None:
         state = own_state_from_global_position(message)

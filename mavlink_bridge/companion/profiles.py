@@ -16,10 +16,19 @@ MAVLink messages (not yet packed) and it reads the COMMAND_ACKs that concern it.
 - ``velocity``: SET_POSITION_TARGET_LOCAL_NED with velocity (v along the heading) and
   yaw rate, the direct form of the design card (the SITL endpoint flies it; ArduPlane
   itself uses only the altitude of that message).
-- ``px4`` (PX4 fixed-wing OFFBOARD): SET_POSITION_TARGET_LOCAL_NED with position (one
-  period ahead along the heading), velocity and the normal acceleration v omega (the path
-  tangent with curvature omega / v), streamed before the switch to OFFBOARD. UNTESTED
-  against PX4: only the messages' content is tested here.
+- ``px4`` (PX4 fixed-wing OFFBOARD, read from PX4 main 752ecd3d1b, see docs/node.md):
+  SET_POSITION_TARGET_LOCAL_NED with position (one period ahead along the heading),
+  velocity and normal acceleration (type_mask 3072), streamed before the switch to
+  OFFBOARD. PX4 makes a path of it: tangent = the velocity's direction, curvature
+  1 / loiter_radius with ``direction = -v x a`` (FixedWingModeManager.cpp): positive
+  curvature is clockwise, so a left (counter-clockwise) turn needs the acceleration to
+  the *right* of the velocity. The velocity's magnitude is the measured ground speed
+  V_g and |a| = V_g |omega|: PX4's curvature is then omega / V_g, and NPFG's curvature
+  feed-forward turns at V_g x curvature = omega. PX4 ignores the speed of offboard
+  setpoints (``cruising_speed = NAN; // ignored``) and DO_CHANGE_SPEED in OFFBOARD, and
+  TECS flies FW_AIRSPD_TRIM: the speed command is sent as PARAM_SET FW_AIRSPD_TRIM when
+  it has moved by more than the threshold, at most once a second (PX4 rate-limits its
+  parameter saving to 2 s), checked by the PARAM_VALUE echo (resent after 1 s).
 
 Sign conventions: the decision's omega is the paper's (ENU, positive counter-clockwise,
 a left turn); MAVLink's yaw rate and roll are NED (positive right), so both flip sign.
@@ -44,7 +53,7 @@ from mavlink_bridge.wire.ardupilot import (
     ROLL_ONLY_TYPE_MASK,
     VELOCITY_YAW_RATE_TYPE_MASK,
 )
-from mavlink_bridge.wire.modes import PlaneMode
+from mavlink_bridge.wire.modes import PlaneMode, Px4MainMode, px4_main_mode, px4_mode_name
 
 logger = logging.getLogger(__name__)
 
@@ -52,11 +61,22 @@ ProfileName = Literal["ardupilot", "velocity", "px4"]
 PROFILES: tuple[ProfileName, ...] = ("ardupilot", "velocity", "px4")
 POSITION_VELOCITY_ACCEL_TYPE_MASK = 1024 | 2048
 """SET_POSITION_TARGET_LOCAL_NED: position, velocity and acceleration used, yaw ignored."""
-PX4_MAIN_MODE_OFFBOARD = 6
+PX4_MAIN_MODE_OFFBOARD = int(Px4MainMode.OFFBOARD)
 """PX4 custom main mode of OFFBOARD (custom_mode bits 16..23)."""
+PX4_ROLL_LIMIT_PARAM = "FW_R_LIM"
+"""PX4's roll limit, deg."""
+PX4_AIRSPEED_PARAMS = ("FW_AIRSPD_MIN", "FW_AIRSPD_TRIM", "FW_AIRSPD_MAX")
+"""PX4's airspeed limits and trim (the airspeed TECS flies in OFFBOARD), m/s."""
+PX4_SPEED_PARAM = "FW_AIRSPD_TRIM"
+"""The parameter the px4 profile writes to command the airspeed."""
+PX4_SPEED_PERIOD_S = 1.0
+"""Shortest time between two FW_AIRSPD_TRIM writes (autopilot clock), s: each is a
+parameter_update for every PX4 module and, within 2 s, one save of the parameters."""
 VELOCITY_MARGIN_M_S = 0.01
 """A velocity setpoint's speed stays this far inside the airspeed limits: its float32
 components could otherwise put |v| a hair outside them, and the autopilot drops it."""
+MIN_GROUND_SPEED_M_S = 1.0
+"""px4: below this ground speed the commanded speed scales the setpoint velocity, m/s."""
 ACK_TIMEOUT_S = 1.0
 """A command with no COMMAND_ACK after this long (autopilot clock) is sent again, s."""
 
@@ -197,31 +217,70 @@ def set_mode_command(encoder: mavlink.MAVLink, target_system: int, profile: Prof
 def mode_engaged(custom_mode: int, profile: ProfileName) -> bool:
     """Whether a HEARTBEAT's custom_mode is the mode ``profile`` steers in."""
     if profile == "px4":
-        return (custom_mode >> 16) & 0xFF == PX4_MAIN_MODE_OFFBOARD
+        return px4_main_mode(custom_mode) == PX4_MAIN_MODE_OFFBOARD
     return custom_mode == int(PlaneMode.GUIDED)
-
-
-_PX4_MAIN_MODES = {
-    1: "MANUAL",
-    2: "ALTCTL",
-    3: "POSCTL",
-    4: "AUTO",
-    5: "ACRO",
-    6: "OFFBOARD",
-    7: "STABILIZED",
-    8: "RATTITUDE",
-}
 
 
 def mode_name(custom_mode: int, profile: ProfileName) -> str:
     """A HEARTBEAT custom_mode by name (ArduPlane's modes, or PX4's main mode)."""
     if profile == "px4":
-        main = (custom_mode >> 16) & 0xFF
-        return _PX4_MAIN_MODES.get(main, f"PX4 main mode {main}")
+        return px4_mode_name(custom_mode)
     try:
         return PlaneMode(custom_mode).name
     except ValueError:
         return f"mode {custom_mode}"
+
+
+def autopilot_name(autopilot: int) -> str:
+    """A HEARTBEAT autopilot field by its MAV_AUTOPILOT name."""
+    entry = mavlink.enums["MAV_AUTOPILOT"].get(autopilot)
+    return f"{entry.name} ({autopilot})" if entry is not None else f"MAV_AUTOPILOT {autopilot}"
+
+
+def autopilot_problem(profile: ProfileName, autopilot: int) -> str | None:
+    """Why ``profile`` cannot steer the autopilot a HEARTBEAT names; None if it can.
+
+    px4 steers PX4 only. velocity and ardupilot cannot fly PX4: PX4 ACKs ArduPlane's
+    GUIDED (DO_SET_MODE 1, 15) as ACCEPTED without changing mode, and in OFFBOARD
+    fixed-wing PX4 follows only a velocity's direction (no yaw rate, no speed). They steer
+    what answers as ArduPilot (ArduPlane, or this project's SITL endpoint)."""
+    name = autopilot_name(autopilot)
+    if profile == "px4":
+        if autopilot == mavlink.MAV_AUTOPILOT_PX4:
+            return None
+        return f"the px4 profile steers PX4 only, but the HEARTBEAT names autopilot {name}" + (
+            "; use --profile ardupilot" if autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA else ""
+        )
+    if autopilot == mavlink.MAV_AUTOPILOT_PX4:
+        return (
+            f"the {profile} profile cannot fly PX4 (the HEARTBEAT names autopilot {name}): "
+            "PX4 accepts ArduPlane's GUIDED (DO_SET_MODE 1, 15) without changing mode, and in "
+            "OFFBOARD fixed-wing PX4 follows only a velocity's direction, not its yaw rate or "
+            "speed; use --profile px4"
+        )
+    if autopilot != mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return (
+            f"the {profile} profile steers ArduPilot only, but the HEARTBEAT names autopilot {name}"
+        )
+    return None
+
+
+def px4_limits_from_params(params: dict[str, float]) -> VehicleLimits | None:
+    """PX4's limits from FW_R_LIM (deg) and FW_AIRSPD_MIN/MAX (m/s); None until all three
+    (and FW_AIRSPD_TRIM, which the profile writes) have been reported."""
+    names = (PX4_ROLL_LIMIT_PARAM, *PX4_AIRSPEED_PARAMS)
+    if any(name not in params for name in names):
+        return None
+    return VehicleLimits(
+        math.radians(params[PX4_ROLL_LIMIT_PARAM]),
+        params["FW_AIRSPD_MIN"],
+        params["FW_AIRSPD_MAX"],
+    )
+
+
+def px4_missing_params(params: dict[str, float]) -> list[str]:
+    """The PX4 limit parameters not reported (yet)."""
+    return [n for n in (PX4_ROLL_LIMIT_PARAM, *PX4_AIRSPEED_PARAMS) if n not in params]
 
 
 def bank_for_turn_rad(speed_m_s: float, turn_rate_rad_s: float, roll_limit_rad: float) -> float:
@@ -261,6 +320,7 @@ class SteeringProfile:
         self._speed_pending: tuple[float, float] | None = None
         """(speed, time sent) of a GUIDED_CHANGE_SPEED awaiting its ACK."""
         self._altitude_ned_m: float | None = None
+        self._next_px4_speed_s = -math.inf
         self.speed_commands_sent = 0
         self.speed_commands_refused = 0
 
@@ -286,7 +346,11 @@ class SteeringProfile:
             return self._ardupilot(encoder, decision, view, now_s)
         if self.name == "velocity":
             return [self._velocity(encoder, decision)]
-        return [self._px4(encoder, decision, view)]
+        out = [self._px4(encoder, decision, view)]
+        speed = self._px4_speed(encoder, decision, now_s)
+        if speed is not None:
+            out.append(speed)
+        return out
 
     def on_ack(self, ack: Message, now_s: float) -> None:
         """Read a COMMAND_ACK (GUIDED_CHANGE_SPEED's and DO_REPOSITION's concern the profile)."""
@@ -315,6 +379,58 @@ class SteeringProfile:
                 speed,
                 ack.result,
             )
+
+    def on_param_value(self, message: Message, now_s: float) -> None:
+        """Read a PARAM_VALUE: px4's echo of the FW_AIRSPD_TRIM it was sent."""
+        if self.name != "px4" or message.param_id != PX4_SPEED_PARAM or not self._speed_pending:
+            return
+        speed, _ = self._speed_pending
+        self._speed_pending = None
+        value = float(message.param_value)
+        if abs(value - speed) <= 1e-3 * max(1.0, abs(speed)):
+            self._speed_acked_m_s = speed
+        else:
+            self.speed_commands_refused += 1
+            logger.warning(
+                "sysid %d: PX4 kept %s at %.2f m/s, not the %.2f m/s sent",
+                self.target_system,
+                PX4_SPEED_PARAM,
+                value,
+                speed,
+            )
+
+    def _px4_speed(
+        self, encoder: mavlink.MAVLink, decision: Decision, now_s: float
+    ) -> Message | None:
+        """PARAM_SET FW_AIRSPD_TRIM when the speed command has moved (see the module doc)."""
+        speed = self.clip_speed(decision.speed_m_s)
+        pending = self._speed_pending
+        if pending is not None and now_s - pending[1] > ACK_TIMEOUT_S:
+            logger.warning(
+                "sysid %d: no PARAM_VALUE for %s %.1f m/s; sending again",
+                self.target_system,
+                PX4_SPEED_PARAM,
+                pending[0],
+            )
+            self._speed_pending = pending = None
+            self._next_px4_speed_s = -math.inf
+        if pending is not None or now_s < self._next_px4_speed_s - 1e-9:
+            return None
+        if (
+            self._speed_acked_m_s is not None
+            and abs(speed - self._speed_acked_m_s) <= self.speed_threshold_m_s
+        ):
+            return None
+        self._speed_pending = (speed, now_s)
+        self._next_px4_speed_s = now_s + PX4_SPEED_PERIOD_S
+        self.speed_commands_sent += 1
+        return encoder.param_set_encode(
+            self.target_system,
+            mavlink.MAV_COMP_ID_AUTOPILOT1,
+            PX4_SPEED_PARAM.encode("ascii"),
+            speed,
+            mavlink.MAV_PARAM_TYPE_REAL32,
+        )
 
     def _ardupilot(
         self, encoder: mavlink.MAVLink, decision: Decision, view: VehicleView, now_s: float
@@ -422,16 +538,23 @@ class SteeringProfile:
         )
 
     def _px4(self, encoder: mavlink.MAVLink, decision: Decision, view: VehicleView) -> Message:
-        assert decision.own is not None  # checked by steer()
-        v = decision.speed_m_s
+        own = decision.own
+        assert own is not None  # checked by steer()
         omega = decision.turn_rate_rad_s
-        psi = decision.own.heading_rad
+        psi = own.heading_rad
         north_dir, east_dir = math.cos(psi), math.sin(psi)
         x, y, z = view.local_ned_m if view.local_ned_m is not None else (0.0, 0.0, 0.0)
         if self._altitude_ned_m is None:
             self._altitude_ned_m = z  # hold the altitude at which guidance took over
+        # PX4 reads only the direction and the curvature |a_n| / |v|^2 of this velocity;
+        # at the ground speed, NPFG's curvature feed-forward V_g^2 kappa turns at omega.
+        ground = math.hypot(own.velocity_north_m_s, own.velocity_east_m_s)
+        v = ground if ground > MIN_GROUND_SPEED_M_S else self.clip_speed(decision.speed_m_s)
+        right_ned = px4_right_of(north_dir, east_dir)
+        # PX4: direction = -v x a, positive curvature = clockwise. A left (ENU positive)
+        # turn is anticlockwise, so the normal acceleration points to the right.
+        a_right = v * omega
         lookahead_s = 1.0
-        a_normal = v * omega  # towards the left of the velocity for omega > 0
         return encoder.set_position_target_local_ned_encode(
             units.s_to_ms(decision.time_s),
             self.target_system,
@@ -444,9 +567,38 @@ class SteeringProfile:
             v * north_dir,
             v * east_dir,
             0.0,
-            a_normal * east_dir,  # left of (n, e) is (e, -n)
-            -a_normal * north_dir,
+            a_right * right_ned[0],
+            a_right * right_ned[1],
             0.0,
             0.0,
             0.0,
         )
+
+
+def px4_right_of(north: float, east: float) -> tuple[float, float]:
+    """The NED horizontal unit vector 90 degrees clockwise of (north, east) (its right)."""
+    return (-east, north)
+
+
+def px4_curvature_per_m(
+    velocity_ned_m_s: tuple[float, float], acceleration_ned_m_s2: tuple[float, float]
+) -> float:
+    """The path curvature PX4 makes of an offboard velocity and acceleration, 1/m, positive
+    clockwise (seen from above, NED), as FixedWingModeManager.cpp does at 752ecd3d1b:
+    ``acceleration_normal = a - (a . v^) v^``, ``direction = -v^ x a_n^`` (2-D cross
+    product x0 y1 - x1 y0), ``loiter_radius = direction |v|^2 / |a_n|``, curvature =
+    1 / loiter_radius (0 when it is not finite); NPFG flies positive curvature clockwise.
+    """
+    vx, vy = velocity_ned_m_s
+    speed = math.hypot(vx, vy)
+    if speed <= 0.0:
+        return 0.0
+    tx, ty = vx / speed, vy / speed
+    ax, ay = acceleration_ned_m_s2
+    along = ax * tx + ay * ty
+    nx, ny = ax - along * tx, ay - along * ty
+    normal = math.hypot(nx, ny)
+    if not normal > 0.0:
+        return 0.0
+    direction = -(tx * ny / normal - ty * nx / normal)
+    return direction * normal / (speed * speed)
