@@ -71,7 +71,12 @@ def memory_network(
         fault_rng = np.random.default_rng(links.fault_seed)
     if fleet is None:
         fleet = FdmFleetVehicle(build_fleet(mission, rng=fleet_rng))
-    sitl = SitlConfig(step_s=FLEET_STEP_S, adsb=adsb_config(links))
+    profile = (link_settings or {}).get("profile", "ardupilot")
+    sitl = SitlConfig(
+        step_s=FLEET_STEP_S,
+        adsb=adsb_config(links),
+        autopilot="px4" if profile == "px4" else "ardupilot",
+    )
     endpoints = build_endpoints(fleet, sitl, unix_time_at_start_s, None, adsb_rng)
     guidance_links = []
     for agent in range(mission.agent_count):

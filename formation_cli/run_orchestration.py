@@ -185,6 +185,11 @@ def free_base_port(count: int, host: str = "127.0.0.1") -> int:
     raise RunError(f"no {count} consecutive free UDP ports found")
 
 
+def autopilot_for_profile(profile: str) -> str:
+    """The SITL personality a profile is tested against: px4 flies the PX4 one."""
+    return "px4" if profile == "px4" else "ardupilot"
+
+
 def sitl_argv(
     mission: Path,
     base_port: int,
@@ -195,8 +200,10 @@ def sitl_argv(
     gcs: str | None = None,
     clock: str = "realtime",
     stop_margin_s: float | None = None,
+    autopilot: str = "ardupilot",
 ) -> list[str]:
-    """Command line of the SITL fleet: ``formation sitl`` in a child process."""
+    """Command line of the SITL fleet: ``formation sitl`` in a child process; ``autopilot``
+    is the endpoints' personality (px4 for the px4 profile)."""
     flags = [
         "--clock",
         clock,
@@ -216,6 +223,7 @@ def sitl_argv(
         "--duration-s",
         f"{duration_s:g}",
         *(["--gcs", gcs] if gcs is not None else []),
+        *(["--autopilot", autopilot] if autopilot != "ardupilot" else []),
     ]
     return python_command("-m", "formation_cli.main", "sitl", str(mission), *flags)
 
@@ -652,6 +660,7 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
             settings.margin_s
             if settings.clock == "lockstep" and settings.stop_at_convergence
             else None,
+            autopilot_for_profile(settings.profile),
         )
         sitls.append(start_child("sitl", argv, out / "logs" / "sitl.log"))
         links = read_sitl_announcement(sitls[0], n, SITL_READY_TIMEOUT_S)

@@ -36,6 +36,7 @@ from mavlink_bridge.autopilot.adsb import AdsbConfig, AdsbConfigError
 from mavlink_bridge.autopilot.fleet_vehicle import FLEET_STEP_S, FdmFleetVehicle
 from mavlink_bridge.autopilot.gcs import GcsConnectionError, parse_gcs_connection
 from mavlink_bridge.autopilot.sitl import (
+    AUTOPILOT_KINDS,
     DEFAULT_BASE_PORT,
     SitlConfig,
     SitlConfigError,
@@ -196,6 +197,14 @@ def register(subparsers: Any) -> None:
         "node has answered the step's telemetry (TIMESYNC barrier), as fast as they allow "
         "(default: %(default)s)",
     )
+    parser.add_argument(
+        "--autopilot",
+        choices=AUTOPILOT_KINDS,
+        default="ardupilot",
+        help="personality of the endpoints: ardupilot (ArduPlane GUIDED) or px4 (PX4 "
+        "fixed-wing OFFBOARD: its modes, setpoint handling and offboard-loss failsafe; "
+        "docs/node.md) (default: %(default)s)",
+    )
     parser.set_defaults(handler=sitl_command)
 
 
@@ -270,6 +279,7 @@ def sitl_command(args: argparse.Namespace) -> int:
             gcs=args.gcs,
             lockstep=args.clock == "lockstep",
             tcp_base_port=args.tcp_base_port,
+            autopilot=args.autopilot,
         )
         stats = serve_sitl(
             fleet,

@@ -299,7 +299,11 @@ _DROP_COUNTERS = {
 
 
 class AutopilotEndpoint:
-    """The MAVLink side of one simulated aircraft (sans-I/O)."""
+    """The MAVLink side of one simulated aircraft (sans-I/O). ArduPlane's behaviour; the
+    PX4 personality (:mod:`mavlink_bridge.autopilot.px4_personality`) overrides it."""
+
+    ANNOUNCEMENT = "ArduPlane SITL endpoint sysid"
+    """First STATUSTEXT, followed by the system id."""
 
     def __init__(
         self,
@@ -449,7 +453,7 @@ class AutopilotEndpoint:
         self._state = own
         if not self._announced:
             self._announced = True
-            self._text(f"ArduPlane SITL endpoint sysid {self.system_id}", mavlink.MAV_SEVERITY_INFO)
+            self._text(f"{self.ANNOUNCEMENT} {self.system_id}", mavlink.MAV_SEVERITY_INFO)
         self._update_failsafe(now_s)
         for message_id in self._streams.due(now_s):
             message = self._build_message(message_id, now_s)

@@ -27,6 +27,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -34,6 +35,7 @@ from mavlink_bridge.autopilot.adsb import AdsbConfig, TrafficTarget
 from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint, EndpointConfig, EndpointCounters
 from mavlink_bridge.autopilot.gcs import GcsProtocol, open_gcs
 from mavlink_bridge.autopilot.lockstep import Lockstep, LockstepStats
+from mavlink_bridge.autopilot.px4_personality import Px4Endpoint
 from mavlink_bridge.autopilot.tcp import EndpointTcpServer
 from mavlink_bridge.autopilot.udp import EndpointProtocol
 from mavlink_bridge.autopilot.vehicle import (
@@ -54,6 +56,10 @@ DEFAULT_BASE_PORT = 15500
 """UDP port of system id 1; system id s listens on DEFAULT_BASE_PORT + s - 1."""
 TLOG_FLUSH_INTERVAL_S = 0.5
 """Wall-clock seconds between tlog flushes (a crash loses at most about this much)."""
+
+
+AutopilotKind = Literal["ardupilot", "px4"]
+AUTOPILOT_KINDS: tuple[AutopilotKind, ...] = ("ardupilot", "px4")
 
 
 class SitlConfigError(MavlinkBridgeError, ValueError):
@@ -100,6 +106,9 @@ class SitlConfig:
     called in it (see
     :meth:`mavlink_bridge.autopilot.fleet_vehicle.FdmFleetVehicle.release_thread`)."""
 
+    autopilot: AutopilotKind = "ardupilot"
+    """Personality of every endpoint: ardupilot (ArduPlane-like) or px4
+    (:mod:`mavlink_bridge.autopilot.px4_personality`)."""
     lockstep: bool = False
     """Advance simulated time only when every guidance node has answered each step
     (:mod:`mavlink_bridge.autopilot.lockstep`); ``speedup`` is then ignored."""
@@ -110,6 +119,10 @@ class SitlConfig:
     (under the nodes' own 10 s HEARTBEAT timeout)."""
 
     def __post_init__(self) -> None:
+        if self.autopilot not in AUTOPILOT_KINDS:
+            raise SitlConfigError(
+                f"autopilot must be one of {list(AUTOPILOT_KINDS)}, got {self.autopilot!r}"
+            )
         if not 0 <= self.base_port <= 65535:
             raise SitlConfigError(f"base_port must be 0..65535, got {self.base_port}")
         if self.tcp_base_port is not None and not 0 <= self.tcp_base_port <= 65535:
@@ -179,7 +192,8 @@ def build_endpoints(
             unix_time_at_start_s=unix_time_at_start_s,
             signing=signing,
         )
-        endpoints.append(AutopilotEndpoint(endpoint_config, state, fleet.time_s, rngs[index]))
+        kind = Px4Endpoint if config.autopilot == "px4" else AutopilotEndpoint
+        endpoints.append(kind(endpoint_config, state, fleet.time_s, rngs[index]))
     return endpoints
 
 

@@ -578,27 +578,3 @@ class SteeringProfile:
 def px4_right_of(north: float, east: float) -> tuple[float, float]:
     """The NED horizontal unit vector 90 degrees clockwise of (north, east) (its right)."""
     return (-east, north)
-
-
-def px4_curvature_per_m(
-    velocity_ned_m_s: tuple[float, float], acceleration_ned_m_s2: tuple[float, float]
-) -> float:
-    """The path curvature PX4 makes of an offboard velocity and acceleration, 1/m, positive
-    clockwise (seen from above, NED), as FixedWingModeManager.cpp does at 752ecd3d1b:
-    ``acceleration_normal = a - (a . v^) v^``, ``direction = -v^ x a_n^`` (2-D cross
-    product x0 y1 - x1 y0), ``loiter_radius = direction |v|^2 / |a_n|``, curvature =
-    1 / loiter_radius (0 when it is not finite); NPFG flies positive curvature clockwise.
-    """
-    vx, vy = velocity_ned_m_s
-    speed = math.hypot(vx, vy)
-    if speed <= 0.0:
-        return 0.0
-    tx, ty = vx / speed, vy / speed
-    ax, ay = acceleration_ned_m_s2
-    along = ax * tx + ay * ty
-    nx, ny = ax - along * tx, ay - along * ty
-    normal = math.hypot(nx, ny)
-    if not normal > 0.0:
-        return 0.0
-    direction = -(tx * ny / normal - ty * nx / normal)
-    return direction * normal / (speed * speed)
