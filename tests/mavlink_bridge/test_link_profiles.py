@@ -162,21 +162,90 @@ def test_velocity_setpoint_stays_inside_the_airspeed_limits_on_the_wire(speed_m_
         assert LIMITS.airspeed_min_m_s <= magnitude <= LIMITS.airspeed_max_m_s
 
 
+def _px4_direction(message: mavlink.MAVLink_message) -> float:
+    """PX4's ``direction = -v^ x a_n^`` (FixedWingModeManager.cpp, 752ecd3d1b): +1 is a
+    clockwise path (NPFG's loiter_direction_multiplier), -1 anticlockwise."""
+    speed = math.hypot(message.vx, message.vy)
+    tx, ty = message.vx / speed, message.vy / speed
+    along = message.afx * tx + message.afy * ty
+    nx, ny = message.afx - along * tx, message.afy - along * ty
+    norm = math.hypot(nx, ny)
+    return -(tx * ny / norm - ty * nx / norm)
+
+
+@pytest.mark.parametrize(
+    ("omega", "heading_rad", "expected_direction"),
+    [
+        (0.1, math.pi / 2, -1.0),  # left (ENU positive) = anticlockwise for PX4
+        (-0.1, math.pi / 2, 1.0),  # right = clockwise
+        (0.05, 0.0, -1.0),
+        (0.05, -2.5, -1.0),
+    ],
+)
+def test_px4_turn_direction_is_pxs_curvature_convention(
+    omega: float, heading_rad: float, expected_direction: float
+) -> None:
+    """Issue 14: the acceleration to the left of v was flown as a right turn."""
+    profile = SteeringProfile("px4", 2, LIMITS)
+    view = VehicleView(None, (100.0, -50.0, -400.0))
+    message = _roundtrip(
+        profile.steer(_encoder(), _decision(30.0, omega, heading_rad), view, 5.0)[0]
+    )
+    assert _px4_direction(message) == pytest.approx(expected_direction)
+
+
 def test_px4_position_velocity_and_normal_acceleration() -> None:
-    """Heading east at 30 m/s turning left at 0.1 rad/s: a = 3 m/s^2 towards north."""
+    """Heading east, ground speed hypot(25, 8), turning left at 0.1 rad/s: the acceleration
+    V_g omega points south (the right of east), and PX4's radius |v|^2 / |a_n| is V_g / omega,
+    so NPFG's feed-forward turn rate V_g / radius is omega."""
     profile = SteeringProfile("px4", 2, LIMITS)
     view = VehicleView(None, (100.0, -50.0, -400.0))
     decision = _decision(30.0, 0.1, heading_rad=math.pi / 2)
-    message = _roundtrip(profile.steer(_encoder(), decision, view, 5.0)[0])
+    ground = math.hypot(25.0, 8.0)
+    messages = profile.steer(_encoder(), decision, view, 5.0)
+    message = _roundtrip(messages[0])
     assert message.type_mask == POSITION_VELOCITY_ACCEL_TYPE_MASK == 3072
-    assert (message.x, message.y, message.z) == pytest.approx((100.0, -20.0, -400.0), abs=1e-3)
-    assert (message.vx, message.vy, message.vz) == pytest.approx((0.0, 30.0, 0.0), abs=1e-5)
-    assert (message.afx, message.afy, message.afz) == pytest.approx((3.0, 0.0, 0.0), abs=1e-5)
-    # |v|^2 / |a| is the curvature radius v / omega.
-    assert 30.0**2 / 3.0 == pytest.approx(30.0 / 0.1)
+    assert (message.x, message.y, message.z) == pytest.approx(
+        (100.0, -50.0 + ground, -400.0), abs=1e-3
+    )
+    assert (message.vx, message.vy, message.vz) == pytest.approx((0.0, ground, 0.0), abs=1e-4)
+    assert (message.afx, message.afy, message.afz) == pytest.approx(
+        (-0.1 * ground, 0.0, 0.0), abs=1e-4
+    )
+    radius = (message.vx**2 + message.vy**2) / math.hypot(message.afx, message.afy)
+    assert ground / radius == pytest.approx(0.1, rel=1e-5)
     # The altitude of the first setpoint is held even when the aircraft moves.
     later = profile.steer(_encoder(), decision, VehicleView(None, (0.0, 0.0, -380.0)), 5.1)
     assert _roundtrip(later[0]).z == pytest.approx(-400.0)
+
+
+def _param_value(name: str, value: float) -> mavlink.MAVLink_message:
+    return mavlink.MAVLink_param_value_message(
+        name.encode("ascii"), value, mavlink.MAV_PARAM_TYPE_REAL32, 1, 0
+    )
+
+
+def test_px4_speed_is_fw_airspd_trim_with_threshold_period_and_echo() -> None:
+    """PX4 ignores offboard speeds (cruising_speed = NAN) and DO_CHANGE_SPEED in OFFBOARD;
+    TECS flies FW_AIRSPD_TRIM, so the command is written there."""
+    profile = SteeringProfile("px4", 2, LIMITS, speed_threshold_m_s=0.5)
+    first = profile.steer(_encoder(), _decision(40.0, 0.0), NO_VIEW, 5.0)
+    assert len(first) == 2
+    param = _roundtrip(first[1])
+    assert param.get_type() == "PARAM_SET" and param.param_id == "FW_AIRSPD_TRIM"
+    assert param.param_value == pytest.approx(38.0)  # clipped to FW_AIRSPD_MAX
+    assert param.param_type == mavlink.MAV_PARAM_TYPE_REAL32
+    # Nothing while the echo is awaited; the echo acknowledges it.
+    assert len(profile.steer(_encoder(), _decision(30.0, 0.0), NO_VIEW, 5.1)) == 1
+    profile.on_param_value(_param_value("FW_AIRSPD_TRIM", 38.0), 5.2)
+    # Within the threshold: nothing; beyond it, but within a second of the last: nothing.
+    assert len(profile.steer(_encoder(), _decision(37.7, 0.0), NO_VIEW, 5.3)) == 1
+    assert len(profile.steer(_encoder(), _decision(30.0, 0.0), NO_VIEW, 5.5)) == 1
+    again = profile.steer(_encoder(), _decision(30.0, 0.0), NO_VIEW, 6.0)
+    assert len(again) == 2 and _roundtrip(again[1]).param_value == pytest.approx(30.0)
+    # PX4 kept another value: counted as refused.
+    profile.on_param_value(_param_value("FW_AIRSPD_TRIM", 38.0), 6.1)
+    assert profile.speed_commands_refused == 1
 
 
 def test_mode_commands_and_engaged_modes() -> None:
