@@ -16,13 +16,21 @@ skipped and reported, see :mod:`mavlink_bridge.wire.tlog`) and sorts the message
 Every array is on the autopilot's own clock, ``time_s`` = time_boot_ms / 1000 (the
 clock a sped-up simulator runs fast; the tlog stamps are whatever clock the logging program
 read, the wall clock for a guidance node). Messages without a boot time (VFR_HUD,
-HEARTBEAT, the commands) are placed on it through their tlog stamps: the (tlog stamp,
-time_boot_ms) pairs of the ATTITUDE and GLOBAL_POSITION_INT records of the same file give
-the offset between the two clocks, interpolated linearly between records and held beyond
-the first and last (:class:`ClockMap`). Several files of one aircraft are merged in the
-order of its clock, a reboot (the boot clock going back) starting a new boot that follows
-the old one (:func:`decode_flight_log`). The tlog clock is common to every aircraft of a
-run and is what aligns them (:attr:`AircraftLog.clock`).
+HEARTBEAT, the commands) are placed on it through their tlog stamps, by a fit of boot time
+against tlog time over the (tlog stamp, time_boot_ms) pairs of the ATTITUDE and
+GLOBAL_POSITION_INT records of the same file and boot (:func:`fit_clock`): continuous and
+piecewise linear (a rate and an offset per :data:`CLOCK_KNOT_SPACING_S` of tlog time, as a
+sped-up simulator's rate drifts with the machine's load), least squares with the pairs
+that reception jitter delayed most rejected, and extrapolated at the fitted rate beyond
+the first and last pair (:class:`ClockMap`). A stamp is when a packet was received, not
+when it was sent, so no single pair is trusted: a node stamping with the wall clock
+against a simulator at 3x turns 50 ms of jitter into 0.15 s of autopilot time. Several
+files of one aircraft are merged in the order of its clock, a reboot (the boot clock going
+back) starting a new boot that follows the old one (:func:`decode_flight_log`). The tlog
+clock is common to every aircraft of a run and is what aligns them
+(:attr:`AircraftLog.clock`: per boot, one fit over every file whose stamps agree with
+those of the file holding most of its telemetry, so that it holds wherever any of them
+reached).
 
 Frames: positions are geodetic (radians, altitude above mean sea level), velocities NED,
 heading and yaw compass (NED yaw, clockwise from north), turn rates positive clockwise.
@@ -70,6 +78,26 @@ SAME_BOOT_TOLERANCE_S = 5.0
 """Of two files that share no telemetry packet, the later one's first boot time may lie
 this far behind the boot time the earlier one had reached at its first stamp and still be
 the same boot (their programs' clocks differ a little); further back, it is a new boot."""
+CLOCK_KNOT_SPACING_S = 10.0
+"""Tlog time between the knots of a clock fit, s: each span gets its own rate (hundreds of
+pairs at telemetry rates, enough to average reception jitter out; short enough to follow a
+simulator's speed-up drifting with the machine's load: ArduPlane SITL at 3x on a loaded
+machine drifted 0.2 s of boot time from a 30 s fit, and a 10 s fit agreed with an
+independent recorder)."""
+CLOCK_OUTLIER_SIGMAS = 4.0
+"""Pairs further from a clock fit than this many robust standard deviations (1.4826 MAD)
+of its residuals are dropped and the fit repeated: packets held up on the link."""
+CLOCK_RESIDUAL_FLOOR_S = 0.002
+"""The smallest residual (s of boot time) ever called an outlier: time_boot_ms counts
+whole milliseconds, and exact stamps (a simulator's own log) leave residuals near zero."""
+CLOCK_AGREEMENT_S = 1.0
+"""A file's pairs of one boot join the boot's clock fit when, where they overlap it, they
+lie this close (median, s of boot time) to it: the file was stamped on the same clock.
+Two programs' clocks (simulated time, the wall clock) differ by far more."""
+_CLOCK_SMOOTHING = 1e-6
+"""Weight of the second differences of the knot values against the data (per pair): it
+decides only spans without pairs (a gap in the log), which it bridges linearly."""
+_CLOCK_FIT_ROUNDS = 4
 DUPLICATE_WINDOW_S = 1.0
 """The same packet bytes of one aircraft in two files within this much autopilot time are
 one packet logged twice (by both ends of a link); a packet's sequence number makes a
@@ -90,27 +118,103 @@ def _array(values: ArrayLike, width: int = 0) -> FloatArray:
 
 @dataclass(frozen=True, eq=False)
 class ClockMap:
-    """The autopilot's (merged) boot clock against a tlog's clock, from telemetry records."""
+    """The autopilot's (merged) boot clock against a tlog's clock: piecewise linear through
+    knots, extended beyond the first and last at the rate of the span next to it."""
 
     log_time_s: FloatArray
-    """(k,) tlog stamps of records that carry time_boot_ms, s (Unix time), increasing."""
+    """(k,) tlog times of the knots, s (after the log's epoch), increasing."""
     offset_s: FloatArray
-    """(k,) tlog stamp minus autopilot time of those records, s."""
+    """(k,) tlog time minus autopilot time at the knots, s."""
+
+    @property
+    def boot_time_s(self) -> FloatArray:
+        """(k,) autopilot time at the knots, s."""
+        return np.asarray(self.log_time_s - self.offset_s)
+
+    @property
+    def rate(self) -> FloatArray:
+        """(max(k - 1, 1),) autopilot seconds per tlog second of each span (1 for a single
+        knot: nothing says otherwise)."""
+        if self.log_time_s.size < 2:
+            return np.ones(1)
+        return np.asarray(np.diff(self.boot_time_s) / np.diff(self.log_time_s))
 
     def to_boot_s(self, log_time_s: Iterable[float] | FloatArray) -> FloatArray:
-        """Boot time (s) of tlog stamps (Unix s): offset interpolated, held at the ends."""
-        t = np.asarray(log_time_s, dtype=float)
-        if self.log_time_s.size == 0:
-            return np.full(t.shape, np.nan)
-        return np.asarray(t - np.interp(t, self.log_time_s, self.offset_s))
+        """Boot time (s) of tlog times (s)."""
+        return _piecewise(np.asarray(log_time_s, dtype=float), self.log_time_s, self.boot_time_s)
 
     def to_log_s(self, boot_time_s: Iterable[float] | FloatArray) -> FloatArray:
-        """Tlog (Unix) time, s, of boot times (s): the inverse of :meth:`to_boot_s`."""
-        b = np.asarray(boot_time_s, dtype=float)
-        if self.log_time_s.size == 0:
-            return np.full(b.shape, np.nan)
-        boot = self.log_time_s - self.offset_s
-        return np.asarray(b + np.interp(b, boot, self.offset_s))
+        """Tlog time, s, of boot times (s): the inverse of :meth:`to_boot_s`."""
+        return _piecewise(np.asarray(boot_time_s, dtype=float), self.boot_time_s, self.log_time_s)
+
+
+def _piecewise(x: FloatArray, xp: FloatArray, fp: FloatArray) -> FloatArray:
+    """Linear interpolation through (xp, fp), extrapolated along the first and last span
+    (offset held, rate 1, with a single point; NaN with none)."""
+    if xp.size == 0:
+        return np.full(x.shape, np.nan)
+    if xp.size == 1:
+        return np.asarray(x + (fp[0] - xp[0]))
+    out = np.interp(x, xp, fp)
+    before, after = x < xp[0], x > xp[-1]
+    first_rate = (fp[1] - fp[0]) / (xp[1] - xp[0])
+    last_rate = (fp[-1] - fp[-2]) / (xp[-1] - xp[-2])
+    out = np.where(before, fp[0] + first_rate * (x - xp[0]), out)
+    out = np.where(after, fp[-1] + last_rate * (x - xp[-1]), out)
+    return np.asarray(out)
+
+
+def fit_clock(
+    log_time_s: ArrayLike, boot_time_s: ArrayLike, knot_spacing_s: float = CLOCK_KNOT_SPACING_S
+) -> ClockMap:
+    """Fit boot time against tlog time, robustly (see the module docstring).
+
+    ``log_time_s``, ``boot_time_s``: (k,) the pairs, s. Knots every ``knot_spacing_s`` of
+    tlog time from the first pair to the last (their number rounded up, evenly spread);
+    each value is a weighted least-squares fit through the hat functions of the knots,
+    after up to :data:`_CLOCK_FIT_ROUNDS` rounds dropping pairs further than
+    :data:`CLOCK_OUTLIER_SIGMAS` robust deviations (at least
+    :data:`CLOCK_RESIDUAL_FLOOR_S`) from the previous fit.
+    """
+    t = np.asarray(log_time_s, dtype=float).reshape(-1)
+    b = np.asarray(boot_time_s, dtype=float).reshape(-1)
+    if t.shape != b.shape:
+        raise ValueError(f"clock pairs: {t.size} tlog times but {b.size} boot times")
+    if t.size == 0:
+        return ClockMap(_array([]), _array([]))
+    start, end = float(t.min()), float(t.max())
+    if t.size < 2 or end - start <= 0.0:
+        return ClockMap(_array([start]), _array([start - float(np.median(b))]))
+    spans = max(1, math.ceil((end - start) / knot_spacing_s))
+    knots = np.linspace(start, end, spans + 1)
+    j = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, spans - 1)
+    w = (t - knots[j]) / (knots[j + 1] - knots[j])
+    # Second differences of the knot values, weighted to decide only what the data leave open.
+    d2 = np.zeros((max(spans - 1, 0), spans + 1))
+    for k in range(spans - 1):
+        d2[k, k : k + 3] = (1.0, -2.0, 1.0)
+    keep = np.ones(t.size, dtype=bool)
+    values = np.zeros(spans + 1)
+    for _ in range(_CLOCK_FIT_ROUNDS):
+        normal = _CLOCK_SMOOTHING * keep.sum() * (d2.T @ d2)
+        rhs = np.zeros(spans + 1)
+        jk, wk, bk = j[keep], w[keep], b[keep]
+        np.add.at(normal, (jk, jk), (1.0 - wk) ** 2)
+        np.add.at(normal, (jk + 1, jk + 1), wk**2)
+        np.add.at(normal, (jk, jk + 1), wk * (1.0 - wk))
+        np.add.at(normal, (jk + 1, jk), wk * (1.0 - wk))
+        np.add.at(rhs, jk, (1.0 - wk) * bk)
+        np.add.at(rhs, jk + 1, wk * bk)
+        values = np.linalg.lstsq(normal, rhs, rcond=None)[0]
+        residual = b - (values[j] * (1.0 - w) + values[j + 1] * w)
+        centre = float(np.median(residual[keep]))
+        spread = 1.4826 * float(np.median(np.abs(residual[keep] - centre)))
+        limit = max(CLOCK_OUTLIER_SIGMAS * spread, CLOCK_RESIDUAL_FLOOR_S)
+        inliers = np.abs(residual - centre) <= limit
+        if np.array_equal(inliers, keep) or inliers.sum() < 2:
+            break
+        keep = inliers
+    return ClockMap(_array(knots), _array(knots - values))
 
 
 @dataclass(frozen=True, eq=False)
@@ -266,7 +370,8 @@ class AircraftLog:
     """MAVLink system id (agent index + 1 in this project)."""
     clock: ClockMap
     """The merged autopilot clock (``time_s`` of every track) against the tlog clock of
-    the log that holds most of each boot's telemetry."""
+    the log that holds most of each boot's telemetry, fitted over every log on that clock
+    and extrapolated at the fitted rate (:meth:`_Session.clock`)."""
     position: PositionTrack
     attitude: AttitudeTrack
     air_data: AirDataTrack
@@ -332,10 +437,9 @@ class _Segment:
     _clock: ClockMap | None = None
 
     def clock(self) -> ClockMap:
-        """This file's tlog clock against this boot's clock."""
+        """This file's tlog clock against this boot's clock (:func:`fit_clock`)."""
         if self._clock is None:
-            pairs = np.array(sorted(zip(self.log_s, self.boot_s, strict=True))).reshape(-1, 2)
-            self._clock = ClockMap(_array(pairs[:, 0]), _array(pairs[:, 0] - pairs[:, 1]))
+            self._clock = fit_clock(self.log_s, self.boot_s)
         return self._clock
 
 
@@ -351,6 +455,36 @@ class _Session:
     def reference(self) -> _Segment:
         """The segment with the most pairs: the tlog clock this boot is aligned by."""
         return max(self.segments, key=lambda g: len(g.log_s))
+
+    def clock(self) -> ClockMap:
+        """This boot's boot clock against the reference segment's tlog clock, fitted over
+        the pairs of every segment stamped on that clock (:data:`CLOCK_AGREEMENT_S`): one
+        node's log may end (the node stopped) while another's, holding the same aircraft's
+        telemetry as a neighbour's, goes on."""
+        ref = self.reference
+        pooled = [ref]
+        fit = ref.clock()
+        waiting = [g for g in self.segments if g is not ref]
+        while waiting:
+            start = min(g.log_s[0] for g in pooled)
+            end = max(g.log_s[-1] for g in pooled)
+            for g in waiting:
+                t, b = np.asarray(g.log_s), np.asarray(g.boot_s)
+                inside = (t >= start) & (t <= end)
+                if inside.sum() < 2:
+                    continue
+                residual = b[inside] - fit.to_boot_s(t[inside])
+                if float(np.median(np.abs(residual))) <= CLOCK_AGREEMENT_S:
+                    break
+            else:
+                break
+            pooled.append(g)
+            waiting.remove(g)
+            fit = fit_clock(
+                np.concatenate([h.log_s for h in pooled]),
+                np.concatenate([h.boot_s for h in pooled]),
+            )
+        return fit
 
     @property
     def first_boot_s(self) -> float:
@@ -423,15 +557,19 @@ class _Timeline:
         return self.time_s(g, float(g.clock().to_boot_s([log_s])[0]))
 
     def clock(self) -> ClockMap:
-        """The tlog clock against the merged clock, from each boot's reference segment."""
-        log_s: list[float] = []
-        time_s: list[float] = []
+        """The tlog clock against the merged clock: each boot's fit over the files stamped
+        on its reference segment's clock (:meth:`_Session.clock`), one after the other."""
+        log_s: list[FloatArray] = []
+        time_s: list[FloatArray] = []
         for session in self.sessions:
-            ref = session.reference
-            log_s.extend(ref.log_s)
-            time_s.extend(session.base_s + b for b in ref.boot_s)
-        pairs = np.array(sorted(zip(log_s, time_s, strict=True))).reshape(-1, 2)
-        return ClockMap(_array(pairs[:, 0]), _array(pairs[:, 0] - pairs[:, 1]))
+            fit = session.clock()
+            log_s.append(fit.log_time_s)
+            time_s.append(session.base_s + fit.boot_time_s)
+        t, b = np.concatenate(log_s), np.concatenate(time_s)
+        order = np.argsort(t, kind="stable")
+        t, b = t[order], b[order]
+        distinct = np.concatenate([[True], np.diff(t) > 0])
+        return ClockMap(_array(t[distinct]), _array(t[distinct] - b[distinct]))
 
 
 def _decode_file(
