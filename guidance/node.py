@@ -218,6 +218,7 @@ class GuidanceNode:
         self._last_stale: tuple[int, ...] = ()
         self._first_decision_s: float | None = None
         self._waiting_reported = False
+        self._all_heard_reported = False
 
     @property
     def own(self) -> OwnState | None:
@@ -238,6 +239,7 @@ class GuidanceNode:
         self._next_tick_s = None
         self._first_decision_s = None
         self._waiting_reported = False
+        self._all_heard_reported = False
         self._last_mode = None
         self._last_stale = ()
 
@@ -255,6 +257,19 @@ class GuidanceNode:
         if previous is not None and report.time_s < previous.time_s:
             return
         self._neighbours[report.agent] = report
+        if not self._all_heard_reported and len(self._neighbours) == len(
+            self.config.gains.neighbours
+        ):
+            # The lapse is logged ("neighbour data back"), and so must the first arrival
+            # be: without it a start-up log cannot tell a node that never heard its
+            # neighbours from one that did.
+            logger.info(
+                "agent %d: every neighbour heard (%s) at t = %.2f s: formation term on",
+                self.config.agent,
+                ", ".join(str(j) for j in sorted(self._neighbours)),
+                report.time_s,
+            )
+            self._all_heard_reported = True
 
     def due(self, now_s: float) -> bool:
         """Whether a decision is due at ``now_s`` (autopilot clock)."""

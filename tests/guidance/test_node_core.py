@@ -210,6 +210,35 @@ def test_stale_neighbours_fly_along_p_at_c_and_resume(
     assert "formation term on" in caplog.text
 
 
+def test_the_first_arrival_of_every_neighbour_is_logged_once(
+    mission: Mission, law: FormationLaw, caplog: pytest.LogCaptureFixture
+) -> None:
+    # Issue 9: the node logged "neighbour data back" after a lapse but never the
+    # neighbours' first arrival, so a start-up log could not show guidance had them.
+    node = _one_node(mission, law)
+    states = _states(mission.initial.poses, np.zeros((6, 2)), 0.0, ORIGIN)
+    caplog.set_level(logging.INFO, logger="guidance.node")
+    neighbours = sorted(node.config.gains.neighbours)
+    assert len(neighbours) >= 2
+    heard = "every neighbour heard"
+    for j in neighbours[:-1]:
+        node.observe_neighbour(_report(j, states[j]))
+    assert heard not in caplog.text
+    node.observe_neighbour(_report(neighbours[-1], states[neighbours[-1]]))
+    (line,) = [r.getMessage() for r in caplog.records if heard in r.getMessage()]
+    assert line == (
+        f"agent 0: every neighbour heard ({', '.join(map(str, neighbours))}) at t = 0.00 s: "
+        "formation term on"
+    )
+    for j in neighbours:  # later reports say nothing more
+        node.observe_neighbour(NeighbourReport(**{**_report(j, states[j]).__dict__, "time_s": 1.0}))
+    assert caplog.text.count(heard) == 1
+    node.clock_restarted()  # a reboot forgets the neighbours: their return is logged again
+    for j in neighbours:
+        node.observe_neighbour(_report(j, states[j]))
+    assert caplog.text.count(heard) == 2
+
+
 def test_own_state_stale_stops_steering(mission: Mission, law: FormationLaw) -> None:
     node = _one_node(mission, law)
     assert node.decide(0.0).mode is SteeringMode.STOP  # nothing yet

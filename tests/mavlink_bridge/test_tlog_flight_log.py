@@ -274,8 +274,9 @@ def test_synthetic_log_decodes_to_si_on_the_boot_clock(tmp_path: Path) -> None:
     # 0.5 / 1.003 of 3 ms, so the command is 0.5 - 0.0015 / 1.003 s after it on boot time
     expected = 0.5 - 0.0015 / 1.003
     np.testing.assert_allclose(b.time_s[:4] - p.time_s[:4], expected, atol=1e-6)
-    # beyond the last telemetry, the last offset holds
-    assert b.time_s[4] - p.time_s[4] == pytest.approx(0.5, abs=1e-6)
+    # beyond the last telemetry, at the fitted rate too (issue 9: the offset was held, so
+    # autopilot time ran with the tlog clock past a log's end)
+    assert b.time_s[4] - p.time_s[4] == pytest.approx(0.5 / 1.003, abs=1e-6)
     v = a.velocity_commands
     assert v.time_s.size == 1
     np.testing.assert_allclose(v.speed_m_s, 30.0, rtol=1e-6)
