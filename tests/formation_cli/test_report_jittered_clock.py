@@ -124,9 +124,7 @@ def _write_flight(directory: Path, mission: Mission, rng: np.random.Generator) -
         boot = np.arange(first, last, 1.0 / OWN_HZ)
         wall = _wall_s(agent, boot)
         enu = _positions_enu_m(agent, wall)
-        lat, lon, _ = enu_m_to_geodetic(
-            np.column_stack([enu, np.full(len(enu), 80.0)]), origin
-        )
+        lat, lon, _ = enu_m_to_geodetic(np.column_stack([enu, np.full(len(enu), 80.0)]), origin)
         for k, (b, w) in enumerate(zip(boot, wall, strict=True)):
             t_ms = round(b * 1000)
             position = ap.global_position_int_encode(

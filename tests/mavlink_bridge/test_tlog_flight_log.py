@@ -305,7 +305,10 @@ def test_two_logs_of_a_restarted_node_merge_in_autopilot_time_order(tmp_path: Pa
     assert np.all(np.diff(merged.position.time_s) > 0)
     assert set(merged.position.time_s) <= set(whole.position.time_s)
     assert merged.modes.custom_mode.tolist() == [PlaneMode.CRUISE, PlaneMode.GUIDED]
-    np.testing.assert_allclose(merged.modes.time_s, whole.modes.time_s)
+    # placed by their stamps through a clock fit over the half the file each part holds,
+    # not over the whole file: the same to the jitter the fits average (a few ms of wall
+    # time, the node's log of a simulator at 10x)
+    np.testing.assert_allclose(merged.modes.time_s, whole.modes.time_s, rtol=0, atol=0.05)
     assert np.all(np.diff(merged.bank_commands.time_s) >= 0)
 
 
