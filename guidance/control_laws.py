@@ -83,6 +83,46 @@ class ScaleTerm:
 
 
 @dataclass(frozen=True)
+class OrientationTerm:
+    """The orientation term added to (9): k_o sum_j ((q_j - q_i) - R(p) (q*_j - q*_i)).
+
+    Displacement-based formation control (Oh, Park and Ahn, "A survey of multi-agent
+    formation control", Automatica 53, 2015, section 4): each agent drives its measured
+    displacements towards the desired ones, which needs the desired ones in a frame it
+    shares with its neighbours. Here that frame is p's: R(p) turns the formation frame
+    (+x along p, +y to its left) into the agent's, and every agent knows p in its own
+    frame, so the term needs no common compass and is invariant to rotations and
+    translations of the agent's frame, like (2).
+
+    Why R(p) q* is then the only equilibrium up to translation: stacked, the term is
+    -k_o (L (x) I2) (q - R q*), with L the graph Laplacian, and A (R q*) = 0 because R q*
+    is a rotation of q* (in the kernel of the paper's A). So u = (A - k_o L (x) I2) e with
+    e = q - R q*. Both A (designed negative semidefinite) and -L (x) I2 are negative
+    semidefinite, so u = 0 iff e lies in both kernels: ker A = {translations, rotations
+    and scalings of q*}, ker L (x) I2 = {translations} (the graph is connected). Their
+    intersection is the translations, so the size is fixed as well as the orientation:
+    neither the scale term nor the free-scale drift remains. With the fixed-scale term
+    f vanishes at the same point (d_ij = d*_ij), so it keeps the equilibrium.
+    """
+
+    gain_per_s: float
+    """k_o, 1/s (> 0)."""
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.gain_per_s) and self.gain_per_s > 0):
+            raise ValueError(f"orientation gain must be positive, got {self.gain_per_s}")
+
+
+def rotate_to_direction(offsets: ArrayLike, direction: ArrayLike) -> FloatArray:
+    """R(p) d: formation-frame offsets (..., 2) (+x along p) into the frame p (..., 2) is in."""
+    d = np.asarray(offsets, dtype=float)
+    p = np.asarray(direction, dtype=float)
+    px, py = p[..., 0], p[..., 1]
+    dx, dy = d[..., 0], d[..., 1]
+    return np.stack([px * dx - py * dy, py * dx + px * dy], axis=-1)
+
+
+@dataclass(frozen=True)
 class LawParameters:
     """What a UAV's law needs besides gains and measurements."""
 
@@ -96,6 +136,8 @@ class LawParameters:
     """True for the saturated law (21), False for (20)."""
     turn_gain_rad_per_m: float = 1.0
     """Factor from the lateral component of u + c p (m/s) to a turn rate (rad/s); 1 in the paper."""
+    orientation: OrientationTerm | None = None
+    """The orientation term (formation held at R(p) q*); None for the paper's free rotation."""
 
 
 def edge_terms(
@@ -103,11 +145,16 @@ def edge_terms(
     blocks: FloatArray,
     desired_distance_m: FloatArray | None,
     scale_term: ScaleTerm | None,
+    orientation: OrientationTerm | None = None,
+    desired_offset_m: FloatArray | None = None,
+    direction: FloatArray | None = None,
 ) -> FloatArray:
     """Each directed edge's contribution to u_owner, (k, 2), from (9) (or (2) without scale).
 
     relative_m: (k, 2) q_neighbour - q_owner; blocks: (k, 2, 2) A_owner,neighbour;
-    desired_distance_m: (k,) d*, used only with a scale term.
+    desired_distance_m: (k,) d*, used only with a scale term; desired_offset_m: (k, 2)
+    q*_neighbour - q*_owner in the formation frame and direction: (k, 2) or (2,) the
+    owner's unit p in relative_m's frame, used only with an orientation term.
     """
     terms = np.einsum("kab,kb->ka", blocks, relative_m)
     if scale_term is not None:
@@ -115,6 +162,11 @@ def edge_terms(
             raise ValueError("the fixed-scale term needs desired distances")
         distance = np.linalg.norm(relative_m, axis=1)
         terms = terms + scale_term.f(distance - desired_distance_m)[:, None] * relative_m
+    if orientation is not None:
+        if desired_offset_m is None or direction is None:
+            raise ValueError("the orientation term needs desired offsets and the direction p")
+        desired = rotate_to_direction(desired_offset_m, direction)
+        terms = terms + orientation.gain_per_s * (relative_m - desired)
     return np.asarray(terms)
 
 
@@ -174,30 +226,59 @@ class AgentGains:
     """(k, 2, 2) gain blocks A_ij for each neighbour j, 1/s."""
     desired_distances_m: FloatArray
     """(k,) desired distance d*_ij to each neighbour, m (used by the fixed-scale law)."""
+    desired_offsets_m: FloatArray | None = None
+    """(k, 2) q*_j - q*_i of each neighbour in the formation frame (+x along p), m; used
+    by the orientation term, None without it."""
 
     @classmethod
     def for_agent(
-        cls, gains: EdgeGains, agent: int, edge_distances_m: FloatArray | None = None
+        cls,
+        gains: EdgeGains,
+        agent: int,
+        edge_distances_m: FloatArray | None = None,
+        formation_m: FloatArray | None = None,
     ) -> AgentGains:
-        """Extract agent ``agent``'s gains; ``edge_distances_m`` is (m,), one per graph edge."""
+        """Extract agent ``agent``'s gains; ``edge_distances_m`` is (m,), one per graph edge;
+        ``formation_m`` (n, 2) is q* in the formation frame (for the orientation term)."""
         neighbours, blocks = gains.agent_blocks(agent)
         lookup = dict(zip(gains.graph.edges, range(len(gains.graph.edges)), strict=True))
         distances = np.full(len(neighbours), np.nan)
         if edge_distances_m is not None:
             for k, j in enumerate(neighbours):
                 distances[k] = edge_distances_m[lookup[(min(agent, j), max(agent, j))]]
-        return cls(neighbours, blocks, distances)
+        offsets = None
+        if formation_m is not None:
+            q = np.asarray(formation_m, dtype=float)
+            offsets = q[list(neighbours)] - q[agent]
+        return cls(neighbours, blocks, distances, offsets)
 
 
 def formation_term_for_agent(
-    relative_positions_m: ArrayLike, gains: AgentGains, scale_term: ScaleTerm | None
+    relative_positions_m: ArrayLike,
+    gains: AgentGains,
+    scale_term: ScaleTerm | None,
+    orientation: OrientationTerm | None = None,
+    direction: ArrayLike | None = None,
 ) -> FloatArray:
-    """u_i of (2) or (9), (2,), from the neighbours' relative positions (k, 2) in any frame."""
+    """u_i of (2) or (9), (2,), from the neighbours' relative positions (k, 2) in any frame;
+    with an orientation term, ``direction`` is the unit p (2,) in that same frame."""
     rel = np.asarray(relative_positions_m, dtype=float)
     check_shape("relative_positions_m", rel.shape, (len(gains.neighbours), 2))
-    return np.asarray(
-        edge_terms(rel, gains.blocks, gains.desired_distances_m, scale_term).sum(axis=0)
+    p = None
+    if orientation is not None:
+        if gains.desired_offsets_m is None or direction is None:
+            raise ValueError("the orientation term needs the desired offsets and p on board")
+        p = np.broadcast_to(np.asarray(direction, dtype=float), rel.shape)
+    terms = edge_terms(
+        rel,
+        gains.blocks,
+        gains.desired_distances_m,
+        scale_term,
+        orientation,
+        gains.desired_offsets_m,
+        p,
     )
+    return np.asarray(terms.sum(axis=0))
 
 
 def agent_command(
@@ -219,7 +300,9 @@ def agent_command(
     p = np.asarray(direction, dtype=float)
     check_shape("heading", h.shape, (2,))
     check_shape("direction", p.shape, (2,))
-    u = formation_term_for_agent(relative_positions_m, gains, params.scale_term)
+    u = formation_term_for_agent(
+        relative_positions_m, gains, params.scale_term, params.orientation, p
+    )
     v, omega = unicycle_command(u, h, p, params)
     return float(v), float(omega)
 
@@ -234,12 +317,19 @@ class FormationLaw:
     """Speed, limits, scale term, saturation."""
     edge_distances_m: FloatArray | None = None
     """(m,) desired distance per graph edge, m; required with a scale term."""
+    formation_m: FloatArray | None = None
+    """(n, 2) q* in the formation frame (+x along p, +y to its left), m; required with an
+    orientation term."""
 
     def __post_init__(self) -> None:
         if self.params.scale_term is not None:
             m = len(self.gains.graph.edges)
             if self.edge_distances_m is None or self.edge_distances_m.shape != (m,):
                 raise ShapeError(f"the fixed-scale law needs edge_distances_m of shape ({m},)")
+        if self.params.orientation is not None:
+            n = self.gains.graph.agent_count
+            if self.formation_m is None or np.shape(self.formation_m) != (n, 2):
+                raise ShapeError(f"the oriented law needs formation_m of shape ({n}, 2)")
 
     @property
     def agent_count(self) -> int:
@@ -248,10 +338,15 @@ class FormationLaw:
 
     def agent_gains(self, agent: int) -> AgentGains:
         """The on-board share of agent ``agent``."""
-        return AgentGains.for_agent(self.gains, agent, self.edge_distances_m)
+        return AgentGains.for_agent(self.gains, agent, self.edge_distances_m, self.formation_m)
 
-    def formation_term(self, positions_m: ArrayLike) -> FloatArray:
+    def formation_term(
+        self, positions_m: ArrayLike, directions: ArrayLike | None = None
+    ) -> FloatArray:
         """u of (2) or (9) for all agents, (..., n, 2), from positions (..., n, 2) in one frame.
+
+        directions: (..., n, 2) each agent's unit p in that frame; needed (only) by the
+        orientation term.
 
         Any leading batch shape (flights) passes through; each flight's u is
         computed with the same operations in the same order as a lone flight's,
@@ -273,8 +368,23 @@ class FormationLaw:
         )
         # edge_terms works on a flat list of directed edges: flights' edges one after another.
         relative = (flights[:, neighbour] - flights[:, owner]).reshape(count * k, 2)
+        orientation = self.params.orientation
+        offsets = p_owner = None
+        if orientation is not None:
+            if directions is None or self.formation_m is None:
+                raise ValueError("the oriented law needs each agent's direction p")
+            p_all = np.broadcast_to(np.asarray(directions, dtype=float), q.shape)
+            p_owner = p_all.reshape(-1, n, 2)[:, owner].reshape(count * k, 2)
+            q_star = np.asarray(self.formation_m, dtype=float)
+            offsets = np.tile(q_star[neighbour] - q_star[owner], (count, 1))
         terms = edge_terms(
-            relative, np.tile(blocks, (count, 1, 1)), distances, self.params.scale_term
+            relative,
+            np.tile(blocks, (count, 1, 1)),
+            distances,
+            self.params.scale_term,
+            orientation,
+            offsets,
+            p_owner,
         )
         u = np.zeros((count * n, 2))
         rows = (owner[None, :] + n * np.arange(count)[:, None]).reshape(-1)
@@ -297,7 +407,7 @@ class FormationLaw:
         if p.shape != expected_shape:
             expected = ", ".join(str(d) for d in expected_shape)
             raise ShapeError(f"directions: expected shape ({expected}), got {p.shape}")
-        u = self.formation_term(x[..., :2])
+        u = self.formation_term(x[..., :2], p)
         heading = np.stack([np.cos(x[..., 2]), np.sin(x[..., 2])], axis=-1)
         v, omega = unicycle_command(u, heading, p, self.params)
         return np.stack([v, omega], axis=-1)

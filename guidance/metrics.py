@@ -35,6 +35,8 @@ class FormationFit:
     """(T,) fitted scale (1 when the scale is fixed)."""
     size_m: FloatArray
     """(T,) size of the fitted formation (RMS radius), m."""
+    rotation_rad: FloatArray | None = None
+    """(T,) rotation of the fitted formation relative to q* as given (ENU, CCW), rad."""
 
     @property
     def relative_error(self) -> FloatArray:
@@ -61,7 +63,29 @@ def fit_formation(positions_m: ArrayLike, formation: Formation, fit_scale: bool)
     residual = z - alpha[:, None] * ref[None, :]
     error = np.sqrt(np.mean(np.abs(residual) ** 2, axis=1))
     scale = np.abs(alpha)
-    return FormationFit(error, scale, scale * formation.size_m())
+    return FormationFit(error, scale, scale * formation.size_m(), np.angle(alpha))
+
+
+def orientation_error_rad(
+    positions_m: ArrayLike, formation: Formation, directions: ArrayLike
+) -> FloatArray:
+    """(T,) rotation of the best-fit formation relative to R(p) q*, wrapped to [-pi, pi).
+
+    positions_m: (T, n, 2) ENU; formation: q* in the formation frame (+x along p);
+    directions: (T, n, 2) each agent's unit p (ENU), or (T, 2). Where the agents' p
+    differ (an agent past a corner before the others) their mean direction is used.
+    The fit rotates q* by phi; the oriented formation is q* rotated by the angle of p.
+    """
+    q = np.asarray(positions_m, dtype=float)
+    if q.ndim == 2:
+        q = q[None]
+    p = np.asarray(directions, dtype=float)
+    if p.ndim == q.ndim:
+        p = p.mean(axis=-2)
+    p = p.reshape(q.shape[0], 2)
+    fit = fit_formation(q, formation, fit_scale=True)
+    rotation = fit.rotation_rad if fit.rotation_rad is not None else np.zeros(q.shape[0])
+    return wrap_angle_rad(rotation - np.arctan2(p[:, 1], p[:, 0]))
 
 
 def convergence_time_s(

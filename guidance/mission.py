@@ -20,7 +20,14 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from guidance.control_laws import SHAPINGS, DubinsLimits, FormationLaw, LawParameters, ScaleTerm
+from guidance.control_laws import (
+    SHAPINGS,
+    DubinsLimits,
+    FormationLaw,
+    LawParameters,
+    OrientationTerm,
+    ScaleTerm,
+)
 from guidance.errors import GraphError, MissionError
 from guidance.formation import Formation, coincident_pairs
 from guidance.frames import GeodeticOrigin, compass_deg_to_enu_yaw_rad, unit_vector
@@ -515,6 +522,7 @@ def parse_mission(data: Any, source: str) -> Mission:
     )
     guidance.used.add("turn_gain_rad_per_m")
     scale_config = _scale_term(guidance, formation, graph)
+    orientation = _orientation(guidance)
     guidance.close()
     law = LawParameters(
         speed_m_s=speed,
@@ -522,6 +530,7 @@ def parse_mission(data: Any, source: str) -> Mission:
         scale_term=None if scale_config is None else scale_config.term,
         saturated=law_name == "saturated",
         turn_gain_rad_per_m=turn_gain,
+        orientation=orientation,
     )
 
     design = root.section("design")
@@ -606,6 +615,23 @@ def _scale_term(
         )
     section.close()
     return ScaleTermConfig(ScaleTerm(shaping, gain), distances)  # type: ignore[arg-type]
+
+
+def _orientation(guidance: _Section) -> OrientationTerm | None:
+    """``guidance.orientation``: hold the formation at R(p) q* (absent: free rotation).
+
+    With it, ``formation.positions_m`` are read in the formation frame: +x along the
+    travel direction p, +y to its left (the leader of a V at the largest x). A mission
+    flying ``heading_deg`` (or a route leg) with heading psi holds q* rotated from +x to
+    psi; for heading_deg 90 (east) the positions are ENU as written.
+    """
+    if not guidance.has("orientation"):
+        guidance.used.add("orientation")
+        return None
+    section = guidance.section("orientation")
+    gain = section.number("gain_per_s", positive=True)
+    section.close()
+    return OrientationTerm(gain)
 
 
 def _initial_poses(section: _Section, n: int) -> InitialPoses:
@@ -821,4 +847,7 @@ def formation_law(mission: Mission, design: GainDesign) -> FormationLaw:
     distances = (
         None if mission.scale_term is None else np.array(mission.scale_term.edge_distances_m)
     )
-    return FormationLaw(design.gains.scaled(mission.gain_scale), mission.law, distances)
+    formation_m = None if mission.law.orientation is None else mission.formation.positions_m
+    return FormationLaw(
+        design.gains.scaled(mission.gain_scale), mission.law, distances, formation_m
+    )

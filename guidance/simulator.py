@@ -215,7 +215,13 @@ def simulate_batch(
         raise ValueError("initial_poses must be finite")
     scales = None if gain_scales is None else _per_flight("gain_scales", gain_scales, 1.0, flights)
     speeds = _per_flight("speeds_m_s", speeds_m_s, law.params.speed_m_s, flights)
-    loop = _ClosedLoop(law, flights, scales, None if speeds_m_s is None else speeds)
+    loop: _ClosedLoop | _LawLoop
+    if law.params.orientation is not None:
+        if gain_scales is not None or speeds_m_s is not None:
+            raise ValueError("the oriented law flies batches without per-flight scales or speeds")
+        loop = _LawLoop(law, flights)
+    else:
+        loop = _ClosedLoop(law, flights, scales, None if speeds_m_s is None else speeds)
 
     steps = round(duration_s / step_s)
     kept = [k for k in range(steps + 1) if k % sample_every_steps == 0 or k == steps]
@@ -271,6 +277,31 @@ def simulate_batch(
     return BatchSimulationResult(
         times, poses, commands, directions, np.ones(flights) if scales is None else scales, speeds
     )
+
+
+class _LawLoop:
+    """The closed loop through FormationLaw.commands itself, for laws _ClosedLoop does not
+    restate (the orientation term): slower, and identical to the vectorised law by
+    construction. Same layout and interface as _ClosedLoop."""
+
+    def __init__(self, law: FormationLaw, flights: int) -> None:
+        self.law = law
+        self.n = law.agent_count
+        self.flights = flights
+        self.command = np.empty((2, self.n, flights))
+
+    def directions(self, p: FloatArray) -> FloatArray:
+        """p (B n, 2) as (B, n, 2)."""
+        return np.ascontiguousarray(p.reshape(self.flights, self.n, 2))
+
+    def rates(self, state: FloatArray, direction: FloatArray, out: FloatArray) -> None:
+        """(14) under the law: d/dt of the state (3, n, B) into ``out``; keeps the commands."""
+        poses = state.transpose(2, 1, 0)
+        commands = self.law.commands(poses, direction)  # (B, n, 2)
+        np.copyto(self.command, commands.transpose(2, 1, 0))
+        out[0] = self.command[0] * np.cos(state[2])
+        out[1] = self.command[0] * np.sin(state[2])
+        out[2] = self.command[1]
 
 
 class _ClosedLoop:
