@@ -523,6 +523,7 @@ def parse_mission(data: Any, source: str) -> Mission:
     guidance.used.add("turn_gain_rad_per_m")
     scale_config = _scale_term(guidance, formation, graph)
     orientation = _orientation(guidance)
+    _check_route_legs(guidance, plan, limits)
     guidance.close()
     law = LawParameters(
         speed_m_s=speed,
@@ -632,6 +633,37 @@ def _orientation(guidance: _Section) -> OrientationTerm | None:
     gain = section.number("gain_per_s", positive=True)
     section.close()
     return OrientationTerm(gain)
+
+
+def _check_route_legs(guidance: _Section, plan: DirectionPlan, limits: DubinsLimits) -> None:
+    """Every leg of a route must hold the turns at its ends at the minimum turn radius.
+
+    A turn by theta at a corner, flown as an arc of radius R_min = v_min / omega_max
+    tangent to both legs, starts R_min tan(theta / 2) before the corner and ends as far
+    after it; a leg shorter than the turns at its two ends cannot be flown (a reversal,
+    theta = 180 deg, never can).
+    """
+    waypoints = plan.waypoints_m
+    if waypoints is None:
+        return
+    directions = plan.leg_directions()
+    lengths = np.linalg.norm(np.diff(waypoints, axis=0), axis=1)
+    cosines = np.clip(np.sum(directions[:-1] * directions[1:], axis=1), -1.0, 1.0)
+    turns = np.arccos(cosines)  # (legs - 1,) turn at each inner waypoint, rad
+    radius = limits.min_turn_radius_m
+    with np.errstate(divide="ignore"):
+        reach = np.where(turns < np.pi - 1e-9, radius * np.tan(0.5 * turns), np.inf)
+    needed = np.zeros(len(lengths))
+    needed[:-1] += reach
+    needed[1:] += reach
+    for leg in range(len(lengths)):
+        if lengths[leg] < needed[leg]:
+            guidance.fail(
+                f"{guidance.key('waypoints_m')}: leg {leg} (waypoints {leg} -> {leg + 1})",
+                f"{lengths[leg]:.1f} m long, shorter than the {needed[leg]:.1f} m its corner "
+                f"turns take at the minimum turn radius {radius:.1f} m "
+                "(limits.v_min_m_s / limits.omega_max_rad_s)",
+            )
 
 
 def _initial_poses(section: _Section, n: int) -> InitialPoses:
