@@ -1,0 +1,222 @@
+"""Oriented formations against the paper's free-rotation law, on the unicycle and on JSBSim.
+
+For each mission, flies the law with its ``guidance.orientation`` term (oriented) and the
+same mission without it (free rotation, the baseline) in the same run, on the Dubins
+unicycle (as ``formation sim``) and closed-loop on JSBSim (as ``formation compare``), and
+prints:
+
+- the straight-line table: formation error (similarity fit, % of the size) and
+  orientation error (rotation of the best-fit formation relative to R(p) q*, deg)
+  at a few times, the convergence time to 1 % and the fitted scale;
+- for a route, one row per corner: the largest formation and orientation errors between
+  the corner and the next, how long after the corner the error is back below 1 % for
+  good (within that span), and the share of samples with some aircraft's command at a
+  Dubins limit (v_min, v_max or omega_max);
+
+and writes a figure of the route run (error and orientation against time, the corners
+marked) into ``--out``.
+
+    python benchmarks/study_oriented.py                       # unicycle and JSBSim
+    python benchmarks/study_oriented.py --no-jsbsim           # unicycle only
+    python benchmarks/study_oriented.py --out runs/oriented   # where the figure goes
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from guidance.gain_cache import designed_gains
+from guidance.kinematic_run import run_kinematic
+from guidance.metrics import CONVERGENCE_FRACTION, convergence_time_s, orientation_error_rad
+from guidance.mission import Mission, load_mission
+
+REPO = Path(__file__).resolve().parents[1]
+MISSIONS = (
+    REPO / "missions" / "j3cub-triangle-oriented.yaml",
+    REPO / "missions" / "j3cub-triangle-oriented-route.yaml",
+)
+SAMPLE_TIMES_S = (30.0, 60.0, 120.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class Flight:
+    """What the tables need from one flight, whichever simulator flew it."""
+
+    times_s: np.ndarray
+    """(T,) s."""
+    relative_error: np.ndarray
+    """(T,) formation error / size."""
+    orientation_deg: np.ndarray
+    """(T,) orientation error, deg."""
+    scale: np.ndarray
+    """(T,) fitted scale."""
+    commands: np.ndarray
+    """(T, n, 2) [v_m_s, omega_rad_s] issued."""
+    directions: np.ndarray
+    """(T, n, 2) unit p."""
+
+
+def free_rotation(mission: Mission) -> Mission:
+    """The same mission without the orientation term (the paper's law)."""
+    return dataclasses.replace(mission, law=dataclasses.replace(mission.law, orientation=None))
+
+
+def fly_unicycle(mission: Mission, cache: Path) -> Flight:
+    run = run_kinematic(mission, designed_gains(mission, cache))
+    r = run.result
+    return _flight(mission, r.times_s, r.poses, r.commands, r.directions)
+
+
+def fly_jsbsim(mission: Mission, cache: Path) -> Flight:
+    from closed_loop.runner import fly_mission  # JSBSim only when asked for
+
+    run = fly_mission(mission, designed_gains(mission, cache), rng=np.random.default_rng(0))
+    h = run.history
+    return _flight(mission, h.times_s, h.poses, h.commanded, h.directions)
+
+
+def _flight(
+    mission: Mission,
+    times_s: np.ndarray,
+    poses: np.ndarray,
+    commands: np.ndarray,
+    directions: np.ndarray,
+) -> Flight:
+    from guidance.metrics import fit_formation
+
+    fit = fit_formation(poses[..., :2], mission.formation, mission.scale_term is None)
+    orient = np.rad2deg(orientation_error_rad(poses[..., :2], mission.formation, directions))
+    return Flight(times_s, fit.relative_error, orient, fit.scale, commands, directions)
+
+
+def at(flight: Flight, time_s: float) -> int:
+    return int(np.argmin(np.abs(flight.times_s - time_s)))
+
+
+def straight_row(label: str, flight: Flight) -> str:
+    cells = []
+    for t in (*SAMPLE_TIMES_S, float(flight.times_s[-1])):
+        k = at(flight, t)
+        cells.append(f"{100 * flight.relative_error[k]:6.2f} % {flight.orientation_deg[k]:7.1f}")
+    conv = convergence_time_s(flight.times_s, flight.relative_error)
+    conv_text = "never" if conv is None else f"{conv:5.1f}"
+    return f"| {label:<22} | " + " | ".join(cells) + f" | {conv_text} | {flight.scale[-1]:.3f} |"
+
+
+def corner_times_s(mission: Mission, flight: Flight) -> list[float]:
+    """When the first aircraft takes each new leg of the mission's route, s."""
+    legs = mission.plan.leg_directions()  # (L, 2)
+    # Each sample's leg per aircraft: the leg whose direction its p is.
+    leg = np.argmax(np.einsum("tnc,lc->tnl", flight.directions, legs), axis=-1).max(axis=1)
+    times = []
+    for c in range(1, len(legs)):
+        reached = np.nonzero(leg >= c)[0]
+        if reached.size:
+            times.append(float(flight.times_s[reached[0]]))
+    return times
+
+
+def at_limits(mission: Mission, commands: np.ndarray) -> np.ndarray:
+    """(T,) True where some aircraft's command sits at a Dubins limit."""
+    lim = mission.law.limits
+    v, omega = commands[..., 0], commands[..., 1]
+    hit = (
+        (v <= lim.v_min_m_s + 1e-6)
+        | (v >= lim.v_max_m_s - 1e-6)
+        | (np.abs(omega) >= lim.omega_max_rad_s - 1e-9)
+    )
+    return np.asarray(np.any(hit, axis=1))
+
+
+def corner_rows(label: str, mission: Mission, flight: Flight) -> list[str]:
+    corners = corner_times_s(mission, flight)
+    rows = []
+    limits = at_limits(mission, flight.commands)
+    for c, start in enumerate(corners):
+        end = corners[c + 1] if c + 1 < len(corners) else float(flight.times_s[-1])
+        span = (flight.times_s >= start) & (flight.times_s < end)
+        times = flight.times_s[span]
+        back = convergence_time_s(times, flight.relative_error[span], CONVERGENCE_FRACTION)
+        back_text = "not within span" if back is None else f"{back - start:5.1f} s"
+        rows.append(
+            f"| {label:<22} | {c + 1} at {start:5.1f} s "
+            f"| {100 * np.max(flight.relative_error[span]):6.1f} % "
+            f"| {np.max(np.abs(flight.orientation_deg[span])):6.1f} "
+            f"| {back_text} | {100 * np.mean(limits[span]):5.1f} % "
+            f"| {flight.orientation_deg[span][-1]:6.1f} |"
+        )
+    return rows
+
+
+def route_figure(path: Path, mission: Mission, flights: dict[str, Flight]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_e, ax_o) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for label, flight in flights.items():
+        ax_e.semilogy(flight.times_s, np.maximum(flight.relative_error, 1e-6), label=label)
+        ax_o.plot(flight.times_s, flight.orientation_deg, label=label)
+        for t in corner_times_s(mission, flight):
+            ax_e.axvline(t, color="0.7", lw=0.8)
+            ax_o.axvline(t, color="0.7", lw=0.8)
+    ax_e.axhline(CONVERGENCE_FRACTION, color="k", ls=":", lw=0.8)
+    ax_e.set_ylabel("formation error / size")
+    ax_o.set_ylabel("orientation error, deg")
+    ax_o.set_xlabel("time, s")
+    ax_e.legend(fontsize=8)
+    ax_e.set_title(f"{mission.name}: corners in grey")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--no-jsbsim", action="store_true", help="unicycle only")
+    parser.add_argument("--out", type=Path, default=REPO / "runs" / "study-oriented")
+    parser.add_argument("--cache", type=Path, default=REPO / ".formation-cache" / "gains")
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+    simulators = [("unicycle", fly_unicycle)]
+    if not args.no_jsbsim:
+        simulators.append(("JSBSim", fly_jsbsim))
+    for path in MISSIONS:
+        oriented = load_mission(path)
+        route = oriented.plan.waypoints_m is not None
+        header = " | ".join(f"t = {t:.0f} s" for t in SAMPLE_TIMES_S)
+        print(f"\n{oriented.name} (cells: formation error, orientation error in deg)")
+        print(f"| law, simulator | {header} | end | converged (1 %), s | scale |")
+        print("|---|" + "---|" * (len(SAMPLE_TIMES_S) + 3))
+        flights: dict[str, Flight] = {}
+        for sim_name, fly in simulators:
+            for law_name, mission in (("free", free_rotation(oriented)), ("oriented", oriented)):
+                label = f"{law_name}, {sim_name}"
+                flights[label] = fly(mission, args.cache)
+                print(straight_row(label, flights[label]))
+        if route:
+            print(f"\n{oriented.name}: through each corner (until the next corner or the end)")
+            print(
+                "| law, simulator | corner (first aircraft) | max formation error "
+                "| max abs orientation error, deg | back within 1 % after | samples at a limit "
+                "| orientation error at span end, deg |"
+            )
+            print("|---|---|---|---|---|---|---|")
+            for label, flight in flights.items():
+                for row in corner_rows(label, oriented, flight):
+                    print(row)
+            figure = args.out / f"{oriented.name}.png"
+            route_figure(figure, oriented, flights)
+            print(f"\nfigure: {figure}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
