@@ -72,14 +72,16 @@ def orientation_error_rad(
     """(T,) rotation of the best-fit formation relative to R(p) q*, wrapped to [-pi, pi).
 
     positions_m: (T, n, 2) ENU; formation: q* in the formation frame (+x along p);
-    directions: (T, n, 2) each agent's unit p (ENU), or (T, 2). Where the agents' p
+    directions: (T, n, 2) each agent's unit p (ENU), or (T, 2); for one sample of
+    positions (n, 2), (n, 2) or (2,). Where the agents' p
     differ (an agent past a corner before the others) their mean direction is used.
     The fit rotates q* by phi; the oriented formation is q* rotated by the angle of p.
     """
     q = np.asarray(positions_m, dtype=float)
-    if q.ndim == 2:
-        q = q[None]
     p = np.asarray(directions, dtype=float)
+    if q.ndim == 2:
+        # One sample: (n, 2) positions with (n, 2) or (2,) directions.
+        q, p = q[None], p[None]
     if p.ndim == q.ndim:
         p = p.mean(axis=-2)
     p = p.reshape(q.shape[0], 2)
