@@ -34,6 +34,7 @@ from guidance.frames import GeodeticOrigin, compass_deg_to_enu_yaw_rad, unit_vec
 from guidance.gain_record import DESIGN_FORMS, DesignForm, GainDesign
 from guidance.graph import SensingGraph
 from guidance.navigation import DirectionPlan
+from guidance.shape_sequence import ShapeSequence, ShapeStage
 
 logger = logging.getLogger(__name__)
 
@@ -231,6 +232,8 @@ class Mission:
     """SHA-256 of the mission's content (not of its formatting)."""
     links: LinksConfig | None = None
     """MAVLink link settings of the flight runs, or None for the tools' defaults."""
+    shape_sequence: ShapeSequence | None = None
+    """Formations to change to in flight (``shape_sequence``), or None for one formation."""
 
     @property
     def agent_count(self) -> int:
@@ -557,6 +560,12 @@ def parse_mission(data: Any, source: str) -> Mission:
         _links(root.section("links"), source, formation.agent_count) if root.has("links") else None
     )
     root.used.add("links")
+    shapes = (
+        _shape_sequence(root.section("shape_sequence"), formation, plan, duration)
+        if root.has("shape_sequence")
+        else None
+    )
+    root.used.add("shape_sequence")
     root.close()
 
     content_hash = hashlib.sha256(
@@ -582,6 +591,7 @@ def parse_mission(data: Any, source: str) -> Mission:
         wind=wind,
         content_hash=content_hash,
         links=links,
+        shape_sequence=shapes,
     )
 
 
@@ -664,6 +674,98 @@ def _check_route_legs(guidance: _Section, plan: DirectionPlan, limits: DubinsLim
                 f"turns take at the minimum turn radius {radius:.1f} m "
                 "(limits.v_min_m_s / limits.omega_max_rad_s)",
             )
+
+
+def _shape_sequence(
+    section: _Section, formation: Formation, plan: DirectionPlan, duration_s: float
+) -> ShapeSequence:
+    """``shape_sequence``: {transition_s, stages: [{name, positions_m, start}, ...]}.
+
+    Stage 0 is ``formation`` (named "initial"); each listed stage gives its positions in
+    the formation frame and ``start: {time_s: t}`` (own clock) or ``{waypoint: k}`` (on
+    taking the leg from waypoint k). Refused at load: a stage every UAV can never reach
+    (a time at or after the end of the run, or not after the previous time start; a
+    waypoint that is not an inner waypoint of the route, or not after the previous one),
+    a stage with another number of agents, coincident agents, or a collinear formation
+    (no gain can be designed for it). The gains themselves are designed, per stage, by
+    :func:`guidance.shape_flight.sequence_law` before the flight.
+    """
+    transition = section.number("transition_s", positive=True)
+    raw = section.raw("stages")
+    key = section.key("stages")
+    if not isinstance(raw, list) or not raw:
+        section.fail(key, f"expected a non-empty list of stages, got {_quote(raw)}")
+    section.close()
+    stages = [ShapeStage("initial", formation, 0.0)]
+    last_time, last_waypoint = 0.0, 0
+    n = formation.agent_count
+    for k, entry in enumerate(raw):
+        stage = _Section(section.source, f"{key}[{k}]", entry)
+        name = stage.text("name")
+        where = f"{stage.path} ({name!r})"
+        positions = stage.matrix("positions_m", 2)
+        if positions.shape[0] != n:
+            stage.fail(
+                f"{where}.positions_m",
+                f"expected {n} positions (one per agent), got {positions.shape[0]}",
+            )
+        try:
+            shape = Formation.from_positions(positions)
+        except ValueError as err:
+            stage.fail(f"{where}.positions_m", str(err))
+        if shape.is_collinear():
+            stage.fail(
+                f"{where}.positions_m",
+                "a collinear formation: no gain can be designed for it (Theorem 1 needs a "
+                "kernel of dimension 4)",
+            )
+        start = stage.section("start")
+        has_time, has_waypoint = start.has("time_s"), start.has("waypoint")
+        if has_time == has_waypoint:
+            start.fail(f"{where}.start", "give exactly one of time_s or waypoint")
+        start_time: float | None = None
+        start_waypoint: int | None = None
+        if has_time:
+            start_time = start.number("time_s", positive=True)
+            start.used.add("waypoint")
+            if start_time <= last_time:
+                start.fail(
+                    f"{where}.start.time_s",
+                    f"{start_time:g} s is not after the previous stage's start "
+                    f"({last_time:g} s): stages start in order",
+                )
+            if start_time >= duration_s:
+                start.fail(
+                    f"{where}.start.time_s",
+                    f"{start_time:g} s: no UAV's clock reaches it before the run ends "
+                    f"(simulation.duration_s = {duration_s:g} s)",
+                )
+            last_time = start_time
+        else:
+            start_waypoint = start.integer("waypoint")
+            start.used.add("time_s")
+            inner = plan.leg_count - 1
+            if plan.waypoints_m is None or not 1 <= start_waypoint <= inner:
+                reachable = (
+                    "the mission has no route"
+                    if plan.waypoints_m is None
+                    else f"the route's inner waypoints are 1..{inner}"
+                )
+                start.fail(
+                    f"{where}.start.waypoint",
+                    f"waypoint {start_waypoint} is never reached by any UAV ({reachable})",
+                )
+            if start_waypoint <= last_waypoint:
+                start.fail(
+                    f"{where}.start.waypoint",
+                    f"waypoint {start_waypoint} is not after the previous stage's "
+                    f"({last_waypoint}): stages start in order",
+                )
+            last_waypoint = start_waypoint
+        start.close()
+        stage.close()
+        stages.append(ShapeStage(name, shape, start_time, start_waypoint))
+    return ShapeSequence(tuple(stages), transition)
 
 
 def _initial_poses(section: _Section, n: int) -> InitialPoses:

@@ -161,11 +161,9 @@ def test_a_rotated_start_converges_to_the_oriented_formation(
         law = dataclasses.replace(mission.law, orientation=orientation)
         run = run_kinematic(dataclasses.replace(mission, law=law), design)
         r = run.result
-        results[name] = (
-            np.rad2deg(orientation_error_rad(r.poses[-1, :, :2], mission.formation, r.directions[-1])),
-            run.fit,
-        )
-    free_error, free_fit = results["free"]
+        error = orientation_error_rad(r.poses[-1, :, :2], mission.formation, r.directions[-1])
+        results[name] = (np.rad2deg(error), run.fit)
+    free_error, _ = results["free"]
     oriented_error, oriented_fit = results["oriented"]
     assert abs(free_error[0]) == pytest.approx(150.0, abs=2.0)
     assert abs(oriented_error[0]) < 0.5
@@ -222,9 +220,7 @@ def test_oriented_missions_load() -> None:
         ({}, r"guidance\.orientation\.gain_per_s: missing"),
     ],
 )
-def test_bad_orientation_is_named(
-    tmp_path: Path, orientation: dict[str, Any], match: str
-) -> None:
+def test_bad_orientation_is_named(tmp_path: Path, orientation: dict[str, Any], match: str) -> None:
     data = oriented_data()
     data["guidance"]["orientation"] = orientation
     with pytest.raises(MissionError, match=r"bad\.yaml: " + match):
