@@ -55,6 +55,7 @@ def memory_network(
     link_settings: dict[str, Any] | None = None,
     node_settings: dict[str, Any] | None = None,
     unix_time_at_start_s: float = MEMORY_EPOCH_S,
+    stage_designs: tuple[GainDesign, ...] | None = None,
 ) -> MemoryNetwork:
     """The mission's fleet, endpoints and guidance links on one in-memory network.
 
@@ -64,6 +65,7 @@ def memory_network(
     ``tlogs/``. ``fleet`` replaces the mission's JSBSim fleet (tests: the stand-in);
     ``link_settings`` and ``node_settings`` are LinkConfig and NodeConfig fields for every
     agent (e.g. ``{"profile": "velocity"}``). The mission's ``links.faults`` are injected.
+    ``stage_designs``: the gains of every stage of the mission's shape_sequence.
     """
     fleet_rng, adsb_rng, fault_rng = np.random.default_rng(seed).spawn(3)
     links = mission.links
@@ -76,7 +78,9 @@ def memory_network(
     guidance_links = []
     for agent in range(mission.agent_count):
         node = GuidanceNode(
-            mission_config.node_config(mission, design, agent, **(node_settings or {}))
+            mission_config.node_config(
+                mission, design, agent, stage_designs, **(node_settings or {})
+            )
         )
         config = mission_config.link_config(mission, agent, **(link_settings or {}))
         guidance_links.append(GuidanceLink(config, node, unix_time_at_start_s))

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from formation_cli.guide_lines import steering_line, waiting_line
-from guidance.gain_cache import designed_gains
+from guidance.gain_cache import designed_gains, stage_designs
 from guidance.gain_file import load_design
 from guidance.mission import Mission, load_mission
 from guidance.node import GuidanceNode, NodeConfig
@@ -192,8 +192,12 @@ def node_config(
         if gains_file is None
         else load_design(mission, gains_file)
     )
+    stages = None
+    if mission.shape_sequence is not None:
+        # Every stage's gains before the flight; stage 0's are the ones loaded above.
+        stages = (design, *stage_designs(mission, cache_dir)[1:])
     return mission_config.node_config(
-        mission, design, agent, rate_hz=rate_hz, neighbour_timeout_s=timeout_s
+        mission, design, agent, stages, rate_hz=rate_hz, neighbour_timeout_s=timeout_s
     )
 
 

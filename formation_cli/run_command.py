@@ -37,7 +37,7 @@ from formation_cli.run_orchestration import (
     fly,
     fly_in_memory,
 )
-from guidance.gain_cache import designed_gains
+from guidance.gain_cache import designed_gains, stage_designs
 from guidance.mission import Mission, load_mission
 from mavlink_bridge.logs.flight_log import FlightLogError, decode_flight_log
 from mavlink_bridge.wire.tlog import TlogFormatError
@@ -122,6 +122,13 @@ def run_command(args: argparse.Namespace) -> int:
         logger.error("%s has no aircraft section: fly it with `formation sim`", mission_path)
         return EXIT_USAGE
     design = designed_gains(mission, args.cache_dir)  # before the nodes, so they read the cache
+    stages = None
+    if mission.shape_sequence is not None:
+        stages = stage_designs(mission, args.cache_dir)
+        if not args.no_stop_at_convergence:
+            # The convergence rule judges the first formation: it would stop before a change.
+            logger.info("%s changes shape in flight: flying the whole duration", mission.name)
+            args.no_stop_at_convergence = True
     settings = RunSettings(
         mission_path=mission_path,
         profile=args.profile,
@@ -140,7 +147,9 @@ def run_command(args: argparse.Namespace) -> int:
     out = new_run_directory(args.runs_dir, mission.name).resolve()
     shutil.copyfile(mission_path, out / MISSION_FILE_NAME)
     if args.network == "memory":
-        outcome = fly_in_memory(settings, mission, design, out, seed=args.seed)
+        outcome = fly_in_memory(
+            settings, mission, design, out, seed=args.seed, stage_designs=stages
+        )
     else:
         outcome = fly(settings, mission, out)
     evaluated = evaluate_run(out, mission, settings, design.gamma, outcome)

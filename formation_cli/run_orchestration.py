@@ -679,7 +679,12 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
 
 
 def fly_in_memory(
-    settings: RunSettings, mission: Mission, design: GainDesign, out: Path, seed: int = 0
+    settings: RunSettings,
+    mission: Mission,
+    design: GainDesign,
+    out: Path,
+    seed: int = 0,
+    stage_designs: tuple[GainDesign, ...] | None = None,
 ) -> RunOutcome:
     """Fly ``mission`` on the in-memory network (one process, no sockets, the simulated
     clock): the same endpoints, links and bytes as over UDP, tlogs and command logs laid
@@ -692,6 +697,7 @@ def fly_in_memory(
         seed=seed,
         tlog_dir=out / "tlogs",
         link_settings={"profile": settings.profile, "neighbours": settings.neighbours},
+        stage_designs=stage_designs,
     )
     commands = [CommandLog(out / f"commands-agent{i}.csv") for i in range(mission.agent_count)]
 

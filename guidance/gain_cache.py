@@ -8,12 +8,13 @@ re-verified with numpy whenever they are read back.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
 
-from guidance.errors import GainDesignError
+from guidance.errors import GainDesignError, MissionError
 from guidance.gain_file import gains_path, load_design, save_design
 from guidance.gain_record import GainDesign, MethodChoice
-from guidance.mission import Mission
+from guidance.mission import Mission, stage_mission
 
 logger = logging.getLogger(__name__)
 
@@ -60,3 +61,25 @@ def designed_gains(
     save_design(mission, design, path)
     logger.info("gains for %s written to %s", mission.name, path)
     return design
+
+
+def stage_designs(
+    mission: Mission, cache_dir: Path, design: Callable[[Mission, Path], GainDesign] | None = None
+) -> tuple[GainDesign, ...]:
+    """The verified gains of every stage of the mission's shape_sequence (stage 0: the
+    mission's own formation), from the cache or designed now, each keyed by its own design
+    hash; MissionError naming the file, the key and the stage when one cannot be designed.
+    ``design`` replaces designed_gains (tests)."""
+    if mission.shape_sequence is None:
+        raise ValueError(f"{mission.source}: the mission has no shape_sequence")
+    designer = design if design is not None else designed_gains
+    designs = []
+    for s, stage in enumerate(mission.shape_sequence.stages):
+        try:
+            designs.append(designer(stage_mission(mission, s), cache_dir))
+        except GainDesignError as err:
+            key = "formation" if s == 0 else f"shape_sequence.stages[{s - 1}]"
+            raise MissionError(
+                f"{mission.source}: {key} ({stage.name!r}): no gains can be designed: {err}"
+            ) from err
+    return tuple(designs)

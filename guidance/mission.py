@@ -8,6 +8,7 @@ MAVLink system id of agent i is i + 1).
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import hashlib
 import json
@@ -34,7 +35,7 @@ from guidance.frames import GeodeticOrigin, compass_deg_to_enu_yaw_rad, unit_vec
 from guidance.gain_record import DESIGN_FORMS, DesignForm, GainDesign
 from guidance.graph import SensingGraph
 from guidance.navigation import DirectionPlan
-from guidance.shape_sequence import ShapeSequence, ShapeStage
+from guidance.shape_sequence import SequenceLaw, ShapeSequence, ShapeStage
 
 logger = logging.getLogger(__name__)
 
@@ -985,3 +986,23 @@ def formation_law(mission: Mission, design: GainDesign) -> FormationLaw:
     return FormationLaw(
         design.gains.scaled(mission.gain_scale), mission.law, distances, formation_m
     )
+
+
+def stage_mission(mission: Mission, stage: int) -> Mission:
+    """``mission`` with stage ``stage``'s formation of its shape_sequence (for that
+    stage's gain design, law and metrics), without the sequence."""
+    if mission.shape_sequence is None:
+        raise ValueError(f"{mission.source}: the mission has no shape_sequence")
+    return dataclasses.replace(
+        mission, formation=mission.shape_sequence.stages[stage].formation, shape_sequence=None
+    )
+
+
+def sequence_law(mission: Mission, designs: tuple[GainDesign, ...]) -> SequenceLaw:
+    """The vectorised law of the mission's shape_sequence, stage s with ``designs[s]``."""
+    if mission.shape_sequence is None:
+        raise ValueError(f"{mission.source}: the mission has no shape_sequence")
+    if len(designs) != mission.shape_sequence.stage_count:
+        raise ValueError(f"{len(designs)} designs for {mission.shape_sequence.stage_count} stages")
+    laws = tuple(formation_law(stage_mission(mission, s), d) for s, d in enumerate(designs))
+    return SequenceLaw(laws, mission.shape_sequence)

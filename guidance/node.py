@@ -35,6 +35,7 @@ from guidance.frames import (
     rotate_into_frame,
 )
 from guidance.navigation import DirectionPlan
+from guidance.shape_sequence import AgentShapes, StageClock, sequence_agent_command
 
 logger = logging.getLogger(__name__)
 
@@ -159,6 +160,8 @@ class NodeConfig:
     """Neighbour data older than this (autopilot clock) turns the formation term off, s."""
     own_state_timeout_s: float = 1.0
     """Own state older than this stops steering, s."""
+    shapes: AgentShapes | None = None
+    """The mission's shape sequence (its gains per stage); None for one formation."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
@@ -218,6 +221,8 @@ class GuidanceNode:
         self._last_stale: tuple[int, ...] = ()
         self._first_decision_s: float | None = None
         self._waiting_reported = False
+        shapes = config.shapes
+        self._stages = None if shapes is None else StageClock(shapes.sequence, 1)
 
     @property
     def own(self) -> OwnState | None:
@@ -302,7 +307,15 @@ class GuidanceNode:
         else:
             reports = [self._neighbours[j] for j in cfg.gains.neighbours]
             relative = relative_positions_in_own_frame(own, reports, now_s)
-            v_f, omega_f = agent_command(relative, heading, direction, cfg.gains, cfg.law)
+            if cfg.shapes is not None and self._stages is not None:
+                # Stage starts on this UAV's own clock and leg (no communication).
+                self._stages.update(now_s, np.array([self._leg]))
+                progress = self._stages.progress(now_s)[:, 0]
+                v_f, omega_f = sequence_agent_command(
+                    relative, heading, direction, cfg.shapes.stage_gains, progress, cfg.law
+                )
+            else:
+                v_f, omega_f = agent_command(relative, heading, direction, cfg.gains, cfg.law)
             decision = Decision(
                 now_s, SteeringMode.FORMATION, v_f, omega_f, own, direction_enu=p_enu
             )

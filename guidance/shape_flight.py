@@ -1,69 +1,22 @@
-"""Flying a shape sequence: its gains, designed per stage before the flight, and the unicycle.
+"""Flying a shape sequence on the Dubins unicycle.
 
-Each stage's gains come from the gain cache like a mission's own (the cache key is the
-design hash, which includes the formation), and are verified against Theorem 1 as every
-design is. A stage whose gains cannot be designed is a MissionError naming the file, the
-key and the stage, raised before anything flies.
+The gains of every stage come from guidance.gain_cache.stage_designs before the flight;
+guidance.mission.sequence_law assembles the law.
 """
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from guidance.errors import GainDesignError, MissionError, check_shape
-from guidance.gain_cache import designed_gains
-from guidance.gain_record import GainDesign
-from guidance.mission import Mission, formation_law
+from guidance.errors import check_shape
 from guidance.navigation import DirectionPlan
 from guidance.shape_sequence import SequenceLaw, StageClock
 from guidance.simulator import SimulationResult, unicycle_rates
 
 FloatArray = NDArray[np.float64]
-
-
-def stage_mission(mission: Mission, stage: int) -> Mission:
-    """``mission`` with stage ``stage``'s formation (for its gains and its metrics)."""
-    if mission.shape_sequence is None:
-        raise ValueError(f"{mission.source}: the mission has no shape_sequence")
-    return dataclasses.replace(
-        mission,
-        formation=mission.shape_sequence.stages[stage].formation,
-        shape_sequence=None,
-    )
-
-
-def stage_designs(
-    mission: Mission, cache_dir: Path, design: Callable[[Mission, Path], GainDesign] | None = None
-) -> tuple[GainDesign, ...]:
-    """The verified gains of every stage (stage 0: the mission's own), from the cache or
-    designed now; MissionError naming the file, key and stage when one cannot be."""
-    if mission.shape_sequence is None:
-        raise ValueError(f"{mission.source}: the mission has no shape_sequence")
-    designer = design if design is not None else designed_gains
-    designs = []
-    for s, stage in enumerate(mission.shape_sequence.stages):
-        try:
-            designs.append(designer(stage_mission(mission, s), cache_dir))
-        except GainDesignError as err:
-            key = "formation" if s == 0 else f"shape_sequence.stages[{s - 1}]"
-            raise MissionError(
-                f"{mission.source}: {key} ({stage.name!r}): no gains can be designed: {err}"
-            ) from err
-    return tuple(designs)
-
-
-def sequence_law(mission: Mission, designs: tuple[GainDesign, ...]) -> SequenceLaw:
-    """The vectorised law of the mission's sequence with each stage's designed gains."""
-    if mission.shape_sequence is None:
-        raise ValueError(f"{mission.source}: the mission has no shape_sequence")
-    laws = tuple(formation_law(stage_mission(mission, s), d) for s, d in enumerate(designs))
-    return SequenceLaw(laws, mission.shape_sequence)
 
 
 @dataclass(frozen=True, eq=False)

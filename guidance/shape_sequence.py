@@ -143,6 +143,25 @@ class SequenceLaw:
         return np.stack([v, omega], axis=-1)
 
 
+@dataclass(frozen=True, eq=False)
+class AgentShapes:
+    """One UAV's share of a shape sequence: what its node loads before the mission."""
+
+    sequence: ShapeSequence
+    """The stages and the transition time."""
+    stage_gains: tuple[AgentGains, ...]
+    """Its gains for each stage (neighbours in the same order in every stage)."""
+
+    def __post_init__(self) -> None:
+        if len(self.stage_gains) != self.sequence.stage_count:
+            raise ValueError(
+                f"{len(self.stage_gains)} stage gains for {self.sequence.stage_count} stages"
+            )
+        first = self.stage_gains[0].neighbours
+        if any(g.neighbours != first for g in self.stage_gains):
+            raise ValueError("every stage must have the same neighbours (one sensing graph)")
+
+
 def sequence_agent_command(
     relative_positions_m: ArrayLike,
     heading: ArrayLike,

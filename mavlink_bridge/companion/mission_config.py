@@ -12,8 +12,9 @@ from typing import Any
 
 from guidance.frames import STANDARD_GRAVITY_M_S2
 from guidance.gain_record import GainDesign
-from guidance.mission import Mission, formation_law
+from guidance.mission import Mission, formation_law, sequence_law
 from guidance.node import NodeConfig
+from guidance.shape_sequence import AgentShapes
 from mavlink_bridge.companion.link import GuidanceLinkError, LinkConfig
 from mavlink_bridge.companion.profiles import VehicleLimits
 
@@ -26,9 +27,18 @@ def mission_limits(mission: Mission) -> VehicleLimits:
     return VehicleLimits(roll, limits.v_min_m_s, limits.v_max_m_s)
 
 
-def node_config(mission: Mission, design: GainDesign, agent: int, **settings: Any) -> NodeConfig:
+def node_config(
+    mission: Mission,
+    design: GainDesign,
+    agent: int,
+    stage_designs: tuple[GainDesign, ...] | None = None,
+    **settings: Any,
+) -> NodeConfig:
     """The on-board configuration of ``agent``: its share of ``design``'s gains and the
-    mission's law and plan; ``settings`` are other NodeConfig fields (rate_hz, ...)."""
+    mission's law and plan; ``settings`` are other NodeConfig fields (rate_hz, ...).
+
+    A mission with a shape_sequence needs ``stage_designs``, one per stage (stage 0's is
+    ``design``): guidance.shape_flight.stage_designs gives them."""
     if not 0 <= agent < mission.agent_count:
         raise GuidanceLinkError(
             f"agent {agent}: the mission has agents 0..{mission.agent_count - 1}"
@@ -41,8 +51,22 @@ def node_config(mission: Mission, design: GainDesign, agent: int, **settings: An
         law=mission.law,
         plan=mission.plan,
         origin=origin,
+        shapes=_agent_shapes(mission, stage_designs, agent),
         **settings,
     )
+
+
+def _agent_shapes(
+    mission: Mission, stage_designs: tuple[GainDesign, ...] | None, agent: int
+) -> AgentShapes | None:
+    if mission.shape_sequence is None:
+        return None
+    if stage_designs is None:
+        raise GuidanceLinkError(
+            f"{mission.source}: a shape_sequence needs the gains of every stage"
+        )
+    laws = sequence_law(mission, stage_designs).laws
+    return AgentShapes(mission.shape_sequence, tuple(law.agent_gains(agent) for law in laws))
 
 
 def link_config(mission: Mission, agent: int, **settings: Any) -> LinkConfig:
