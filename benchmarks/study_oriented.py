@@ -40,6 +40,7 @@ MISSIONS = (
     REPO / "missions" / "j3cub-triangle-oriented.yaml",
     REPO / "missions" / "j3cub-triangle-oriented-route.yaml",
 )
+SHAPES = REPO / "missions" / "j3cub-triangle-shapes.yaml"
 SAMPLE_TIMES_S = (30.0, 60.0, 120.0)
 
 
@@ -178,6 +179,99 @@ def route_figure(path: Path, mission: Mission, flights: dict[str, Flight]) -> No
     plt.close(fig)
 
 
+@dataclasses.dataclass(frozen=True)
+class ShapeFlight:
+    """A flight of a shape sequence: times on the agents' clock, poses, commands, p."""
+
+    times_s: np.ndarray
+    """(T,) s."""
+    poses: np.ndarray
+    """(T, n, 3) ENU poses."""
+    commands: np.ndarray
+    """(T, n, 2) [v_m_s, omega_rad_s] (NaN where none was in force)."""
+    directions: np.ndarray
+    """(T, n, 2) unit p."""
+
+
+def shapes_unicycle(mission: Mission, cache: Path) -> tuple[ShapeFlight, np.ndarray]:
+    from guidance.gain_cache import stage_designs
+    from guidance.mission import sequence_law
+    from guidance.shape_flight import simulate_sequence
+
+    law = sequence_law(mission, stage_designs(mission, cache))
+    run = simulate_sequence(law, mission.plan, mission.initial.poses, mission.duration_s, 0.1)
+    r = run.result
+    return ShapeFlight(r.times_s, r.poses, r.commands, r.directions), run.started_s
+
+
+def shapes_mavlink(mission_path: Path, cache: Path, out: Path, duration_s: float) -> ShapeFlight:
+    """`formation run --network memory --profile ardupilot` (JSBSim), read from its tlogs."""
+    from formation_cli.flight_evaluation import evaluate_flight, find_flight_logs
+    from formation_cli.main import main as formation_main
+    from mavlink_bridge.logs.flight_log import decode_flight_log
+
+    runs = out / "runs"
+    argv = ["--log-level", "WARNING", "run", str(mission_path), "--network", "memory"]
+    argv += ["--profile", "ardupilot", "--duration-s", str(duration_s)]
+    formation_main([*argv, "--runs-dir", str(runs), "--cache-dir", str(cache)])
+    run_dir = sorted(runs.iterdir())[-1]
+    tlogs, run_mission = find_flight_logs([run_dir])
+    assert run_mission is not None
+    s = evaluate_flight(decode_flight_log(tlogs), load_mission(run_mission)).series
+    commands = np.stack([s.commanded_airspeed_m_s, s.commanded_turn_rate_rad_s], axis=-1)
+    return ShapeFlight(s.autopilot_time_s, s.poses, commands, s.directions)
+
+
+def shape_rows(label: str, mission: Mission, flight: ShapeFlight) -> list[str]:
+    from guidance.metrics import fit_formation
+
+    sequence = mission.shape_sequence
+    assert sequence is not None
+    t = flight.times_s
+    lim = mission.law.limits
+    rows = []
+    starts = []
+    for stage in sequence.stages[1:]:
+        if stage.start_time_s is not None:
+            starts.append(stage.start_time_s)
+        else:
+            # The first aircraft on the leg from the stage's waypoint.
+            legs = mission.plan.leg_directions()
+            leg = np.argmax(np.einsum("tnc,lc->tnl", flight.directions, legs), axis=-1)
+            starts.append(float(t[np.nonzero(leg.max(axis=1) >= stage.start_waypoint)[0][0]]))
+    for s, start in enumerate(starts, start=1):
+        stage = sequence.stages[s]
+        end = starts[s] if s < len(starts) else float(t[-1])
+        span = (t >= start) & (t <= end)
+        fit = fit_formation(flight.poses[span, :, :2], stage.formation, False)
+        orient = np.rad2deg(
+            orientation_error_rad(
+                flight.poses[span, :, :2], stage.formation, flight.directions[span]
+            )
+        )
+        reached = convergence_time_s(t[span], fit.relative_error)
+        during = t[span] <= (reached if reached is not None else end)
+        before = fit_formation(flight.poses[span, :, :2], sequence.stages[s - 1].formation, False)
+        worst = np.minimum(fit.relative_error, before.relative_error)[during]
+        c = flight.commands[span]
+        with np.errstate(invalid="ignore"):
+            step_v = np.nanmax(np.abs(np.diff(c[..., 0], axis=0))[during[:-1]])
+            step_w = np.nanmax(np.abs(np.diff(c[..., 1], axis=0))[during[:-1]])
+        hit = np.mean(
+            at_limits(mission, np.nan_to_num(c, nan=0.5 * (lim.v_min_m_s + lim.v_max_m_s)))[during]
+        )
+        rows.append(
+            f"| {label:<18} | {s}: {stage.name} at {start:5.1f} s "
+            f"| {'not reached' if reached is None else f'{reached - start:5.1f} s'} "
+            f"| {100 * np.max(fit.relative_error[during]):5.1f} % "
+            f"| {100 * np.max(worst):5.1f} % "
+            f"| {np.max(np.abs(orient[during])):6.1f} "
+            f"| {step_v:.3f} / {step_w:.4f} | {100 * hit:4.1f} % "
+            f"| {100 * fit.relative_error[-1]:.2f} %, {orient[-1]:.1f} |"
+        )
+    return rows
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--no-jsbsim", action="store_true", help="unicycle only")
@@ -215,6 +309,25 @@ def main() -> int:
             figure = args.out / f"{oriented.name}.png"
             route_figure(figure, oriented, flights)
             print(f"\nfigure: {figure}")
+    shapes = load_mission(SHAPES)
+    print(
+        f"\n{shapes.name}: each change (transition_s = "
+        f"{shapes.shape_sequence.transition_s if shapes.shape_sequence else 0:g} s)"
+    )
+    print(
+        "| simulator | stage, start (first aircraft) | transition time (to 1 %) "
+        "| max error to the new stage | max error to the nearer of old and new "
+        "| max abs orientation error, deg | max command step per sample (m/s / rad/s) "
+        "| samples at a limit | error, orientation at span end |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
+    unicycle, _ = shapes_unicycle(shapes, args.cache)
+    for row in shape_rows("unicycle", shapes, unicycle):
+        print(row)
+    if not args.no_jsbsim:
+        flight = shapes_mavlink(SHAPES, args.cache, args.out, 330.0)
+        for row in shape_rows("JSBSim, MAVLink", shapes, flight):
+            print(row)
     return 0
 
 

@@ -15,7 +15,7 @@ import pytest
 
 from formation_cli.flight_evaluation import evaluate_flight, find_flight_logs
 from formation_cli.main import main
-from guidance.metrics import orientation_error_rad
+from guidance.metrics import fit_formation, orientation_error_rad
 from guidance.mission import load_mission
 from mavlink_bridge.logs.flight_log import decode_flight_log
 
@@ -23,6 +23,7 @@ REPO = Path(__file__).resolve().parents[2]
 CACHE = REPO / ".formation-cache" / "gains"
 ORIENTED = REPO / "missions" / "j3cub-triangle-oriented.yaml"
 ROUTE = REPO / "missions" / "j3cub-triangle-oriented-route.yaml"
+SHAPES = REPO / "missions" / "j3cub-triangle-shapes.yaml"
 
 
 def _run(tmp_path: Path, mission: Path, *extra: str) -> Path:
@@ -86,4 +87,26 @@ def test_oriented_route_turns_at_both_corners_over_mavlink_and_replays_exactly(
         k = int(np.argmin(np.abs(times - t)))
         assert abs(orientation[k]) < 2.0, (t, orientation[k])
         assert relative[k] < 0.02, (t, relative[k])
+    _replays_exactly(out, 6, capsys)
+
+
+@pytest.mark.slow
+def test_shape_changes_fly_over_mavlink_and_replay_exactly(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # Triangle, then a chevron at t = 100 s on each autopilot's clock, then a column of
+    # pairs on taking the second leg (~200 s): each held where its stage holds.
+    out = _run(tmp_path, SHAPES, "--duration-s", "330")
+    tlogs, mission_path = find_flight_logs([out])
+    assert mission_path is not None
+    mission = load_mission(mission_path)
+    assert mission.shape_sequence is not None
+    series = evaluate_flight(decode_flight_log(tlogs), mission).series
+    for stage, t in ((0, 95.0), (1, 190.0), (2, 320.0)):
+        k = int(np.argmin(np.abs(series.autopilot_time_s - t)))
+        formation = mission.shape_sequence.stages[stage].formation
+        fit = fit_formation(series.poses[k, :, :2], formation, False)
+        error = orientation_error_rad(series.poses[k, :, :2], formation, series.directions[k])
+        assert fit.relative_error[0] < 0.015, (stage, t, fit.relative_error[0])
+        assert abs(np.rad2deg(error[0])) < 1.0, (stage, t, error[0])
     _replays_exactly(out, 6, capsys)
