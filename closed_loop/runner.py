@@ -27,7 +27,7 @@ from closed_loop.mission_fleet import EnuFleetState, aircraft_config, build_flee
 from fdm import AutopilotCommand, Fleet, FleetState, SimulationDivergedError
 from guidance.gain_record import GainDesign
 from guidance.metrics import FormationFit, RunMetrics, fit_formation, mission_run_metrics
-from guidance.mission import AircraftConfig, Mission, formation_law
+from guidance.mission import AircraftConfig, Mission, formation_law, refuse_shape_sequence
 
 logger = logging.getLogger(__name__)
 
@@ -153,6 +153,7 @@ def fly_mission(
     ``config.progress_fraction`` of the run; the same is logged at INFO.
     Raises ClosedLoopError if an aircraft's state becomes non-finite.
     """
+    refuse_shape_sequence(mission, "formation compare")
     cfg = config if config is not None else ClosedLoopConfig()
     aircraft = aircraft_config(mission)
     law = formation_law(mission, design)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from guidance.gain_record import GainDesign
 from guidance.metrics import FormationFit, RunMetrics, mission_run_metrics
-from guidance.mission import Mission, formation_law
+from guidance.mission import Mission, formation_law, refuse_shape_sequence
 from guidance.simulator import SimulationResult, simulate
 
 
@@ -34,6 +34,7 @@ def run_kinematic(
     mission: Mission, design: GainDesign, progress: Callable[[float], None] | None = None
 ) -> KinematicRun:
     """Simulate ``mission`` with ``design``'s gains on Dubins unicycles."""
+    refuse_shape_sequence(mission, "formation sim")
     result = simulate(
         formation_law(mission, design),
         mission.plan,

@@ -1006,3 +1006,13 @@ def sequence_law(mission: Mission, designs: tuple[GainDesign, ...]) -> SequenceL
         raise ValueError(f"{len(designs)} designs for {mission.shape_sequence.stage_count} stages")
     laws = tuple(formation_law(stage_mission(mission, s), d) for s, d in enumerate(designs))
     return SequenceLaw(laws, mission.shape_sequence)
+
+
+def refuse_shape_sequence(mission: Mission, tool: str) -> None:
+    """MissionError if ``mission`` changes shape in flight: ``tool`` flies one formation."""
+    if mission.shape_sequence is not None:
+        raise MissionError(
+            f"{mission.source}: shape_sequence: {tool} flies one formation; fly a shape "
+            "sequence with formation run (JSBSim over MAVLink) or on the unicycle with "
+            "guidance.shape_flight.simulate_sequence (benchmarks/study_oriented.py)"
+        )

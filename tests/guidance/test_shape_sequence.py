@@ -224,3 +224,11 @@ def test_the_formation_changes_smoothly_and_reaches_each_stage(
     assert steps[..., 1].max() < 1e-3
     np.testing.assert_array_equal(run.started_s[1], np.full(6, 100.0))
     assert np.all((run.started_s[2] > 190.0) & (run.started_s[2] < 210.0))
+
+
+def test_single_formation_tools_refuse_a_sequence(shapes: Mission) -> None:
+    # formation sim would otherwise fly the first formation only, silently.
+    from guidance.kinematic_run import run_kinematic
+
+    with pytest.raises(MissionError, match=r"shape_sequence: formation sim flies one formation"):
+        run_kinematic(shapes, _design(shapes, Path("unused")))
