@@ -28,7 +28,7 @@ from fdm import AutopilotCommand, Fleet, FleetState, SimulationDivergedError
 from guidance.frames import enu_to_ned_turn_rate_rad_s
 from guidance.gain_record import GainDesign
 from guidance.metrics import FormationFit, RunMetrics, fit_formation, mission_run_metrics
-from guidance.mission import AircraftConfig, Mission, formation_law
+from guidance.mission import AircraftConfig, Mission, formation_law, refuse_shape_sequence
 
 logger = logging.getLogger(__name__)
 
@@ -154,6 +154,7 @@ def fly_mission(
     ``config.progress_fraction`` of the run; the same is logged at INFO.
     Raises ClosedLoopError if an aircraft's state becomes non-finite.
     """
+    refuse_shape_sequence(mission, "formation compare")
     cfg = config if config is not None else ClosedLoopConfig()
     aircraft = aircraft_config(mission)
     law = formation_law(mission, design)

@@ -8,6 +8,7 @@ MAVLink system id of agent i is i + 1).
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import hashlib
 import json
@@ -20,7 +21,14 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from guidance.control_laws import SHAPINGS, DubinsLimits, FormationLaw, LawParameters, ScaleTerm
+from guidance.control_laws import (
+    SHAPINGS,
+    DubinsLimits,
+    FormationLaw,
+    LawParameters,
+    OrientationTerm,
+    ScaleTerm,
+)
 from guidance.errors import GraphError, MissionError
 from guidance.formation import Formation, coincident_pairs
 from guidance.frames import GeodeticOrigin, compass_deg_to_enu_yaw_rad, unit_vector
@@ -28,6 +36,7 @@ from guidance.gain_record import DESIGN_FORMS, DesignForm, GainDesign
 from guidance.graph import SensingGraph
 from guidance.navigation import DirectionPlan
 from guidance.safety import SafetyConfig
+from guidance.shape_sequence import SequenceLaw, ShapeSequence, ShapeStage
 
 logger = logging.getLogger(__name__)
 
@@ -227,6 +236,8 @@ class Mission:
     """MAVLink link settings of the flight runs, or None for the tools' defaults."""
     safety: SafetyConfig | None = None
     """The horizontal safety filter (``safety``), or None: off unless the mission enables it."""
+    shape_sequence: ShapeSequence | None = None
+    """Formations to change to in flight (``shape_sequence``), or None for one formation."""
 
     @property
     def agent_count(self) -> int:
@@ -518,6 +529,8 @@ def parse_mission(data: Any, source: str) -> Mission:
     )
     guidance.used.add("turn_gain_rad_per_m")
     scale_config = _scale_term(guidance, formation, graph)
+    orientation = _orientation(guidance)
+    _check_route_legs(guidance, plan, limits)
     guidance.close()
     law = LawParameters(
         speed_m_s=speed,
@@ -525,6 +538,7 @@ def parse_mission(data: Any, source: str) -> Mission:
         scale_term=None if scale_config is None else scale_config.term,
         saturated=law_name == "saturated",
         turn_gain_rad_per_m=turn_gain,
+        orientation=orientation,
     )
 
     design = root.section("design")
@@ -552,6 +566,12 @@ def parse_mission(data: Any, source: str) -> Mission:
     root.used.add("links")
     safety = _safety(root.section("safety"), formation, plan) if root.has("safety") else None
     root.used.add("safety")
+    shapes = (
+        _shape_sequence(root.section("shape_sequence"), formation, plan, duration)
+        if root.has("shape_sequence")
+        else None
+    )
+    root.used.add("shape_sequence")
     root.close()
 
     content_hash = hashlib.sha256(
@@ -578,6 +598,7 @@ def parse_mission(data: Any, source: str) -> Mission:
         content_hash=content_hash,
         links=links,
         safety=safety,
+        shape_sequence=shapes,
     )
 
 
@@ -612,6 +633,146 @@ def _scale_term(
         )
     section.close()
     return ScaleTermConfig(ScaleTerm(shaping, gain), distances)  # type: ignore[arg-type]
+
+
+def _orientation(guidance: _Section) -> OrientationTerm | None:
+    """``guidance.orientation``: hold the formation at R(p) q* (absent: free rotation).
+
+    With it, ``formation.positions_m`` are read in the formation frame: +x along the
+    travel direction p, +y to its left (the leader of a V at the largest x). A mission
+    flying ``heading_deg`` (or a route leg) with heading psi holds q* rotated from +x to
+    psi; for heading_deg 90 (east) the positions are ENU as written.
+    """
+    if not guidance.has("orientation"):
+        guidance.used.add("orientation")
+        return None
+    section = guidance.section("orientation")
+    gain = section.number("gain_per_s", positive=True)
+    section.close()
+    return OrientationTerm(gain)
+
+
+def _check_route_legs(guidance: _Section, plan: DirectionPlan, limits: DubinsLimits) -> None:
+    """Every leg of a route must hold the turns at its ends at the minimum turn radius.
+
+    A turn by theta at a corner, flown as an arc of radius R_min = v_min / omega_max
+    tangent to both legs, starts R_min tan(theta / 2) before the corner and ends as far
+    after it; a leg shorter than the turns at its two ends cannot be flown (a reversal,
+    theta = 180 deg, never can).
+    """
+    waypoints = plan.waypoints_m
+    if waypoints is None:
+        return
+    directions = plan.leg_directions()
+    lengths = np.linalg.norm(np.diff(waypoints, axis=0), axis=1)
+    cosines = np.clip(np.sum(directions[:-1] * directions[1:], axis=1), -1.0, 1.0)
+    turns = np.arccos(cosines)  # (legs - 1,) turn at each inner waypoint, rad
+    radius = limits.min_turn_radius_m
+    with np.errstate(divide="ignore"):
+        reach = np.where(turns < np.pi - 1e-9, radius * np.tan(0.5 * turns), np.inf)
+    needed = np.zeros(len(lengths))
+    needed[:-1] += reach
+    needed[1:] += reach
+    for leg in range(len(lengths)):
+        if lengths[leg] < needed[leg]:
+            guidance.fail(
+                f"{guidance.key('waypoints_m')}: leg {leg} (waypoints {leg} -> {leg + 1})",
+                f"{lengths[leg]:.1f} m long, shorter than the {needed[leg]:.1f} m its corner "
+                f"turns take at the minimum turn radius {radius:.1f} m "
+                "(limits.v_min_m_s / limits.omega_max_rad_s)",
+            )
+
+
+def _shape_sequence(
+    section: _Section, formation: Formation, plan: DirectionPlan, duration_s: float
+) -> ShapeSequence:
+    """``shape_sequence``: {transition_s, stages: [{name, positions_m, start}, ...]}.
+
+    Stage 0 is ``formation`` (named "initial"); each listed stage gives its positions in
+    the formation frame and ``start: {time_s: t}`` (own clock) or ``{waypoint: k}`` (on
+    taking the leg from waypoint k). Refused at load: a stage every UAV can never reach
+    (a time at or after the end of the run, or not after the previous time start; a
+    waypoint that is not an inner waypoint of the route, or not after the previous one),
+    a stage with another number of agents, coincident agents, or a collinear formation
+    (no gain can be designed for it). The gains themselves are designed, per stage, by
+    :func:`guidance.shape_flight.sequence_law` before the flight.
+    """
+    transition = section.number("transition_s", positive=True)
+    raw = section.raw("stages")
+    key = section.key("stages")
+    if not isinstance(raw, list) or not raw:
+        section.fail(key, f"expected a non-empty list of stages, got {_quote(raw)}")
+    section.close()
+    stages = [ShapeStage("initial", formation, 0.0)]
+    last_time, last_waypoint = 0.0, 0
+    n = formation.agent_count
+    for k, entry in enumerate(raw):
+        stage = _Section(section.source, f"{key}[{k}]", entry)
+        name = stage.text("name")
+        where = f"{stage.path} ({name!r})"
+        positions = stage.matrix("positions_m", 2)
+        if positions.shape[0] != n:
+            stage.fail(
+                f"{where}.positions_m",
+                f"expected {n} positions (one per agent), got {positions.shape[0]}",
+            )
+        try:
+            shape = Formation.from_positions(positions)
+        except ValueError as err:
+            stage.fail(f"{where}.positions_m", str(err))
+        if shape.is_collinear():
+            stage.fail(
+                f"{where}.positions_m",
+                "a collinear formation: no gain can be designed for it (Theorem 1 needs a "
+                "kernel of dimension 4)",
+            )
+        start = stage.section("start")
+        has_time, has_waypoint = start.has("time_s"), start.has("waypoint")
+        if has_time == has_waypoint:
+            start.fail(f"{where}.start", "give exactly one of time_s or waypoint")
+        start_time: float | None = None
+        start_waypoint: int | None = None
+        if has_time:
+            start_time = start.number("time_s", positive=True)
+            start.used.add("waypoint")
+            if start_time <= last_time:
+                start.fail(
+                    f"{where}.start.time_s",
+                    f"{start_time:g} s is not after the previous stage's start "
+                    f"({last_time:g} s): stages start in order",
+                )
+            if start_time >= duration_s:
+                start.fail(
+                    f"{where}.start.time_s",
+                    f"{start_time:g} s: no UAV's clock reaches it before the run ends "
+                    f"(simulation.duration_s = {duration_s:g} s)",
+                )
+            last_time = start_time
+        else:
+            start_waypoint = start.integer("waypoint")
+            start.used.add("time_s")
+            inner = plan.leg_count - 1
+            if plan.waypoints_m is None or not 1 <= start_waypoint <= inner:
+                reachable = (
+                    "the mission has no route"
+                    if plan.waypoints_m is None
+                    else f"the route's inner waypoints are 1..{inner}"
+                )
+                start.fail(
+                    f"{where}.start.waypoint",
+                    f"waypoint {start_waypoint} is never reached by any UAV ({reachable})",
+                )
+            if start_waypoint <= last_waypoint:
+                start.fail(
+                    f"{where}.start.waypoint",
+                    f"waypoint {start_waypoint} is not after the previous stage's "
+                    f"({last_waypoint}): stages start in order",
+                )
+            last_waypoint = start_waypoint
+        start.close()
+        stage.close()
+        stages.append(ShapeStage(name, shape, start_time, start_waypoint))
+    return ShapeSequence(tuple(stages), transition)
 
 
 def _initial_poses(section: _Section, n: int) -> InitialPoses:
@@ -861,4 +1022,37 @@ def formation_law(mission: Mission, design: GainDesign) -> FormationLaw:
     distances = (
         None if mission.scale_term is None else np.array(mission.scale_term.edge_distances_m)
     )
-    return FormationLaw(design.gains.scaled(mission.gain_scale), mission.law, distances)
+    formation_m = None if mission.law.orientation is None else mission.formation.positions_m
+    return FormationLaw(
+        design.gains.scaled(mission.gain_scale), mission.law, distances, formation_m
+    )
+
+
+def stage_mission(mission: Mission, stage: int) -> Mission:
+    """``mission`` with stage ``stage``'s formation of its shape_sequence (for that
+    stage's gain design, law and metrics), without the sequence."""
+    if mission.shape_sequence is None:
+        raise ValueError(f"{mission.source}: the mission has no shape_sequence")
+    return dataclasses.replace(
+        mission, formation=mission.shape_sequence.stages[stage].formation, shape_sequence=None
+    )
+
+
+def sequence_law(mission: Mission, designs: tuple[GainDesign, ...]) -> SequenceLaw:
+    """The vectorised law of the mission's shape_sequence, stage s with ``designs[s]``."""
+    if mission.shape_sequence is None:
+        raise ValueError(f"{mission.source}: the mission has no shape_sequence")
+    if len(designs) != mission.shape_sequence.stage_count:
+        raise ValueError(f"{len(designs)} designs for {mission.shape_sequence.stage_count} stages")
+    laws = tuple(formation_law(stage_mission(mission, s), d) for s, d in enumerate(designs))
+    return SequenceLaw(laws, mission.shape_sequence)
+
+
+def refuse_shape_sequence(mission: Mission, tool: str) -> None:
+    """MissionError if ``mission`` changes shape in flight: ``tool`` flies one formation."""
+    if mission.shape_sequence is not None:
+        raise MissionError(
+            f"{mission.source}: shape_sequence: {tool} flies one formation; fly a shape "
+            "sequence with formation run (JSBSim over MAVLink) or on the unicycle with "
+            "guidance.shape_flight.simulate_sequence (benchmarks/study_oriented.py)"
+        )
