@@ -197,6 +197,7 @@ def run_summary(settings: RunSettings, gamma_per_s: float, outcome: RunOutcome) 
         "speedup": settings.speedup if settings.clock == "realtime" else None,
         "gamma_per_s": gamma_per_s,
         "stopped": outcome.reason,
+        "faults_injected": outcome.faults,
         "wall_time_s": outcome.wall_time_s,
     }
 

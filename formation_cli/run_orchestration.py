@@ -138,6 +138,9 @@ class RunOutcome:
     """Autopilot time since which the live formation error stayed below 1 %, s."""
     interrupted: bool = False
     """Stopped by Ctrl-C."""
+    faults: dict[str, dict[str, int]] = field(default_factory=dict)
+    """What the fault injection did, by channel ("autopilot agent 0 down", ...): the
+    counts of :class:`mavlink_bridge.network.faults.FaultCounters` (in memory only)."""
 
 
 def exit_status(outcome: RunOutcome, converged: bool) -> int:
@@ -618,6 +621,12 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
     (out / "tlogs").mkdir(exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
     n = mission.agent_count
+    if mission.links is not None and mission.links.faults:
+        logger.warning(
+            "%s: links.faults are injected by the in-memory network only "
+            "(formation run --network memory); this UDP run flies without them",
+            mission.source,
+        )
     guides: list[Child] = []
     sitls: list[Child] = []
     hub: HubThread | None = None
@@ -759,4 +768,8 @@ def fly_in_memory(
         progress.sim_time_s / max(progress.wall_s(), 1e-9),
         reason[0],
     )
-    return progress.outcome(reason[0])
+    outcome = progress.outcome(reason[0])
+    outcome.faults = {name: c.as_dict() for name, c in network.stats.channels.items()}
+    for name, counts in outcome.faults.items():
+        logger.info("faults on %s: %s", name, counts)
+    return outcome

@@ -187,3 +187,28 @@ def test_fixed_scale_reaches_its_edge_lengths_within_3_percent(tmp_path: Path) -
     assert direct.metrics.formation_error_fraction < 0.01
     ratio = metrics["convergence_time_s"] / direct.metrics.convergence_time_s
     assert 0.67 < ratio < 2.5, (metrics["convergence_time_s"], direct.metrics.convergence_time_s)
+
+
+@pytest.mark.slow
+def test_an_in_memory_run_reports_the_faults_it_injected(tmp_path: Path) -> None:
+    faulty = tmp_path / "faulty.yaml"
+    faulty.write_text(
+        TRIANGLE.read_text()
+        + "links:\n  fault_seed: 7\n  faults:\n"
+        + "    - {link: autopilot, direction: down, agents: [0], loss_percent: 20}\n",
+        encoding="utf-8",
+    )
+    metrics, _, output = _run(
+        tmp_path,
+        str(faulty),
+        "--network",
+        "memory",
+        "--duration-s",
+        "15",
+        "--no-stop-at-convergence",
+    )
+    injected = metrics["faults_injected"]
+    assert list(injected) == ["autopilot agent 0 down"], output[-3000:]
+    counts = injected["autopilot agent 0 down"]
+    assert counts["lost"] > 0 and counts["dropped"] == counts["lost"]
+    assert counts["delivered"] + counts["dropped"] == counts["datagrams"]

@@ -92,6 +92,7 @@ def test_report_of_a_run_directory_equals_the_runs_own_metrics(
         "speedup",
         "gamma_per_s",
         "stopped",
+        "faults_injected",
         "wall_time_s",
     }
     assert "airspeed_tracking_rms_m_s" in shared and "airspeed_rms_m_s" not in live
