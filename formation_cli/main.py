@@ -28,6 +28,7 @@ COMMAND_MODULES: dict[str, str] = {
     "run": "formation_cli.run_command",
     "report": "formation_cli.report_command",
     "replay": "formation_cli.replay_command",
+    "sweep": "formation_cli.sweep_command",
 }
 """Subcommand -> the module whose ``register(subparsers)`` adds it (in --help order)."""
 
