@@ -11,7 +11,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[companion,sim,dev]'
+	$(BIN)/pip install --quiet -e '.[companion,sim,studies,dev]'
 	@# MAVProxy for the real-client tests, without its GUI dependencies (opencv-python, vtk:
 	@# ~700 MB); run non-interactively it needs only pyserial (in the dev extras) beyond ours.
 	$(BIN)/pip install --quiet --no-deps 'MAVProxy==1.8.75'
@@ -21,8 +21,8 @@ demo: $(STAMP)
 	$(BIN)/formation run missions/j3cub-triangle.yaml
 
 lint: $(STAMP)
-	$(BIN)/ruff check guidance fdm mavlink_bridge closed_loop formation_cli tests benchmarks
-	$(BIN)/ruff format --check guidance fdm mavlink_bridge closed_loop formation_cli tests benchmarks
+	$(BIN)/ruff check guidance fdm mavlink_bridge closed_loop formation_cli studies tests benchmarks
+	$(BIN)/ruff format --check guidance fdm mavlink_bridge closed_loop formation_cli studies tests benchmarks
 	$(BIN)/mypy
 
 test: lint

@@ -199,7 +199,11 @@ class DaskExecutor:
 
         futures = [self._client.submit(run_task, task, pure=False) for task in tasks]
         try:
-            for future in as_completed(futures):
+            # as_completed finds the client of the futures as the current one; this client
+            # is not made the process-wide default (set_as_default=False).
+            with self._client.as_current():
+                completed = as_completed(futures)
+            for future in completed:
                 yield future.result()
         finally:
             self._client.cancel(futures)

@@ -206,19 +206,21 @@ def run_task(task: FlightTask) -> TaskResult:
     for inputs in task.flights:
         source = f"{task.spec.source} flight {inputs.index}"
         try:
-            missions.append(
-                parse_mission(flight_mission_data(task.spec, task.mission_data, inputs), source)
+            mission = parse_mission(
+                flight_mission_data(task.spec, task.mission_data, inputs), source
             )
-            rows.append(_input_row(task.spec.model, inputs, missions[-1]))
         except ValueError as err:  # MissionError: the drawn inputs make no valid mission
             missions.append(None)
             rows.append(_error_row(task.spec.model, inputs, err))
+            continue
+        missions.append(mission)
+        rows.append(_input_row(task.spec.model, inputs, mission))
     if task.spec.model == "unicycle":
         _fly_unicycle(task, missions, rows, trajectories)
     else:
-        for inputs, mission, row in zip(task.flights, missions, rows, strict=True):
-            if mission is not None:
-                _fly_one(task, inputs, mission, row, trajectories)
+        for inputs, parsed, row in zip(task.flights, missions, rows, strict=True):
+            if parsed is not None:
+                _fly_one(task, inputs, parsed, row, trajectories)
     return TaskResult(rows, trajectories)
 
 

@@ -247,7 +247,7 @@ def parse_study(data: Any, source: str) -> StudySpec:
     model_raw = root.text("model")
     if model_raw not in MODELS:
         root.fail("model", f"expected one of {list(MODELS)}, got {model_raw!r}")
-    model: ModelName = model_raw  # type: ignore[assignment]
+    model: ModelName = model_raw
     flights = root.integer("flights", 1)
     seed = root.integer("seed", 0)
     default_per_task = 100 if model == "unicycle" else 1
