@@ -96,7 +96,7 @@ def check_mission(spec: StudySpec) -> tuple[Mission, dict[str, Any]]:
             f"{spec.source}: model: the {spec.model} model flies aircraft, and "
             f"{spec.mission_path} has no aircraft section (only model unicycle can fly it)"
         )
-    if spec.initial is not None and mission.integrator != "rk4" and spec.model == "unicycle":
+    if spec.model == "unicycle" and mission.integrator != "rk4":
         raise StudyError(
             f"{spec.source}: mission: the unicycle model flies batches with rk4, and "
             f"{spec.mission_path} asks for simulation.integrator {mission.integrator}"

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from study_files import study_data, write_study
+from study_files import MISSIONS_DIR, study_data, write_study
 
 import studies.flights
 from formation_cli.main import main
@@ -133,3 +133,32 @@ def test_sweep_command_refuses_bad_input_before_flying(tmp_path: Path) -> None:
     out = tmp_path / "out"
     assert main(["sweep", str(path), "--workers", "0", "--out", str(out)]) == 2
     assert not out.exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", ["jsbsim", "memory"])
+def test_aircraft_models_fly_their_parameters(tmp_path: Path, model: str) -> None:
+    parameters: dict[str, object] = {
+        "gain_scale": {"range": [0.06, 0.1]},
+        "wind_east_m_s": {"range": [0.0, 5.0]},
+        "turbulence_severity": {"values": [3]},
+    }
+    if model == "memory":
+        parameters |= {"link_loss_percent": {"values": [20.0]}, "link_delay_ms": {"values": [50]}}
+    data = study_data(
+        mission=str(MISSIONS_DIR / "j3cub-triangle.yaml"),
+        model=model,
+        flights=1,
+        duration_s=3.0,
+        parameters=parameters,
+    )
+    prepared = _prepared(write_study(tmp_path, data), tmp_path / "gains")
+    run = run_study(prepared, ResultStore(tmp_path / "out", prepared.spec), SerialExecutor())
+    (row,) = run.rows
+    assert row["error"] == ""
+    assert row["turbulence_severity"] == 3
+    assert 0.0 <= row["wind_east_m_s"] < 5.0
+    assert row["duration_s"] == pytest.approx(3.0, abs=0.11)
+    assert np.isfinite(row["formation_error_fraction"])
+    if model == "memory":
+        assert (row["link_loss_percent"], row["link_delay_ms"]) == (20.0, 50.0)
