@@ -75,13 +75,17 @@ def sweep_command(args: argparse.Namespace) -> int:
             raise StudyError(f"--workers: must be >= 0, got {args.workers}")
         mission, data = check_mission(spec)
         out = args.out if args.out is not None else Path("runs") / f"sweep-{spec.name}"
-        store = ResultStore(out, spec, fresh=args.fresh)
         executor = make_executor(args.scheduler, args.workers)
     except StudyError as err:
         logger.error("%s", err)
         return 2
     try:
+        store = ResultStore(out, spec, fresh=args.fresh)
         design = designed_gains(mission, args.cache_dir)
+    except StudyError as err:
+        executor.close()
+        logger.error("%s", err)
+        return 2
     except BaseException:
         executor.close()
         raise

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -132,6 +133,18 @@ def test_sweep_command_refuses_bad_input_before_flying(tmp_path: Path) -> None:
     path = write_study(tmp_path, study_data(model="jsbsim", parameters={}))
     out = tmp_path / "out"
     assert main(["sweep", str(path), "--workers", "0", "--out", str(out)]) == 2
+    assert not out.exists()
+
+
+def test_sweep_command_refuses_an_unreachable_scheduler_before_flying(tmp_path: Path) -> None:
+    with socket.socket() as s:  # a free port with nothing listening on it
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    path = write_study(tmp_path, study_data())
+    out = tmp_path / "out"
+    assert (
+        main(["sweep", str(path), "--scheduler", f"tcp://127.0.0.1:{port}", "--out", str(out)]) == 2
+    )
     assert not out.exists()
 
 
