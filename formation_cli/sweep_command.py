@@ -7,6 +7,8 @@ import argparse
 import logging
 from pathlib import Path
 
+import numpy as np
+
 from formation_cli.figures import plot_trajectories
 from formation_cli.sweep_figures import plot_convergence_histogram, plot_success_rates
 from guidance.gain_cache import designed_gains
@@ -123,10 +125,15 @@ def write_results(prepared: PreparedStudy, store: ResultStore, run: StudyRun) ->
         row, trajectory = refly(prepared, summary.worst_flight)
         if trajectory is not None:
             state = "converged" if row["converged"] else "did not converge"
+            # A converged flight flies on in formation: show it forming, not the cruise after.
+            end = trajectory.times_s.size
+            if row["converged"]:
+                cut = 1.5 * float(row["convergence_time_s"]) + 5.0
+                end = max(10, int(np.searchsorted(trajectory.times_s, cut)))
             plot_trajectories(
                 out / "worst_flight.png",
-                trajectory.times_s,
-                trajectory.poses,
+                trajectory.times_s[:end],
+                trajectory.poses[:end],
                 prepared.mission.graph,
                 f"{spec.name}: worst flight {summary.worst_flight} ({state})",
             )

@@ -48,7 +48,7 @@ def plot_success_rates(path: Path, summary: StudySummary) -> bool:
         ax.set_ylabel("converged (%)")
         ax.set_ylim(-5, 105)
         ax.grid(alpha=0.3)
-    fig.suptitle(f"{summary.name}: success rate (numbers: flights per bin)")
+    fig.suptitle(f"{summary.name}: converged (labels: flights per bin)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
