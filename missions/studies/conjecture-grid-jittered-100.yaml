@@ -7,8 +7,8 @@ mission: ../grid-jittered-100.yaml
 model: unicycle
 flights: 1000
 seed: 2026
-flights_per_task: 20
-duration_s: 900.0
+flights_per_task: 14
+duration_s: 600.0
 parameters:
   initial:
     east_m: [-45.0, 135.0]
