@@ -507,7 +507,8 @@ def test_duration_ends_the_run_by_itself(tmp_path: Path, speedup: str) -> None:
         command, capture_output=True, text=True, timeout=120, cwd=REPO, env=_env(), check=False
     )
     assert result.returncode == 0, result.stderr
-    assert result.stdout.splitlines()[-1] == "ready"
+    # ready once every port is bound, and why it stopped at the end
+    assert result.stdout.splitlines()[-2:] == ["ready", "stopped duration"]
     # the default tlog directory: runs/<mission>-sitl-<time>/
     (run,) = tmp_path.iterdir()
     assert run.name.startswith("j3cub-triangle-sitl-")
