@@ -19,6 +19,7 @@ clock (time since its boot, s; with a simulator speed-up it is simulated time).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass
@@ -159,10 +160,15 @@ class NodeConfig:
     """Neighbour data older than this (autopilot clock) turns the formation term off, s."""
     own_state_timeout_s: float = 1.0
     """Own state older than this stops steering, s."""
+    max_latency_s: float = 2.0
+    """Largest command latency the decisions compensate by prediction, s (a measured
+    latency beyond it is clipped: predicting further is guessing)."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
             raise NodeConfigError(f"rate_hz must be positive, got {self.rate_hz}")
+        if not self.max_latency_s >= 0:
+            raise NodeConfigError(f"max_latency_s must be >= 0, got {self.max_latency_s}")
         if not self.neighbour_timeout_s > 0 or not self.own_state_timeout_s > 0:
             raise NodeConfigError(
                 "timeouts must be positive, got "
@@ -218,6 +224,29 @@ class GuidanceNode:
         self._last_stale: tuple[int, ...] = ()
         self._first_decision_s: float | None = None
         self._waiting_reported = False
+        self._yaw_rate_rad_s = 0.0
+        self._latency_s = 0.0
+
+    @property
+    def latency_s(self) -> float:
+        """The command latency the decisions compensate, s (autopilot clock)."""
+        return self._latency_s
+
+    def set_latency(self, latency_s: float) -> None:
+        """The measured command latency: autopilot time from the stamp of the state a
+        decision is computed from to the command's arrival at the autopilot (downlink age
+        plus uplink delay), s. Decisions then predict the own state and the neighbours to
+        when the command takes effect, as a Smith predictor does; clipped to
+        ``[0, max_latency_s]``."""
+        if not math.isfinite(latency_s):
+            raise ObservationError(f"latency is not finite: {latency_s}")
+        self._latency_s = min(max(0.0, latency_s), self.config.max_latency_s)
+
+    @property
+    def yaw_rate_rad_s(self) -> float:
+        """The own turn rate estimated from successive own states, rad/s (compass sense:
+        positive clockwise)."""
+        return self._yaw_rate_rad_s
 
     @property
     def own(self) -> OwnState | None:
@@ -240,12 +269,22 @@ class GuidanceNode:
         self._waiting_reported = False
         self._last_mode = None
         self._last_stale = ()
+        self._yaw_rate_rad_s = 0.0
 
-    def observe_own(self, state: OwnState) -> None:
-        """A new own state from the autopilot (older reports than the latest are ignored)."""
-        if self._own is not None and state.time_s < self._own.time_s:
-            return
+    def observe_own(self, state: OwnState) -> bool:
+        """A new own state from the autopilot; True if it is the freshest by the autopilot's
+        timestamp (an older one, late or reordered, changes nothing and returns False)."""
+        previous = self._own
+        if previous is not None and state.time_s <= previous.time_s:
+            return False
+        if (
+            previous is not None
+            and state.time_s - previous.time_s <= self.config.own_state_timeout_s
+        ):
+            dheading = math.remainder(state.heading_rad - previous.heading_rad, math.tau)
+            self._yaw_rate_rad_s = dheading / (state.time_s - previous.time_s)
         self._own = state
+        return True
 
     def observe_neighbour(self, report: NeighbourReport) -> None:
         """A neighbour report; reports of agents that are not neighbours are ignored."""
@@ -276,7 +315,11 @@ class GuidanceNode:
         return self.decide(now_s)
 
     def decide(self, now_s: float) -> Decision:
-        """The decision at ``now_s`` regardless of the rate (replay and tests use this)."""
+        """The decision at ``now_s`` regardless of the rate (replay and tests use this).
+
+        The geometry is predicted to ``now_s`` plus the measured latency
+        (:meth:`set_latency`): the own position along its velocity, the own heading at its
+        turn rate, each neighbour along its velocity."""
         cfg = self.config
         own = self._own
         if own is None or now_s - own.time_s > cfg.own_state_timeout_s:
@@ -285,7 +328,11 @@ class GuidanceNode:
             return decision
         direction_enu = self._direction(own)
         p_enu = (float(direction_enu[0]), float(direction_enu[1]))
-        yaw = float(compass_rad_to_enu_yaw_rad(own.heading_rad))
+        effect_s = now_s + self._latency_s
+        predicted = dataclasses.replace(
+            own, heading_rad=own.heading_rad + self._yaw_rate_rad_s * (effect_s - own.time_s)
+        )
+        yaw = float(compass_rad_to_enu_yaw_rad(predicted.heading_rad))
         direction = rotate_into_frame(direction_enu, yaw)
         heading = np.array([1.0, 0.0])
         stale = tuple(
@@ -301,7 +348,7 @@ class GuidanceNode:
             )
         else:
             reports = [self._neighbours[j] for j in cfg.gains.neighbours]
-            relative = relative_positions_in_own_frame(own, reports, now_s)
+            relative = relative_positions_in_own_frame(predicted, reports, effect_s)
             v_f, omega_f = agent_command(relative, heading, direction, cfg.gains, cfg.law)
             decision = Decision(
                 now_s, SteeringMode.FORMATION, v_f, omega_f, own, direction_enu=p_enu

@@ -78,6 +78,14 @@ _AIRSPEED_MIN_PARAMS = ("AIRSPEED_MIN", "ARSPD_FBW_MIN")
 _AIRSPEED_MAX_PARAMS = ("AIRSPEED_MAX", "ARSPD_FBW_MAX")
 _ENGAGE_GRACE_S = 2.0
 """After engaging, heartbeats may still show the previous mode for this long, s."""
+LATENCY_PROBE_PERIOD_S = 0.5
+"""Autopilot time between TIMESYNC requests that measure the command latency, s."""
+LATENCY_SAMPLES = 5
+"""The latency compensated is the median of this many latest samples."""
+MAX_LATENCY_SAMPLE_S = 10.0
+"""A latency sample beyond this (or negative) is not one (a reboot in between), s."""
+SEQ_LOOKUP_WINDOW = 32
+"""How far in sequence numbers an ADSB_VEHICLE is matched to a time-stamped packet."""
 STREAM_RETRY_S = 2.0
 """Local time without own positions (HEARTBEATs coming) after which the telemetry is asked
 for again, s: a rebooted autopilot streams only what it is asked for."""
@@ -218,6 +226,10 @@ class GuidanceLink:
         self._last_own_local_s: float | None = None
         self._next_stream_retry_local_s = -math.inf
         self._version_logged = False
+        self._stamp_by_seq: dict[int, float] = {}
+        """Autopilot time (s) of the recent time-stamped packets, by sequence number."""
+        self._next_probe_s = -math.inf
+        self._latency_samples: list[float] = []
         self.reboots = 0
         """Autopilot reboots seen (boot clock went back)."""
         self.profile: SteeringProfile | None = None
@@ -346,18 +358,20 @@ class GuidanceLink:
             boot_s = message.time_boot_ms / 1000.0
             if self.clock.observe(boot_s, local_s) and before_s is not None:
                 self._on_reboot(before_s, boot_s, local_s, out)
+            self._stamp_by_seq[message.get_seq()] = boot_s
         if kind == "HEARTBEAT":
             self._on_heartbeat(message, local_s, out)
         elif kind == "GLOBAL_POSITION_INT":
             self._last_own_local_s = local_s
             self._on_own_position(message, out)
         elif kind == "ADSB_VEHICLE" and self.config.neighbours == "adsb":
-            # Stamped with the autopilot time of the latest time-stamped message, not
-            # extrapolated on the local clock: an autopilot sends its reports of one instant
-            # together, and the local time between their arrivals is processing jitter (which
-            # would make a lockstep run depend on the machine's load), while tslc already
-            # rounds the report's age to whole seconds.
-            now_s = self.clock.latest_autopilot_s
+            # Stamped with the autopilot time of the time-stamped message sent just before
+            # it (by sequence number), not extrapolated on the local clock: an autopilot
+            # sends its reports of one instant together, and the local time between their
+            # arrivals is processing jitter (which would make a lockstep run depend on the
+            # machine's load) or, on a delayed link, jitter of the delay, while tslc
+            # already rounds the report's age to whole seconds.
+            now_s = self._send_time_s(message.get_seq())
             if now_s is not None:
                 report = neighbour_from_adsb(message, now_s)
                 if report is not None:
@@ -375,6 +389,8 @@ class GuidanceLink:
             # Every MAVLink component answers a timesync request with its own clock and the
             # request's ts1; a lockstep simulator uses the answer as its barrier.
             self._send(out, self._encoder.timesync_encode(units.s_to_ns(local_s), message.ts1))
+        elif kind == "TIMESYNC":
+            self._on_latency_sample(message)
         elif kind == "STATUSTEXT":
             logger.info("sysid %d says: %s", self.config.target_system, message.text)
         elif kind == "AUTOPILOT_VERSION" and not self._version_logged:
@@ -384,6 +400,39 @@ class GuidanceLink:
                 self.config.target_system,
                 decode_flight_sw_version(int(message.flight_sw_version)),
             )
+
+    def _send_time_s(self, seq: int) -> float | None:
+        """The autopilot time at which the packet numbered ``seq`` was sent: that of the
+        nearest time-stamped packet before it in the autopilot's sequence (after it if
+        none before was received), so that a late or reordered packet keeps its own time;
+        the latest autopilot time when neither is known."""
+        latest = self.clock.latest_autopilot_s
+        if latest is None:
+            return None
+        for step in (*range(-1, -SEQ_LOOKUP_WINDOW, -1), *range(1, SEQ_LOOKUP_WINDOW)):
+            stamp = self._stamp_by_seq.get((seq + step) % 256)
+            # A sequence number wraps every few seconds: a stamp of a past wrap is stale.
+            if stamp is not None and abs(latest - stamp) <= 1.0:
+                return stamp
+        return latest
+
+    def _probe_latency(self, state_time_s: float, out: LinkOutput) -> None:
+        """A TIMESYNC request whose ts1 is the autopilot time of the state just decided on:
+        the autopilot answers with its clock at reception (tc1), after the commands sent
+        with it, so tc1 - ts1 is the command latency on the autopilot's clock alone."""
+        if state_time_s < self._next_probe_s:
+            return
+        self._next_probe_s = state_time_s + LATENCY_PROBE_PERIOD_S
+        self._send(out, self._encoder.timesync_encode(0, max(1, units.s_to_ns(state_time_s))))
+
+    def _on_latency_sample(self, answer: Message) -> None:
+        sample_s = (int(answer.tc1) - int(answer.ts1)) / 1e9
+        if not 0.0 <= sample_s <= MAX_LATENCY_SAMPLE_S:
+            return
+        samples = self._latency_samples
+        samples.append(sample_s)
+        del samples[:-LATENCY_SAMPLES]
+        self.node.set_latency(sorted(samples)[len(samples) // 2])
 
     def _telemetry_missing(self, local_s: float) -> bool:
         if self.phase not in (LinkPhase.ENGAGE, LinkPhase.STEERING, LinkPhase.PAUSED):
@@ -408,6 +457,9 @@ class GuidanceLink:
         # Everything stamped on the old clock goes: the node's states and decision grid,
         # the engagement time, the sharing and command timers.
         self.node.clock_restarted()
+        self._stamp_by_seq.clear()
+        self._next_probe_s = -math.inf
+        self._latency_samples.clear()
         self._engaged_at_s = None
         self._next_share_s = -math.inf
         self._pre_stream_from_s = None
@@ -640,13 +692,16 @@ class GuidanceLink:
 
     def _on_own_position(self, message: Message, out: LinkOutput) -> None:
         state = own_state_from_global_position(message)
-        self.node.observe_own(state)
+        if not self.node.observe_own(state):
+            return  # late or reordered: a fresher own state is in already
         if self.config.neighbours == "telemetry" and state.time_s >= self._next_share_s:
             # Forward the autopilot's own packet unchanged (its signature stays valid).
             out.to_shared.append(bytes(message.get_msgbuf()))
             self._next_share_s = state.time_s + 1.0 / self.config.share_rate_hz
         if self.phase in (LinkPhase.STEERING, LinkPhase.ENGAGE) and self.node.due(state.time_s):
             self._decide(state.time_s, out)
+            if self.phase is LinkPhase.STEERING:
+                self._probe_latency(state.time_s, out)
 
     def _decide(self, now_s: float, out: LinkOutput) -> None:
         decision = self.node.tick(now_s)

@@ -339,16 +339,17 @@ class SteeringProfile:
         )
         pending = self._speed_pending
         if pending is not None and now_s - pending[1] > ACK_TIMEOUT_S:
-            logger.warning(
+            logger.info(
                 "sysid %d: no ACK for GUIDED_CHANGE_SPEED %.1f m/s; sending again",
                 self.target_system,
                 pending[0],
             )
             self._speed_pending = pending = None
-        if pending is None and (
-            self._speed_acked_m_s is None
-            or abs(speed - self._speed_acked_m_s) > self.speed_threshold_m_s
-        ):
+        # A speed that has moved past the threshold from the one awaiting its ACK goes at
+        # once: on a lossy link waiting for the ACK of a stale speed would hold the
+        # aircraft at it for the whole ACK timeout.
+        reference = self._speed_acked_m_s if pending is None else pending[0]
+        if reference is None or abs(speed - reference) > self.speed_threshold_m_s:
             out.append(
                 encoder.command_long_encode(
                     self.target_system,
