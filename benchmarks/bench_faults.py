@@ -61,8 +61,6 @@ ROWS: dict[str, tuple[str, tuple[LinkFault, ...]]] = {
     "loss-10": ("10 % loss", (LinkFault("autopilot", loss_percent=10.0),)),
     "loss-30": ("30 % loss", (LinkFault("autopilot", loss_percent=30.0),)),
     "loss-50": ("50 % loss", (LinkFault("autopilot", loss_percent=50.0),)),
-    "loss-50-up": ("50 % loss up", (LinkFault("autopilot", direction="up", loss_percent=50.0),)),
-    "loss-50-down": ("50 % loss down", (LinkFault("autopilot", direction="down", loss_percent=50.0),)),
     "delay-100": ("100 ms +- 20 ms delay", _delay(100.0)),
     "delay-300": ("300 ms +- 60 ms delay", _delay(300.0)),
     "delay-1000": ("1000 ms +- 200 ms delay", _delay(1000.0)),
@@ -132,9 +130,7 @@ def fly_row(name: str, duration_s: float) -> Row:
     """One row: fly, then score the endpoints' tlogs."""
     _, faults = ROWS[name]
     mission = load_mission(MISSION)
-    mission = dataclasses.replace(
-        mission, links=LinksConfig(faults=faults, fault_seed=FAULT_SEED)
-    )
+    mission = dataclasses.replace(mission, links=LinksConfig(faults=faults, fault_seed=FAULT_SEED))
     design = designed_gains(mission, CACHE)
     start = time.monotonic()
     with tempfile.TemporaryDirectory() as tmp:

@@ -160,7 +160,7 @@ class NodeConfig:
     """Neighbour data older than this (autopilot clock) turns the formation term off, s."""
     own_state_timeout_s: float = 1.0
     """Own state older than this stops steering, s."""
-    max_latency_s: float = 2.0
+    max_latency_s: float = 3.0
     """Largest command latency the decisions compensate by prediction, s (a measured
     latency beyond it is clipped: predicting further is guessing)."""
 
@@ -186,12 +186,19 @@ class NodeConfig:
 
 
 def relative_positions_in_own_frame(
-    own: OwnState, neighbours: list[NeighbourReport], at_time_s: float
+    own: OwnState,
+    neighbours: list[NeighbourReport],
+    at_time_s: float,
+    own_displacement_enu_m: FloatArray | None = None,
+    turn_rates_ccw_rad_s: FloatArray | None = None,
 ) -> FloatArray:
     """(k, 2) neighbour positions relative to ``own``, in the UAV's own frame (x forward, y left).
 
     Each neighbour is first predicted to ``at_time_s`` along its reported ground velocity,
-    then expressed in the ENU tangent plane at the UAV and rotated by its heading.
+    then expressed in the ENU tangent plane at the UAV and rotated by its heading. The own
+    position moves by ``own_displacement_enu_m`` (2,) from ``own.time_s`` to
+    ``at_time_s`` (default: along its ground velocity). With ``turn_rates_ccw_rad_s``
+    (k,) each neighbour is predicted along an arc at that rate (ENU, counter-clockwise).
     """
     k = len(neighbours)
     if k == 0:
@@ -203,10 +210,21 @@ def relative_positions_in_own_frame(
     enu = geodetic_to_enu_m(lat, lon, alt, here)[:, :2]
     dt = np.array([at_time_s - n.time_s for n in neighbours])
     velocity_en = np.array([[n.velocity_east_m_s, n.velocity_north_m_s] for n in neighbours])
-    predicted = enu + velocity_en * dt[:, None]
+    if turn_rates_ccw_rad_s is None:
+        predicted = enu + velocity_en * dt[:, None]
+    else:
+        angle = np.asarray(turn_rates_ccw_rad_s, dtype=float) * dt
+        small = np.abs(angle) < 1e-6
+        safe = np.where(small, 1.0, angle)
+        along = np.where(small, dt, np.sin(safe) / safe * dt)
+        across = np.where(small, 0.0, (1.0 - np.cos(safe)) / safe * dt)
+        ve, vn = velocity_en[:, 0], velocity_en[:, 1]
+        predicted = enu + np.stack([along * ve - across * vn, across * ve + along * vn], axis=1)
     # The own position is predicted too when the tick is later than the own report.
-    own_dt = at_time_s - own.time_s
-    predicted -= own_dt * np.array([own.velocity_east_m_s, own.velocity_north_m_s])
+    if own_displacement_enu_m is None:
+        own_dt = at_time_s - own.time_s
+        own_displacement_enu_m = own_dt * np.array([own.velocity_east_m_s, own.velocity_north_m_s])
+    predicted -= own_displacement_enu_m
     yaw = float(compass_rad_to_enu_yaw_rad(own.heading_rad))
     return rotate_into_frame(predicted, yaw)
 
@@ -226,6 +244,10 @@ class GuidanceNode:
         self._waiting_reported = False
         self._yaw_rate_rad_s = 0.0
         self._latency_s = 0.0
+        self._neighbour_rates: dict[int, float] = {}
+        """Course rate of each neighbour from its successive reports, rad/s ENU (CCW)."""
+        self._history: list[tuple[float, float]] = []
+        """(state time s, commanded omega rad/s ENU) of the recent steering decisions."""
 
     @property
     def latency_s(self) -> float:
@@ -264,12 +286,14 @@ class GuidanceNode:
         on the new clock is taken and a decision falls due at once."""
         self._own = None
         self._neighbours.clear()
+        self._neighbour_rates.clear()
         self._next_tick_s = None
         self._first_decision_s = None
         self._waiting_reported = False
         self._last_mode = None
         self._last_stale = ()
         self._yaw_rate_rad_s = 0.0
+        self._history.clear()
 
     def observe_own(self, state: OwnState) -> bool:
         """A new own state from the autopilot; True if it is the freshest by the autopilot's
@@ -293,6 +317,12 @@ class GuidanceNode:
         previous = self._neighbours.get(report.agent)
         if previous is not None and report.time_s < previous.time_s:
             return
+        if previous is not None and 0.1 <= report.time_s - previous.time_s <= 2.0:
+            before = math.atan2(previous.velocity_north_m_s, previous.velocity_east_m_s)
+            after = math.atan2(report.velocity_north_m_s, report.velocity_east_m_s)
+            rate = math.remainder(after - before, math.tau) / (report.time_s - previous.time_s)
+            limit = self.config.law.limits.omega_max_rad_s
+            self._neighbour_rates[report.agent] = max(-limit, min(limit, rate))
         self._neighbours[report.agent] = report
 
     def due(self, now_s: float) -> bool:
@@ -329,9 +359,8 @@ class GuidanceNode:
         direction_enu = self._direction(own)
         p_enu = (float(direction_enu[0]), float(direction_enu[1]))
         effect_s = now_s + self._latency_s
-        predicted = dataclasses.replace(
-            own, heading_rad=own.heading_rad + self._yaw_rate_rad_s * (effect_s - own.time_s)
-        )
+        displacement, heading_rad = self._predict_own(own, effect_s)
+        predicted = dataclasses.replace(own, heading_rad=heading_rad)
         yaw = float(compass_rad_to_enu_yaw_rad(predicted.heading_rad))
         direction = rotate_into_frame(direction_enu, yaw)
         heading = np.array([1.0, 0.0])
@@ -348,13 +377,69 @@ class GuidanceNode:
             )
         else:
             reports = [self._neighbours[j] for j in cfg.gains.neighbours]
-            relative = relative_positions_in_own_frame(predicted, reports, effect_s)
+            rates = (
+                None
+                if self._latency_s <= 0
+                else np.array([self._neighbour_rates.get(j, 0.0) for j in cfg.gains.neighbours])
+            )
+            relative = relative_positions_in_own_frame(
+                predicted, reports, effect_s, displacement, rates
+            )
             v_f, omega_f = agent_command(relative, heading, direction, cfg.gains, cfg.law)
             decision = Decision(
                 now_s, SteeringMode.FORMATION, v_f, omega_f, own, direction_enu=p_enu
             )
+        self._remember(decision)
         self._report_transition(decision)
         return decision
+
+    _PREDICTION_STEP_S = 0.05
+
+    def _remember(self, decision: Decision) -> None:
+        history = self._history
+        while history and history[-1][0] >= decision.time_s:
+            history.pop()  # decided again for the same state (replay, tests)
+        history.append((decision.time_s, decision.turn_rate_rad_s))
+        horizon_s = decision.time_s - self.config.max_latency_s - 1.0
+        while len(history) > 1 and history[1][0] < horizon_s:
+            history.pop(0)
+
+    def _predict_own(self, own: OwnState, at_time_s: float) -> tuple[FloatArray, float]:
+        """The own displacement (2,) ENU m and compass heading (rad) from ``own.time_s`` to
+        ``at_time_s``.
+
+        Over a latency L the commands that act are the node's own of the last L seconds
+        (a decision on the state of time t_k reaches the autopilot at t_k + L): the heading
+        turns at those commanded rates (at the measured rate before any), and the ground
+        velocity turns with it (a Smith predictor on the turn rate)."""
+        span_s = at_time_s - own.time_s
+        velocity = np.array([own.velocity_east_m_s, own.velocity_north_m_s])
+        if span_s <= 0 or self._latency_s <= 0:
+            return velocity * max(span_s, 0.0), own.heading_rad
+        steps = max(1, math.ceil(span_s / self._PREDICTION_STEP_S))
+        dt = span_s / steps
+        heading, turned = own.heading_rad, 0.0
+        displacement = np.zeros(2)
+        for k in range(steps):
+            t = own.time_s + (k + 0.5) * dt
+            rate = self._commanded_compass_rate(t - self._latency_s)
+            c, s_ = math.cos(turned), math.sin(turned)
+            # Compass rate is clockwise: the ENU velocity rotates by -turned.
+            displacement += dt * np.array(
+                [c * velocity[0] + s_ * velocity[1], -s_ * velocity[0] + c * velocity[1]]
+            )
+            turned += rate * dt
+        return displacement, heading + turned
+
+    def _commanded_compass_rate(self, decided_at_s: float) -> float:
+        """The compass turn rate (clockwise) of the decision in force at ``decided_at_s``
+        (by state time), rad/s; the measured rate before the first."""
+        rate = None
+        for t_k, omega in self._history:
+            if t_k > decided_at_s + 1e-9:
+                break
+            rate = omega
+        return self._yaw_rate_rad_s if rate is None or not math.isfinite(rate) else -rate
 
     def _direction(self, own: OwnState) -> FloatArray:
         plan = self.config.plan

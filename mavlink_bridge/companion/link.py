@@ -403,17 +403,18 @@ class GuidanceLink:
 
     def _send_time_s(self, seq: int) -> float | None:
         """The autopilot time at which the packet numbered ``seq`` was sent: that of the
-        nearest time-stamped packet before it in the autopilot's sequence (after it if
-        none before was received), so that a late or reordered packet keeps its own time;
-        the latest autopilot time when neither is known."""
+        time-stamped packet nearest to it in the autopilot's sequence (before it first), so
+        that a late or reordered packet keeps its own time; the latest autopilot time when
+        none is known."""
         latest = self.clock.latest_autopilot_s
         if latest is None:
             return None
-        for step in (*range(-1, -SEQ_LOOKUP_WINDOW, -1), *range(1, SEQ_LOOKUP_WINDOW)):
-            stamp = self._stamp_by_seq.get((seq + step) % 256)
-            # A sequence number wraps every few seconds: a stamp of a past wrap is stale.
-            if stamp is not None and abs(latest - stamp) <= 1.0:
-                return stamp
+        for distance in range(1, SEQ_LOOKUP_WINDOW):
+            for step in (-distance, distance):
+                stamp = self._stamp_by_seq.get((seq + step) % 256)
+                # A sequence number wraps every few seconds: a stamp of a past wrap is stale.
+                if stamp is not None and abs(latest - stamp) <= 1.0:
+                    return stamp
         return latest
 
     def _probe_latency(self, state_time_s: float, out: LinkOutput) -> None:
