@@ -8,10 +8,11 @@ every machine. The faults act on all six autopilot links in both directions unle
 says otherwise (the delay is one-way: the round trip is twice it).
 
 Per row: when the formation error first fell below 1 % of the size, when it fell below and
-stayed there to the end (converged), the worst formation error after it first fell below, the time any aircraft spent in failsafe (summed over
-aircraft), the datagrams the faults dropped (and corrupted) and the packets found missing
-in the tlogs (what the sender's tlog holds and the receiver's does not, less what was still
-in flight at the end): the two must agree, so nothing but the injected faults lost a packet.
+stayed there to the end (converged), the worst formation error after it first fell below,
+the time any aircraft spent in failsafe (summed over aircraft), the datagrams the faults
+dropped (and corrupted) and the packets found missing in the tlogs (what the sender's tlog
+holds and the receiver's does not, less what was still in flight at the end): the two must
+agree, so nothing but the injected faults lost a packet.
 The metrics are computed from the endpoints' tlogs as ``formation report`` computes them.
 
 Usage: PYTHONPATH=. python benchmarks/bench_faults.py [--duration-s 150] [--rows loss-50 ...]
@@ -139,7 +140,7 @@ def fly_row(name: str, duration_s: float) -> Row:
         error = None
         try:
             stats = network.run(duration_s)
-        except Exception as err:  # noqa: BLE001 - the table reports any process error
+        except (RuntimeError, ValueError, OSError) as err:  # the table reports it
             error = f"{type(err).__name__}: {err}"
             stats = network.stats
         dropped = sum(c.dropped for c in stats.channels.values())

@@ -1,0 +1,38 @@
+"""The J3Cub triangle in memory under the faults of issue 15, scored from the endpoint tlogs
+as benchmarks/bench_faults.py scores its table (fixed seeds: the same numbers every run).
+
+Before the fixes of issue 15 neither row converged: at 50 % loss the speed commands waited
+for ACKs that were lost, at 1 s delay with jitter the node decided on states 1 s old and
+dated late ADS-B reports by the newest position received.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "benchmarks"))
+
+from bench_faults import fly_row  # noqa: E402
+
+
+@pytest.mark.slow
+def test_the_triangle_converges_at_50_percent_loss() -> None:
+    row = fly_row("loss-50", 150.0)
+    assert row.error is None
+    assert row.first_below_s is not None and row.first_below_s < 80.0
+    assert row.worst_after_percent is not None and row.worst_after_percent < 3.5
+    assert row.failsafe_s == 0.0
+    assert row.missing == row.dropped > 0
+
+
+@pytest.mark.slow
+def test_the_triangle_converges_at_1_s_delay_with_20_percent_jitter() -> None:
+    row = fly_row("delay-1000", 150.0)
+    assert row.error is None
+    assert row.first_below_s is not None
+    assert row.worst_after_percent is not None and row.worst_after_percent < 3.5
+    assert row.failsafe_s == 0.0 and row.missing == 0
