@@ -97,17 +97,20 @@ def test_speed_change_only_beyond_the_threshold_and_acked() -> None:
     first = _speed_commands(profile.steer(enc, _decision(30.0, 0.0), NO_VIEW, 0.0))
     assert len(first) == 1
     assert (first[0].param1, first[0].param2, first[0].param3) == (0, 30.0, 0)
-    # Awaiting the ACK: no second command even for a large change.
-    assert not _speed_commands(profile.steer(enc, _decision(33.0, 0.0), NO_VIEW, 0.1))
+    # Awaiting the ACK: nothing within the threshold of the speed in flight, but a large
+    # change goes at once (issue 15: on a lossy link it waited for the whole ACK timeout).
+    assert not _speed_commands(profile.steer(enc, _decision(30.4, 0.0), NO_VIEW, 0.05))
+    changed = _speed_commands(profile.steer(enc, _decision(33.0, 0.0), NO_VIEW, 0.1))
+    assert len(changed) == 1 and changed[0].param2 == pytest.approx(33.0)
     profile.on_ack(_ack(mavlink.MAV_RESULT_ACCEPTED), 0.15)
-    # Within the threshold of the acknowledged 30 m/s: nothing.
-    assert not _speed_commands(profile.steer(enc, _decision(30.4, 0.0), NO_VIEW, 0.2))
-    moved = _speed_commands(profile.steer(enc, _decision(30.6, 0.0), NO_VIEW, 0.3))
-    assert len(moved) == 1 and moved[0].param2 == pytest.approx(30.6)
+    # Within the threshold of the acknowledged 33 m/s: nothing.
+    assert not _speed_commands(profile.steer(enc, _decision(33.4, 0.0), NO_VIEW, 0.2))
+    moved = _speed_commands(profile.steer(enc, _decision(33.6, 0.0), NO_VIEW, 0.3))
+    assert len(moved) == 1 and moved[0].param2 == pytest.approx(33.6)
     # Refused: counted, and sent again on the next decision.
     profile.on_ack(_ack(mavlink.MAV_RESULT_FAILED), 0.35)
     assert profile.speed_commands_refused == 1
-    assert len(_speed_commands(profile.steer(enc, _decision(30.6, 0.0), NO_VIEW, 0.4))) == 1
+    assert len(_speed_commands(profile.steer(enc, _decision(33.6, 0.0), NO_VIEW, 0.4))) == 1
 
 
 def test_speed_change_resent_when_no_ack_comes() -> None:
