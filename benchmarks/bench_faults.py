@@ -92,6 +92,8 @@ class Row:
     """Time from which the error stayed below 1 % to the end, s."""
     worst_after_percent: float | None
     """Worst error after first_below_s, % of the size."""
+    late_worst_percent: float
+    """Worst error over the last 50 s of the run, % of the size."""
     failsafe_s: float
     dropped: int
     corrupted: int
@@ -156,6 +158,8 @@ def fly_row(name: str, duration_s: float) -> Row:
     worst = None
     if first is not None:
         worst = 100.0 * float(np.max(relative[series.times_s >= first]))
+    late = series.times_s >= series.times_s[-1] - 50.0
+    late_worst = 100.0 * float(np.max(relative[late]))
     step_s = float(series.times_s[1] - series.times_s[0])
     failsafe_s = float(np.sum(series.failsafe)) * step_s
     return Row(
@@ -163,6 +167,7 @@ def fly_row(name: str, duration_s: float) -> Row:
         first,
         converged,
         worst,
+        late_worst,
         failsafe_s,
         dropped,
         corrupted,
@@ -176,8 +181,9 @@ def table(rows: list[Row]) -> str:
     """The rows as a Markdown table."""
     lines = [
         "| fault | first below 1 % | converged (stays below) | worst error after first "
-        "| in failsafe | dropped + corrupted | missing in tlogs | process error |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| worst in the last 50 s | in failsafe | dropped + corrupted | missing in tlogs "
+        "| process error |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         label = ROWS[r.name][0]
@@ -185,7 +191,8 @@ def table(rows: list[Row]) -> str:
         converged = "never" if r.converged_s is None else f"{r.converged_s:.1f} s"
         worst = "-" if r.worst_after_percent is None else f"{r.worst_after_percent:.2f} %"
         lines.append(
-            f"| {label} | {first} | {converged} | {worst} | {r.failsafe_s:.1f} s "
+            f"| {label} | {first} | {converged} | {worst} | {r.late_worst_percent:.2f} % "
+            f"| {r.failsafe_s:.1f} s "
             f"| {r.dropped} + {r.corrupted} | {r.missing} | {r.error or 'none'} |"
         )
     return "\n".join(lines)
