@@ -25,6 +25,12 @@ re-engages one by itself after a reboot: when a pilot selects the steering mode 
 steering resumes with the next own position (within one decision period). Telemetry that
 stops while HEARTBEATs still come is asked for again every ``STREAM_RETRY_S``.
 AUTOPILOT_VERSION is asked for once and its version logged.
+
+Delay and loss (docs/robustness.md): only the freshest own position (by time_boot_ms)
+triggers a decision; an ADSB_VEHICLE is dated by the time-stamped packet nearest to it in
+the autopilot's sequence numbers; a TIMESYNC request every ``LATENCY_PROBE_PERIOD_S``
+carries the autopilot time of the state decided on, and its answer gives the command
+latency on the autopilot's clock alone, which the node compensates by prediction.
 """
 
 from __future__ import annotations
