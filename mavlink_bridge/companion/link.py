@@ -232,8 +232,9 @@ class GuidanceLink:
         self._last_own_local_s: float | None = None
         self._next_stream_retry_local_s = -math.inf
         self._version_logged = False
-        self._stamp_by_seq: dict[int, float] = {}
-        """Autopilot time (s) of the recent time-stamped packets, by sequence number."""
+        self._seq_seen: dict[int, tuple[float | None, float]] = {}
+        """By sequence number, the recent packets of the autopilot: their own time (s; None
+        for a packet without one) and the newest autopilot time when each arrived (s)."""
         self._next_probe_s = -math.inf
         self._latency_samples: list[float] = []
         self.reboots = 0
@@ -364,7 +365,9 @@ class GuidanceLink:
             boot_s = message.time_boot_ms / 1000.0
             if self.clock.observe(boot_s, local_s) and before_s is not None:
                 self._on_reboot(before_s, boot_s, local_s, out)
-            self._stamp_by_seq[message.get_seq()] = boot_s
+            self._seq_seen[message.get_seq()] = (boot_s, self.clock.latest_autopilot_s or boot_s)
+        elif self.clock.latest_autopilot_s is not None:
+            self._seq_seen[message.get_seq()] = (None, self.clock.latest_autopilot_s)
         if kind == "HEARTBEAT":
             self._on_heartbeat(message, local_s, out)
         elif kind == "GLOBAL_POSITION_INT":
@@ -409,19 +412,30 @@ class GuidanceLink:
 
     def _send_time_s(self, seq: int) -> float | None:
         """The autopilot time at which the packet numbered ``seq`` was sent: that of the
-        time-stamped packet nearest to it in the autopilot's sequence (before it first), so
-        that a late or reordered packet keeps its own time; the latest autopilot time when
-        none is known."""
+        time-stamped packet before it in the autopilot's sequence when every packet in
+        between has arrived (an autopilot sends its reports of one instant after that
+        instant's telemetry), else that of the one after it on the same terms, else the
+        nearest before or after; the latest autopilot time when none is known. A late or
+        reordered packet so keeps its own time."""
         latest = self.clock.latest_autopilot_s
         if latest is None:
             return None
-        for distance in range(1, SEQ_LOOKUP_WINDOW):
-            for step in (-distance, distance):
-                stamp = self._stamp_by_seq.get((seq + step) % 256)
-                # A sequence number wraps every few seconds: a stamp of a past wrap is stale.
-                if stamp is not None and abs(latest - stamp) <= 1.0:
-                    return stamp
-        return latest
+        candidates: list[tuple[bool, float]] = []
+        for direction in (-1, 1):
+            complete = True
+            for distance in range(1, SEQ_LOOKUP_WINDOW):
+                seen = self._seq_seen.get((seq + direction * distance) % 256)
+                # A sequence number wraps every few seconds: what a past wrap left is stale.
+                if seen is None or abs(latest - seen[1]) > 1.0:
+                    complete = False
+                    continue
+                if seen[0] is not None:
+                    candidates.append((complete, seen[0]))
+                    break
+        for complete, stamp in candidates:
+            if complete:
+                return stamp
+        return candidates[0][1] if candidates else latest
 
     def _probe_latency(self, state_time_s: float, out: LinkOutput) -> None:
         """A TIMESYNC request whose ts1 is the autopilot time of the state just decided on:
@@ -464,7 +478,7 @@ class GuidanceLink:
         # Everything stamped on the old clock goes: the node's states and decision grid,
         # the engagement time, the sharing and command timers.
         self.node.clock_restarted()
-        self._stamp_by_seq.clear()
+        self._seq_seen.clear()
         self._next_probe_s = -math.inf
         self._latency_samples.clear()
         self._engaged_at_s = None

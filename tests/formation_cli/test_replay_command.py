@@ -78,7 +78,10 @@ def test_replay_of_a_truncated_log_names_file_and_offset_and_replays_the_rest(
 ) -> None:
     data = (RUN / "guide" / "guide-agent0.tlog").read_bytes()
     truncated = tmp_path / "guide-agent0.tlog"
-    truncated.write_bytes(data[: len(data) // 3 + 7])
+    # About a third, mid-record. The cut must not fall between an inbound packet and the
+    # commands it caused: the replay would count those as extra (tests/data re-recorded
+    # for issue 15 moved the old cut of len // 3 onto such a spot).
+    truncated.write_bytes(data[: int(len(data) * 0.32) + 7])
     with caplog.at_level(logging.ERROR, logger="formation_cli.replay_command"):
         status = main(_replay_argv(truncated, 0))
     out = capsys.readouterr().out
