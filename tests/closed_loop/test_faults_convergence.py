@@ -34,7 +34,7 @@ def test_the_triangle_converges_at_50_percent_loss() -> None:
 @pytest.mark.slow
 def test_the_triangle_converges_at_1_s_delay_with_20_percent_jitter() -> None:
     """Issue 15's target (below 2 % after convergence) is not reached yet: the error
-    settles between 1.6 and 2.7 % (it stayed at 5-24 % before)."""
+    first reaches 1 % at 76 s and stays within 2.8 % after (12-24 % before)."""
     row = fly_row("delay-1000", 150.0)
     assert row.error is None
     assert row.late_worst_percent < 3.0
