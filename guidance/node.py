@@ -19,6 +19,7 @@ clock (time since its boot, s; with a simulator speed-up it is simulated time).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass, replace
@@ -170,10 +171,15 @@ class NodeConfig:
     neighbour_timeout_s), or None: off."""
     shapes: AgentShapes | None = None
     """The mission's shape sequence (its gains per stage); None for one formation."""
+    max_latency_s: float = 3.0
+    """Largest command latency the decisions compensate by prediction, s (a measured
+    latency beyond it is clipped: predicting further is guessing)."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
             raise NodeConfigError(f"rate_hz must be positive, got {self.rate_hz}")
+        if not self.max_latency_s >= 0:
+            raise NodeConfigError(f"max_latency_s must be >= 0, got {self.max_latency_s}")
         if not self.neighbour_timeout_s > 0 or not self.own_state_timeout_s > 0:
             raise NodeConfigError(
                 "timeouts must be positive, got "
@@ -191,12 +197,19 @@ class NodeConfig:
 
 
 def relative_positions_in_own_frame(
-    own: OwnState, neighbours: list[NeighbourReport], at_time_s: float
+    own: OwnState,
+    neighbours: list[NeighbourReport],
+    at_time_s: float,
+    own_displacement_enu_m: FloatArray | None = None,
+    turn_rates_ccw_rad_s: FloatArray | None = None,
 ) -> FloatArray:
     """(k, 2) neighbour positions relative to ``own``, in the UAV's own frame (x forward, y left).
 
     Each neighbour is first predicted to ``at_time_s`` along its reported ground velocity,
-    then expressed in the ENU tangent plane at the UAV and rotated by its heading.
+    then expressed in the ENU tangent plane at the UAV and rotated by its heading. The own
+    position moves by ``own_displacement_enu_m`` (2,) from ``own.time_s`` to
+    ``at_time_s`` (default: along its ground velocity). With ``turn_rates_ccw_rad_s``
+    (k,) each neighbour is predicted along an arc at that rate (ENU, counter-clockwise).
     """
     k = len(neighbours)
     if k == 0:
@@ -208,10 +221,21 @@ def relative_positions_in_own_frame(
     enu = geodetic_to_enu_m(lat, lon, alt, here)[:, :2]
     dt = np.array([at_time_s - n.time_s for n in neighbours])
     velocity_en = np.array([[n.velocity_east_m_s, n.velocity_north_m_s] for n in neighbours])
-    predicted = enu + velocity_en * dt[:, None]
+    if turn_rates_ccw_rad_s is None:
+        predicted = enu + velocity_en * dt[:, None]
+    else:
+        angle = np.asarray(turn_rates_ccw_rad_s, dtype=float) * dt
+        small = np.abs(angle) < 1e-6
+        safe = np.where(small, 1.0, angle)
+        along = np.where(small, dt, np.sin(safe) / safe * dt)
+        across = np.where(small, 0.0, (1.0 - np.cos(safe)) / safe * dt)
+        ve, vn = velocity_en[:, 0], velocity_en[:, 1]
+        predicted = enu + np.stack([along * ve - across * vn, across * ve + along * vn], axis=1)
     # The own position is predicted too when the tick is later than the own report.
-    own_dt = at_time_s - own.time_s
-    predicted -= own_dt * np.array([own.velocity_east_m_s, own.velocity_north_m_s])
+    if own_displacement_enu_m is None:
+        own_dt = at_time_s - own.time_s
+        own_displacement_enu_m = own_dt * np.array([own.velocity_east_m_s, own.velocity_north_m_s])
+    predicted -= own_displacement_enu_m
     yaw = float(compass_rad_to_enu_yaw_rad(own.heading_rad))
     return rotate_into_frame(predicted, yaw)
 
@@ -234,6 +258,33 @@ class GuidanceNode:
         self._all_heard_reported = False
         shapes = config.shapes
         self._stages = None if shapes is None else StageClock(shapes.sequence, 1)
+        self._yaw_rate_rad_s = 0.0
+        self._latency_s = 0.0
+        self._neighbour_rates: dict[int, float] = {}
+        """Course rate of each neighbour from its successive reports, rad/s ENU (CCW)."""
+        self._history: list[tuple[float, float]] = []
+        """(state time s, commanded omega rad/s ENU) of the recent steering decisions."""
+
+    @property
+    def latency_s(self) -> float:
+        """The command latency the decisions compensate, s (autopilot clock)."""
+        return self._latency_s
+
+    def set_latency(self, latency_s: float) -> None:
+        """The measured command latency: autopilot time from the stamp of the state a
+        decision is computed from to the command's arrival at the autopilot (downlink age
+        plus uplink delay), s. Decisions then predict the own state and the neighbours to
+        when the command takes effect, as a Smith predictor does; clipped to
+        ``[0, max_latency_s]``."""
+        if not math.isfinite(latency_s):
+            raise ObservationError(f"latency is not finite: {latency_s}")
+        self._latency_s = min(max(0.0, latency_s), self.config.max_latency_s)
+
+    @property
+    def yaw_rate_rad_s(self) -> float:
+        """The own turn rate estimated from successive own states, rad/s (compass sense:
+        positive clockwise)."""
+        return self._yaw_rate_rad_s
 
     @property
     def own(self) -> OwnState | None:
@@ -252,18 +303,30 @@ class GuidanceNode:
         self._own = None
         self._neighbours.clear()
         self._traffic.clear()
+        self._neighbour_rates.clear()
         self._next_tick_s = None
         self._first_decision_s = None
         self._waiting_reported = False
         self._all_heard_reported = False
         self._last_mode = None
         self._last_stale = ()
+        self._yaw_rate_rad_s = 0.0
+        self._history.clear()
 
-    def observe_own(self, state: OwnState) -> None:
-        """A new own state from the autopilot (older reports than the latest are ignored)."""
-        if self._own is not None and state.time_s < self._own.time_s:
-            return
+    def observe_own(self, state: OwnState) -> bool:
+        """A new own state from the autopilot; True if it is the freshest by the autopilot's
+        timestamp (an older one, late or reordered, changes nothing and returns False)."""
+        previous = self._own
+        if previous is not None and state.time_s <= previous.time_s:
+            return False
+        if (
+            previous is not None
+            and state.time_s - previous.time_s <= self.config.own_state_timeout_s
+        ):
+            dheading = math.remainder(state.heading_rad - previous.heading_rad, math.tau)
+            self._yaw_rate_rad_s = dheading / (state.time_s - previous.time_s)
         self._own = state
+        return True
 
     def observe_neighbour(self, report: NeighbourReport) -> None:
         """A report of another aircraft: the law uses its neighbours', the safety filter
@@ -277,6 +340,16 @@ class GuidanceNode:
         previous = reports.get(report.agent)
         if previous is not None and report.time_s < previous.time_s:
             return
+        if (
+            reports is self._neighbours
+            and previous is not None
+            and 0.1 <= report.time_s - previous.time_s <= 2.0
+        ):
+            before = math.atan2(previous.velocity_north_m_s, previous.velocity_east_m_s)
+            after = math.atan2(report.velocity_north_m_s, report.velocity_east_m_s)
+            rate = math.remainder(after - before, math.tau) / (report.time_s - previous.time_s)
+            limit = self.config.law.limits.omega_max_rad_s
+            self._neighbour_rates[report.agent] = max(-limit, min(limit, rate))
         reports[report.agent] = report
         if (
             reports is self._neighbours
@@ -314,7 +387,11 @@ class GuidanceNode:
         return self.decide(now_s)
 
     def decide(self, now_s: float) -> Decision:
-        """The decision at ``now_s`` regardless of the rate (replay and tests use this)."""
+        """The decision at ``now_s`` regardless of the rate (replay and tests use this).
+
+        The geometry is predicted to ``now_s`` plus the measured latency
+        (:meth:`set_latency`): the own position along its velocity, the own heading at its
+        turn rate, each neighbour along its velocity."""
         cfg = self.config
         own = self._own
         if own is None or now_s - own.time_s > cfg.own_state_timeout_s:
@@ -323,7 +400,10 @@ class GuidanceNode:
             return decision
         direction_enu = self._direction(own)
         p_enu = (float(direction_enu[0]), float(direction_enu[1]))
-        yaw = float(compass_rad_to_enu_yaw_rad(own.heading_rad))
+        effect_s = now_s + self._latency_s
+        displacement, heading_rad = self._predict_own(own, effect_s)
+        predicted = dataclasses.replace(own, heading_rad=heading_rad)
+        yaw = float(compass_rad_to_enu_yaw_rad(predicted.heading_rad))
         direction = rotate_into_frame(direction_enu, yaw)
         heading = np.array([1.0, 0.0])
         stale = tuple(
@@ -339,7 +419,14 @@ class GuidanceNode:
             )
         else:
             reports = [self._neighbours[j] for j in cfg.gains.neighbours]
-            relative = relative_positions_in_own_frame(own, reports, now_s)
+            rates = (
+                None
+                if self._latency_s <= 0
+                else np.array([self._neighbour_rates.get(j, 0.0) for j in cfg.gains.neighbours])
+            )
+            relative = relative_positions_in_own_frame(
+                predicted, reports, effect_s, displacement, rates
+            )
             if cfg.shapes is not None and self._stages is not None:
                 # Stage starts on this UAV's own clock and leg (no communication).
                 self._stages.update(now_s, np.array([self._leg]))
@@ -354,6 +441,7 @@ class GuidanceNode:
             )
         if cfg.safety is not None:
             decision = self._filtered(decision, own, cfg.safety)
+        self._remember(decision)
         self._report_transition(decision)
         return decision
 
@@ -403,6 +491,54 @@ class GuidanceNode:
             safety_modified=result.modified,
             safety_feasible=result.feasible,
         )
+
+    _PREDICTION_STEP_S = 0.05
+
+    def _remember(self, decision: Decision) -> None:
+        history = self._history
+        while history and history[-1][0] >= decision.time_s:
+            history.pop()  # decided again for the same state (replay, tests)
+        history.append((decision.time_s, decision.omega_enu_rad_s))
+        horizon_s = decision.time_s - self.config.max_latency_s - 1.0
+        while len(history) > 1 and history[1][0] < horizon_s:
+            history.pop(0)
+
+    def _predict_own(self, own: OwnState, at_time_s: float) -> tuple[FloatArray, float]:
+        """The own displacement (2,) ENU m and compass heading (rad) from ``own.time_s`` to
+        ``at_time_s``.
+
+        Over a latency L the commands that act are the node's own of the last L seconds
+        (a decision on the state of time t_k reaches the autopilot at t_k + L): the heading
+        turns at those commanded rates (at the measured rate before any), and the ground
+        velocity turns with it (a Smith predictor on the turn rate)."""
+        span_s = at_time_s - own.time_s
+        velocity = np.array([own.velocity_east_m_s, own.velocity_north_m_s])
+        if span_s <= 0 or self._latency_s <= 0:
+            return velocity * max(span_s, 0.0), own.heading_rad
+        steps = max(1, math.ceil(span_s / self._PREDICTION_STEP_S))
+        dt = span_s / steps
+        heading, turned = own.heading_rad, 0.0
+        displacement = np.zeros(2)
+        for k in range(steps):
+            t = own.time_s + (k + 0.5) * dt
+            rate = self._commanded_compass_rate(t - self._latency_s)
+            c, s_ = math.cos(turned), math.sin(turned)
+            # Compass rate is clockwise: the ENU velocity rotates by -turned.
+            displacement += dt * np.array(
+                [c * velocity[0] + s_ * velocity[1], -s_ * velocity[0] + c * velocity[1]]
+            )
+            turned += rate * dt
+        return displacement, heading + turned
+
+    def _commanded_compass_rate(self, decided_at_s: float) -> float:
+        """The compass turn rate (clockwise) of the decision in force at ``decided_at_s``
+        (by state time), rad/s; the measured rate before the first."""
+        rate = None
+        for t_k, omega in self._history:
+            if t_k > decided_at_s + 1e-9:
+                break
+            rate = omega
+        return self._yaw_rate_rad_s if rate is None or not math.isfinite(rate) else -rate
 
     def _direction(self, own: OwnState) -> FloatArray:
         plan = self.config.plan

@@ -137,6 +137,7 @@ def replay_link(
                 )
 
     previous_us: int | None = None
+    last_sent = True
     for timestamp_us, packet in records:
         local_s = units.us_to_s(timestamp_us)
         sysid, compid = _source(packet)
@@ -150,6 +151,7 @@ def replay_link(
             collect(link.poll(local_s).to_autopilot, local_s, replayed)
             last_poll_s = local_s
         previous_us = timestamp_us
+        last_sent = sent
         if sent:
             collect([packet], local_s, recorded)
             continue
@@ -161,6 +163,12 @@ def replay_link(
         collect(out.to_autopilot, local_s, replayed)
     if link is None or fed == 0:
         raise ReplayError("the log holds no received packets to replay")
+    if not last_sent and previous_us is not None:
+        # The node logs what a packet caused right after the packet, under its stamp: a
+        # log that ends on a received packet may have been cut before those records (a
+        # truncated or still-growing log), so the replay's answer to it is not compared.
+        end_s = units.us_to_s(previous_us)
+        replayed = [c for c in replayed if c.local_time_s != end_s]
     if not recorded:
         raise ReplayError(
             f"the log holds no steering command from system {system_id} component "

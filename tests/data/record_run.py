@@ -1,8 +1,8 @@
 """Re-record the golden ``formation run`` in tests/data/j3cub-run/ (or anywhere with --out).
 
 Runs ``formation run`` of the J3Cub triangle (6 aircraft, ardupilot profile, ADS-B
-neighbours, speed-up 10) for --duration-s of simulated time, then keeps what the tests
-need, so that tests/data/ stays under 2 MB:
+neighbours, free-running at speed-up 10) for --duration-s of simulated time, then keeps
+what the tests need, so that tests/data/ stays under 2 MB:
 
 - ``sysid<N>.tlog`` of every aircraft (the endpoints' logs, what ``formation report``
   reads), without their ADSB_VEHICLE records: the report never reads those and they are
@@ -75,6 +75,10 @@ def main() -> int:
             "formation_cli.main",
             "run",
             str(MISSION),
+            # free-running at 10x: the golden logs hold the wall-clock stamps of a real-time
+            # node against a sped-up autopilot, which the report's clock fits are tested on
+            "--clock",
+            "realtime",
             "--speedup",
             "10",
             "--duration-s",

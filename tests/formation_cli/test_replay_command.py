@@ -78,6 +78,8 @@ def test_replay_of_a_truncated_log_names_file_and_offset_and_replays_the_rest(
 ) -> None:
     data = (RUN / "guide" / "guide-agent0.tlog").read_bytes()
     truncated = tmp_path / "guide-agent0.tlog"
+    # About a third, mid-record (the replay does not compare its answer to the last
+    # received packet, whose commands may have been cut off with the rest).
     truncated.write_bytes(data[: len(data) // 3 + 7])
     with caplog.at_level(logging.ERROR, logger="formation_cli.replay_command"):
         status = main(_replay_argv(truncated, 0))

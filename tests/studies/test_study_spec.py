@@ -7,13 +7,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import MISSIONS_DIR
 from study_files import study_data, write_study
 
 from studies.engine import DaskExecutor, check_mission
 from studies.errors import StudyError
 from studies.flights import draw_inputs
 from studies.spec import load_study
+from tests.conftest import MISSIONS_DIR
 
 
 @pytest.fixture
