@@ -34,16 +34,16 @@ def aircraft_config(mission: Mission) -> AircraftConfig:
 
 
 def mission_start_poses(mission: Mission) -> list[Pose]:
-    """The mission's initial poses as geodetic poses at the commanded altitude."""
+    """The mission's initial poses as geodetic poses, each at its agent's commanded altitude
+    (its altitude layer when the mission has them)."""
     config = aircraft_config(mission)
-    enu = np.column_stack(
-        [mission.initial.poses[:, :2], np.full(mission.agent_count, config.altitude_msl_m)]
-    )
+    altitudes = config.altitudes_msl_m(mission.agent_count)
+    enu = np.column_stack([mission.initial.poses[:, :2], altitudes])
     lat, lon, _ = enu_m_to_geodetic(enu, config.origin)
     heading = enu_yaw_rad_to_compass_rad(mission.initial.poses[:, 2])
     return [
-        Pose(float(la), float(lo), config.altitude_msl_m, float(h))
-        for la, lo, h in zip(lat, lon, heading, strict=True)
+        Pose(float(la), float(lo), float(alt), float(h))
+        for la, lo, alt, h in zip(lat, lon, altitudes, heading, strict=True)
     ]
 
 

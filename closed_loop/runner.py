@@ -4,7 +4,7 @@ The guidance runs at its own rate (default 10 Hz) from the aircraft's true
 states: every guidance tick reads the fleet, converts it into the mission's
 ENU frame, evaluates the vectorised law (21) (with (2) or (9)) for all agents
 and commands each autopilot with the law's airspeed v, the law's turn rate
-omega and the mission's altitude. Between ticks the fleet flies (JSBSim at
+omega and its altitude (its layer, if any). Between ticks the fleet flies (JSBSim at
 120 Hz, autopilot at 30 Hz). Nothing here reads a clock.
 
 Sign convention at the boundary: the law's omega is the rate of the ENU yaw
@@ -98,7 +98,7 @@ class FlightHistory:
     groundspeed_m_s: FloatArray
     """(T, n) horizontal speed over ground, m/s."""
     altitude_error_m: FloatArray
-    """(T, n) altitude minus its command, m."""
+    """(T, n) altitude minus its command (the agent's layer when the mission has layers), m."""
     bank_rad: FloatArray
     """(T, n) roll angle, rad, positive right wing down."""
     wind_ned_m_s: FloatArray
@@ -163,6 +163,7 @@ def fly_mission(
     dt = 1.0 / cfg.guidance_rate_hz
     steps = round(mission.duration_s * cfg.guidance_rate_hz)
     recorder = _Recorder(steps + 1, mission.agent_count)
+    altitudes = aircraft.altitudes_msl_m(mission.agent_count)
     legs: NDArray[np.int64] | None = None
     report_every = max(1, round(cfg.progress_fraction * steps))
     for k in range(steps + 1):
@@ -180,15 +181,15 @@ def fly_mission(
             legs = mission.plan.advance(poses[:, :2], legs)
         directions = mission.plan.directions(legs)
         commands = law.commands(poses, directions)
-        recorder.record(k, state.time_s, poses, enu, directions, commands, state, aircraft)
+        recorder.record(k, state.time_s, poses, enu, directions, commands, state, altitudes)
         if k % report_every == 0 or k == steps:
             _report(mission, aircraft, poses, state.time_s, progress)
         if k == steps:
             break
         fleet.set_commands(
             [
-                AutopilotCommand(float(v), aircraft.altitude_msl_m, turn_rate_rad_s=-float(w))
-                for v, w in commands
+                AutopilotCommand(float(v), float(h), turn_rate_rad_s=-float(w))
+                for (v, w), h in zip(commands, altitudes, strict=True)
             ]
         )
         try:
@@ -250,7 +251,7 @@ class _Recorder:
         directions: FloatArray,
         commands: FloatArray,
         state: FleetState,
-        aircraft: AircraftConfig,
+        altitudes_msl_m: FloatArray,
     ) -> None:
         self.times[k] = time_s
         self.poses[k] = poses
@@ -262,7 +263,7 @@ class _Recorder:
         self.achieved[k, :, 0] = state.airspeed_m_s
         self.achieved[k, :, 1] = -state.heading_rate_rad_s
         self.groundspeed[k] = state.groundspeed_m_s
-        self.altitude_error[k] = state.altitude_msl_m - aircraft.altitude_msl_m
+        self.altitude_error[k] = state.altitude_msl_m - altitudes_msl_m
         self.bank[k] = state.attitude_rad[:, 0]
         self.wind[k] = state.wind_ned_m_s
 

@@ -193,7 +193,13 @@ def _metrics(c: Comparison, args: argparse.Namespace, gamma: float) -> dict[str,
             **c.unicycle.metrics.as_dict(),
             "convergence_time_band_s": c.unicycle_convergence_time_band_s,
         },
-        "jsbsim": {**c.flight.metrics.as_dict(), **c.flight_summary.as_dict()},
+        "jsbsim": {
+            **c.flight.metrics.as_dict(),
+            **c.flight_summary.as_dict(),
+            "altitude_band_by_agent_m": [
+                [float(e.min()), float(e.max())] for e in c.flight.history.altitude_error_m.T
+            ],
+        },
         "acceptance": {**c.acceptance.as_dict(), "all_met": c.acceptance.all_met},
     }
 

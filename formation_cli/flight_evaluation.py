@@ -347,7 +347,12 @@ def analyse_flight(series: FlightSeries, mission: Mission) -> FlightReport:
     worst = np.unravel_index(int(np.argmax(np.abs(edge_error))), edge_error.shape)
     edges = [tuple(int(v) for v in e) for e in mission.graph.edges]
     target_alt = None if mission.aircraft is None else mission.aircraft.altitude_msl_m
-    altitude_error = None if target_alt is None else np.abs(series.altitude_msl_m - target_alt)
+    # Each agent's own target: its altitude layer when the mission has layers.
+    targets = (
+        None if mission.aircraft is None else mission.aircraft.altitudes_msl_m(mission.agent_count)
+    )
+    signed_altitude_error = None if targets is None else series.altitude_msl_m - targets[None, :]
+    altitude_error = None if signed_altitude_error is None else np.abs(signed_altitude_error)
     airspeed_error = series.airspeed_m_s - series.commanded_airspeed_m_s
     turn_error = series.turn_rate_rad_s - series.commanded_turn_rate_rad_s
     bank_error = series.roll_rad - series.commanded_bank_rad
@@ -367,6 +372,10 @@ def analyse_flight(series: FlightSeries, mission: Mission) -> FlightReport:
         "max_neighbour_distance_error_edge": list(edges[int(worst[1])]),
         "final_max_neighbour_distance_error_m": float(np.max(np.abs(edge_error[-1]))),
         "altitude_target_msl_m": target_alt,
+        "altitude_targets_by_agent_msl_m": None if targets is None else targets.tolist(),
+        "altitude_band_by_agent_m": None
+        if signed_altitude_error is None
+        else _band_by_agent(signed_altitude_error),
         "max_altitude_error_m": None if altitude_error is None else float(np.max(altitude_error)),
         "final_max_altitude_error_m": None
         if altitude_error is None
@@ -453,3 +462,12 @@ def find_flight_logs(paths: list[Path]) -> tuple[list[Path], Path | None]:
         else:
             raise ReportError(f"{path}: no such file or directory")
     return tlogs, mission
+
+
+def _band_by_agent(signed_error: FloatArray) -> list[list[float | None]]:
+    """[lowest, highest] of each agent's (T, n) signed error over the finite samples."""
+    bands: list[list[float | None]] = []
+    for column in signed_error.T:
+        finite = column[np.isfinite(column)]
+        bands.append([float(finite.min()), float(finite.max())] if finite.size else [None, None])
+    return bands

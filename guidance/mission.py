@@ -75,6 +75,19 @@ class AircraftConfig:
     """Commanded altitude of every aircraft, m above mean sea level."""
     origin: GeodeticOrigin
     """Geodetic point of the mission's ENU origin."""
+    layers_msl_m: tuple[float, ...] | None = None
+    """Altitude layer of each agent (``aircraft.altitude_layers_m``), m above mean sea
+    level, agent order; None: every aircraft at ``altitude_msl_m``."""
+
+    def altitude_of(self, agent: int) -> float:
+        """The altitude agent ``agent`` flies at, m above mean sea level."""
+        return self.altitude_msl_m if self.layers_msl_m is None else self.layers_msl_m[agent]
+
+    def altitudes_msl_m(self, n: int) -> FloatArray:
+        """(n,) altitude each agent flies at, m above mean sea level."""
+        if self.layers_msl_m is None:
+            return np.full(n, self.altitude_msl_m)
+        return np.array(self.layers_msl_m, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -542,7 +555,7 @@ def parse_mission(data: Any, source: str) -> Mission:
     integrator = simulation.choice("integrator", INTEGRATORS)
     simulation.close()
 
-    aircraft = _aircraft(root.section("aircraft")) if root.has("aircraft") else None
+    aircraft = _aircraft(root.section("aircraft"), n) if root.has("aircraft") else None
     root.used.add("aircraft")
     wind = _wind(root.section("wind")) if root.has("wind") else None
     root.used.add("wind")
@@ -645,9 +658,10 @@ def _initial_poses(section: _Section, n: int) -> InitialPoses:
     return InitialPoses(np.column_stack([positions, yaw]), seed)
 
 
-def _aircraft(section: _Section) -> AircraftConfig:
+def _aircraft(section: _Section, n: int) -> AircraftConfig:
     model = section.text("model")
     altitude = section.number("altitude_msl_m")
+    layers = _altitude_layers(section, n, altitude)
     origin = section.section("origin")
     latitude = origin.number("latitude_deg")
     longitude = origin.number("longitude_deg")
@@ -658,8 +672,30 @@ def _aircraft(section: _Section) -> AircraftConfig:
     origin.close()
     section.close()
     return AircraftConfig(
-        model, altitude, GeodeticOrigin(np.deg2rad(latitude), np.deg2rad(longitude), 0.0)
+        model, altitude, GeodeticOrigin(np.deg2rad(latitude), np.deg2rad(longitude), 0.0), layers
     )
+
+
+def _altitude_layers(section: _Section, n: int, base_msl_m: float) -> tuple[float, ...] | None:
+    """``aircraft.altitude_layers_m``: ``{spacing_m: s}`` puts agent i at altitude_msl_m +
+    i s; a list gives each agent's altitude above mean sea level, agent order."""
+    if not section.has("altitude_layers_m"):
+        section.used.add("altitude_layers_m")
+        return None
+    raw = section.raw("altitude_layers_m")
+    key = section.key("altitude_layers_m")
+    if isinstance(raw, dict):
+        layers = section.section("altitude_layers_m")
+        spacing = layers.number("spacing_m", positive=True)
+        layers.close()
+        return tuple(base_msl_m + i * spacing for i in range(n))
+    if not isinstance(raw, list):
+        section.fail(
+            key, f"expected {{spacing_m: s}} or a list of {n} altitudes (m MSL), got {_quote(raw)}"
+        )
+    if len(raw) != n:
+        section.fail(key, f"expected one altitude per agent ({n}), got {len(raw)}")
+    return tuple(section.to_number(f"{key}[{k}]", a) for k, a in enumerate(raw))
 
 
 def _wind(section: _Section) -> WindConfig:

@@ -133,6 +133,9 @@ class LinkConfig:
     """ardupilot: how far ahead along p, in seconds of flight at the ground speed, s."""
     signing: SigningConfig | None = None
     """MAVLink 2 signing of outgoing packets and checking of incoming ones; None: off."""
+    altitude_msl_m: float | None = None
+    """ardupilot: this UAV's altitude layer (GUIDED_CHANGE_ALTITUDE when steering starts, and
+    DO_REPOSITION's altitude), m above mean sea level; None: hold the engaged altitude."""
 
     def __post_init__(self) -> None:
         if not 1 <= self.target_system <= 255:
@@ -600,6 +603,7 @@ class GuidanceLink:
             limits,
             self.config.speed_threshold_m_s,
             self._reposition_settings(),
+            self.config.altitude_msl_m,
         )
         self.phase = LinkPhase.ENGAGE
         if self._custom_mode is not None and mode_engaged(self._custom_mode, self.config.profile):
@@ -633,9 +637,9 @@ class GuidanceLink:
             return
         if self.profile is not None:
             p = self.profile
-            before = p.speed_commands_refused + p.reposition_commands_refused
+            before = _refused(p)
             p.on_ack(ack, self.clock.latest_autopilot_s or 0.0)
-            after = p.speed_commands_refused + p.reposition_commands_refused
+            after = _refused(p)
             self.counters.acks_refused += after - before
 
     def _on_own_position(self, message: Message, out: LinkOutput) -> None:
@@ -668,3 +672,12 @@ class GuidanceLink:
         for message in self.profile.steer(self._encoder, decision, view, now_s):
             self._send(out, message)
             self.counters.steering_messages += 1
+
+
+def _refused(profile: SteeringProfile) -> int:
+    """The profile's commands refused so far, of every kind."""
+    return (
+        profile.speed_commands_refused
+        + profile.reposition_commands_refused
+        + profile.altitude_commands_refused
+    )

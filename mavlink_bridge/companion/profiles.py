@@ -12,7 +12,10 @@ MAVLink messages (not yet packed) and it reads the COMMAND_ACKs that concern it.
   (:class:`RepositionSettings`): ArduPlane flies to that destination and circles it
   when the forced roll lapses (3 s after the last attitude target), so a node that
   stops leaves its aircraft circling near where it was, not flying back to where
-  GUIDED was engaged.
+  GUIDED was engaged. With an altitude layer it sends MAV_CMD_GUIDED_CHANGE_ALTITUDE
+  (COMMAND_INT, MAV_FRAME_GLOBAL: z above mean sea level, param3 = 0) once when steering
+  starts (every mode change resets ArduPlane's altitude target) and again until it is
+  ACCEPTED, and keeps the DO_REPOSITION destination at the layer.
 - ``velocity``: SET_POSITION_TARGET_LOCAL_NED with velocity (v along the heading) and
   yaw rate, the direct form of the design card (the SITL endpoint flies it; ArduPlane
   itself uses only the altitude of that message).
@@ -40,6 +43,7 @@ from guidance.node import Decision
 from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire import units
 from mavlink_bridge.wire.ardupilot import (
+    MAV_CMD_GUIDED_CHANGE_ALTITUDE,
     MAV_CMD_GUIDED_CHANGE_SPEED,
     ROLL_ONLY_TYPE_MASK,
     VELOCITY_YAW_RATE_TYPE_MASK,
@@ -163,6 +167,29 @@ class VehicleView:
     """LOCAL_POSITION_NED x, y, z, m; None when not reported."""
 
 
+def change_altitude_command(
+    encoder: mavlink.MAVLink, target_system: int, altitude_msl_m: float
+) -> Message:
+    """MAV_CMD_GUIDED_CHANGE_ALTITUDE as COMMAND_INT in MAV_FRAME_GLOBAL (z above mean sea
+    level, the frame of DO_REPOSITION's z), param3 = 0: a positive climb rate hardly moves
+    ArduPlane and then overrides other altitude commands until the next mode change."""
+    return encoder.command_int_encode(
+        target_system,
+        mavlink.MAV_COMP_ID_AUTOPILOT1,
+        mavlink.MAV_FRAME_GLOBAL,
+        MAV_CMD_GUIDED_CHANGE_ALTITUDE,
+        0,
+        0,
+        0,
+        0,
+        0,  # param3: climb rate 0 = ArduPlane's own
+        0,
+        0,
+        0,
+        altitude_msl_m,
+    )
+
+
 def set_mode_command(encoder: mavlink.MAVLink, target_system: int, profile: ProfileName) -> Message:
     """The DO_SET_MODE command that engages ``profile``'s mode (GUIDED or OFFBOARD)."""
     if profile == "px4":
@@ -240,10 +267,13 @@ class SteeringProfile:
         limits: VehicleLimits,
         speed_threshold_m_s: float = DEFAULT_SPEED_THRESHOLD_M_S,
         reposition: RepositionSettings | None = None,
+        altitude_msl_m: float | None = None,
     ) -> None:
         """``speed_threshold_m_s``: change of the speed command that triggers a new
         MAV_CMD_GUIDED_CHANGE_SPEED (ardupilot), m/s. ``reposition``: keep the GUIDED
-        destination ahead (ardupilot); None: never move it."""
+        destination ahead (ardupilot); None: never move it. ``altitude_msl_m``: the UAV's
+        altitude layer, m above mean sea level (ardupilot: GUIDED_CHANGE_ALTITUDE); None:
+        hold the altitude GUIDED was engaged at."""
         if name not in PROFILES:
             raise ProfileError(f"unknown profile {name!r}; expected one of {list(PROFILES)}")
         if not speed_threshold_m_s >= 0:
@@ -263,6 +293,14 @@ class SteeringProfile:
         self._altitude_ned_m: float | None = None
         self.speed_commands_sent = 0
         self.speed_commands_refused = 0
+        if altitude_msl_m is not None and not math.isfinite(altitude_msl_m):
+            raise ProfileError(f"altitude layer must be finite, got {altitude_msl_m}")
+        self.altitude_msl_m = altitude_msl_m if name == "ardupilot" else None
+        self._altitude_acked = False
+        self._altitude_sent_s: float | None = None
+        """When the last GUIDED_CHANGE_ALTITUDE went out (autopilot clock), s."""
+        self.altitude_commands_sent = 0
+        self.altitude_commands_refused = 0
 
     def mode_changed(self) -> None:
         """The autopilot (re)entered the steering mode: its speed target was reset, and
@@ -271,6 +309,8 @@ class SteeringProfile:
         self._speed_pending = None
         self._next_reposition_s = None
         self._hold_altitude_msl_m = None
+        self._altitude_acked = False
+        self._altitude_sent_s = None
 
     def clip_speed(self, speed_m_s: float) -> float:
         """The speed command within the vehicle's airspeed limits, m/s."""
@@ -289,7 +329,23 @@ class SteeringProfile:
         return [self._px4(encoder, decision, view)]
 
     def on_ack(self, ack: Message, now_s: float) -> None:
-        """Read a COMMAND_ACK (GUIDED_CHANGE_SPEED's and DO_REPOSITION's concern the profile)."""
+        """Read a COMMAND_ACK (GUIDED_CHANGE_SPEED's, GUIDED_CHANGE_ALTITUDE's and
+        DO_REPOSITION's concern the profile)."""
+        if ack.command == MAV_CMD_GUIDED_CHANGE_ALTITUDE:
+            if self.altitude_msl_m is None or self._altitude_sent_s is None:
+                return
+            if ack.result == mavlink.MAV_RESULT_ACCEPTED:
+                self._altitude_acked = True
+            else:
+                self.altitude_commands_refused += 1
+                logger.warning(
+                    "sysid %d: GUIDED_CHANGE_ALTITUDE %.1f m MSL refused (result %d); "
+                    "sending again",
+                    self.target_system,
+                    self.altitude_msl_m,
+                    ack.result,
+                )
+            return
         if ack.command == mavlink.MAV_CMD_DO_REPOSITION:
             if ack.result != mavlink.MAV_RESULT_ACCEPTED:
                 self.reposition_commands_refused += 1
@@ -366,10 +422,24 @@ class SteeringProfile:
             )
             self._speed_pending = (speed, now_s)
             self.speed_commands_sent += 1
+        altitude = self._change_altitude(encoder, now_s)
+        if altitude is not None:
+            out.append(altitude)
         reposition = self._reposition(encoder, decision, now_s)
         if reposition is not None:
             out.append(reposition)
         return out
+
+    def _change_altitude(self, encoder: mavlink.MAVLink, now_s: float) -> Message | None:
+        """GUIDED_CHANGE_ALTITUDE to the layer: at the first steer after a mode change, then
+        every ACK_TIMEOUT_S until ACCEPTED (refused or unanswered)."""
+        if self.altitude_msl_m is None or self._altitude_acked:
+            return None
+        if self._altitude_sent_s is not None and now_s - self._altitude_sent_s <= ACK_TIMEOUT_S:
+            return None
+        self._altitude_sent_s = now_s
+        self.altitude_commands_sent += 1
+        return change_altitude_command(encoder, self.target_system, self.altitude_msl_m)
 
     def _reposition(
         self, encoder: mavlink.MAVLink, decision: Decision, now_s: float
@@ -382,9 +452,11 @@ class SteeringProfile:
             return None
         self._next_reposition_s = now_s + settings.period_s
         if self._hold_altitude_msl_m is None:
-            # The altitude GUIDED was engaged at, which is ArduPlane's own target then;
-            # resending the current altitude instead would let the target walk with errors.
-            self._hold_altitude_msl_m = own.altitude_msl_m
+            # The layer, or else the altitude GUIDED was engaged at, which is ArduPlane's own
+            # target then; resending the current altitude instead would let the target walk.
+            self._hold_altitude_msl_m = (
+                own.altitude_msl_m if self.altitude_msl_m is None else self.altitude_msl_m
+            )
         east, north = decision.direction_enu
         ahead_m = settings.lead_s * math.hypot(own.velocity_north_m_s, own.velocity_east_m_s)
         lat, lon = ned_offset_to_geodetic_flat_rad(
