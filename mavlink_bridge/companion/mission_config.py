@@ -51,8 +51,10 @@ def link_config(mission: Mission, agent: int, **settings: Any) -> LinkConfig:
     and its altitude layer, if the mission has layers; ``settings`` are other LinkConfig
     fields (profile, neighbours, signing, ...)."""
     aircraft = mission.aircraft
-    if aircraft is not None and aircraft.layers_msl_m is not None and 0 <= agent < len(
-        aircraft.layers_msl_m
+    if (
+        aircraft is not None
+        and aircraft.layers_msl_m is not None
+        and 0 <= agent < len(aircraft.layers_msl_m)
     ):
         settings = {"altitude_msl_m": aircraft.altitude_of(agent), **settings}
     return LinkConfig(target_system=agent + 1, fallback_limits=mission_limits(mission), **settings)
