@@ -97,6 +97,13 @@ def design_command(args: argparse.Namespace) -> int:
     print(f"gamma        {design.gamma:.6f} 1/s")
     spectrum = " ".join(f"{x:.4f}" for x in design.eigenvalues)
     print(f"spectrum     {spectrum}")
+    for reduced in design.reduced:
+        label = f"without {reduced.removed}"
+        if reduced.design is None:
+            print(f"{label:<12} BREAKS: {reduced.breaks}")
+            logger.warning("%s: member loss: %s", mission.name, reduced.breaks)
+        else:
+            print(f"{label:<12} gamma {reduced.design.gamma:.6f} 1/s (verified)")
     print(f"design hash  {mission.design_hash()}")
     print(f"gains        {gains_path(mission, args.cache_dir)}")
     if args.export is not None:

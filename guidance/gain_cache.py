@@ -8,6 +8,7 @@ re-verified with numpy whenever they are read back.
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 from pathlib import Path
 
 from guidance.errors import GainDesignError
@@ -24,6 +25,8 @@ def designed_gains(
     """The mission's gains from the cache, or designed now and cached.
 
     With ``method`` exact or fast, cached gains of the other method are designed again.
+    A mission with ``guidance.member_loss`` also gets the designs without each single agent
+    (:func:`guidance.member_loss.design_reduced`), added to the cached file if it lacks them.
     """
     path = gains_path(mission, cache_dir)
     if path.exists() and not redesign:
@@ -31,6 +34,10 @@ def designed_gains(
             design = load_design(mission, path)
             if method in ("auto", design.method):
                 logger.info("gains for %s read from %s", mission.name, path)
+                if mission.member_loss is not None and not design.reduced:
+                    design = _with_reduced(mission, design, method)
+                    save_design(mission, design, path)
+                    logger.info("designs without each agent added to %s", path)
                 return design
             logger.info("cached gains are %s, %s asked for: designing again", design.method, method)
         except GainDesignError as err:
@@ -57,6 +64,23 @@ def designed_gains(
         form=mission.design_form,
         method=chosen,
     )
+    if mission.member_loss is not None:
+        design = _with_reduced(mission, design, method)
     save_design(mission, design, path)
     logger.info("gains for %s written to %s", mission.name, path)
     return design
+
+
+def _with_reduced(mission: Mission, design: GainDesign, method: MethodChoice) -> GainDesign:
+    """``design`` with the designs of the formation without each single agent."""
+    from guidance.member_loss import design_reduced
+
+    logger.info("designing %s without each of its %d agents", mission.name, mission.agent_count)
+    reduced = design_reduced(
+        mission.formation,
+        mission.graph,
+        norm_bound=mission.norm_bound,
+        form=mission.design_form,
+        method=method,
+    )
+    return replace(design, reduced=reduced)

@@ -48,6 +48,31 @@ class GainDesign:
     """The bound on the spectral norm of A used in the design, 1/s."""
     method: DesignMethod = "exact"
     """exact (the SDP through cvxpy) or fast (the structured barrier method)."""
+    reduced: tuple[ReducedDesign, ...] = ()
+    """Designs of the graph with each single agent removed (``guidance.member_loss``), one
+    per agent in agent order; empty when the mission does not enable member loss."""
+
+    def reduced_for(self, removed: int) -> ReducedDesign | None:
+        """The design without agent ``removed``, or None if none was made."""
+        return next((r for r in self.reduced if r.removed == removed), None)
+
+
+@dataclass(frozen=True, eq=False)
+class ReducedDesign:
+    """The gains of the formation with one agent removed, or why there are none.
+
+    The reduced formation keeps the other agents in their order: its agent k is the
+    original agent ``kept[k]``.
+    """
+
+    removed: int
+    """The agent whose loss this design is for (original index)."""
+    kept: tuple[int, ...]
+    """The remaining agents (original indices), ascending: the reduced formation's order."""
+    design: GainDesign | None
+    """Verified gains on the reduced graph (its own indices), or None when it breaks."""
+    breaks: str | None = None
+    """Why the reduced formation cannot be stabilised (None when ``design`` is set)."""
 
 
 def verify_gains(

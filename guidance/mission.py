@@ -26,6 +26,7 @@ from guidance.formation import Formation, coincident_pairs
 from guidance.frames import GeodeticOrigin, compass_deg_to_enu_yaw_rad, unit_vector
 from guidance.gain_record import DESIGN_FORMS, DesignForm, GainDesign
 from guidance.graph import SensingGraph
+from guidance.member_loss import MemberLossConfig
 from guidance.navigation import DirectionPlan
 from guidance.safety import SafetyConfig
 
@@ -240,6 +241,8 @@ class Mission:
     """MAVLink link settings of the flight runs, or None for the tools' defaults."""
     safety: SafetyConfig | None = None
     """The horizontal safety filter (``safety``), or None: off unless the mission enables it."""
+    member_loss: MemberLossConfig | None = None
+    """Reduced gains when a member goes silent (``guidance.member_loss``), or None: off."""
 
     @property
     def agent_count(self) -> int:
@@ -531,6 +534,7 @@ def parse_mission(data: Any, source: str) -> Mission:
     )
     guidance.used.add("turn_gain_rad_per_m")
     scale_config = _scale_term(guidance, formation, graph)
+    member_loss = _member_loss(guidance)
     guidance.close()
     law = LawParameters(
         speed_m_s=speed,
@@ -591,7 +595,19 @@ def parse_mission(data: Any, source: str) -> Mission:
         content_hash=content_hash,
         links=links,
         safety=safety,
+        member_loss=member_loss,
     )
+
+
+def _member_loss(guidance: _Section) -> MemberLossConfig | None:
+    """``guidance.member_loss: {after_s}``: absent or null leaves it off."""
+    if not guidance.has("member_loss"):
+        guidance.used.add("member_loss")
+        return None
+    section = guidance.section("member_loss")
+    after = section.number("after_s", positive=True)
+    section.close()
+    return MemberLossConfig(after)
 
 
 def _scale_term(

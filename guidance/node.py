@@ -34,6 +34,7 @@ from guidance.frames import (
     geodetic_to_enu_m,
     rotate_into_frame,
 )
+from guidance.member_loss import MemberLossPlan, MemberLossTracker
 from guidance.navigation import DirectionPlan
 from guidance.safety import SafetyConfig, filter_command
 
@@ -167,6 +168,8 @@ class NodeConfig:
     safety: SafetyConfig | None = None
     """The horizontal safety filter on every aircraft heard (reports no older than
     neighbour_timeout_s), or None: off."""
+    member_loss: MemberLossPlan | None = None
+    """The gains to fly when one agent goes silent (guidance.member_loss), or None: off."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
@@ -180,6 +183,13 @@ class NodeConfig:
             raise NodeConfigError(f"agent {self.agent} is listed as its own neighbour")
         if self.plan.waypoints_m is not None and self.origin is None:
             raise NodeConfigError("a route needs the mission's origin to change legs")
+        if self.member_loss is not None and not (
+            self.member_loss.after_s > self.neighbour_timeout_s
+        ):
+            raise NodeConfigError(
+                f"member_loss after_s ({self.member_loss.after_s} s) must exceed "
+                f"neighbour_timeout_s ({self.neighbour_timeout_s} s)"
+            )
 
     @property
     def period_s(self) -> float:
@@ -228,6 +238,13 @@ class GuidanceNode:
         self._last_stale: tuple[int, ...] = ()
         self._first_decision_s: float | None = None
         self._waiting_reported = False
+        plan = config.member_loss
+        self._loss = None if plan is None else MemberLossTracker(plan, config.agent)
+
+    @property
+    def flying_without(self) -> int | None:
+        """The lost agent whose reduced gains the node flies, or None (full gains)."""
+        return None if self._loss is None else self._loss.flying_without
 
     @property
     def own(self) -> OwnState | None:
@@ -251,6 +268,8 @@ class GuidanceNode:
         self._waiting_reported = False
         self._last_mode = None
         self._last_stale = ()
+        if self._loss is not None:
+            self._loss.reset()
 
     def observe_own(self, state: OwnState) -> None:
         """A new own state from the autopilot (older reports than the latest are ignored)."""
@@ -261,6 +280,8 @@ class GuidanceNode:
     def observe_neighbour(self, report: NeighbourReport) -> None:
         """A report of another aircraft: the law uses its neighbours', the safety filter
         (when on) every aircraft's but its own."""
+        if self._loss is not None:
+            self._loss.heard(report.agent, report.time_s)
         if report.agent in self.config.gains.neighbours:
             reports = self._neighbours
         elif self.config.safety is not None and report.agent != self.config.agent:
@@ -304,9 +325,10 @@ class GuidanceNode:
         yaw = float(compass_rad_to_enu_yaw_rad(own.heading_rad))
         direction = rotate_into_frame(direction_enu, yaw)
         heading = np.array([1.0, 0.0])
+        gains = cfg.gains if self._loss is None else self._loss.gains(now_s, cfg.gains)
         stale = tuple(
             j
-            for j in cfg.gains.neighbours
+            for j in gains.neighbours
             if j not in self._neighbours
             or now_s - self._neighbours[j].time_s > cfg.neighbour_timeout_s
         )
@@ -316,9 +338,9 @@ class GuidanceNode:
                 now_s, SteeringMode.DIRECTION_ONLY, float(v), float(omega), own, stale, p_enu
             )
         else:
-            reports = [self._neighbours[j] for j in cfg.gains.neighbours]
+            reports = [self._neighbours[j] for j in gains.neighbours]
             relative = relative_positions_in_own_frame(own, reports, now_s)
-            v_f, omega_f = agent_command(relative, heading, direction, cfg.gains, cfg.law)
+            v_f, omega_f = agent_command(relative, heading, direction, gains, cfg.law)
             decision = Decision(
                 now_s, SteeringMode.FORMATION, v_f, omega_f, own, direction_enu=p_enu
             )

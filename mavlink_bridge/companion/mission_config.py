@@ -10,8 +10,11 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
 from guidance.frames import STANDARD_GRAVITY_M_S2
 from guidance.gain_record import GainDesign
+from guidance.member_loss import MemberLossPlan, agent_plan
 from guidance.mission import Mission, formation_law
 from guidance.node import NodeConfig
 from mavlink_bridge.companion.link import GuidanceLinkError, LinkConfig
@@ -42,7 +45,33 @@ def node_config(mission: Mission, design: GainDesign, agent: int, **settings: An
         plan=mission.plan,
         origin=origin,
         safety=mission.safety,
+        member_loss=member_loss_plan(mission, design, agent),
         **settings,
+    )
+
+
+def member_loss_plan(mission: Mission, design: GainDesign, agent: int) -> MemberLossPlan | None:
+    """``agent``'s share of the designs without each single agent, or None when the mission
+    does not enable member loss; GuidanceLinkError if the gains carry no such designs."""
+    config = mission.member_loss
+    if config is None:
+        return None
+    if not design.reduced:
+        raise GuidanceLinkError(
+            f"{mission.source}: guidance.member_loss is on but the gains hold no designs "
+            "without each agent: design again (formation design MISSION --export FILE)"
+        )
+    distances = (
+        None if mission.scale_term is None else np.array(mission.scale_term.edge_distances_m)
+    )
+    return agent_plan(
+        design.reduced,
+        agent,
+        mission.agent_count,
+        config.after_s,
+        mission.gain_scale,
+        mission.graph,
+        distances,
     )
 
 
