@@ -119,7 +119,7 @@ def design_reduced(
             except GainDesignError as err:
                 reason = f"losing agent {removed}: the reduced formation's design failed: {err}"
         if reason is not None:
-            logger.warning("member loss: %s; the others keep the full gains for it", reason)
+            logger.info("member loss: %s; the others keep the full gains for it", reason)
         out.append(ReducedDesign(removed, kept, design, reason))
     return tuple(out)
 
@@ -180,6 +180,7 @@ class MemberLossTracker:
         self.agent = agent
         self._heard_s: dict[int, float] = {}
         self._flying_without: int | None = None
+        self._unflyable_reported: tuple[int, ...] = ()
 
     @property
     def flying_without(self) -> int | None:
@@ -190,6 +191,7 @@ class MemberLossTracker:
         """Forget every time heard (the autopilot clock restarted)."""
         self._heard_s.clear()
         self._flying_without = None
+        self._unflyable_reported = ()
 
     def heard(self, agent: int, time_s: float) -> None:
         """A report of ``agent`` stamped ``time_s`` (autopilot clock) arrived."""
@@ -212,6 +214,18 @@ class MemberLossTracker:
         loss can be flown, else ``full``."""
         lost = self.lost(now_s)
         without = lost[0] if len(lost) == 1 and lost[0] in self.plan.gains_without else None
+        unflyable = lost if lost and without is None else ()
+        if unflyable and unflyable != self._unflyable_reported:
+            logger.warning(
+                "agent %d: agents %s silent for more than %.1f s at t = %.2f s: no design "
+                "without %s, full gains kept (neighbours of a lost agent fly along p)",
+                self.agent,
+                list(lost),
+                self.plan.after_s,
+                now_s,
+                "them" if len(lost) > 1 else "it",
+            )
+        self._unflyable_reported = unflyable
         if without != self._flying_without:
             if without is not None:
                 logger.warning(
@@ -226,9 +240,7 @@ class MemberLossTracker:
                 logger.warning(
                     "agent %d: %s at t = %.2f s: full gains back",
                     self.agent,
-                    f"agents {list(lost)} lost (no design for that)"
-                    if lost
-                    else f"agent {self._flying_without} heard again",
+                    f"agents {list(lost)} lost" if lost else f"agent {self._flying_without} heard",
                     now_s,
                 )
             self._flying_without = without
