@@ -38,13 +38,6 @@ from guidance.simulator import simulate_batch  # noqa: E402
 logger = logging.getLogger("bench_safety")
 CACHE = REPO / ".formation-cache" / "gains"
 SAFETY = SafetyConfig(distance_m=30.0, lookahead_m=15.0, gamma_per_s=0.3)
-SAFETY_RIGHT = SafetyConfig(distance_m=30.0, lookahead_m=15.0, gamma_per_s=0.3, right_offset_m=15.0)
-"""The barrier point also offset to the right (guidance.safety: the turn enters head-on)."""
-FILTERS: tuple[tuple[str, SafetyConfig | None], ...] = (
-    ("off", None),
-    ("on", SAFETY),
-    ("on, right 15 m", SAFETY_RIGHT),
-)
 
 
 def measure_cost(mission: Mission, traffic: int, decisions: int = 2000) -> dict[str, float]:
@@ -85,8 +78,7 @@ def measure_cost(mission: Mission, traffic: int, decisions: int = 2000) -> dict[
 def feasible_starts(
     mission: Mission, flights: int, spread: float, rng: np.random.Generator
 ) -> np.ndarray:
-    """(flights, n, 3) random starts meeting every filter's barrier at t = 0 (rejection
-    sampling), so that every filter of FILTERS flies the same starts."""
+    """(flights, n, 3) random starts meeting every barrier at t = 0 (rejection sampling)."""
     n = mission.agent_count
     side = spread * float(np.ptp(mission.formation.positions_m, axis=0).max())
     starts = np.empty((flights, n, 3))
@@ -94,20 +86,12 @@ def feasible_starts(
         while True:
             q = rng.uniform(-0.5 * side, 0.5 * side, (n, 2))
             yaw = rng.uniform(-np.pi, np.pi, n)
-            if all(_start_feasible(q, yaw, c) for _, c in FILTERS if c is not None):
+            ahead = q + SAFETY.lookahead_m * np.column_stack([np.cos(yaw), np.sin(yaw)])
+            gap = np.linalg.norm(q[None, :, :] - ahead[:, None, :], axis=-1) + np.eye(n) * 1e9
+            if np.min(gap) >= SAFETY.barrier_radius_m:
                 starts[f] = np.column_stack([q, yaw])
                 break
     return starts
-
-
-def _start_feasible(q: np.ndarray, yaw: np.ndarray, config: SafetyConfig) -> bool:
-    """Every B_ij >= 0 at t = 0: each barrier point clears D + |a - q| from every other."""
-    n = q.shape[0]
-    lx, ly = config.barrier_point_m()
-    cos, sin = np.cos(yaw), np.sin(yaw)
-    point = q + np.column_stack([lx * cos - ly * sin, lx * sin + ly * cos])
-    gap = np.linalg.norm(q[None, :, :] - point[:, None, :], axis=-1) + np.eye(n) * 1e9
-    return bool(np.min(gap) >= config.barrier_radius_m)
 
 
 def fly(
@@ -166,7 +150,7 @@ def main() -> int:
     for name in args.missions:
         mission = load_mission(REPO / "missions" / f"{name}.yaml")
         starts = feasible_starts(mission, args.flights, args.spread, np.random.default_rng(12))
-        for label, safety in FILTERS:
+        for label, safety in (("off", None), ("on", SAFETY)):
             sep, conv, wall = fly(mission, starts, safety, args.chunk)
             below = float(np.mean(sep < SAFETY.distance_m))
             ok = np.isfinite(conv)

@@ -875,17 +875,13 @@ def _link_fault(section: _Section, agent_count: int) -> LinkFault:
 
 
 def _safety(section: _Section, formation: Formation, plan: DirectionPlan) -> SafetyConfig:
-    """``safety: {distance_m, lookahead_m, gamma_per_s, right_offset_m (optional)}``: the
-    filter must leave the desired formation itself admissible, or it would fight the law."""
+    """``safety: {distance_m, lookahead_m, gamma_per_s}``: the filter must leave the desired
+    formation itself admissible, or it would fight the law for ever."""
     distance = section.number("distance_m", positive=True)
     lookahead = section.number("lookahead_m", positive=True)
     gamma = section.number("gamma_per_s", positive=True)
-    offset = section.number("right_offset_m") if section.has("right_offset_m") else 0.0
-    section.used.add("right_offset_m")
-    if offset < 0:
-        section.fail(section.key("right_offset_m"), f"must be >= 0, got {offset}")
     section.close()
-    config = SafetyConfig(distance, lookahead, gamma, offset)
+    config = SafetyConfig(distance, lookahead, gamma)
     q = formation.positions_m
     n = q.shape[0]
     gaps = np.linalg.norm(q[None, :, :] - q[:, None, :], axis=-1)[~np.eye(n, dtype=bool)]
@@ -898,9 +894,7 @@ def _safety(section: _Section, formation: Formation, plan: DirectionPlan) -> Saf
         )
     # In formation, flying along each leg's p, every look-ahead point must clear D + l.
     for direction in plan.leg_directions():
-        p = np.asarray(direction)
-        point = lookahead * p + offset * np.array([p[1], -p[0]])  # right of p is (p_y, -p_x)
-        ahead = q[:, None, :] + point[None, None, :]
+        ahead = q[:, None, :] + lookahead * np.asarray(direction)[None, None, :]
         clearance = np.linalg.norm(q[None, :, :] - ahead, axis=-1)
         clearance[np.eye(n, dtype=bool)] = np.inf
         i, j = np.unravel_index(int(np.argmin(clearance)), clearance.shape)
@@ -908,7 +902,7 @@ def _safety(section: _Section, formation: Formation, plan: DirectionPlan) -> Saf
             section.fail(
                 section.key("lookahead_m"),
                 f"in the desired formation agent {int(j)} is {clearance[i, j]:.1f} m from "
-                f"agent {int(i)}'s look-ahead point, less than distance_m + |look-ahead| = "
+                f"agent {int(i)}'s look-ahead point, less than distance_m + lookahead_m = "
                 f"{config.barrier_radius_m:.1f} m: reduce lookahead_m or distance_m",
             )
     return config

@@ -51,17 +51,6 @@ What is not guaranteed:
 - Wind: own motion is taken as airspeed along the heading, the other's as ground velocity.
 - Altitude: the filter is horizontal; aircraft on altitude layers are still separated by it.
 
-The right offset (``right_offset_m`` = s > 0, off by default): the barrier point is
-a_i = q_i + l h_i - s h_perp_i, to the right of the look-ahead point. In the own frame it
-moves at (v + s omega, l omega), so with d = q_j - a_i = (r_x - l, r_y + s)
-
-    2 d_x v + 2 (l d_y + s d_x) omega  <=  2 d . w_j + gamma B_ij,
-    B_ij = |d|^2 - (D + sqrt(l^2 + s^2))^2.
-
-Head-on (r_y = 0, d_x > 0) the turn-rate coefficient is 2 s (l + d_x) > 0 instead of 0:
-a right turn (omega < 0) now relaxes the constraint, and it does so for both aircraft,
-as the rules of the air ask. The same guarantee holds (B_ij >= 0 implies |q_j - q_i| >= D).
-
 Units: m, m/s, rad/s; own frame x forward, y left; omega positive counter-clockwise (ENU).
 """
 
@@ -103,34 +92,17 @@ class SafetyConfig:
     """Look-ahead l of the barrier's point a_i = q_i + l h_i, m (> 0: the turn acts through it)."""
     gamma_per_s: float
     """Class-K rate gamma of dB/dt >= -gamma B, 1/s (larger: the filter acts later, harder)."""
-    right_offset_m: float = 0.0
-    """s: the barrier point sits this far to the right of the look-ahead point, m (0: on the
-    heading, the Robotarium's point). With s > 0 the turn rate enters the constraint even on
-    the line of approach, and favours a right turn (see the module docstring)."""
 
     def __post_init__(self) -> None:
         for name in ("distance_m", "lookahead_m", "gamma_per_s"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise SafetyConfigError(f"safety.{name} must be positive and finite, got {value}")
-        if not (np.isfinite(self.right_offset_m) and self.right_offset_m >= 0):
-            raise SafetyConfigError(
-                f"safety.right_offset_m must be >= 0 and finite, got {self.right_offset_m}"
-            )
-
-    @property
-    def point_distance_m(self) -> float:
-        """|a_i - q_i| = sqrt(l^2 + s^2): how far the barrier point is from the UAV, m."""
-        return float(np.hypot(self.lookahead_m, self.right_offset_m))
 
     @property
     def barrier_radius_m(self) -> float:
-        """D + |a_i - q_i|: the radius the barrier point keeps from the other aircraft, m."""
-        return self.distance_m + self.point_distance_m
-
-    def barrier_point_m(self) -> FloatArray:
-        """(2,) the barrier point in the UAV's own frame (x forward, y left), m."""
-        return np.array([self.lookahead_m, -self.right_offset_m])
+        """D + l: the radius the look-ahead point keeps from the other aircraft, m."""
+        return self.distance_m + self.lookahead_m
 
 
 @dataclass(frozen=True)
@@ -166,12 +138,10 @@ def barrier_constraints(
             f"got {r.shape} and {w.shape}"
         )
     lookahead = config.lookahead_m
-    offset = config.right_offset_m
     dx = r[..., 0] - lookahead
-    dy = r[..., 1] + offset
+    dy = r[..., 1]
     barrier = dx * dx + dy * dy - config.barrier_radius_m**2
-    # In the own frame the point a = (l, -s) moves at (v + s omega, l omega).
-    a = np.stack([2.0 * dx, 2.0 * (lookahead * dy + offset * dx)], axis=-1)
+    a = np.stack([2.0 * dx, 2.0 * lookahead * dy], axis=-1)
     b = 2.0 * (dx * w[..., 0] + dy * w[..., 1]) + config.gamma_per_s * barrier
     return a, b, barrier
 
