@@ -34,6 +34,7 @@ from guidance.formation import Formation, coincident_pairs
 from guidance.frames import GeodeticOrigin, compass_deg_to_enu_yaw_rad, unit_vector
 from guidance.gain_record import DESIGN_FORMS, DesignForm, GainDesign
 from guidance.graph import SensingGraph
+from guidance.member_loss import MemberLossConfig
 from guidance.navigation import DirectionPlan
 from guidance.safety import SafetyConfig
 from guidance.shape_sequence import SequenceLaw, ShapeSequence, ShapeStage
@@ -84,6 +85,19 @@ class AircraftConfig:
     """Commanded altitude of every aircraft, m above mean sea level."""
     origin: GeodeticOrigin
     """Geodetic point of the mission's ENU origin."""
+    layers_msl_m: tuple[float, ...] | None = None
+    """Altitude layer of each agent (``aircraft.altitude_layers_m``), m above mean sea
+    level, agent order; None: every aircraft at ``altitude_msl_m``."""
+
+    def altitude_of(self, agent: int) -> float:
+        """The altitude agent ``agent`` flies at, m above mean sea level."""
+        return self.altitude_msl_m if self.layers_msl_m is None else self.layers_msl_m[agent]
+
+    def altitudes_msl_m(self, n: int) -> FloatArray:
+        """(n,) altitude each agent flies at, m above mean sea level."""
+        if self.layers_msl_m is None:
+            return np.full(n, self.altitude_msl_m)
+        return np.array(self.layers_msl_m, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -238,6 +252,8 @@ class Mission:
     """The horizontal safety filter (``safety``), or None: off unless the mission enables it."""
     shape_sequence: ShapeSequence | None = None
     """Formations to change to in flight (``shape_sequence``), or None for one formation."""
+    member_loss: MemberLossConfig | None = None
+    """Reduced gains when a member goes silent (``guidance.member_loss``), or None: off."""
 
     @property
     def agent_count(self) -> int:
@@ -531,6 +547,7 @@ def parse_mission(data: Any, source: str) -> Mission:
     scale_config = _scale_term(guidance, formation, graph)
     orientation = _orientation(guidance)
     _check_route_legs(guidance, plan, limits)
+    member_loss = _member_loss(guidance)
     guidance.close()
     law = LawParameters(
         speed_m_s=speed,
@@ -556,7 +573,7 @@ def parse_mission(data: Any, source: str) -> Mission:
     integrator = simulation.choice("integrator", INTEGRATORS)
     simulation.close()
 
-    aircraft = _aircraft(root.section("aircraft")) if root.has("aircraft") else None
+    aircraft = _aircraft(root.section("aircraft"), n) if root.has("aircraft") else None
     root.used.add("aircraft")
     wind = _wind(root.section("wind")) if root.has("wind") else None
     root.used.add("wind")
@@ -599,7 +616,19 @@ def parse_mission(data: Any, source: str) -> Mission:
         links=links,
         safety=safety,
         shape_sequence=shapes,
+        member_loss=member_loss,
     )
+
+
+def _member_loss(guidance: _Section) -> MemberLossConfig | None:
+    """``guidance.member_loss: {after_s}``: absent or null leaves it off."""
+    if not guidance.has("member_loss"):
+        guidance.used.add("member_loss")
+        return None
+    section = guidance.section("member_loss")
+    after = section.number("after_s", positive=True)
+    section.close()
+    return MemberLossConfig(after)
 
 
 def _scale_term(
@@ -806,9 +835,10 @@ def _initial_poses(section: _Section, n: int) -> InitialPoses:
     return InitialPoses(np.column_stack([positions, yaw]), seed)
 
 
-def _aircraft(section: _Section) -> AircraftConfig:
+def _aircraft(section: _Section, n: int) -> AircraftConfig:
     model = section.text("model")
     altitude = section.number("altitude_msl_m")
+    layers = _altitude_layers(section, n, altitude)
     origin = section.section("origin")
     latitude = origin.number("latitude_deg")
     longitude = origin.number("longitude_deg")
@@ -819,8 +849,30 @@ def _aircraft(section: _Section) -> AircraftConfig:
     origin.close()
     section.close()
     return AircraftConfig(
-        model, altitude, GeodeticOrigin(np.deg2rad(latitude), np.deg2rad(longitude), 0.0)
+        model, altitude, GeodeticOrigin(np.deg2rad(latitude), np.deg2rad(longitude), 0.0), layers
     )
+
+
+def _altitude_layers(section: _Section, n: int, base_msl_m: float) -> tuple[float, ...] | None:
+    """``aircraft.altitude_layers_m``: ``{spacing_m: s}`` puts agent i at altitude_msl_m +
+    i s; a list gives each agent's altitude above mean sea level, agent order."""
+    if not section.has("altitude_layers_m"):
+        section.used.add("altitude_layers_m")
+        return None
+    raw = section.raw("altitude_layers_m")
+    key = section.key("altitude_layers_m")
+    if isinstance(raw, dict):
+        layers = section.section("altitude_layers_m")
+        spacing = layers.number("spacing_m", positive=True)
+        layers.close()
+        return tuple(base_msl_m + i * spacing for i in range(n))
+    if not isinstance(raw, list):
+        section.fail(
+            key, f"expected {{spacing_m: s}} or a list of {n} altitudes (m MSL), got {_quote(raw)}"
+        )
+    if len(raw) != n:
+        section.fail(key, f"expected one altitude per agent ({n}), got {len(raw)}")
+    return tuple(section.to_number(f"{key}[{k}]", a) for k, a in enumerate(raw))
 
 
 def _wind(section: _Section) -> MissionWind:

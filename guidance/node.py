@@ -35,6 +35,7 @@ from guidance.frames import (
     geodetic_to_enu_m,
     rotate_into_frame,
 )
+from guidance.member_loss import MemberLossPlan, MemberLossTracker
 from guidance.navigation import DirectionPlan
 from guidance.safety import SafetyConfig, filter_command
 from guidance.shape_sequence import AgentShapes, StageClock, sequence_agent_command
@@ -174,6 +175,8 @@ class NodeConfig:
     max_latency_s: float = 3.0
     """Largest command latency the decisions compensate by prediction, s (a measured
     latency beyond it is clipped: predicting further is guessing)."""
+    member_loss: MemberLossPlan | None = None
+    """The gains to fly when one agent goes silent (guidance.member_loss), or None: off."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
@@ -189,6 +192,13 @@ class NodeConfig:
             raise NodeConfigError(f"agent {self.agent} is listed as its own neighbour")
         if self.plan.waypoints_m is not None and self.origin is None:
             raise NodeConfigError("a route needs the mission's origin to change legs")
+        if self.member_loss is not None and not (
+            self.member_loss.after_s > self.neighbour_timeout_s
+        ):
+            raise NodeConfigError(
+                f"member_loss after_s ({self.member_loss.after_s} s) must exceed "
+                f"neighbour_timeout_s ({self.neighbour_timeout_s} s)"
+            )
 
     @property
     def period_s(self) -> float:
@@ -264,6 +274,8 @@ class GuidanceNode:
         """Course rate of each neighbour from its successive reports, rad/s ENU (CCW)."""
         self._history: list[tuple[float, float]] = []
         """(state time s, commanded omega rad/s ENU) of the recent steering decisions."""
+        plan = config.member_loss
+        self._loss = None if plan is None else MemberLossTracker(plan, config.agent)
 
     @property
     def latency_s(self) -> float:
@@ -285,6 +297,11 @@ class GuidanceNode:
         """The own turn rate estimated from successive own states, rad/s (compass sense:
         positive clockwise)."""
         return self._yaw_rate_rad_s
+
+    @property
+    def flying_without(self) -> int | None:
+        """The lost agent whose reduced gains the node flies, or None (full gains)."""
+        return None if self._loss is None else self._loss.flying_without
 
     @property
     def own(self) -> OwnState | None:
@@ -312,6 +329,8 @@ class GuidanceNode:
         self._last_stale = ()
         self._yaw_rate_rad_s = 0.0
         self._history.clear()
+        if self._loss is not None:
+            self._loss.reset()
 
     def observe_own(self, state: OwnState) -> bool:
         """A new own state from the autopilot; True if it is the freshest by the autopilot's
@@ -331,6 +350,8 @@ class GuidanceNode:
     def observe_neighbour(self, report: NeighbourReport) -> None:
         """A report of another aircraft: the law uses its neighbours', the safety filter
         (when on) every aircraft's but its own."""
+        if self._loss is not None:
+            self._loss.heard(report.agent, report.time_s)
         if report.agent in self.config.gains.neighbours:
             reports = self._neighbours
         elif self.config.safety is not None and report.agent != self.config.agent:
@@ -406,9 +427,10 @@ class GuidanceNode:
         yaw = float(compass_rad_to_enu_yaw_rad(predicted.heading_rad))
         direction = rotate_into_frame(direction_enu, yaw)
         heading = np.array([1.0, 0.0])
+        gains = cfg.gains if self._loss is None else self._loss.gains(now_s, cfg.gains)
         stale = tuple(
             j
-            for j in cfg.gains.neighbours
+            for j in gains.neighbours
             if j not in self._neighbours
             or now_s - self._neighbours[j].time_s > cfg.neighbour_timeout_s
         )
@@ -418,11 +440,11 @@ class GuidanceNode:
                 now_s, SteeringMode.DIRECTION_ONLY, float(v), float(omega), own, stale, p_enu
             )
         else:
-            reports = [self._neighbours[j] for j in cfg.gains.neighbours]
+            reports = [self._neighbours[j] for j in gains.neighbours]
             rates = (
                 None
                 if self._latency_s <= 0
-                else np.array([self._neighbour_rates.get(j, 0.0) for j in cfg.gains.neighbours])
+                else np.array([self._neighbour_rates.get(j, 0.0) for j in gains.neighbours])
             )
             relative = relative_positions_in_own_frame(
                 predicted, reports, effect_s, displacement, rates
@@ -435,7 +457,7 @@ class GuidanceNode:
                     relative, heading, direction, cfg.shapes.stage_gains, progress, cfg.law
                 )
             else:
-                v_f, omega_f = agent_command(relative, heading, direction, cfg.gains, cfg.law)
+                v_f, omega_f = agent_command(relative, heading, direction, gains, cfg.law)
             decision = Decision(
                 now_s, SteeringMode.FORMATION, v_f, omega_f, own, direction_enu=p_enu
             )

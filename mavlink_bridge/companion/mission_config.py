@@ -9,8 +9,11 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from guidance.frames import bank_for_turn_rad
 from guidance.gain_record import GainDesign
+from guidance.member_loss import MemberLossPlan, agent_plan
 from guidance.mission import Mission, formation_law, sequence_law
 from guidance.node import NodeConfig
 from guidance.shape_sequence import AgentShapes
@@ -52,6 +55,7 @@ def node_config(
         origin=origin,
         safety=mission.safety,
         shapes=_agent_shapes(mission, stage_designs, agent),
+        member_loss=member_loss_plan(mission, design, agent),
         **settings,
     )
 
@@ -69,7 +73,40 @@ def _agent_shapes(
     return AgentShapes(mission.shape_sequence, tuple(law.agent_gains(agent) for law in laws))
 
 
+def member_loss_plan(mission: Mission, design: GainDesign, agent: int) -> MemberLossPlan | None:
+    """``agent``'s share of the designs without each single agent, or None when the mission
+    does not enable member loss; GuidanceLinkError if the gains carry no such designs."""
+    config = mission.member_loss
+    if config is None:
+        return None
+    if not design.reduced:
+        raise GuidanceLinkError(
+            f"{mission.source}: guidance.member_loss is on but the gains hold no designs "
+            "without each agent: design again (formation design MISSION --export FILE)"
+        )
+    distances = (
+        None if mission.scale_term is None else np.array(mission.scale_term.edge_distances_m)
+    )
+    return agent_plan(
+        design.reduced,
+        agent,
+        mission.agent_count,
+        config.after_s,
+        mission.gain_scale,
+        mission.graph,
+        distances,
+    )
+
+
 def link_config(mission: Mission, agent: int, **settings: Any) -> LinkConfig:
-    """The link of ``agent`` (system id agent + 1) with the mission's limits as the fallback;
-    ``settings`` are other LinkConfig fields (profile, neighbours, signing, ...)."""
+    """The link of ``agent`` (system id agent + 1) with the mission's limits as the fallback
+    and its altitude layer, if the mission has layers; ``settings`` are other LinkConfig
+    fields (profile, neighbours, signing, ...)."""
+    aircraft = mission.aircraft
+    if (
+        aircraft is not None
+        and aircraft.layers_msl_m is not None
+        and 0 <= agent < len(aircraft.layers_msl_m)
+    ):
+        settings = {"altitude_msl_m": aircraft.altitude_of(agent), **settings}
     return LinkConfig(target_system=agent + 1, fallback_limits=mission_limits(mission), **settings)

@@ -166,9 +166,13 @@ def replay_link(
     if not last_sent and previous_us is not None:
         # The node logs what a packet caused right after the packet, under its stamp: a
         # log that ends on a received packet may have been cut before those records (a
-        # truncated or still-growing log), so the replay's answer to it is not compared.
+        # truncated or still-growing log), so of the replay's commands under the last
+        # stamp only as many as the log kept are compared.
         end_s = units.us_to_s(previous_us)
-        replayed = [c for c in replayed if c.local_time_s != end_s]
+        logged_at_end = sum(1 for c in recorded if c.local_time_s == end_s)
+        at_end = [c for c in replayed if c.local_time_s == end_s]
+        cut = {id(c) for c in at_end[logged_at_end:]}
+        replayed = [c for c in replayed if id(c) not in cut]
     if not recorded:
         raise ReplayError(
             f"the log holds no steering command from system {system_id} component "
