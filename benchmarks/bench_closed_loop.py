@@ -37,6 +37,7 @@ import yaml
 from closed_loop.mission_fleet import build_fleet
 from fdm import AutopilotCommand
 from formation_cli.run_orchestration import RunSettings, fly, fly_in_memory
+from guidance.formation import jittered_grid
 from guidance.gain_cache import designed_gains
 from guidance.mission import Mission, load_mission
 from mavlink_bridge.autopilot.adsb import AdsbConfig
@@ -50,17 +51,9 @@ SPACING_M = 100.0
 def grid_mission(n: int, directory: Path, rng: np.random.Generator, radius_m: float | None) -> Path:
     """A mission of n J3Cub on a jittered grid, written to ``directory``; returns its path."""
     data: dict[str, Any] = yaml.safe_load(TEMPLATE.read_text(encoding="utf-8"))
-    cols = math.ceil(math.sqrt(n))
-    idx = np.arange(n)
-    positions = np.column_stack([idx % cols, idx // cols]).astype(float) * SPACING_M
-    positions += rng.normal(scale=5.0, size=positions.shape)
-    edges = []
-    for k in range(n):
-        r, c = divmod(k, cols)
-        for dr, dc in ((0, 1), (1, 0), (1, 1)):
-            j = (r + dr) * cols + (c + dc)
-            if c + dc < cols and j < n:
-                edges.append([k, j])
+    formation, graph = jittered_grid(n, rng, SPACING_M, jitter_m=5.0)
+    positions = formation.positions_m
+    edges = [list(e) for e in graph.edges]
     starts = positions * 1.3 + rng.normal(scale=20.0, size=positions.shape)
     headings = 90.0 + rng.uniform(-30.0, 30.0, size=n)
     data["name"] = f"bench-grid-{n}"

@@ -28,29 +28,13 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 from guidance.errors import GainDesignError
-from guidance.formation import Formation
+from guidance.formation import Formation, jittered_grid
 from guidance.gain_design import AUTO_EXACT_MAX_AGENTS, design_gains
 from guidance.graph import SensingGraph
 from guidance.mission import load_mission
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 SIZES = (6, 9, 20, 50, 100, 200, 500)
-
-
-def grid_formation(n: int, rng: np.random.Generator) -> tuple[Formation, SensingGraph]:
-    """n agents on a 10 m grid jittered by 1 m, 4-neighbour edges plus one diagonal per cell."""
-    cols = int(np.ceil(np.sqrt(n)))
-    idx = np.arange(n)
-    pos = np.column_stack([idx % cols, idx // cols]).astype(float) * 10.0
-    pos += rng.normal(scale=1.0, size=pos.shape)
-    edges = []
-    for k in range(n):
-        r, c = divmod(k, cols)
-        for dr, dc in ((0, 1), (1, 0), (1, 1)):
-            j = (r + dr) * cols + c + dc
-            if c + dc < cols and j < n:
-                edges.append((k, j))
-    return Formation.from_positions(pos), SensingGraph.from_edges(n, edges)
 
 
 def delaunay_formation(n: int, rng: np.random.Generator) -> tuple[Formation, SensingGraph]:
@@ -116,7 +100,7 @@ def cases(max_n: int, rng: np.random.Generator) -> list[tuple[str, Formation, Se
     for n in SIZES:
         if n < 20 or n > max_n:
             continue
-        for label, make in (("jittered grid", grid_formation), ("delaunay", delaunay_formation)):
+        for label, make in (("jittered grid", jittered_grid), ("delaunay", delaunay_formation)):
             formation, graph = make(n, rng)
             out.append((label, formation, graph))
     return out

@@ -37,7 +37,7 @@ from guidance.control_laws import (
     edge_terms,
     unicycle_command,
 )
-from guidance.formation import Formation
+from guidance.formation import Formation, jittered_grid
 from guidance.gain_design import design_gains
 from guidance.gains import EdgeGains
 from guidance.graph import SensingGraph
@@ -48,23 +48,6 @@ from guidance.simulator import simulate_batch, unicycle_rates
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 
 
-def grid_formation(n: int, rng: np.random.Generator) -> tuple[Formation, SensingGraph]:
-    """About n agents on a jittered grid, 4-neighbour edges plus one diagonal per cell."""
-    cols = int(np.ceil(np.sqrt(n)))
-    idx = np.arange(n)
-    pos = np.column_stack([idx % cols, idx // cols]).astype(float) * 10.0
-    pos += rng.normal(scale=1.0, size=pos.shape)
-    edges = []
-    for k in range(n):
-        r, c = divmod(k, cols)
-        for dr, dc in ((0, 1), (1, 0), (1, 1)):
-            rr, cc = r + dr, c + dc
-            j = rr * cols + cc
-            if cc < cols and j < n:
-                edges.append((k, j))
-    return Formation.from_positions(pos), SensingGraph.from_edges(n, edges)
-
-
 def design_table(rng: np.random.Generator) -> None:
     print("gain design (Clarabel, complex form unless noted)")
     print(f"{'n':>4} {'edges':>6} {'form':>8} {'gamma (1/s)':>12} {'time (s)':>9}")
@@ -73,7 +56,7 @@ def design_table(rng: np.random.Generator) -> None:
         m = load_mission(MISSIONS / f"{name}.yaml")
         cases.append((name, m.formation, m.graph))
     for n in (20, 50):
-        f, g = grid_formation(n, rng)
+        f, g = jittered_grid(n, rng)
         cases.append((f"grid{n}", f, g))
     for _, formation, graph in cases:
         for form in ("complex", "real"):
@@ -180,7 +163,7 @@ def throughput_table(rng: np.random.Generator) -> None:
     starts = triangle.initial.poses[None] + rng.normal(size=(flights, 6, 3)) * [5.0, 5.0, 1.0]
     limits = DubinsLimits(3.0, 5.0, np.pi / 4)
     n = 1000
-    formation, graph = grid_formation(n, rng)
+    formation, graph = jittered_grid(n, rng)
     gains = EdgeGains(
         graph, -rng.uniform(0.1, 1.0, len(graph.edges)), rng.normal(size=len(graph.edges)) * 0.1
     )

@@ -88,3 +88,24 @@ def coincident_pairs(positions_m: FloatArray, min_separation_m: float) -> list[t
     dist = np.linalg.norm(diff, axis=-1)
     i, j = np.nonzero(np.triu(dist < min_separation_m, k=1))
     return [(int(a), int(b)) for a, b in zip(i, j, strict=True)]
+
+
+def jittered_grid(
+    n: int, rng: np.random.Generator, spacing_m: float = 10.0, jitter_m: float = 1.0
+) -> tuple[Formation, SensingGraph]:
+    """n agents on a square grid of ``spacing_m`` (row by row, +x then +y), each coordinate
+    jittered by a normal of ``jitter_m``; the sensing graph has the 4-neighbour edges plus
+    one diagonal per cell (a generic formation the graph can stabilise). The benchmarks' and
+    tests' large formations."""
+    cols = int(np.ceil(np.sqrt(n)))
+    index = np.arange(n)
+    positions = np.column_stack([index % cols, index // cols]).astype(float) * spacing_m
+    positions += rng.normal(scale=jitter_m, size=positions.shape)
+    edges = []
+    for k in range(n):
+        r, c = divmod(k, cols)
+        for dr, dc in ((0, 1), (1, 0), (1, 1)):
+            j = (r + dr) * cols + c + dc
+            if c + dc < cols and j < n:
+                edges.append((k, j))
+    return Formation.from_positions(positions), SensingGraph.from_edges(n, edges)

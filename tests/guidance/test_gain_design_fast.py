@@ -13,7 +13,7 @@ import pytest
 
 from guidance import gain_design
 from guidance.errors import GainDesignError
-from guidance.formation import Formation
+from guidance.formation import Formation, jittered_grid
 from guidance.gain_cache import designed_gains
 from guidance.gain_design import AUTO_EXACT_MAX_AGENTS, design_gains, design_method
 from guidance.gain_design_fast import (
@@ -30,22 +30,6 @@ from guidance.gain_record import verify_gains
 from guidance.gains import EdgeGains
 from guidance.graph import SensingGraph
 from guidance.mission import Mission
-
-
-def jittered_grid(n: int, rng: np.random.Generator) -> tuple[Formation, SensingGraph]:
-    """n agents on a 10 m grid jittered by 1 m, 4-neighbour edges plus one diagonal per cell."""
-    cols = int(np.ceil(np.sqrt(n)))
-    idx = np.arange(n)
-    pos = np.column_stack([idx % cols, idx // cols]).astype(float) * 10.0
-    pos += rng.normal(scale=1.0, size=pos.shape)
-    edges = []
-    for k in range(n):
-        r, c = divmod(k, cols)
-        for dr, dc in ((0, 1), (1, 0), (1, 1)):
-            j = (r + dr) * cols + c + dc
-            if c + dc < cols and j < n:
-                edges.append((k, j))
-    return Formation.from_positions(pos), SensingGraph.from_edges(n, edges)
 
 
 def test_edge_traces_and_hessian_match_their_definitions(triangle: Mission) -> None:
