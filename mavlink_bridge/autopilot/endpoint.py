@@ -231,6 +231,9 @@ class Received:
     packets: list[bytes]
     """The datagram's packets whose frame and CRC held (what a .tlog can record; garbage
     and corrupted bytes are only counted)."""
+    accepted: int = 0
+    """Messages handled: CRC held and, with signing on, the signature too (0: the datagram
+    was garbage, or unsigned where signing is on)."""
 
 
 @dataclass(frozen=True)
@@ -440,7 +443,9 @@ class AutopilotEndpoint:
             setattr(self._counts, name, getattr(self._counts, name) + 1)
         for message in result.messages:
             self._handle(message, now_s)
-        return Received(replies=self._take_pending(), packets=result.packets)
+        return Received(
+            replies=self._take_pending(), packets=result.packets, accepted=len(result.messages)
+        )
 
     def tick(
         self, now_s: float, own: VehicleState, traffic: Sequence[TrafficTarget] = ()

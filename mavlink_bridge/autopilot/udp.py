@@ -40,6 +40,8 @@ class EndpointProtocol(asyncio.DatagramProtocol):
         """A second output that gets every packet sent (a ground station); never the peer."""
         self.on_received: Callable[[], None] | None = None
         """Called after each datagram is handled (the lockstep barrier waits on it)."""
+        self.ignored_datagrams = 0
+        """Datagrams from another sender than the client that held no valid packet."""
         self.datagrams_sent = 0
         self.bytes_sent = 0
         self.send_errors = 0
@@ -48,11 +50,19 @@ class EndpointProtocol(asyncio.DatagramProtocol):
         self._transport = cast(asyncio.DatagramTransport, transport)
 
     def datagram_received(self, data: bytes, addr: Address) -> None:
-        if addr != self.peer:
-            logger.info("sysid %d: client at %s:%d", self.endpoint.system_id, *addr[:2])
-        self.peer = (addr[0], addr[1])
         now_s = self._sim_time_s()
         received = self.endpoint.receive(data, now_s)
+        sender = (addr[0], addr[1])
+        if sender != self.peer:
+            # Only a sender of a well-formed packet (its CRC held) becomes the client, so
+            # garbage cannot redirect the telemetry of the aircraft. With signing on, an
+            # unsigned sender still gets telemetry (as ArduPilot's ports do) but its
+            # commands are refused by the endpoint.
+            if not received.packets:
+                self.ignored_datagrams += 1
+                return
+            logger.info("sysid %d: client at %s:%d", self.endpoint.system_id, *addr[:2])
+            self.peer = sender
         if self._tlog is not None:
             # A .tlog holds packets, not raw datagrams: garbage would desynchronise its
             # readers, so only well-formed packets are recorded (the rest is counted).
