@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -91,15 +92,22 @@ def coincident_pairs(positions_m: FloatArray, min_separation_m: float) -> list[t
 
 
 def jittered_grid(
-    n: int, rng: np.random.Generator, spacing_m: float = 10.0, jitter_m: float = 1.0
+    n: int,
+    rng: np.random.Generator,
+    spacing_m: float = 10.0,
+    jitter_m: float = 1.0,
+    *,
+    row_sign: Literal[1, -1] = 1,
 ) -> tuple[Formation, SensingGraph]:
-    """n agents on a square grid of ``spacing_m`` (row by row, +x then +y), each coordinate
-    jittered by a normal of ``jitter_m``; the sensing graph has the 4-neighbour edges plus
-    one diagonal per cell (a generic formation the graph can stabilise). The benchmarks' and
-    tests' large formations."""
+    """n agents on a square grid of ``spacing_m`` (row by row: along +x, the rows stepping
+    along +y, or along -y with ``row_sign`` -1), each coordinate jittered by a normal of
+    ``jitter_m``; the sensing graph has the 4-neighbour edges plus one diagonal per cell (a
+    generic formation the graph can stabilise). The benchmarks', tests' and convergence
+    study's large formations."""
     cols = int(np.ceil(np.sqrt(n)))
     index = np.arange(n)
-    positions = np.column_stack([index % cols, index // cols]).astype(float) * spacing_m
+    positions = np.column_stack([index % cols, row_sign * (index // cols)]).astype(float)
+    positions *= spacing_m
     positions += rng.normal(scale=jitter_m, size=positions.shape)
     edges = []
     for k in range(n):

@@ -15,8 +15,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from guidance.formation import Formation
-from guidance.graph import SensingGraph
+from guidance.formation import jittered_grid
 
 MISSIONS_DIR = Path(__file__).resolve().parent.parent / "missions"
 SIZES = (20, 100)
@@ -26,25 +25,11 @@ JITTER_M = 1.0
 """Standard deviation of the jitter of each coordinate, m."""
 
 
-def jittered_grid(n: int, rng: np.random.Generator) -> tuple[Formation, SensingGraph]:
-    """n agents on a SPACING_M grid jittered by JITTER_M; 4-neighbour and diagonal edges."""
-    cols = int(np.ceil(np.sqrt(n)))
-    index = np.arange(n)
-    positions = np.column_stack([index % cols, -(index // cols)]).astype(float) * SPACING_M
-    positions += rng.normal(scale=JITTER_M, size=positions.shape)
-    edges = []
-    for k in range(n):
-        r, c = divmod(k, cols)
-        for dr, dc in ((0, 1), (1, 0), (1, 1)):
-            j = (r + dr) * cols + c + dc
-            if c + dc < cols and j < n:
-                edges.append((k, j))
-    return Formation.from_positions(positions), SensingGraph.from_edges(n, edges)
-
-
 def mission_data(n: int, seed: int, duration_s: float) -> dict[str, object]:
     """A mission of the paper's law on an n-agent jittered grid, started from the grid."""
-    formation, graph = jittered_grid(n, np.random.default_rng(seed))
+    formation, graph = jittered_grid(
+        n, np.random.default_rng(seed), SPACING_M, JITTER_M, row_sign=-1
+    )
     q = formation.positions_m
     start = np.random.default_rng([seed, 1])
     return {
