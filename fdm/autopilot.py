@@ -39,7 +39,7 @@ import numpy.typing as npt
 
 from fdm.envelope import Envelope
 from fdm.trim_data import TrimTable
-from guidance.frames import STANDARD_GRAVITY_M_S2
+from guidance.frames import bank_for_turn_rad, turn_rate_for_bank_rad_s
 
 _log = logging.getLogger(__name__)
 
@@ -382,7 +382,7 @@ class Autopilot:
         # body rates of a coordinated level turn at the measured bank
         # (roll bounded for the tangent: far outside the envelope it would blow up)
         phi_b = _clip(phi, -_ROLL_BOUND_RAD, _ROLL_BOUND_RAD)
-        turn_rate_coord = STANDARD_GRAVITY_M_S2 * np.tan(phi_b) / v_safe
+        turn_rate_coord = turn_rate_for_bank_rad_s(phi_b, v_safe)
         q_turn = turn_rate_coord * np.sin(phi) * np.cos(theta)
         elev_ff = np.interp(v_equiv, self.trim.airspeed_m_s, self.trim.elevator)
         elev_raw = (
@@ -400,12 +400,11 @@ class Autopilot:
 
         # ---- turn rate (or bank) -> bank reference -> aileron
         omega_lim = np.minimum(
-            env.omega_max_rad_s,
-            STANDARD_GRAVITY_M_S2 * math.tan(env.bank_limit_rad) / v_safe,
+            env.omega_max_rad_s, turn_rate_for_bank_rad_s(env.bank_limit_rad, v_safe)
         )
         omega_cmd = _clip(self._cmd_turn_rate, -omega_lim, omega_lim)
         e_omega = omega_cmd - psidot
-        phi_nominal = np.arctan(omega_cmd * v_safe / STANDARD_GRAVITY_M_S2)
+        phi_nominal = bank_for_turn_rad(v_safe, omega_cmd)
         phi_target = _clip(
             np.where(self._bank_mode, self._cmd_bank, phi_nominal + self._i_turn),
             -env.bank_limit_rad,
