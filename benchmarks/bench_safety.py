@@ -76,7 +76,11 @@ def measure_cost(mission: Mission, traffic: int, decisions: int = 2000) -> dict[
 
 
 def feasible_starts(
-    mission: Mission, flights: int, spread: float, rng: np.random.Generator
+    mission: Mission,
+    flights: int,
+    spread: float,
+    rng: np.random.Generator,
+    safety: SafetyConfig = SAFETY,
 ) -> np.ndarray:
     """(flights, n, 3) random starts meeting every barrier at t = 0 (rejection sampling)."""
     n = mission.agent_count
@@ -86,9 +90,9 @@ def feasible_starts(
         while True:
             q = rng.uniform(-0.5 * side, 0.5 * side, (n, 2))
             yaw = rng.uniform(-np.pi, np.pi, n)
-            ahead = q + SAFETY.lookahead_m * np.column_stack([np.cos(yaw), np.sin(yaw)])
+            ahead = q + safety.lookahead_m * np.column_stack([np.cos(yaw), np.sin(yaw)])
             gap = np.linalg.norm(q[None, :, :] - ahead[:, None, :], axis=-1) + np.eye(n) * 1e9
-            if np.min(gap) >= SAFETY.barrier_radius_m:
+            if np.min(gap) >= safety.barrier_radius_m:
                 starts[f] = np.column_stack([q, yaw])
                 break
     return starts
@@ -130,9 +134,15 @@ def main() -> int:
     parser.add_argument("--spread", type=float, default=3.0, help="start square / formation")
     parser.add_argument("--missions", nargs="+", default=["j3cub-triangle", "j3cub-grid"])
     parser.add_argument("--skip-cost", action="store_true")
+    parser.add_argument("--distance-m", type=float, default=SAFETY.distance_m)
+    parser.add_argument("--lookahead-m", type=float, default=SAFETY.lookahead_m)
+    parser.add_argument("--gamma-per-s", type=float, default=SAFETY.gamma_per_s)
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    print(f"safety: {SAFETY}")
+    safety_on = SafetyConfig(
+        distance_m=args.distance_m, lookahead_m=args.lookahead_m, gamma_per_s=args.gamma_per_s
+    )
+    print(f"safety: {safety_on}")
     if not args.skip_cost:
         triangle = load_mission(REPO / "missions" / "j3cub-triangle.yaml")
         for traffic in (2, 5, 19):
@@ -149,10 +159,12 @@ def main() -> int:
     print("|---|---|---|---|---|---|---|---|")
     for name in args.missions:
         mission = load_mission(REPO / "missions" / f"{name}.yaml")
-        starts = feasible_starts(mission, args.flights, args.spread, np.random.default_rng(12))
-        for label, safety in (("off", None), ("on", SAFETY)):
+        starts = feasible_starts(
+            mission, args.flights, args.spread, np.random.default_rng(12), safety_on
+        )
+        for label, safety in (("off", None), ("on", safety_on)):
             sep, conv, wall = fly(mission, starts, safety, args.chunk)
-            below = float(np.mean(sep < SAFETY.distance_m))
+            below = float(np.mean(sep < safety_on.distance_m))
             ok = np.isfinite(conv)
             median = float(np.median(conv[ok])) if np.any(ok) else math.nan
             print(
