@@ -111,7 +111,11 @@ from mavlink_bridge.wire.ardupilot import (
 from mavlink_bridge.wire.framing import DropReason, decode_datagram
 from mavlink_bridge.wire.messages import FirmwareVersion, encode_flight_sw_version
 from mavlink_bridge.wire.modes import IMPLEMENTED_MODES, PlaneMode
-from mavlink_bridge.wire.signing import SignatureVerifier, SigningConfig
+from mavlink_bridge.wire.signing import (
+    UNSIGNED_ALLOWED_MESSAGE_IDS,
+    SignatureVerifier,
+    SigningConfig,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -234,6 +238,9 @@ class Received:
     accepted: int = 0
     """Messages handled: CRC held and, with signing on, the signature too (0: the datagram
     was garbage, or unsigned where signing is on)."""
+    verified: int = 0
+    """Of those, messages whose signature verified (0 with signing off; RADIO_STATUS,
+    accepted unsigned, does not count): who may take an aircraft's telemetry over."""
 
 
 @dataclass(frozen=True)
@@ -441,10 +448,17 @@ class AutopilotEndpoint:
         for reason in result.drops:
             name = _DROP_COUNTERS[reason]
             setattr(self._counts, name, getattr(self._counts, name) + 1)
+        verified = 0
+        signing = self._verifier is not None
         for message in result.messages:
             self._handle(message, now_s)
+            if signing and message.get_msgId() not in UNSIGNED_ALLOWED_MESSAGE_IDS:
+                verified += 1
         return Received(
-            replies=self._take_pending(), packets=result.packets, accepted=len(result.messages)
+            replies=self._take_pending(),
+            packets=result.packets,
+            accepted=len(result.messages),
+            verified=verified,
         )
 
     def tick(

@@ -15,6 +15,12 @@ know that it is in lockstep, and flies a real autopilot unchanged.
 Before the first step the runner waits until every endpoint has a client (each node's
 first HEARTBEAT), so that every node starts at simulated time 0.
 
+With link faults (:mod:`mavlink_bridge.network.faults`), the barrier's own exchange is
+not faulted: its requests go past the downlink's faults and the answers to them
+(:func:`is_timesync_answer`) past the uplink's. They are the simulator's clock, not the
+link's traffic (the in-memory network, which needs no barrier, has none of them); the
+node's own TIMESYNC requests, and the endpoint's answers to them, are faulted as any packet.
+
 A node that does not answer within ``deadline_s`` of wall time is a stall: counted per
 agent, logged with the agent, the simulated time and the reason, and the run goes on
 without waiting for it (as it would against a real autopilot, whose clock does not wait).
@@ -28,11 +34,25 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from mavlink_bridge.autopilot.udp import EndpointProtocol
+from mavlink_bridge.wire.framing import V1_MARKER, V2_MARKER, first_message_id
 
 logger = logging.getLogger(__name__)
 
+TIMESYNC_ID = 111
+"""MAVLINK_MSG_ID_TIMESYNC."""
 MAX_ROUNDS_PER_STEP = 50
 """Barrier rounds in one step before the step is taken as stalled (a reply loop)."""
+
+
+def is_timesync_answer(datagram: bytes) -> bool:
+    """Whether ``datagram`` starts with a TIMESYNC answer (tc1 != 0). The endpoints send no
+    TIMESYNC requests of their own, so from a node these answer the barrier's."""
+    if first_message_id(datagram) != TIMESYNC_ID:
+        return False
+    header = 10 if datagram[0] == V2_MARKER else 6 if datagram[0] == V1_MARKER else 0
+    # tc1, an int64, is the payload's first field (MAVLink 2 trims trailing zero bytes).
+    tc1 = datagram[header : header + min(8, datagram[1])]
+    return any(tc1)
 
 
 @dataclass
@@ -117,7 +137,7 @@ class Lockstep:
             sent_after_request: dict[int, int] = {}
             for agent in waiting:
                 protocol = self._protocols[agent]
-                protocol.send(protocol.endpoint.timesync_request(token), now_s)
+                protocol.send(protocol.endpoint.timesync_request(token), now_s, faults=False)
                 sent_after_request[agent] = protocol.datagrams_sent
             self.stats.rounds += len(waiting)
 
@@ -144,7 +164,7 @@ class Lockstep:
                 continue
             self._token += 1
             self._dead[agent] = self._token
-            protocol.send(protocol.endpoint.timesync_request(self._token), now_s)
+            protocol.send(protocol.endpoint.timesync_request(self._token), now_s, faults=False)
 
     def _stall(self, agent: int, now_s: float, token: int, reason: str) -> None:
         self._dead[agent] = token

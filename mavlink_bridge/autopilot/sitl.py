@@ -31,13 +31,15 @@ from typing import Literal
 
 import numpy as np
 
+from guidance.mission import LinkFault
 from mavlink_bridge.autopilot.adsb import AdsbConfig, TrafficTarget
 from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint, EndpointConfig, EndpointCounters
 from mavlink_bridge.autopilot.gcs import GcsProtocol, open_gcs
-from mavlink_bridge.autopilot.lockstep import Lockstep, LockstepStats
+from mavlink_bridge.autopilot.lockstep import Lockstep, LockstepStats, is_timesync_answer
+from mavlink_bridge.autopilot.peer_guard import FloodLimit
 from mavlink_bridge.autopilot.px4_personality import Px4Endpoint
 from mavlink_bridge.autopilot.tcp import EndpointTcpServer
-from mavlink_bridge.autopilot.udp import EndpointProtocol
+from mavlink_bridge.autopilot.udp import EndpointProtocol, UdpCounters
 from mavlink_bridge.autopilot.vehicle import (
     AutopilotCommand,
     VehicleFleet,
@@ -45,6 +47,7 @@ from mavlink_bridge.autopilot.vehicle import (
     aircraft_states,
 )
 from mavlink_bridge.errors import MavlinkBridgeError
+from mavlink_bridge.network.faults import FaultChannel, FaultCounters, link_channels
 from mavlink_bridge.wire import units
 from mavlink_bridge.wire.modes import PlaneMode
 from mavlink_bridge.wire.signing import SigningConfig, current_signing_timestamp, load_key
@@ -117,6 +120,13 @@ class SitlConfig:
     lockstep_connect_s: float = 8.0
     """Lockstep: wall time to wait for every node's first datagram before the first step, s
     (under the nodes' own 10 s HEARTBEAT timeout)."""
+    flood_limit: FloodLimit = field(default_factory=FloodLimit)
+    """Per-source token bucket of every UDP port, on the simulated clock
+    (:mod:`mavlink_bridge.autopilot.peer_guard`)."""
+    faults: tuple[LinkFault, ...] = ()
+    """Faults injected on each aircraft's autopilot link over UDP, both directions, as the
+    in-memory network injects them (the runner's ``fault_rng`` draws them). The shared
+    network's faults are not injected here (its relay is not in this process)."""
 
     def __post_init__(self) -> None:
         if self.autopilot not in AUTOPILOT_KINDS:
@@ -147,6 +157,10 @@ class SitlStats:
     """What the lockstep barrier waited for; None when free-running."""
     reason: str = "stopped"
     """Why it stopped: "duration", "condition" (``stop_when``) or "stopped" (asked to)."""
+    udp: tuple[UdpCounters, ...] = ()
+    """What each aircraft's UDP port refused or rate-limited, index = agent index."""
+    faults: dict[str, FaultCounters] = field(default_factory=dict)
+    """Fault counters by channel name ("autopilot agent 0 down"), channels with faults."""
 
     @property
     def real_time_factor(self) -> float:
@@ -201,9 +215,16 @@ class SitlRunner:
     """Serves a fleet over MAVLink: bind with :meth:`start`, run with :meth:`run`."""
 
     def __init__(
-        self, fleet: VehicleFleet, config: SitlConfig, rng: np.random.Generator | None = None
+        self,
+        fleet: VehicleFleet,
+        config: SitlConfig,
+        rng: np.random.Generator | None = None,
+        fault_rng: np.random.Generator | None = None,
     ) -> None:
-        """``rng`` draws ADS-B noise; one child generator per aircraft is spawned from it."""
+        """``rng`` draws ADS-B noise; one child generator per aircraft is spawned from it.
+        ``fault_rng`` draws ``config.faults`` (one child per channel, spawned as the
+        in-memory network spawns them: :func:`mavlink_bridge.network.faults.link_channels`)."""
+        self._fault_rng = fault_rng
         self.fleet = fleet
         self.config = config
         self._stop = asyncio.Event()
@@ -221,6 +242,7 @@ class SitlRunner:
             else float(math.floor(time.time()))  # a whole second: logs of two runs align
         )
         self._executor: ThreadPoolExecutor | None = None
+        self._fault_channels: list[FaultChannel] = []
         self.gcs: GcsProtocol | None = None
         self._signing: SigningConfig | None = None
         if config.signing_key_file is not None:
@@ -272,7 +294,11 @@ class SitlRunner:
                     tlog = TlogWriter(self.config.tlog_dir / f"sysid{system_id}.tlog")
                     self._tlogs.append(tlog)
                 protocol = EndpointProtocol(
-                    endpoint, lambda: self.fleet.time_s, self._log_time_us, tlog
+                    endpoint,
+                    lambda: self.fleet.time_s,
+                    self._log_time_us,
+                    tlog,
+                    self.config.flood_limit,
                 )
                 port = 0 if self.config.base_port == 0 else self.config.base_port + index
                 await loop.create_datagram_endpoint(
@@ -288,6 +314,7 @@ class SitlRunner:
                     self.tcp_servers.append(tcp)
                     base = self.config.tcp_base_port
                     await tcp.start(self.config.host, 0 if base == 0 else base + index)
+            self._attach_faults()
             if self.config.gcs is not None:
                 self.gcs = await open_gcs(
                     self.config.gcs, self._protocols, lambda: self.fleet.time_s
@@ -301,6 +328,19 @@ class SitlRunner:
         for system_id, tcp in enumerate(self.tcp_servers, start=1):
             logger.info("sysid %d: %s", system_id, tcp.connection_string)
         return strings
+
+    def _attach_faults(self) -> None:
+        if not self.config.faults:
+            return
+        rng = self._fault_rng if self._fault_rng is not None else np.random.default_rng(0)
+        channels = link_channels(self.config.faults, len(self._protocols), rng)
+        for index, protocol in enumerate(self._protocols):
+            protocol.up, protocol.down = channels.up[index], channels.down[index]
+            if self.config.lockstep:
+                protocol.exempt_up = is_timesync_answer
+        self._fault_channels = [c for c in channels.all() if c.active]
+        if any(c.active for c in (*channels.shared_up, *channels.shared_down)):
+            logger.warning("faults on the shared network are not injected by the SITL")
 
     def stop(self) -> None:
         """Ask :meth:`run` to return after the current step (safe from any callback)."""
@@ -331,7 +371,13 @@ class SitlRunner:
                 self.fleet.set_command(index, command)
                 self._last_commands[index] = command
 
+    def _release_held(self) -> None:
+        now_s = self.fleet.time_s
+        for protocol in self._protocols:
+            protocol.release(now_s)
+
     def _step_once(self) -> None:
+        self._release_held()
         self._apply_commands()
         self.fleet.step(self.config.step_s)
         self._publish()
@@ -339,6 +385,7 @@ class SitlRunner:
     async def _step_offloaded(self, loop: asyncio.AbstractEventLoop) -> None:
         # Only this coroutine touches the fleet, so while the step runs in a worker
         # thread the loop may serve datagrams (which touch endpoints only).
+        self._release_held()
         self._apply_commands()
         if self._executor is None:
             self._executor = ThreadPoolExecutor(1, thread_name_prefix="fleet-step")
@@ -413,6 +460,8 @@ class SitlRunner:
             counters=tuple(e.counters for e in self.endpoints),
             lockstep=None if lockstep is None else lockstep.stats,
             reason=reason,
+            udp=tuple(p.counters for p in self._protocols),
+            faults={c.name: c.counters for c in self._fault_channels},
         )
 
 

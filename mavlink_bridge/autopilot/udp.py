@@ -1,22 +1,67 @@
 """Asyncio UDP adapter: moves datagrams between a socket and one sans-I/O endpoint.
 
-Like ArduPilot SITL's "udp in" ports, the endpoint binds a port and answers to whatever
-address last sent to it; until a client has sent something, telemetry is dropped.
+Like ArduPilot SITL's "udp in" ports, the endpoint binds a port and answers its client;
+until a client has sent something, telemetry is dropped. Who the client is, and how much
+one sender may make the port parse, is decided by :mod:`mavlink_bridge.autopilot.peer_guard`
+(only a sender of a valid packet, signed where signing is on, takes the telemetry; a
+flood is rate-limited per source, on the simulated clock).
+
+Faults (:mod:`mavlink_bridge.network.faults`): with ``up``/``down`` channels set, the
+adapter injects the link's faults itself, as the in-memory network does: a datagram from
+the socket goes through ``up`` before the endpoint sees it, a packet to the client through
+``down``; a copy delayed past the current simulated time waits until :meth:`release` is
+called at a later step. The endpoint's tlog records what it sent before the ``down``
+faults and what it received after the ``up`` faults, as the in-memory network's does.
 """
 
 from __future__ import annotations
 
 import asyncio
+import heapq
 import logging
 from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
 from typing import cast
 
 from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint
+from mavlink_bridge.autopilot.peer_guard import (
+    Address,
+    Admission,
+    FloodLimit,
+    FloodLimiter,
+    PeerSelector,
+)
+from mavlink_bridge.network.faults import FaultChannel
 from mavlink_bridge.wire.tlog import TlogWriter
 
 logger = logging.getLogger(__name__)
 
-Address = tuple[str, int]
+
+@dataclass(frozen=True)
+class UdpCounters:
+    """What one aircraft's UDP port refused before or instead of handling, since start."""
+
+    ignored_datagrams: int
+    """From another sender than the client, with no valid packet."""
+    refused_unsigned: int
+    """From another sender, unsigned, while a signed client holds the port."""
+    refused_bad_signature: int
+    """From another sender, wrongly signed, while a signed client holds the port."""
+    rate_limited: int
+    """Dropped unparsed by the flood limit, all sources."""
+    rate_limited_by_source: dict[str, int]
+    """The same by ``host:port``."""
+
+
+@dataclass(order=True)
+class _Held:
+    """A datagram the faults delayed past the current simulated time."""
+
+    due_s: float
+    order: int
+    data: bytes = field(compare=False)
+    sender: Address | None = field(compare=False)
+    """Who sent it (up); None: a packet for the client (down)."""
 
 
 class EndpointProtocol(asyncio.DatagramProtocol):
@@ -28,41 +73,92 @@ class EndpointProtocol(asyncio.DatagramProtocol):
         sim_time_s: Callable[[], float],
         log_time_us: Callable[[float], int],
         tlog: TlogWriter | None = None,
+        flood_limit: FloodLimit | None = None,
     ) -> None:
-        """``sim_time_s`` reads the simulation clock; ``log_time_us`` maps it to tlog time."""
+        """``sim_time_s`` reads the simulation clock; ``log_time_us`` maps it to tlog time;
+        ``flood_limit``: the per-source rate limit (None: the default one)."""
         self.endpoint = endpoint
         self._sim_time_s = sim_time_s
         self._log_time_us = log_time_us
         self._tlog = tlog
         self._transport: asyncio.DatagramTransport | None = None
-        self.peer: Address | None = None
+        self.selector = PeerSelector(signing=endpoint.config.signing is not None)
+        self.limiter = FloodLimiter(flood_limit or FloodLimit())
         self.mirror: Callable[[list[bytes]], None] | None = None
         """A second output that gets every packet sent (a ground station); never the peer."""
         self.on_received: Callable[[], None] | None = None
         """Called after each datagram is handled (the lockstep barrier waits on it)."""
-        self.ignored_datagrams = 0
-        """Datagrams from another sender than the client that held no valid packet."""
+        self.up: FaultChannel | None = None
+        """Faults on datagrams from the socket (node to autopilot); None: none."""
+        self.down: FaultChannel | None = None
+        """Faults on packets to the client (autopilot to node); None: none."""
+        self.exempt_up: Callable[[bytes], bool] | None = None
+        """Datagrams that pass ``up`` unfaulted (the lockstep barrier's TIMESYNC answers)."""
+        self._held: list[_Held] = []
+        self._order = 0
         self.datagrams_sent = 0
         self.bytes_sent = 0
         self.send_errors = 0
+
+    @property
+    def peer(self) -> Address | None:
+        """The client: where telemetry goes (None until one has sent a valid packet)."""
+        return self.selector.peer
+
+    @property
+    def ignored_datagrams(self) -> int:
+        """Datagrams from another sender than the client that held no valid packet."""
+        return self.selector.invalid
+
+    @property
+    def counters(self) -> UdpCounters:
+        """Snapshot of what the port refused."""
+        s = self.selector
+        return UdpCounters(
+            ignored_datagrams=s.invalid,
+            refused_unsigned=s.refused_unsigned,
+            refused_bad_signature=s.refused_bad_signature,
+            rate_limited=self.limiter.dropped,
+            rate_limited_by_source=dict(self.limiter.dropped_by_source),
+        )
+
+    @property
+    def held(self) -> int:
+        """Datagrams the faults are still delaying (both directions)."""
+        return len(self._held)
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self._transport = cast(asyncio.DatagramTransport, transport)
 
     def datagram_received(self, data: bytes, addr: Address) -> None:
         now_s = self._sim_time_s()
-        received = self.endpoint.receive(data, now_s)
         sender = (addr[0], addr[1])
-        if sender != self.peer:
-            # Only a sender of a well-formed packet (its CRC held) becomes the client, so
-            # garbage cannot redirect the telemetry of the aircraft. With signing on, an
-            # unsigned sender still gets telemetry (as ArduPilot's ports do) but its
-            # commands are refused by the endpoint.
-            if not received.packets:
-                self.ignored_datagrams += 1
-                return
-            logger.info("sysid %d: client at %s:%d", self.endpoint.system_id, *addr[:2])
-            self.peer = sender
+        # Before anything is parsed: a flood costs a dictionary look-up per datagram.
+        if not self.limiter.allow(sender, now_s):
+            return
+        up = self.up
+        if up is not None and up.active and not (self.exempt_up and self.exempt_up(data)):
+            for due_s, copy in up.send(data, now_s):
+                if due_s <= now_s:
+                    self._deliver(copy, sender, now_s)
+                else:
+                    self._hold(due_s, copy, sender)
+            return
+        self._deliver(data, sender, now_s)
+
+    def _deliver(self, data: bytes, sender: Address, now_s: float) -> None:
+        received = self.endpoint.receive(data, now_s)
+        admission = self.selector.admit(sender, received.packets, received.verified)
+        if admission is Admission.INVALID:
+            return
+        if admission is Admission.PINNED:
+            logger.info("sysid %d: client at %s:%d", self.endpoint.system_id, *sender)
+        elif not admission.handled:
+            # Its packets were counted by the endpoint (and any command refused there);
+            # they are not the client's conversation, so they stay out of its tlog.
+            if self.on_received is not None:
+                self.on_received()
+            return
         if self._tlog is not None:
             # A .tlog holds packets, not raw datagrams: garbage would desynchronise its
             # readers, so only well-formed packets are recorded (the rest is counted).
@@ -73,6 +169,20 @@ class EndpointProtocol(asyncio.DatagramProtocol):
         if self.on_received is not None:
             self.on_received()
 
+    def _hold(self, due_s: float, data: bytes, sender: Address | None) -> None:
+        self._order += 1
+        heapq.heappush(self._held, _Held(due_s, self._order, data, sender))
+
+    def release(self, now_s: float) -> None:
+        """Deliver what the faults delayed until ``now_s`` (simulated), in order of arrival."""
+        held = self._held
+        while held and held[0].due_s <= now_s + 1e-12:
+            item = heapq.heappop(held)
+            if item.sender is None:
+                self._transmit([item.data])
+            else:
+                self._deliver(item.data, item.sender, now_s)
+
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable after a client went away: keep serving, it may come back.
         self.send_errors += 1
@@ -81,21 +191,38 @@ class EndpointProtocol(asyncio.DatagramProtocol):
     def connection_lost(self, exc: Exception | None) -> None:
         self._transport = None
 
-    def send(self, packets: Iterable[bytes], now_s: float) -> None:
-        """Send packets to the current peer (dropped while there is none) and the mirror."""
+    def send(self, packets: Iterable[bytes], now_s: float, *, faults: bool = True) -> None:
+        """Send packets to the current peer (dropped while there is none) and the mirror;
+        ``faults=False``: past the ``down`` faults (the lockstep barrier's own requests)."""
         if self.mirror is not None:
             packets = list(packets)
             self.mirror(packets)
+        if self._transport is None or self.peer is None:
+            return
+        packets = list(packets)
+        if self._tlog is not None:
+            stamp_us = self._log_time_us(now_s)
+            for packet in packets:
+                self._tlog.write(stamp_us, packet)
+        down = self.down
+        if not faults or down is None or not down.active:
+            self._transmit(packets)
+            return
+        for packet in packets:
+            for due_s, copy in down.send(packet, now_s):
+                if due_s <= now_s:
+                    self._transmit([copy])
+                else:
+                    self._hold(due_s, copy, None)
+
+    def _transmit(self, packets: Iterable[bytes]) -> None:
         transport, peer = self._transport, self.peer
         if transport is None or peer is None:
             return
-        stamp_us = self._log_time_us(now_s)
         for packet in packets:
             transport.sendto(packet, peer)
             self.datagrams_sent += 1
             self.bytes_sent += len(packet)
-            if self._tlog is not None:
-                self._tlog.write(stamp_us, packet)
 
     @property
     def port(self) -> int | None:

@@ -187,6 +187,41 @@ def applies(fault: LinkFault, link: str, direction: FaultDirection, agent: int |
     return agent is None or fault.agents is None or agent in fault.agents
 
 
+@dataclass(frozen=True)
+class LinkChannels:
+    """The fault channels of a fleet's links, index = agent index."""
+
+    up: list[FaultChannel]
+    """Autopilot link, node to autopilot."""
+    down: list[FaultChannel]
+    """Autopilot link, autopilot to node (telemetry, ADS-B, replies)."""
+    shared_up: list[FaultChannel]
+    """Shared network, node to the network."""
+    shared_down: list[FaultChannel]
+    """Shared network, network to the node."""
+
+    def all(self) -> list[FaultChannel]:
+        """Every channel, in the order above."""
+        return [*self.up, *self.down, *self.shared_up, *self.shared_down]
+
+
+def link_channels(
+    faults: Sequence[LinkFault], agents: int, rng: np.random.Generator
+) -> LinkChannels:
+    """Every channel of ``agents`` aircraft, one child generator of ``rng`` each, spawned in
+    the order of :class:`LinkChannels` (adding a fault never changes another channel's
+    draws). The in-memory network and the SITL over UDP both build theirs here, so a seed
+    injects the same faults into the same packets in either."""
+    n = agents
+    generators = rng.spawn(4 * n)
+    return LinkChannels(
+        up=[channel(faults, "autopilot", "up", i, generators[i]) for i in range(n)],
+        down=[channel(faults, "autopilot", "down", i, generators[n + i]) for i in range(n)],
+        shared_up=[channel(faults, "shared", "up", i, generators[2 * n + i]) for i in range(n)],
+        shared_down=[channel(faults, "shared", "down", i, generators[3 * n + i]) for i in range(n)],
+    )
+
+
 def channel(
     faults: Sequence[LinkFault],
     link: str,

@@ -39,7 +39,7 @@ from mavlink_bridge.autopilot.adsb import TrafficTarget
 from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint
 from mavlink_bridge.autopilot.vehicle import AutopilotCommand, VehicleFleet, aircraft_states
 from mavlink_bridge.companion.link import GuidanceLink, LinkOutput
-from mavlink_bridge.network.faults import FaultChannel, FaultCounters, channel
+from mavlink_bridge.network.faults import FaultChannel, FaultCounters, link_channels
 from mavlink_bridge.wire import units
 from mavlink_bridge.wire.tlog import TlogWriter
 
@@ -111,16 +111,10 @@ class MemoryNetwork:
         """Called with (agent, decisions) as each link decides (e.g. a command log)."""
         self.stats = MemoryStats()
         n = len(endpoints)
-        generators = (rng or np.random.default_rng(0)).spawn(4 * n)
-        self._up = [channel(faults, "autopilot", "up", i, generators[i]) for i in range(n)]
-        self._down = [channel(faults, "autopilot", "down", i, generators[n + i]) for i in range(n)]
-        self._shared_up = [
-            channel(faults, "shared", "up", i, generators[2 * n + i]) for i in range(n)
-        ]
-        self._shared_down = [
-            channel(faults, "shared", "down", i, generators[3 * n + i]) for i in range(n)
-        ]
-        for ch in (*self._up, *self._down, *self._shared_up, *self._shared_down):
+        channels = link_channels(faults, n, rng or np.random.default_rng(0))
+        self._up, self._down = channels.up, channels.down
+        self._shared_up, self._shared_down = channels.shared_up, channels.shared_down
+        for ch in channels.all():
             if ch.active:
                 self.stats.channels[ch.name] = ch.counters
         logs = logs or MemoryLogs()
