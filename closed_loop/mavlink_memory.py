@@ -24,6 +24,7 @@ from mavlink_bridge.autopilot.sitl import SitlConfig, build_endpoints
 from mavlink_bridge.autopilot.vehicle import VehicleFleet
 from mavlink_bridge.companion import mission_config
 from mavlink_bridge.companion.link import GuidanceLink
+from mavlink_bridge.network.faults import fault_generator
 from mavlink_bridge.network.memory import MemoryLogs, MemoryNetwork
 
 MEMORY_EPOCH_S = 1_893_456_000.0
@@ -67,10 +68,9 @@ def memory_network(
     agent (e.g. ``{"profile": "velocity"}``). The mission's ``links.faults`` are injected.
     ``stage_designs``: the gains of every stage of the mission's shape_sequence.
     """
-    fleet_rng, adsb_rng, fault_rng = np.random.default_rng(seed).spawn(3)
+    fleet_rng, adsb_rng = np.random.default_rng(seed).spawn(2)
     links = mission.links
-    if links is not None and links.fault_seed is not None:
-        fault_rng = np.random.default_rng(links.fault_seed)
+    fault_rng = fault_generator(None if links is None else links.fault_seed, seed)
     if fleet is None:
         fleet = FdmFleetVehicle(build_fleet(mission, rng=fleet_rng))
     profile = (link_settings or {}).get("profile", "ardupilot")

@@ -19,6 +19,12 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from formation_cli.fault_flags import (
+    FaultFlagError,
+    add_fault_arguments,
+    fault_argv,
+    with_fault_flags,
+)
 from formation_cli.flight_evaluation import (
     MISSION_FILE_NAME,
     FlightReport,
@@ -90,8 +96,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--seed",
         type=int,
         default=0,
-        help="seed of the turbulence, ADS-B noise and link faults, --network memory "
-        "(default: %(default)s)",
+        help="seed of the turbulence, ADS-B noise and (without --fault-seed or the mission's "
+        "links.fault_seed) link faults (default: %(default)s)",
     )
     parser.add_argument(
         "--margin-s", type=float, default=20.0, help="simulated s after convergence"
@@ -111,6 +117,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="a ground station for the whole fleet, e.g. udpout:127.0.0.1:14550 "
         "(see formation sitl --gcs; default: off)",
     )
+    add_fault_arguments(parser)
     parser.set_defaults(handler=run_command)
 
 
@@ -118,6 +125,11 @@ def run_command(args: argparse.Namespace) -> int:
     """Fly the mission end to end; see the module docstring."""
     mission_path = Path(args.mission).resolve()
     mission = load_mission(mission_path)
+    try:
+        mission = with_fault_flags(mission, args)
+    except FaultFlagError as exc:
+        logger.error("%s", exc)
+        return EXIT_USAGE
     if mission.aircraft is None:
         logger.error("%s has no aircraft section: fly it with `formation sim`", mission_path)
         return EXIT_USAGE
@@ -143,6 +155,8 @@ def run_command(args: argparse.Namespace) -> int:
         gcs=args.gcs,
         clock=args.clock,
         network=args.network,
+        seed=args.seed,
+        fault_flags=tuple(fault_argv(args)),
     )
     out = new_run_directory(args.runs_dir, mission.name).resolve()
     shutil.copyfile(mission_path, out / MISSION_FILE_NAME)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 import os
 import signal
@@ -123,6 +124,11 @@ class RunSettings:
     machine's load); realtime: it runs at ``speedup`` and the monitor decides the stop."""
     network: str = "udp"
     """udp: processes and sockets (:func:`fly`); memory: one process (:func:`fly_in_memory`)."""
+    seed: int = 0
+    """Seed of the SITL's turbulence, ADS-B noise and (without a fault seed) link faults."""
+    fault_flags: tuple[str, ...] = ()
+    """The netem-style fault flags given (:mod:`formation_cli.fault_flags`), passed on to
+    ``formation sitl``, which reads the mission's links.faults itself."""
 
 
 @dataclass
@@ -140,7 +146,8 @@ class RunOutcome:
     """Stopped by Ctrl-C."""
     faults: dict[str, dict[str, int]] = field(default_factory=dict)
     """What the fault injection did, by channel ("autopilot agent 0 down", ...): the
-    counts of :class:`mavlink_bridge.network.faults.FaultCounters` (in memory only)."""
+    counts of :class:`mavlink_bridge.network.faults.FaultCounters` (over UDP, as the SITL
+    reported them in logs/sitl-faults.json)."""
 
 
 def exit_status(outcome: RunOutcome, converged: bool) -> int:
@@ -204,9 +211,11 @@ def sitl_argv(
     clock: str = "realtime",
     stop_margin_s: float | None = None,
     autopilot: str = "ardupilot",
+    extra: Sequence[str] = (),
 ) -> list[str]:
     """Command line of the SITL fleet: ``formation sitl`` in a child process; ``autopilot``
-    is the endpoints' personality (px4 for the px4 profile)."""
+    is the endpoints' personality (px4 for the px4 profile); ``extra``: more flags (the
+    seed, the fault flags)."""
     flags = [
         "--clock",
         clock,
@@ -227,6 +236,7 @@ def sitl_argv(
         f"{duration_s:g}",
         *(["--gcs", gcs] if gcs is not None else []),
         *(["--autopilot", autopilot] if autopilot != "ardupilot" else []),
+        *extra,
     ]
     return python_command("-m", "formation_cli.main", "sitl", str(mission), *flags)
 
@@ -621,12 +631,14 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
     (out / "tlogs").mkdir(exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
     n = mission.agent_count
-    if mission.links is not None and mission.links.faults:
+    if mission.links is not None and any(f.link == "shared" for f in mission.links.faults):
         logger.warning(
-            "%s: links.faults are injected by the in-memory network only "
-            "(formation run --network memory); this UDP run flies without them",
+            "%s: links.faults on the shared network are injected by the in-memory network "
+            "only (formation run --network memory); this UDP run flies without them (the "
+            "autopilot links' faults are injected by the SITL)",
             mission.source,
         )
+    faults_json = out / "logs" / "sitl-faults.json"
     guides: list[Child] = []
     sitls: list[Child] = []
     hub: HubThread | None = None
@@ -670,6 +682,13 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
             if settings.clock == "lockstep" and settings.stop_at_convergence
             else None,
             autopilot_for_profile(settings.profile),
+            [
+                "--seed",
+                str(settings.seed),
+                "--faults-json",
+                str(faults_json),
+                *settings.fault_flags,
+            ],
         )
         sitls.append(start_child("sitl", argv, out / "logs" / "sitl.log"))
         links = read_sitl_announcement(sitls[0], n, SITL_READY_TIMEOUT_S)
@@ -689,8 +708,23 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
         stop_children([sitls, guides])
         if hub is not None:
             hub.stop()
+    outcome.faults = read_sitl_faults(faults_json)
+    for name, counts in outcome.faults.items():
+        logger.info("faults on %s: %s", name, counts)
     logger.info("stopped: %s", outcome.reason)
     return outcome
+
+
+def read_sitl_faults(path: Path) -> dict[str, dict[str, int]]:
+    """What the SITL's fault injection did (its --faults-json); {} if it wrote nothing."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return {}
+    except (OSError, ValueError) as exc:
+        logger.warning("%s: unreadable (%s): the faults injected are not reported", path, exc)
+        return {}
+    return {str(k): {str(n): int(c) for n, c in v.items()} for k, v in data.items()}
 
 
 # ---------------------------------------------------------------- the run in memory

@@ -19,6 +19,7 @@ optional ``links`` section, else from the defaults.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import math
 import sys
@@ -29,6 +30,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from closed_loop.mission_fleet import build_fleet, enu_state
+from formation_cli.fault_flags import FaultFlagError, add_fault_arguments, with_fault_flags
 from formation_cli.run_directory import new_run_directory
 from guidance.metrics import ConvergenceWatch
 from guidance.mission import LinksConfig, Mission, load_mission
@@ -42,6 +44,8 @@ from mavlink_bridge.autopilot.sitl import (
     SitlConfigError,
     serve_sitl,
 )
+from mavlink_bridge.autopilot.udp import UdpCounters
+from mavlink_bridge.network.faults import FaultConfigError, fault_generator
 from mavlink_bridge.wire.signing import SigningKeyError
 
 logger = logging.getLogger(__name__)
@@ -75,6 +79,20 @@ def convergence_stop(
         return watch.update(time_s, enu_state(fleet.fdm_fleet.state(), origin).position_m[:, :2])
 
     return stop_when
+
+
+_NOTHING_REFUSED = UdpCounters(0, 0, 0, 0, {})
+
+
+def refusal_summary(index: int, udp: UdpCounters) -> str:
+    """One line of the stop summary: what agent ``index``'s UDP port refused."""
+    sources = ", ".join(f"{k} {v}" for k, v in sorted(udp.rate_limited_by_source.items()))
+    return (
+        f"agent {index} UDP port: {udp.rate_limited} datagrams rate-limited"
+        f"{f' ({sources})' if sources else ''}, {udp.ignored_datagrams} invalid from others, "
+        f"{udp.refused_unsigned} unsigned and {udp.refused_bad_signature} wrongly signed "
+        "refused as client"
+    )
 
 
 def agent_line(index: int, connection: str) -> str:
@@ -205,6 +223,15 @@ def register(subparsers: Any) -> None:
         "fixed-wing OFFBOARD: its modes, setpoint handling and offboard-loss failsafe; "
         "docs/node.md) (default: %(default)s)",
     )
+    parser.add_argument(
+        "--faults-json",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="on exit, write what the fault injection did there, by channel (as "
+        "metrics.json's faults_injected; default: not written)",
+    )
+    add_fault_arguments(parser)
     parser.set_defaults(handler=sitl_command)
 
 
@@ -232,6 +259,10 @@ def sitl_command(args: argparse.Namespace) -> int:
         except GcsConnectionError as exc:
             return _usage_error(f"--gcs: {exc}")
     mission = load_mission(args.mission)
+    try:
+        mission = with_fault_flags(mission, args)
+    except FaultFlagError as exc:
+        return _usage_error(str(exc))
     links = mission.links or LinksConfig()
     defaults = AdsbConfig()
     base_port = _first(args.base_port, links.base_port, DEFAULT_BASE_PORT)
@@ -280,17 +311,21 @@ def sitl_command(args: argparse.Namespace) -> int:
             lockstep=args.clock == "lockstep",
             tcp_base_port=args.tcp_base_port,
             autopilot=args.autopilot,
+            faults=links.faults,
         )
+        if links.faults:
+            logger.info("injecting %d link fault(s) over UDP", len(links.faults))
         stats = serve_sitl(
             fleet,
             config,
             adsb_rng,
+            fault_generator(links.fault_seed, args.seed),
             duration_s=args.duration_s,
             stop_when=stop_when,
             on_started=announce,
             on_tcp_started=tcp_connections.extend,
         )
-    except (SitlConfigError, SigningKeyError) as exc:
+    except (SitlConfigError, SigningKeyError, FaultConfigError) as exc:
         return _usage_error(str(exc))
     except OSError as exc:  # a port taken, typically
         tcp = "" if args.tcp_base_port is None else f" or TCP base port {args.tcp_base_port}"
@@ -301,6 +336,14 @@ def sitl_command(args: argparse.Namespace) -> int:
         stats.wall_time_s,
         stats.real_time_factor,
     )
+    for index, udp in enumerate(stats.udp):
+        if udp != _NOTHING_REFUSED:
+            logger.info("%s", refusal_summary(index, udp))
+    for name, counts in stats.faults.items():
+        logger.info("faults on %s: %s", name, counts.as_dict())
+    if args.faults_json is not None:
+        report = {name: counts.as_dict() for name, counts in stats.faults.items()}
+        args.faults_json.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     reason = "converged" if stats.reason == "condition" else stats.reason
     sys.stdout.write(f"{STOPPED_LINE} {reason}\n")
     sys.stdout.flush()

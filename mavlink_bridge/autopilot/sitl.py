@@ -469,6 +469,7 @@ async def run_sitl(
     fleet: VehicleFleet,
     config: SitlConfig,
     rng: np.random.Generator | None = None,
+    fault_rng: np.random.Generator | None = None,
     *,
     duration_s: float | None = None,
     stop_event: asyncio.Event | None = None,
@@ -483,7 +484,7 @@ async def run_sitl(
     every port is bound, e.g. to print them; ``on_tcp_started`` the TCP ones (with
     ``config.tcp_base_port``), just before. Sockets and tlogs are closed on return.
     """
-    runner = SitlRunner(fleet, config, rng)
+    runner = SitlRunner(fleet, config, rng, fault_rng)
     strings = await runner.start()
     if on_tcp_started is not None:
         on_tcp_started(runner.tcp_connection_strings())
@@ -511,6 +512,7 @@ def serve_sitl(
     fleet: VehicleFleet,
     config: SitlConfig,
     rng: np.random.Generator | None = None,
+    fault_rng: np.random.Generator | None = None,
     *,
     duration_s: float | None = None,
     stop_when: Callable[[float], bool] | None = None,
@@ -533,6 +535,7 @@ def serve_sitl(
                 fleet,
                 config,
                 rng,
+                fault_rng,
                 duration_s=duration_s,
                 stop_event=stop,
                 stop_when=stop_when,

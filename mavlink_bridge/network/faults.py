@@ -187,6 +187,20 @@ def applies(fault: LinkFault, link: str, direction: FaultDirection, agent: int |
     return agent is None or fault.agents is None or agent in fault.agents
 
 
+FAULT_SPAWN_INDEX = 2
+"""Without a fault seed, the faults are drawn from child 2 of ``default_rng(seed)`` (the
+fleet's turbulence is child 0, the ADS-B noise child 1)."""
+
+
+def fault_generator(fault_seed: int | None, seed: int) -> np.random.Generator:
+    """The generator of a run's faults: ``default_rng(fault_seed)`` (``links.fault_seed``,
+    ``--fault-seed``) if set, else child :data:`FAULT_SPAWN_INDEX` of ``default_rng(seed)``
+    (``--seed``). The in-memory network and ``formation sitl`` both draw theirs here."""
+    if fault_seed is not None:
+        return np.random.default_rng(fault_seed)
+    return np.random.default_rng(seed).spawn(FAULT_SPAWN_INDEX + 1)[FAULT_SPAWN_INDEX]
+
+
 @dataclass(frozen=True)
 class LinkChannels:
     """The fault channels of a fleet's links, index = agent index."""
