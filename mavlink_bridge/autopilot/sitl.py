@@ -39,7 +39,7 @@ from mavlink_bridge.autopilot.lockstep import Lockstep, LockstepStats, is_timesy
 from mavlink_bridge.autopilot.peer_guard import FloodLimit
 from mavlink_bridge.autopilot.px4_personality import Px4Endpoint
 from mavlink_bridge.autopilot.tcp import EndpointTcpServer
-from mavlink_bridge.autopilot.udp import EndpointProtocol, UdpCounters
+from mavlink_bridge.autopilot.udp import EndpointProtocol, UdpCounters, open_endpoint_socket
 from mavlink_bridge.autopilot.vehicle import (
     AutopilotCommand,
     VehicleFleet,
@@ -281,7 +281,6 @@ class SitlRunner:
 
     async def start(self) -> list[str]:
         """Create the endpoints and bind their ports; returns the connection strings."""
-        loop = asyncio.get_running_loop()
         try:
             for index, endpoint in enumerate(
                 build_endpoints(
@@ -301,10 +300,7 @@ class SitlRunner:
                     self.config.flood_limit,
                 )
                 port = 0 if self.config.base_port == 0 else self.config.base_port + index
-                await loop.create_datagram_endpoint(
-                    lambda p=protocol: p,  # type: ignore[misc]
-                    local_addr=(self.config.host, port),
-                )
+                await open_endpoint_socket(protocol, self.config.host, port)
                 self._protocols.append(protocol)
                 self._last_commands.append(None)
                 if self.config.tcp_base_port is not None:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import heapq
 import logging
+import socket
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import cast
@@ -35,6 +36,12 @@ from mavlink_bridge.network.faults import FaultChannel
 from mavlink_bridge.wire.tlog import TlogWriter
 
 logger = logging.getLogger(__name__)
+
+MAX_DRAIN = 512
+"""Datagrams read per readiness of a socket before the loop does anything else."""
+MAX_DATAGRAM_BYTES = 65535
+RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
+"""Receive buffer asked for each endpoint socket (Linux caps it at net.core.rmem_max)."""
 
 
 @dataclass(frozen=True)
@@ -235,3 +242,92 @@ class EndpointProtocol(asyncio.DatagramProtocol):
         """Close the socket."""
         if self._transport is not None:
             self._transport.close()
+
+
+class DrainingDatagramTransport(asyncio.DatagramTransport):
+    """A non-blocking UDP socket that reads every waiting datagram when it is readable.
+
+    asyncio's own datagram transport reads one datagram per turn of the event loop, so a
+    flood of 10,000 datagrams/s needs 10,000 turns/s of the whole SITL loop (fleet steps
+    included) just to be read; when the loop falls behind, the kernel's buffer fills and
+    drops the client's datagrams with the junk, before any rate limit can tell them apart.
+    This one drains up to :data:`MAX_DRAIN` datagrams per readiness, so a rate-limited
+    source costs a ``recvfrom`` and a dictionary look-up per datagram.
+    """
+
+    def __init__(
+        self,
+        loop: asyncio.AbstractEventLoop,
+        sock: socket.socket,
+        protocol: asyncio.DatagramProtocol,
+    ) -> None:
+        super().__init__()
+        self._loop = loop
+        self._sock = sock
+        self._protocol = protocol
+        self._closing = False
+        loop.add_reader(sock.fileno(), self._read_ready)
+
+    def _read_ready(self) -> None:
+        for _ in range(MAX_DRAIN):
+            if self._closing:
+                return
+            try:
+                data, addr = self._sock.recvfrom(MAX_DATAGRAM_BYTES)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:  # ICMP errors of earlier sends surface here
+                self._protocol.error_received(exc)
+                continue
+            self._protocol.datagram_received(data, addr)
+
+    def sendto(self, data: bytes | bytearray | memoryview, addr: object = None) -> None:
+        if self._closing:
+            return
+        try:
+            self._sock.sendto(data, addr)  # type: ignore[call-overload]
+        except (BlockingIOError, InterruptedError) as exc:
+            self._protocol.error_received(exc)  # the send buffer is full: dropped, as UDP
+        except OSError as exc:
+            self._protocol.error_received(exc)
+
+    def get_extra_info(self, name: str, default: object = None) -> object:
+        if name == "sockname":
+            return self._sock.getsockname()
+        if name == "socket":
+            return self._sock
+        return default
+
+    def is_closing(self) -> bool:
+        return self._closing
+
+    def close(self) -> None:
+        if self._closing:
+            return
+        self._closing = True
+        self._loop.remove_reader(self._sock.fileno())
+        self._sock.close()
+        self._protocol.connection_lost(None)
+
+    def abort(self) -> None:
+        self.close()
+
+
+async def open_endpoint_socket(
+    protocol: asyncio.DatagramProtocol, host: str, port: int
+) -> DrainingDatagramTransport:
+    """Bind ``host:port`` (0: any free port) for ``protocol``, with a receive buffer of
+    :data:`RECEIVE_BUFFER_BYTES` (capped by the kernel's net.core.rmem_max) so that a burst
+    waits in the kernel rather than being dropped while a fleet step runs."""
+    loop = asyncio.get_running_loop()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
+        sock.bind((host, port))
+        sock.setblocking(False)
+    except OSError:
+        sock.close()
+        raise
+    transport = DrainingDatagramTransport(loop, sock, protocol)
+    protocol.connection_made(transport)
+    return transport

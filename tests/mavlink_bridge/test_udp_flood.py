@@ -8,13 +8,16 @@ test sets (dyadic steps, so the token arithmetic is exact).
 
 from __future__ import annotations
 
+import asyncio
+import socket
+
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.autopilot.peer_guard import FloodLimit, FloodLimiter, PeerGuardConfigError
 from mavlink_bridge.autopilot.sitl import SitlConfig, build_endpoints
 from mavlink_bridge.autopilot.standin_fleet import line_abreast
-from mavlink_bridge.autopilot.udp import EndpointProtocol
+from mavlink_bridge.autopilot.udp import MAX_DRAIN, EndpointProtocol, open_endpoint_socket
 from mavlink_bridge.autopilot.vehicle import aircraft_states
 
 STEP_S = 1 / 64
@@ -88,3 +91,34 @@ def test_sources_are_limited_apart_and_the_table_stays_bounded() -> None:
 def test_flood_limits_out_of_range_are_errors(rate_hz: float, burst: int) -> None:
     with pytest.raises(PeerGuardConfigError):
         FloodLimit(rate_hz, burst)
+
+
+class Counting(asyncio.DatagramProtocol):
+    def __init__(self) -> None:
+        self.received: list[bytes] = []
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        self.received.append(data)
+
+
+def test_one_readiness_drains_what_waits_so_a_flood_does_not_fill_the_kernel_buffer() -> None:
+    """asyncio's datagram transport reads one datagram per turn of the loop: a SITL loop
+    busy with fleet steps fell behind a 10,000/s flood, and the kernel dropped the node's
+    datagrams with the junk (lockstep stalls of the flooded agent in bench_flood.py)."""
+
+    async def scenario() -> tuple[int, int]:
+        protocol = Counting()
+        transport = await open_endpoint_socket(protocol, "127.0.0.1", 0)
+        try:
+            port = int(transport.get_extra_info("sockname")[1])  # type: ignore[index]
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
+                for k in range(MAX_DRAIN + 88):
+                    sender.sendto(k.to_bytes(2, "big"), ("127.0.0.1", port))
+            transport._read_ready()  # what the loop calls once the socket is readable
+            first = len(protocol.received)
+            transport._read_ready()
+            return first, len(protocol.received)
+        finally:
+            transport.close()
+
+    assert asyncio.run(scenario()) == (MAX_DRAIN, MAX_DRAIN + 88)
