@@ -7,8 +7,9 @@ agent 0's port, a second socket sends it junk datagrams at ``--rate`` per wall s
 ``--flood-s`` wall seconds (or until the run ends). The table gives, per row: convergence,
 the final formation error, the time in failsafe, the flooder's datagrams sent, the SITL's
 count of them dropped unparsed by the per-source rate limit and of those parsed and found
-invalid (logs/sitl.log's stop summary), and the node traffic per simulated second (the
-largest over agents, from the endpoints' tlogs: what the rate limit must leave room for).
+invalid (logs/sitl.log's stop summary), the node traffic per simulated second (the
+largest over agents, from the endpoints' tlogs: what the rate limit must leave room for),
+and the lockstep stalls by agent (a node's answer not in within 2 s of wall time).
 
 Target (issue 15): the flood leaves the formation error below 2 % and the failsafe time at
 zero.
@@ -38,6 +39,7 @@ from mavlink_bridge.wire.tlog import read_tlog
 REPO = Path(__file__).resolve().parents[1]
 MISSION = REPO / "missions" / "j3cub-triangle.yaml"
 AGENT_LINE = re.compile(r"agent 0 sysid 1 udpout:([\d.]+):(\d+)")
+STALLS = re.compile(r"lockstep: \d+ barrier rounds; stalls by agent (.*?); never")
 SUMMARY = re.compile(
     r"agent 0 UDP port: (\d+) datagrams rate-limited.*?, (\d+) invalid from others"
 )
@@ -54,6 +56,7 @@ class Row:
     invalid: int = 0
     node_rate_hz: float = float("nan")
     wall_s: float = float("nan")
+    stalls: str = "-"
     exit_code: int = -1
 
 
@@ -152,9 +155,13 @@ def fly(name: str, runs: Path, extra: list[str], flooder: Flooder | None) -> Row
     row.error_percent = 100 * metrics["formation_error_fraction"]
     row.failsafe_s = metrics["failsafe_fraction"] * metrics["duration_s"]
     row.node_rate_hz = node_rate_hz(out / "tlogs", metrics["duration_s"])
+    sitl_log = (out / "logs" / "sitl.log").read_text(errors="replace")
+    stalls = STALLS.search(sitl_log)
+    if stalls:
+        row.stalls = stalls.group(1).replace(" ", "")
     if flooder is not None:
         row.sent = flooder.sent
-        found = SUMMARY.search((out / "logs" / "sitl.log").read_text(errors="replace"))
+        found = SUMMARY.search(sitl_log)
         if found:
             row.rate_limited, row.invalid = int(found.group(1)), int(found.group(2))
     return row
@@ -187,7 +194,8 @@ def main() -> int:
     )
     header = (
         f"{'run':<22}{'conv. s':>8}{'error %':>9}{'failsafe s':>11}{'sent':>9}"
-        f"{'rate-lim.':>10}{'invalid':>9}{'node pkt/s':>11}{'wall s':>8}{'exit':>5}"
+        f"{'rate-lim.':>10}{'invalid':>9}{'node pkt/s':>11}{'wall s':>8}{'stalls':>9}"
+        f"{'exit':>5}"
     )
     print(header)
     print("-" * len(header))
@@ -196,7 +204,7 @@ def main() -> int:
         print(
             f"{r.name:<22}{conv:>8}{r.error_percent:>9.3f}{r.failsafe_s:>11.2f}{r.sent:>9}"
             f"{r.rate_limited:>10}{r.invalid:>9}{r.node_rate_hz:>11.1f}{r.wall_s:>8.1f}"
-            f"{r.exit_code:>5}"
+            f"{r.stalls:>9}{r.exit_code:>5}"
         )
     return 0
 

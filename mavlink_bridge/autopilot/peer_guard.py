@@ -37,9 +37,10 @@ logger = logging.getLogger(__name__)
 Address = tuple[str, int]
 
 DEFAULT_FLOOD_RATE_HZ = 500.0
-"""Datagrams per simulated second a source may send on average. A guidance node sends
-about 60 per simulated second in lockstep (its commands and HEARTBEAT plus one TIMESYNC
-answer per 20 ms step, more when a step needs several barrier rounds)."""
+"""Datagrams per simulated second a source may send on average. A guidance node of the
+J3Cub triangle sent at most 51 per simulated second in lockstep (its commands, HEARTBEAT
+and TIMESYNC, plus an answer to the barrier every 20 ms step) and 16 free-running
+(benchmarks/bench_flood.py): ten times that leaves room for a busier profile."""
 DEFAULT_FLOOD_BURST = 500
 """Datagrams a source may send at once (its bucket's size): a node's whole configuration
 exchange fits, even before the first lockstep step, while simulated time stands still."""
