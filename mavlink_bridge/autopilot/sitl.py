@@ -6,7 +6,9 @@ component 1, and listens on UDP ``base_port + i`` of ``host``. The default base 
 simulators use by default (QGroundControl/MAVProxy 14550, PX4 offboard 14540-14549 and
 14580+, PX4 SITL 18570+, ArduPilot TCP 5760+). A client connects with
 ``udpout:HOST:PORT`` (pymavlink, MAVProxy) or ``udpout://HOST:PORT`` (MAVSDK) and must
-send first (any message, e.g. its HEARTBEAT): the endpoint answers to whoever last sent.
+send first (any valid message, e.g. its HEARTBEAT): the endpoint answers the last sender of
+a valid packet, signed once a signed client has been seen, and rate-limits each source
+(:mod:`mavlink_bridge.autopilot.peer_guard`).
 With :attr:`SitlConfig.tcp_base_port` set, aircraft ``i`` also listens on TCP
 ``tcp_base_port + i`` (``tcp:HOST:PORT``, one client at a time as ArduPilot's TCP ports:
 :mod:`mavlink_bridge.autopilot.tcp`); off by default.
