@@ -54,8 +54,10 @@ from guidance.metrics import (
 )
 from guidance.mission import Mission
 from guidance.node import Decision
+from mavlink_bridge.autopilot.shared_network import SharedFaults
 from mavlink_bridge.companion.transport import CommandLog
 from mavlink_bridge.logs.follower import LiveAircraft, TlogFollower
+from mavlink_bridge.network.faults import fault_generator, link_channels
 
 logger = logging.getLogger(__name__)
 
@@ -456,7 +458,9 @@ def wait_for_guides(children: Sequence[Child], state: GuideState, timeout_s: flo
 class HubThread:
     """The shared network relay (telemetry neighbours) on its own event loop."""
 
-    def __init__(self) -> None:
+    def __init__(self, faults: SharedFaults | None = None) -> None:
+        """``faults``: the shared network's faults (None: none)."""
+        self.faults = faults
         self.port: int | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Event | None = None
@@ -474,7 +478,7 @@ class HubThread:
                 self.port = port
                 self._bound.set()
 
-            await serve_hub("127.0.0.1", 0, self._stop, bound)
+            await serve_hub("127.0.0.1", 0, self._stop, bound, self.faults)
 
         asyncio.run(_serve())
 
@@ -631,13 +635,13 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
     (out / "tlogs").mkdir(exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
     n = mission.agent_count
-    if mission.links is not None and any(f.link == "shared" for f in mission.links.faults):
-        logger.warning(
-            "%s: links.faults on the shared network are injected by the in-memory network "
-            "only (formation run --network memory); this UDP run flies without them (the "
-            "autopilot links' faults are injected by the SITL)",
-            mission.source,
-        )
+    shared_faults = None
+    faults_config = mission.links
+    if faults_config is not None and any(f.link == "shared" for f in faults_config.faults):
+        # The same generator and spawn as the SITL's and the in-memory network's: the
+        # relay draws from the shared channels, the SITL from the autopilot ones.
+        rng = fault_generator(faults_config.fault_seed, settings.seed)
+        shared_faults = SharedFaults(link_channels(faults_config.faults, n, rng))
     faults_json = out / "logs" / "sitl-faults.json"
     guides: list[Child] = []
     sitls: list[Child] = []
@@ -649,7 +653,7 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
         expected = [f"udpout:127.0.0.1:{base_port + i}" for i in range(n)]
         shared = None
         if settings.neighbours == "telemetry":
-            hub = HubThread()
+            hub = HubThread(shared_faults)
             shared = f"udpout:127.0.0.1:{hub.start()}"
         for i, link in enumerate(expected):
             argv = guide_argv(
@@ -709,6 +713,8 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
         if hub is not None:
             hub.stop()
     outcome.faults = read_sitl_faults(faults_json)
+    if shared_faults is not None:
+        outcome.faults.update({k: c.as_dict() for k, c in shared_faults.counters.items()})
     for name, counts in outcome.faults.items():
         logger.info("faults on %s: %s", name, counts)
     logger.info("stopped: %s", outcome.reason)

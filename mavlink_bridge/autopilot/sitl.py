@@ -128,7 +128,7 @@ class SitlConfig:
     faults: tuple[LinkFault, ...] = ()
     """Faults injected on each aircraft's autopilot link over UDP, both directions, as the
     in-memory network injects them (the runner's ``fault_rng`` draws them). The shared
-    network's faults are not injected here (its relay is not in this process)."""
+    network's faults are its relay's (mavlink_bridge.autopilot.shared_network)."""
 
     def __post_init__(self) -> None:
         if self.autopilot not in AUTOPILOT_KINDS:
@@ -337,8 +337,6 @@ class SitlRunner:
             if self.config.lockstep:
                 protocol.exempt_up = is_timesync_answer
         self._fault_channels = [c for c in channels.all() if c.active]
-        if any(c.active for c in (*channels.shared_up, *channels.shared_down)):
-            logger.warning("faults on the shared network are not injected by the SITL")
 
     def stop(self) -> None:
         """Ask :meth:`run` to return after the current step (safe from any callback)."""
