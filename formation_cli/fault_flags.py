@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
 import math
 
 from guidance.mission import LinkFault, LinksConfig, Mission
@@ -23,6 +24,9 @@ PERCENT_FLAGS = {
 """Flag (argparse dest) -> LinkFault field, in %."""
 MS_FLAGS = {"delay_ms": "delay_ms", "jitter_ms": "jitter_ms"}
 """Flag (argparse dest) -> LinkFault field, in ms of simulated time."""
+
+
+logger = logging.getLogger(__name__)
 
 
 class FaultFlagError(ValueError):
@@ -72,6 +76,10 @@ def flag_fault(args: argparse.Namespace) -> LinkFault | None:
         values[name] = float(value)
     if not values:
         return None
+    if values.get("reorder_percent", 0.0) > 0 and values.get("delay_ms", 0.0) == 0:
+        logger.warning(
+            "--reorder-pct does nothing without --delay-ms (as netem: reorder needs a delay)"
+        )
     return LinkFault("autopilot", direction="both", **values)  # type: ignore[arg-type]
 
 
