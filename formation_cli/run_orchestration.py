@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 import os
 import signal
@@ -53,8 +54,10 @@ from guidance.metrics import (
 )
 from guidance.mission import Mission
 from guidance.node import Decision
+from mavlink_bridge.autopilot.shared_network import SharedFaults
 from mavlink_bridge.companion.transport import CommandLog
 from mavlink_bridge.logs.follower import LiveAircraft, TlogFollower
+from mavlink_bridge.network.faults import fault_generator, link_channels
 
 logger = logging.getLogger(__name__)
 
@@ -123,6 +126,11 @@ class RunSettings:
     machine's load); realtime: it runs at ``speedup`` and the monitor decides the stop."""
     network: str = "udp"
     """udp: processes and sockets (:func:`fly`); memory: one process (:func:`fly_in_memory`)."""
+    seed: int = 0
+    """Seed of the SITL's turbulence, ADS-B noise and (without a fault seed) link faults."""
+    fault_flags: tuple[str, ...] = ()
+    """The netem-style fault flags given (:mod:`formation_cli.fault_flags`), passed on to
+    ``formation sitl``, which reads the mission's links.faults itself."""
 
 
 @dataclass
@@ -140,7 +148,8 @@ class RunOutcome:
     """Stopped by Ctrl-C."""
     faults: dict[str, dict[str, int]] = field(default_factory=dict)
     """What the fault injection did, by channel ("autopilot agent 0 down", ...): the
-    counts of :class:`mavlink_bridge.network.faults.FaultCounters` (in memory only)."""
+    counts of :class:`mavlink_bridge.network.faults.FaultCounters` (over UDP, as the SITL
+    reported them in logs/sitl-faults.json)."""
 
 
 def exit_status(outcome: RunOutcome, converged: bool) -> int:
@@ -204,9 +213,11 @@ def sitl_argv(
     clock: str = "realtime",
     stop_margin_s: float | None = None,
     autopilot: str = "ardupilot",
+    extra: Sequence[str] = (),
 ) -> list[str]:
     """Command line of the SITL fleet: ``formation sitl`` in a child process; ``autopilot``
-    is the endpoints' personality (px4 for the px4 profile)."""
+    is the endpoints' personality (px4 for the px4 profile); ``extra``: more flags (the
+    seed, the fault flags)."""
     flags = [
         "--clock",
         clock,
@@ -227,6 +238,7 @@ def sitl_argv(
         f"{duration_s:g}",
         *(["--gcs", gcs] if gcs is not None else []),
         *(["--autopilot", autopilot] if autopilot != "ardupilot" else []),
+        *extra,
     ]
     return python_command("-m", "formation_cli.main", "sitl", str(mission), *flags)
 
@@ -446,7 +458,9 @@ def wait_for_guides(children: Sequence[Child], state: GuideState, timeout_s: flo
 class HubThread:
     """The shared network relay (telemetry neighbours) on its own event loop."""
 
-    def __init__(self) -> None:
+    def __init__(self, faults: SharedFaults | None = None) -> None:
+        """``faults``: the shared network's faults (None: none)."""
+        self.faults = faults
         self.port: int | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Event | None = None
@@ -464,7 +478,7 @@ class HubThread:
                 self.port = port
                 self._bound.set()
 
-            await serve_hub("127.0.0.1", 0, self._stop, bound)
+            await serve_hub("127.0.0.1", 0, self._stop, bound, self.faults)
 
         asyncio.run(_serve())
 
@@ -621,12 +635,14 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
     (out / "tlogs").mkdir(exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
     n = mission.agent_count
-    if mission.links is not None and mission.links.faults:
-        logger.warning(
-            "%s: links.faults are injected by the in-memory network only "
-            "(formation run --network memory); this UDP run flies without them",
-            mission.source,
-        )
+    shared_faults = None
+    faults_config = mission.links
+    if faults_config is not None and any(f.link == "shared" for f in faults_config.faults):
+        # The same generator and spawn as the SITL's and the in-memory network's: the
+        # relay draws from the shared channels, the SITL from the autopilot ones.
+        rng = fault_generator(faults_config.fault_seed, settings.seed)
+        shared_faults = SharedFaults(link_channels(faults_config.faults, n, rng))
+    faults_json = out / "logs" / "sitl-faults.json"
     guides: list[Child] = []
     sitls: list[Child] = []
     hub: HubThread | None = None
@@ -637,7 +653,7 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
         expected = [f"udpout:127.0.0.1:{base_port + i}" for i in range(n)]
         shared = None
         if settings.neighbours == "telemetry":
-            hub = HubThread()
+            hub = HubThread(shared_faults)
             shared = f"udpout:127.0.0.1:{hub.start()}"
         for i, link in enumerate(expected):
             argv = guide_argv(
@@ -670,6 +686,13 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
             if settings.clock == "lockstep" and settings.stop_at_convergence
             else None,
             autopilot_for_profile(settings.profile),
+            [
+                "--seed",
+                str(settings.seed),
+                "--faults-json",
+                str(faults_json),
+                *settings.fault_flags,
+            ],
         )
         sitls.append(start_child("sitl", argv, out / "logs" / "sitl.log"))
         links = read_sitl_announcement(sitls[0], n, SITL_READY_TIMEOUT_S)
@@ -689,8 +712,25 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
         stop_children([sitls, guides])
         if hub is not None:
             hub.stop()
+    outcome.faults = read_sitl_faults(faults_json)
+    if shared_faults is not None:
+        outcome.faults.update({k: c.as_dict() for k, c in shared_faults.counters.items()})
+    for name, counts in outcome.faults.items():
+        logger.info("faults on %s: %s", name, counts)
     logger.info("stopped: %s", outcome.reason)
     return outcome
+
+
+def read_sitl_faults(path: Path) -> dict[str, dict[str, int]]:
+    """What the SITL's fault injection did (its --faults-json); {} if it wrote nothing."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return {}
+    except (OSError, ValueError) as exc:
+        logger.warning("%s: unreadable (%s): the faults injected are not reported", path, exc)
+        return {}
+    return {str(k): {str(n): int(c) for n, c in v.items()} for k, v in data.items()}
 
 
 # ---------------------------------------------------------------- the run in memory

@@ -187,6 +187,55 @@ def applies(fault: LinkFault, link: str, direction: FaultDirection, agent: int |
     return agent is None or fault.agents is None or agent in fault.agents
 
 
+FAULT_SPAWN_INDEX = 2
+"""Without a fault seed, the faults are drawn from child 2 of ``default_rng(seed)`` (the
+fleet's turbulence is child 0, the ADS-B noise child 1)."""
+
+
+def fault_generator(fault_seed: int | None, seed: int) -> np.random.Generator:
+    """The generator of a run's faults: ``default_rng(fault_seed)`` (``links.fault_seed``,
+    ``--fault-seed``) if set, else child :data:`FAULT_SPAWN_INDEX` of ``default_rng(seed)``
+    (``--seed``). The in-memory network and ``formation sitl`` both draw theirs here."""
+    if fault_seed is not None:
+        return np.random.default_rng(fault_seed)
+    return np.random.default_rng(seed).spawn(FAULT_SPAWN_INDEX + 1)[FAULT_SPAWN_INDEX]
+
+
+@dataclass(frozen=True)
+class LinkChannels:
+    """The fault channels of a fleet's links, index = agent index."""
+
+    up: list[FaultChannel]
+    """Autopilot link, node to autopilot."""
+    down: list[FaultChannel]
+    """Autopilot link, autopilot to node (telemetry, ADS-B, replies)."""
+    shared_up: list[FaultChannel]
+    """Shared network, node to the network."""
+    shared_down: list[FaultChannel]
+    """Shared network, network to the node."""
+
+    def all(self) -> list[FaultChannel]:
+        """Every channel, in the order above."""
+        return [*self.up, *self.down, *self.shared_up, *self.shared_down]
+
+
+def link_channels(
+    faults: Sequence[LinkFault], agents: int, rng: np.random.Generator
+) -> LinkChannels:
+    """Every channel of ``agents`` aircraft, one child generator of ``rng`` each, spawned in
+    the order of :class:`LinkChannels` (adding a fault never changes another channel's
+    draws). The in-memory network and the SITL over UDP both build theirs here, so a seed
+    injects the same faults into the same packets in either."""
+    n = agents
+    generators = rng.spawn(4 * n)
+    return LinkChannels(
+        up=[channel(faults, "autopilot", "up", i, generators[i]) for i in range(n)],
+        down=[channel(faults, "autopilot", "down", i, generators[n + i]) for i in range(n)],
+        shared_up=[channel(faults, "shared", "up", i, generators[2 * n + i]) for i in range(n)],
+        shared_down=[channel(faults, "shared", "down", i, generators[3 * n + i]) for i in range(n)],
+    )
+
+
 def channel(
     faults: Sequence[LinkFault],
     link: str,
