@@ -6,7 +6,6 @@ import os
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -32,7 +31,6 @@ def test_guide_without_an_autopilot_times_out_with_a_clear_error() -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as silent:
         silent.bind(("127.0.0.1", 0))  # a port that receives and never answers
         port = silent.getsockname()[1]
-        start = time.monotonic()
         result = _formation(
             "guide",
             "--mission",
@@ -46,11 +44,10 @@ def test_guide_without_an_autopilot_times_out_with_a_clear_error() -> None:
             "--cache-dir",
             str(CACHE),
         )
-        elapsed = time.monotonic() - start
         data, _ = silent.recvfrom(4096)
     assert result.returncode == 3, result.stderr
-    assert "no HEARTBEAT from system 1" in result.stderr
-    assert elapsed < 30.0
+    # the configured timeout is the one that fired (no wall-clock bound: the machine is shared)
+    assert "no HEARTBEAT from system 1 (component 1) within 2 s" in result.stderr
     assert data[0] == 0xFD  # the node announced itself with a MAVLink 2 HEARTBEAT
 
 
