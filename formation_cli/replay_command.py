@@ -25,6 +25,7 @@ from mavlink_bridge.companion.replay import (
     compare_commands,
     format_comparison,
     replay_link,
+    written_by_autopilot,
 )
 from mavlink_bridge.wire.tlog import scan_tlog
 
@@ -122,6 +123,15 @@ def replay_command(args: argparse.Namespace) -> int:
         for r in scan.records
         if not scan.damage or r.offset_bytes < scan.damage[0].offset_bytes
     ]
+    if written_by_autopilot(readable, link_config.target_system):
+        logger.error(
+            "%s is the autopilot side's log of system %d (a formation sitl sysid<N>.tlog: what "
+            "its endpoint received and sent), not a guidance node's: replay the node's own "
+            "--tlog (formation run writes it as runs/<run>/tlogs/guide-agent<I>.tlog)",
+            args.tlog,
+            link_config.target_system,
+        )
+        return EXIT_UNUSABLE
     try:
         result = replay_link(
             readable,

@@ -30,6 +30,7 @@ from mavlink_bridge.companion.link import COMPANION_COMPONENT_ID, GuidanceLink
 from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire import units
 from mavlink_bridge.wire.ardupilot import MAV_CMD_GUIDED_CHANGE_SPEED
+from mavlink_bridge.wire.framing import first_message_id
 
 logger = logging.getLogger(__name__)
 
@@ -94,6 +95,46 @@ def _source(packet: bytes) -> tuple[int, int]:
     if packet[0] == 0xFD:
         return packet[5], packet[6]
     return packet[3], packet[4]
+
+
+_REQUEST_IDS = frozenset(
+    {
+        mavlink.MAVLINK_MSG_ID_COMMAND_LONG,
+        mavlink.MAVLINK_MSG_ID_COMMAND_INT,
+        mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ,
+    }
+)
+_ANSWER_IDS = frozenset({mavlink.MAVLINK_MSG_ID_COMMAND_ACK, mavlink.MAVLINK_MSG_ID_PARAM_VALUE})
+
+
+def written_by_autopilot(records: Sequence[tuple[int, bytes]], system_id: int) -> bool:
+    """True when a .tlog was written on the autopilot's side of the link (``formation
+    sitl``'s sysid<N>.tlog), not by the guidance node.
+
+    Both sides log the same two kinds of packet; what differs is whose answers share the
+    stamp of the request: a side logs its own answer in the same call as the request it
+    received, while the other side's answer arrives later, in another datagram. So when
+    most of the node's commands and parameter requests are followed at once, under the
+    same stamp, by the autopilot's COMMAND_ACK or PARAM_VALUE, the autopilot wrote the log
+    (measured on tests/data/j3cub-run: 89 of 92 in an endpoint's log, 0 of 92 in the
+    node's log of the same link).
+    """
+    requests = answered_at_once = 0
+    for k, (stamp_us, packet) in enumerate(records):
+        if _source(packet) != (system_id, COMPANION_COMPONENT_ID):
+            continue
+        if first_message_id(packet) not in _REQUEST_IDS:
+            continue
+        requests += 1
+        if k + 1 < len(records):
+            next_stamp_us, answer = records[k + 1]
+            if (
+                next_stamp_us == stamp_us
+                and _source(answer) == (system_id, mavlink.MAV_COMP_ID_AUTOPILOT1)
+                and first_message_id(answer) in _ANSWER_IDS
+            ):
+                answered_at_once += 1
+    return requests > 0 and 2 * answered_at_once > requests
 
 
 @dataclass(frozen=True)

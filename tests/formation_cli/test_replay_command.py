@@ -15,6 +15,8 @@ from pathlib import Path
 import pytest
 
 from formation_cli.main import main
+from mavlink_bridge.companion.replay import written_by_autopilot
+from mavlink_bridge.wire.tlog import scan_tlog
 
 REPO = Path(__file__).resolve().parents[2]
 RUN = REPO / "tests" / "data" / "j3cub-run"
@@ -92,6 +94,34 @@ def test_replay_of_a_truncated_log_names_file_and_offset_and_replays_the_rest(
     paired = int(line.split()[0])
     assert 50 < paired < 200  # a third of the ~390 commands
     assert line.startswith(f"{paired} paired, {paired} identical")
+
+
+def test_replay_of_an_endpoint_log_says_it_is_the_wrong_log_and_exits_2(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    # Issue 15: formation sitl's sysid1.tlog holds the same link seen from the autopilot;
+    # replaying it compared commands and exited 1, as if the code had diverged.
+    endpoint_log = RUN / "sysid1.tlog"
+    with caplog.at_level(logging.ERROR, logger="formation_cli.replay_command"):
+        status = main(_replay_argv(endpoint_log, 0))
+    assert status == 2
+    errors = [r.getMessage() for r in caplog.records if r.levelno >= logging.ERROR]
+    assert any(f"{endpoint_log} is the autopilot side's log" in e for e in errors), errors
+    assert any("guide-agent<I>.tlog" in e for e in errors), errors
+
+
+@pytest.mark.parametrize(
+    ("log", "system_id", "autopilot_side"),
+    [
+        ("sysid1.tlog", 1, True),  # formation sitl's log of agent 0's link
+        ("sysid2.tlog", 2, True),
+        ("guide/guide-agent0.tlog", 1, False),  # the node's log of the same link
+        ("guide/guide-agent1.tlog", 2, False),
+    ],
+)
+def test_which_side_wrote_a_log(log: str, system_id: int, autopilot_side: bool) -> None:
+    records = [(r.timestamp_us, r.packet) for r in scan_tlog(RUN / log).records]
+    assert written_by_autopilot(records, system_id) is autopilot_side
 
 
 # Tolerances of the report against the live run. Both compute the metrics from the same
