@@ -73,9 +73,16 @@ from mavlink_bridge.companion.profiles import (
 )
 from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire import units
-from mavlink_bridge.wire.framing import decode_datagram
+from mavlink_bridge.wire.framing import DecodeResult, DropReason, decode_datagram, first_message_id
 from mavlink_bridge.wire.messages import decode_flight_sw_version
-from mavlink_bridge.wire.signing import SignatureVerifier, SigningConfig
+from mavlink_bridge.wire.signing import (
+    UNSIGNED_ALLOWED_MESSAGE_IDS,
+    SignatureProblem,
+    SignatureVerifier,
+    SigningConfig,
+    is_signed,
+    signature_problem,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -161,12 +168,20 @@ class LinkConfig:
     altitude_msl_m: float | None = None
     """ardupilot: this UAV's altitude layer (GUIDED_CHANGE_ALTITUDE when steering starts, and
     DO_REPOSITION's altitude), m above mean sea level; None: hold the engaged altitude."""
+    never_steered_warning_s: float = 30.0
+    """Local time after start without steering after which one warning says why (no
+    HEARTBEAT, no position stream, mode not engaged, parameters missing, signing), s; 0:
+    no warning."""
 
     def __post_init__(self) -> None:
         if not 1 <= self.target_system <= 255:
             raise GuidanceLinkError(f"target_system must be 1..255, got {self.target_system}")
         if not self.telemetry_rate_hz > 0 or not self.share_rate_hz > 0:
             raise GuidanceLinkError("telemetry_rate_hz and share_rate_hz must be positive")
+        if not self.never_steered_warning_s >= 0:
+            raise GuidanceLinkError(
+                f"never_steered_warning_s must be >= 0, got {self.never_steered_warning_s}"
+            )
         if not (self.reposition_period_s >= 0 and self.reposition_lead_s >= 0):
             raise GuidanceLinkError(
                 "reposition_period_s and reposition_lead_s must be >= 0, got "
@@ -206,6 +221,15 @@ class LinkCounters:
     neighbour_reports: int = 0
     acks_refused: int = 0
     stop_decisions: int = 0
+    unsigned_while_signing: int = 0
+    """Packets from the autopilot without a signature while this node signs (dropped)."""
+    signed_other_key: int = 0
+    """Packets from the autopilot signed with another key than this node's (dropped)."""
+    signed_stale: int = 0
+    """Packets signed with this node's key but replayed or too old (dropped)."""
+    signed_without_key: int = 0
+    """Signed packets from the autopilot while this node has no key (counted until the
+    first steering command): the autopilot then refuses the node's unsigned commands."""
 
 
 class GuidanceLink:
@@ -246,6 +270,12 @@ class GuidanceLink:
         self._last_own_local_s: float | None = None
         self._next_stream_retry_local_s = -math.inf
         self._version_logged = False
+        self._steered = False
+        """True once a steering command went out in STEERING."""
+        self._never_steered_warned = False
+        self._stream_requests = 0
+        self._engage_requests = 0
+        self._engage_acks = 0
         self._seq_seen: dict[int, tuple[float | None, float]] = {}
         """By sequence number, the recent packets of the autopilot: their own time (s; None
         for a packet without one) and the newest autopilot time when each arrived (s)."""
@@ -266,7 +296,11 @@ class GuidanceLink:
         """A datagram from the autopilot arrived at local time ``local_s``."""
         out = LinkOutput()
         result = decode_datagram(self._parser, data, self._verifier)
-        self.counters.dropped += len(result.drops)
+        if result.drops:
+            self.counters.dropped += len(result.drops)
+            self._count_signature_failures(result)
+        if self._verifier is None and not self._steered:
+            self.counters.signed_without_key += sum(map(is_signed, result.packets))
         out.received_packets += result.packets
         for message in result.messages:
             self.counters.packets_received += 1
@@ -314,12 +348,20 @@ class GuidanceLink:
             # after the node loses little simulated time; 1 Hz once found.
             searching = self.phase is LinkPhase.WAIT_HEARTBEAT
             self._next_heartbeat_local_s = local_s + (0.1 if searching else 1.0)
+        if not self._steered and not self._never_steered_warned:
+            self._warn_if_never_steered(local_s)
         if self.phase is LinkPhase.WAIT_HEARTBEAT:
             if local_s - self._start_local_s > self.config.heartbeat_timeout_s:
+                signing = self._signing_reasons()
                 raise AutopilotNotFoundError(
                     f"no HEARTBEAT from system {self.config.target_system} (component 1) within "
-                    f"{self.config.heartbeat_timeout_s:.0f} s: is the autopilot running, is the "
-                    "connection string right, and does the autopilot send to this address?"
+                    f"{self.config.heartbeat_timeout_s:.0f} s: "
+                    + (
+                        "; ".join(signing)
+                        if signing
+                        else "is the autopilot running, is the connection string right, and "
+                        "does the autopilot send to this address?"
+                    )
                 )
             return out
         if self.phase is not LinkPhase.CONFIGURE and self._telemetry_missing(local_s):
@@ -343,6 +385,114 @@ class GuidanceLink:
             # No fresh own state to trigger the tick: the node decides to stop steering.
             self._decide(now_s, out)
         return out
+
+    def not_steering_reasons(self) -> list[str]:
+        """Why the link is not steering, as far as it can tell (for the user: each names
+        what to check), the signing counts included."""
+        if self.phase is LinkPhase.STEERING and self._steered:
+            return []
+        sysid = self.config.target_system
+        steer = self._steering_mode_name()
+        reasons: list[str] = []
+        if self.phase is LinkPhase.WAIT_HEARTBEAT:
+            reasons.append(f"no HEARTBEAT from the autopilot (system {sysid}, component 1)")
+        elif self.phase is LinkPhase.CONFIGURE:
+            reasons.append(f"parameters missing: {self._missing_params_text()} not reported yet")
+        else:
+            if self._last_own_local_s is None:
+                reasons.append(
+                    "no position stream: no GLOBAL_POSITION_INT from the autopilot (asked for "
+                    f"{self._stream_requests} times)"
+                )
+            mode = (
+                mode_name(self._custom_mode, self.config.profile)
+                if self._custom_mode is not None
+                else "unknown"
+            )
+            if self.phase is LinkPhase.ENGAGE:
+                reasons.append(
+                    f"mode not engaged: the autopilot is in {mode}, not {steer} (DO_SET_MODE "
+                    f"sent {self._engage_requests} times, {self._engage_acks} answered, "
+                    f"{self.counters.acks_refused} refused)"
+                )
+            elif self.phase is LinkPhase.PAUSED:
+                reasons.append(
+                    f"mode not engaged: the autopilot is in {mode}, changed by someone else or "
+                    f"at a reboot (the node never takes it back: select {steer} to resume)"
+                )
+            elif self._last_own_local_s is not None and not self._steered:
+                reasons.append(
+                    f"{steer} engaged but no decision steered ({self.counters.stop_decisions} "
+                    "stop decisions: own position stale?)"
+                )
+            if self._limits_from_params() is None:
+                reasons.append(
+                    f"parameters missing: {self._missing_params_text()} never reported (flying "
+                    "on the mission's limits)"
+                )
+        return reasons + self._signing_reasons()
+
+    def _signing_reasons(self) -> list[str]:
+        c = self.counters
+        reasons = []
+        if c.signed_other_key:
+            reasons.append(
+                f"{c.signed_other_key} packets signed with another key: check --signing-key "
+                "(it must be the autopilot's)"
+            )
+        if c.unsigned_while_signing:
+            reasons.append(
+                f"{c.unsigned_while_signing} unsigned packets while signing is on: the "
+                "autopilot does not sign (set its key, or run without --signing-key)"
+            )
+        if c.signed_stale:
+            reasons.append(
+                f"{c.signed_stale} packets signed with this key but replayed or stale "
+                "(signing timestamps)"
+            )
+        if c.signed_without_key:
+            reasons.append(
+                f"{c.signed_without_key} signed packets while this node has no signing key: "
+                "the autopilot refuses its unsigned commands; pass --signing-key"
+            )
+        return reasons
+
+    def _missing_params_text(self) -> str:
+        missing = [name for name in self._limit_param_names() if name not in self._params]
+        return ", ".join(missing) or "roll/airspeed limits"
+
+    def _warn_if_never_steered(self, local_s: float) -> None:
+        after_s = self.config.never_steered_warning_s
+        if after_s <= 0 or local_s - self._start_local_s < after_s:
+            return
+        self._never_steered_warned = True
+        logger.warning(
+            "sysid %d: never steered in %.0f s since start: %s",
+            self.config.target_system,
+            local_s - self._start_local_s,
+            "; ".join(self.not_steering_reasons()),
+        )
+
+    def _count_signature_failures(self, result: DecodeResult) -> None:
+        """Sort the packets that failed verification by why (off the path of packets that
+        verify: only called for a datagram with drops)."""
+        failures = result.drops.count(DropReason.BAD_SIGNATURE)
+        if not failures or self.config.signing is None:
+            return
+        key = self.config.signing.key
+        unsigned = other_key = 0
+        for packet in result.packets:
+            problem = signature_problem(key, packet)
+            if problem is SignatureProblem.OTHER_KEY:
+                other_key += 1
+            elif (
+                problem is SignatureProblem.UNSIGNED
+                and first_message_id(packet) not in UNSIGNED_ALLOWED_MESSAGE_IDS
+            ):
+                unsigned += 1
+        self.counters.signed_other_key += other_key
+        self.counters.unsigned_while_signing += unsigned
+        self.counters.signed_stale += max(0, failures - other_key - unsigned)
 
     def _progress(self, local_s: float, out: LinkOutput) -> None:
         """Configure and engage as far as what has arrived allows.
@@ -594,6 +744,7 @@ class GuidanceLink:
         )
 
     def _request_streams(self, out: LinkOutput) -> None:
+        self._stream_requests += 1
         rate = self.config.telemetry_rate_hz
         wanted = [(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, rate)]
         wanted.append((mavlink.MAVLINK_MSG_ID_VFR_HUD, rate / 2.0))
@@ -727,6 +878,7 @@ class GuidanceLink:
             ):
                 return  # setpoints are streaming from _decide meanwhile
         if self._engage_sent_s is None or now_s - self._engage_sent_s > ACK_TIMEOUT_S:
+            self._engage_requests += 1
             self._send(
                 out, set_mode_command(self._encoder, self.config.target_system, self.config.profile)
             )
@@ -734,6 +886,7 @@ class GuidanceLink:
 
     def _on_ack(self, ack: Message, local_s: float) -> None:
         if ack.command == mavlink.MAV_CMD_DO_SET_MODE and self.phase is LinkPhase.ENGAGE:
+            self._engage_acks += 1
             if ack.result == mavlink.MAV_RESULT_ACCEPTED:
                 self._enter_steering(self.clock.latest_autopilot_s)
             else:
@@ -791,9 +944,12 @@ class GuidanceLink:
         if self.config.profile == "px4" and self._pre_stream_from_s is None:
             self._pre_stream_from_s = now_s
         view = VehicleView(self._airspeed_m_s, self._local_ned_m)
-        for message in self.profile.steer(self._encoder, decision, view, now_s):
+        messages = self.profile.steer(self._encoder, decision, view, now_s)
+        for message in messages:
             self._send(out, message)
             self.counters.steering_messages += 1
+        if messages and self.phase is LinkPhase.STEERING:
+            self._steered = True
 
 
 def _refused(profile: SteeringProfile) -> int:

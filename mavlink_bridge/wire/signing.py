@@ -12,6 +12,7 @@ import logging
 import struct
 import time
 from dataclasses import dataclass
+from enum import Enum
 from pathlib import Path
 
 from mavlink_bridge.errors import MavlinkBridgeError
@@ -88,6 +89,42 @@ class SigningConfig:
             raise SigningKeyError(f"link_id must be 0..255, got {self.link_id}")
 
 
+def is_signed(packet: bytes) -> bool:
+    """True when ``packet`` is a MAVLink 2 packet that carries a signature block."""
+    return (
+        len(packet) >= 10 + 2 + SIGNATURE_BLOCK_BYTES
+        and packet[0] == 0xFD
+        and bool(packet[2] & 0x01)
+    )
+
+
+def signed_with(key: bytes, packet: bytes) -> bool:
+    """True when a signed packet's signature was made with ``key`` (its timestamp is not
+    checked: see :meth:`SignatureVerifier.verify`)."""
+    return hashlib.sha256(key + packet[:-6]).digest()[:6] == packet[-6:]
+
+
+class SignatureProblem(Enum):
+    """Why a packet failed verification (what a user must change differs)."""
+
+    UNSIGNED = "unsigned"
+    """No signature, while signing is on."""
+    OTHER_KEY = "other_key"
+    """Signed with another key."""
+    STALE = "stale"
+    """Signed with our key but replayed or too old (its timestamp)."""
+
+
+def signature_problem(key: bytes, packet: bytes) -> SignatureProblem | None:
+    """Why ``packet`` would fail verification with ``key``; None when its signature is
+    made with ``key`` and only the (stateful) timestamp check can tell."""
+    if not is_signed(packet):
+        return SignatureProblem.UNSIGNED
+    if not signed_with(key, packet):
+        return SignatureProblem.OTHER_KEY
+    return None
+
+
 class SignatureVerifier:
     """Checks signatures and per-stream timestamps of incoming MAVLink 2 packets."""
 
@@ -99,12 +136,7 @@ class SignatureVerifier:
 
     def verify(self, packet: bytes) -> bool:
         """True when a signed MAVLink 2 packet carries a valid, fresh signature."""
-        if len(packet) < 10 + 2 + SIGNATURE_BLOCK_BYTES or packet[0] != 0xFD:
-            return False
-        if not packet[2] & 0x01:
-            return False
-        digest = hashlib.sha256(self._key + packet[:-6]).digest()[:6]
-        if digest != packet[-6:]:
+        if not is_signed(packet) or not signed_with(self._key, packet):
             return False
         link_id = packet[-13]
         timestamp_low, timestamp_high = struct.unpack("<IH", packet[-12:-6])
