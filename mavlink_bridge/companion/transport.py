@@ -4,11 +4,16 @@
 connection string (forms: :mod:`mavlink_bridge.companion.connection`), feeds the link
 what arrives with the local time, polls its timers and sends what it returns:
 
-- UDP (:class:`UdpLink`): ``udpout:HOST:PORT`` sends to HOST:PORT and takes replies from
-  there (the SITL endpoint and ArduPilot's ``udpin`` ports; the node sends first, its
-  HEARTBEAT); ``udpin:HOST:PORT`` / ``udp:HOST:PORT`` binds and answers whoever sent last
-  (an autopilot or a router sending to this port, e.g. ArduPilot
-  ``--serial1 udpclient:...`` or mavlink-router). Each datagram goes to the link whole.
+- UDP (:class:`UdpLink`): ``udpout:HOST:PORT`` sends to HOST:PORT and takes datagrams
+  only from that address and port, as resolved at start (the SITL endpoint and
+  ArduPilot's ``udpin`` ports; the node sends first, its HEARTBEAT); any other sender's are
+  dropped and counted. It binds an ephemeral port on loopback when HOST is a loopback
+  address, else on every address. ``udpin:HOST:PORT`` / ``udp:HOST:PORT`` binds exactly
+  HOST:PORT and answers the sender of the latest datagram that held a valid (CRC-checked)
+  packet (an autopilot or a router sending to this port, e.g. ArduPilot
+  ``--serial1 udpclient:...`` or mavlink-router): garbage neither redirects the answers
+  nor reaches the link (:class:`~mavlink_bridge.wire.peer.UdpPeer`). Each datagram goes
+  to the link whole.
 - TCP and serial (:mod:`mavlink_bridge.companion.stream_link`): ``tcp:`` (client, kept up
   with back-off), ``tcpin:`` (server, one client at a time) and serial ports; the stream
   is cut into whole packets, so the link decodes them exactly as it decodes a datagram.
@@ -23,6 +28,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import ipaddress
 import logging
 import socket
 import time
@@ -42,6 +48,7 @@ from mavlink_bridge.companion.connection import (
 from mavlink_bridge.companion.link import AutopilotNotFoundError, GuidanceLink, LinkOutput
 from mavlink_bridge.companion.stream_link import ReconnectingLink, TcpServerLink
 from mavlink_bridge.wire import units
+from mavlink_bridge.wire.peer import UdpPeer
 from mavlink_bridge.wire.tlog import TlogWriter
 
 __all__ = [
@@ -77,17 +84,17 @@ class LinkTransport(Protocol):
 
 
 class _Datagrams(asyncio.DatagramProtocol):
-    def __init__(self, on_datagram: Callable[[bytes], None]) -> None:
+    def __init__(self, on_datagram: Callable[[bytes], None], peer: UdpPeer) -> None:
         self._on_datagram = on_datagram
         self.transport: asyncio.DatagramTransport | None = None
-        self.peer: Address | None = None
+        self.peer = peer
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self.transport = cast(asyncio.DatagramTransport, transport)
 
     def datagram_received(self, data: bytes, addr: Address) -> None:
-        self.peer = (addr[0], addr[1])
-        self._on_datagram(data)
+        if self.peer.admit((addr[0], addr[1]), data):
+            self._on_datagram(data)
 
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable while the autopilot is not up yet: keep trying.
@@ -95,20 +102,31 @@ class _Datagrams(asyncio.DatagramProtocol):
 
 
 class UdpLink:
-    """``udpout:`` (fixed peer) or ``udpin:`` (answers whoever sent last)."""
+    """``udpout:`` (fixed peer, only its datagrams taken) or ``udpin:`` (answers the sender
+    of the latest valid packet)."""
 
     def __init__(self, connection: UdpConnection, on_data: Callable[[bytes], None]) -> None:
-        """``on_data`` receives each datagram."""
+        """``on_data`` receives each datagram taken."""
         self.connection = connection
-        self._protocol = _Datagrams(on_data)
-        self._target: Address | None = None
+        self.peer = UdpPeer(connection.text)
+        """Which sender is taken and answered; its ``ignored_datagrams`` counts the rest."""
+        self._protocol = _Datagrams(on_data, self.peer)
 
     @property
     def problem(self) -> str | None:
         """None once a peer is known (udpout: always); else what is missing."""
-        if self._target is None and self._protocol.peer is None:
-            return f"nothing received on port {self.connection.port}"
+        if self.peer.peer is None:
+            return f"nothing valid received on port {self.connection.port}"
         return None
+
+    @property
+    def local_address(self) -> Address | None:
+        """The bound (host, port); None before :meth:`open`."""
+        transport = self._protocol.transport
+        if transport is None:
+            return None
+        sockname = transport.get_extra_info("sockname")
+        return str(sockname[0]), int(sockname[1])
 
     async def open(self) -> None:
         """Resolve and bind (raises LinkOpenError naming the connection string)."""
@@ -121,8 +139,20 @@ class UdpLink:
                     connection.host, connection.port, type=socket.SOCK_DGRAM
                 )
                 family, _, _, _, address = infos[0]
-                self._target = (str(address[0]), int(address[1]))
-                local = ("::", 0) if family == socket.AF_INET6 else ("0.0.0.0", 0)
+                remote = (str(address[0]), int(address[1]))
+                # Replies are taken from the remote alone (a host that is not it cannot
+                # feed the node positions); a loopback remote is answered from loopback.
+                # 0.0.0.0 (or ::) as a destination is this host, which replies from loopback.
+                ip = ipaddress.ip_address(remote[0].partition("%")[0])
+                loopback = ip.is_loopback or ip.is_unspecified
+                v6 = family == socket.AF_INET6
+                if ip.is_unspecified:
+                    remote = ("::1" if v6 else "127.0.0.1", remote[1])
+                if v6:
+                    local = ("::1" if loopback else "::", 0)
+                else:
+                    local = ("127.0.0.1" if loopback else "0.0.0.0", 0)
+                self.peer.fixed = self.peer.peer = remote
                 await loop.create_datagram_endpoint(lambda: self._protocol, local_addr=local)
             else:
                 await loop.create_datagram_endpoint(
@@ -138,7 +168,7 @@ class UdpLink:
     def send(self, packets: Iterable[bytes]) -> None:
         """Send each packet as one datagram to the peer."""
         transport = self._protocol.transport
-        target = self._target or self._protocol.peer
+        target = self.peer.peer
         if transport is None or target is None:
             return
         for packet in packets:

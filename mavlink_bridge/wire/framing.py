@@ -228,3 +228,9 @@ def _check_crc(packet: bytes) -> DropReason | None:
     if crc.crc != packet[end] | (packet[end + 1] << 8):
         return DropReason.BAD_PACKET
     return None
+
+
+def holds_valid_packet(data: bytes) -> bool:
+    """True when a datagram holds at least one packet whose frame and CRC hold (its
+    signature not checked): what makes a sender worth answering."""
+    return bool(StreamSplitter().feed(data).packets)
