@@ -108,6 +108,14 @@ SEQ_LOOKUP_WINDOW = 32
 STREAM_RETRY_S = 2.0
 """Local time without own positions (HEARTBEATs coming) after which the telemetry is asked
 for again, s: a rebooted autopilot streams only what it is asked for."""
+STREAM_RATE_WINDOW_S = 5.0
+"""Autopilot time over which the own-position rate is measured, s."""
+STREAM_THIN_FRACTION = 0.5
+"""An own-position rate below this fraction of the rate asked for is a thinned stream (a
+lost SET_MESSAGE_INTERVAL leaves the autopilot's default rate): it is asked for again."""
+STREAM_THIN_BACKOFF_S = (5.0, 120.0)
+"""First and longest local time between re-requests of a stream that stays thin, s (the
+interval doubles each time: the cause may be loss that asking again cannot cure)."""
 
 
 class GuidanceLinkError(MavlinkBridgeError, RuntimeError):
@@ -276,6 +284,11 @@ class GuidanceLink:
         self._stream_requests = 0
         self._engage_requests = 0
         self._engage_acks = 0
+        self._rate_window_start_s: float | None = None
+        """Autopilot time at which the own-position rate window began, s."""
+        self._positions_in_window = 0
+        self._thin_backoff_s = STREAM_THIN_BACKOFF_S[0]
+        self._next_thin_retry_local_s = -math.inf
         self._seq_seen: dict[int, tuple[float | None, float]] = {}
         """By sequence number, the recent packets of the autopilot: their own time (s; None
         for a packet without one) and the newest autopilot time when each arrived (s)."""
@@ -370,6 +383,8 @@ class GuidanceLink:
             )
             self._request_streams(out)
             self._next_stream_retry_local_s = local_s + STREAM_RETRY_S
+        elif self.phase is not LinkPhase.CONFIGURE:
+            self._check_stream_rate(local_s, out)
         self._progress(local_s, out)
         now_s = self.clock.now(local_s)
         if now_s is None:
@@ -473,6 +488,41 @@ class GuidanceLink:
             "; ".join(self.not_steering_reasons()),
         )
 
+    def _check_stream_rate(self, local_s: float, out: LinkOutput) -> None:
+        """Measure the own-position rate on the autopilot's clock over a window; ask for
+        the stream again, with back-off, while it is well under the rate asked for."""
+        now_s = self.clock.latest_autopilot_s
+        if now_s is None:
+            return
+        start_s = self._rate_window_start_s
+        if start_s is None or now_s < start_s:
+            self._rate_window_start_s = now_s
+            self._positions_in_window = 0
+            return
+        span_s = now_s - start_s
+        if span_s < STREAM_RATE_WINDOW_S:
+            return
+        rate_hz = self._positions_in_window / span_s
+        self._rate_window_start_s = now_s
+        self._positions_in_window = 0
+        wanted_hz = self.config.telemetry_rate_hz
+        if rate_hz >= STREAM_THIN_FRACTION * wanted_hz:
+            self._thin_backoff_s = STREAM_THIN_BACKOFF_S[0]
+            return
+        if rate_hz == 0 or local_s < self._next_thin_retry_local_s:
+            return  # none at all is _telemetry_missing's case
+        logger.warning(
+            "sysid %d: position stream at %.1f Hz of %.0f Hz requested: asking again (next "
+            "time in %.0f s at the earliest if it stays so)",
+            self.config.target_system,
+            rate_hz,
+            wanted_hz,
+            self._thin_backoff_s,
+        )
+        self._request_streams(out)
+        self._next_thin_retry_local_s = local_s + self._thin_backoff_s
+        self._thin_backoff_s = min(2.0 * self._thin_backoff_s, STREAM_THIN_BACKOFF_S[1])
+
     def _count_signature_failures(self, result: DecodeResult) -> None:
         """Sort the packets that failed verification by why (off the path of packets that
         verify: only called for a datagram with drops)."""
@@ -536,6 +586,7 @@ class GuidanceLink:
             self._on_heartbeat(message, local_s, out)
         elif kind == "GLOBAL_POSITION_INT":
             self._last_own_local_s = local_s
+            self._positions_in_window += 1
             self._on_own_position(message, out)
         elif kind == "ADSB_VEHICLE" and self.config.neighbours == "adsb":
             # Stamped with the autopilot time of the time-stamped message sent just before
@@ -647,6 +698,7 @@ class GuidanceLink:
         self._seq_seen.clear()
         self._next_probe_s = -math.inf
         self._latency_samples.clear()
+        self._rate_window_start_s = None
         self._engaged_at_s = None
         self._next_share_s = -math.inf
         self._pre_stream_from_s = None

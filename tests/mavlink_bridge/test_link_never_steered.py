@@ -9,63 +9,15 @@ error) names it.
 
 from __future__ import annotations
 
-import hashlib
 import logging
-import math
-from pathlib import Path
 
 import pytest
-from bridge_harness import make_harness
+from link_network import KEY_A, KEY_B, one_link_network
 
-from guidance.gain_cache import designed_gains
-from guidance.mission import LinkFault, formation_law, load_mission
-from guidance.node import GuidanceNode, NodeConfig
-from mavlink_bridge.companion.link import (
-    AutopilotNotFoundError,
-    GuidanceLink,
-    LinkConfig,
-    LinkPhase,
-)
-from mavlink_bridge.companion.profiles import VehicleLimits
-from mavlink_bridge.network.memory import MemoryNetwork
-from mavlink_bridge.wire.signing import SigningConfig
+from guidance.mission import LinkFault
+from mavlink_bridge.companion.link import AutopilotNotFoundError, LinkPhase
 
-MISSION = Path(__file__).resolve().parents[2] / "missions" / "j3cub-triangle.yaml"
-CACHE = Path(__file__).resolve().parents[2] / ".formation-cache" / "gains"
-FALLBACK = VehicleLimits(math.radians(33.0), 24.0, 38.0)
-KEY_A = SigningConfig(hashlib.sha256(b"key A").digest(), initial_timestamp=1)
-KEY_B = SigningConfig(hashlib.sha256(b"key B").digest(), initial_timestamp=1)
 LOGGER = "mavlink_bridge.companion.link"
-
-
-def _network(
-    endpoint_signing: SigningConfig | None,
-    node_signing: SigningConfig | None,
-    *,
-    faults: tuple[LinkFault, ...] = (),
-    heartbeat_timeout_s: float = 10.0,
-) -> MemoryNetwork:
-    mission = load_mission(MISSION)
-    law = formation_law(mission, designed_gains(mission, CACHE))
-    harness = make_harness(1, signing=endpoint_signing)
-    node = GuidanceNode(NodeConfig(0, law.agent_gains(0), mission.law, mission.plan))
-    config = LinkConfig(
-        target_system=1,
-        fallback_limits=FALLBACK,
-        signing=node_signing,
-        heartbeat_timeout_s=heartbeat_timeout_s,
-        never_steered_warning_s=30.0,
-    )
-    link = GuidanceLink(config, node, harness.now_s)
-    net = MemoryNetwork(
-        harness.fleet,
-        harness.endpoints,
-        [link],
-        step_s=harness.step_s,
-        unix_time_at_start_s=harness.now_s,
-        faults=faults,
-    )
-    return net
 
 
 def _warnings(caplog: pytest.LogCaptureFixture) -> list[str]:
@@ -77,7 +29,7 @@ def _warnings(caplog: pytest.LogCaptureFixture) -> list[str]:
 
 
 def test_a_node_that_steers_does_not_warn(caplog: pytest.LogCaptureFixture) -> None:
-    net = _network(KEY_A, KEY_A)
+    net = one_link_network(KEY_A, KEY_A)
     with caplog.at_level(logging.WARNING, logger=LOGGER):
         net.run(35.0)
     assert net.links[0].phase is LinkPhase.STEERING
@@ -88,7 +40,7 @@ def test_a_node_that_steers_does_not_warn(caplog: pytest.LogCaptureFixture) -> N
 def test_a_node_with_another_key_names_the_signing_mismatch() -> None:
     # The endpoint answers (a wrong key still gets telemetry, as ArduPilot's ports do) but
     # every packet fails verification: the link never sees a HEARTBEAT, and says why.
-    net = _network(KEY_A, KEY_B)
+    net = one_link_network(KEY_A, KEY_B)
     with pytest.raises(AutopilotNotFoundError) as caught:
         net.run(12.0)
     message = str(caught.value)
@@ -100,7 +52,7 @@ def test_a_node_with_another_key_names_the_signing_mismatch() -> None:
 def test_the_warning_after_the_set_time_names_the_signing_mismatch(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
-    net = _network(KEY_A, KEY_B, heartbeat_timeout_s=60.0)
+    net = one_link_network(KEY_A, KEY_B, heartbeat_timeout_s=60.0)
     with caplog.at_level(logging.WARNING, logger=LOGGER):
         net.run(29.0)
         assert _warnings(caplog) == []  # not before the set time
@@ -116,7 +68,7 @@ def test_a_node_without_the_key_says_its_commands_are_refused(
 ) -> None:
     # Issue 15: it used to log only "limits not reported" and exit 0. The node reads the
     # signed telemetry but its unsigned requests and DO_SET_MODE are refused.
-    net = _network(KEY_A, None)
+    net = one_link_network(KEY_A, None)
     with caplog.at_level(logging.WARNING, logger=LOGGER):
         net.run(31.0)
     (warning,) = _warnings(caplog)
@@ -130,7 +82,7 @@ def test_a_node_without_the_key_says_its_commands_are_refused(
 def test_a_signing_node_names_an_autopilot_that_does_not_sign(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
-    net = _network(None, KEY_A, heartbeat_timeout_s=60.0)
+    net = one_link_network(None, KEY_A, heartbeat_timeout_s=60.0)
     with caplog.at_level(logging.WARNING, logger=LOGGER):
         net.run(31.0)
     (warning,) = _warnings(caplog)
@@ -140,7 +92,7 @@ def test_a_signing_node_names_an_autopilot_that_does_not_sign(
 def test_no_autopilot_is_named(caplog: pytest.LogCaptureFixture) -> None:
     # The endpoint never hears the node, so never answers (as an autopilot that is off).
     unheard = LinkFault("autopilot", "up", loss_percent=100)
-    net = _network(None, None, faults=(unheard,), heartbeat_timeout_s=60.0)
+    net = one_link_network(None, None, faults=(unheard,), heartbeat_timeout_s=60.0)
     with caplog.at_level(logging.WARNING, logger=LOGGER):
         net.run(31.0)
     (warning,) = _warnings(caplog)
@@ -151,7 +103,7 @@ def test_no_position_stream_is_named(caplog: pytest.LogCaptureFixture) -> None:
     no_position = LinkFault(
         "autopilot", "down", messages=("GLOBAL_POSITION_INT",), loss_percent=100
     )
-    net = _network(None, None, faults=(no_position,))
+    net = one_link_network(None, None, faults=(no_position,))
     with caplog.at_level(logging.WARNING, logger=LOGGER):
         net.run(31.0)
     (warning,) = _warnings(caplog)
@@ -161,7 +113,7 @@ def test_no_position_stream_is_named(caplog: pytest.LogCaptureFixture) -> None:
 def test_a_mode_that_is_never_engaged_is_named(caplog: pytest.LogCaptureFixture) -> None:
     # Every COMMAND_LONG from the node is lost: the parameters come, GUIDED never does.
     no_commands = LinkFault("autopilot", "up", messages=("COMMAND_LONG",), loss_percent=100)
-    net = _network(None, None, faults=(no_commands,))
+    net = one_link_network(None, None, faults=(no_commands,))
     with caplog.at_level(logging.WARNING, logger=LOGGER):
         net.run(31.0)
     (warning,) = _warnings(caplog)
