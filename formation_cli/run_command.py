@@ -111,11 +111,24 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="a ground station for the whole fleet, e.g. udpout:127.0.0.1:14550 "
         "(see formation sitl --gcs; default: off)",
     )
+    parser.add_argument(
+        "--sitl-restarts",
+        type=int,
+        default=0,
+        metavar="N",
+        help="start the SITL again, on the same ports, up to N times when it fails by itself "
+        "(killed, crashed), then select the steering mode on every aircraft as a ground "
+        "station would, so that the guidance resumes (udp network only; docs/node.md) "
+        "(default: %(default)s: the run ends)",
+    )
     parser.set_defaults(handler=run_command)
 
 
 def run_command(args: argparse.Namespace) -> int:
     """Fly the mission end to end; see the module docstring."""
+    if args.sitl_restarts < 0:
+        logger.error("--sitl-restarts must be >= 0, got %d", args.sitl_restarts)
+        return EXIT_USAGE
     mission_path = Path(args.mission).resolve()
     mission = load_mission(mission_path)
     if mission.aircraft is None:
@@ -143,6 +156,7 @@ def run_command(args: argparse.Namespace) -> int:
         gcs=args.gcs,
         clock=args.clock,
         network=args.network,
+        sitl_restarts=args.sitl_restarts,
     )
     out = new_run_directory(args.runs_dir, mission.name).resolve()
     shutil.copyfile(mission_path, out / MISSION_FILE_NAME)

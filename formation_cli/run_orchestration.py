@@ -17,6 +17,16 @@ so a Ctrl-C reaches this process only and they are stopped in that order.
 
 Every child's stdout and stderr go to RUN_DIR/logs/<name>.log; stdout is read line by
 line on a thread (and copied to the log) to see the announcements.
+
+A SITL that exits by itself with a failure (killed, crashed) ends the run, unless
+``--sitl-restarts N`` allows starting it again: on the same ports, as a rebooted autopilot
+(boot clock from 0, not in the steering mode, streaming nothing until asked). The nodes
+see the reboot and stop steering, as they must with a real autopilot; this process, which
+owns the simulator, then acts as its ground station and selects the steering mode on
+every aircraft (:class:`~mavlink_bridge.companion.mode_select.ModeSelector` through the
+restarted SITL's ``--gcs`` port), and the nodes resume. The crashed session's endpoint
+logs are kept as RUN_DIR/tlogs/sitl-session<K>-sysid<N>.tlog; the run is scored on the
+last session's sysid<N>.tlog.
 """
 
 from __future__ import annotations
@@ -53,8 +63,11 @@ from guidance.metrics import (
 )
 from guidance.mission import Mission
 from guidance.node import Decision
+from mavlink_bridge.companion.mode_select import ModeSelector
+from mavlink_bridge.companion.profiles import ProfileName
 from mavlink_bridge.companion.transport import CommandLog
 from mavlink_bridge.logs.follower import LiveAircraft, TlogFollower
+from mavlink_bridge.wire.signing import SigningConfig, current_signing_timestamp, load_key
 
 logger = logging.getLogger(__name__)
 
@@ -76,6 +89,8 @@ PROGRESS_PERIOD_S = 2.0
 """Wall time between progress lines, s."""
 STOP_TIMEOUT_S = 10.0
 """Wall time a process has to exit after SIGINT before it is killed, s."""
+MODE_SELECT_TIMEOUT_S = 30.0
+"""Wall time for every aircraft of a restarted SITL to accept the steering mode, s."""
 GUIDE_HEARTBEAT_TIMEOUT_S = 120.0
 """The guides' wait for their autopilot's first HEARTBEAT (the SITL starts after them), s."""
 
@@ -123,6 +138,9 @@ class RunSettings:
     machine's load); realtime: it runs at ``speedup`` and the monitor decides the stop."""
     network: str = "udp"
     """udp: processes and sockets (:func:`fly`); memory: one process (:func:`fly_in_memory`)."""
+    sitl_restarts: int = 0
+    """udp: how many times a SITL that fails by itself is started again (then the steering
+    mode is selected on every aircraft, as a ground station would); 0: the run ends."""
 
 
 @dataclass
@@ -608,6 +626,102 @@ def monitor(
             return progress.outcome("wall-clock timeout")
 
 
+# ---------------------------------------------------------------- SITL restarts
+
+
+def sitl_failed(sitl: Child, guides: Sequence[Child]) -> bool:
+    """True when the SITL ended by itself with a failure (a signal or a non-zero status)
+    while every guidance process still runs: what a restart can cure."""
+    status = sitl.process.poll()
+    return status is not None and status != 0 and all(g.process.poll() is None for g in guides)
+
+
+def keep_session_logs(tlog_dir: Path, session: int, n: int) -> None:
+    """Rename the endpoints' logs of a finished SITL session out of the way of the next
+    (sitl-session<K>-sysid<N>.tlog: kept, not scored); a log that is not there is skipped."""
+    for sysid in range(1, n + 1):
+        path = tlog_dir / f"sysid{sysid}.tlog"
+        if path.exists():
+            path.rename(tlog_dir / f"sitl-session{session}-sysid{sysid}.tlog")
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port free on ``host`` now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind((host, 0))
+        return int(probe.getsockname()[1])
+
+
+def select_steering_mode(
+    gcs: tuple[str, int],
+    n: int,
+    profile: ProfileName,
+    signing: SigningConfig | None,
+    timeout_s: float = MODE_SELECT_TIMEOUT_S,
+) -> ModeSelector:
+    """As the SITL's ground station (its ``--gcs udpin:`` port at ``gcs``), select the
+    steering mode on aircraft 1..n until each accepts or ``timeout_s`` of wall time."""
+    selector = ModeSelector(range(1, n + 1), profile, signing)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind((gcs[0], 0))
+        sock.settimeout(0.05)
+        deadline = time.monotonic() + timeout_s
+        while not selector.done and time.monotonic() < deadline:
+            for packet in selector.poll(time.monotonic()):
+                sock.sendto(packet, gcs)
+            with contextlib.suppress(TimeoutError, ConnectionRefusedError):
+                while True:  # drain: the router mirrors all telemetry here
+                    data, sender = sock.recvfrom(65536)
+                    if sender[:2] == gcs:
+                        selector.receive(data)
+    return selector
+
+
+def restart_sitl(
+    settings: RunSettings,
+    mission: Mission,
+    out: Path,
+    argv_for: Callable[[str | None], list[str]],
+    session: int,
+    expected: list[str],
+) -> Child:
+    """Start the SITL again on the same ports and select the steering mode on every
+    aircraft (see the module docstring); raises RunError when it cannot."""
+    n = mission.agent_count
+    keep_session_logs(out / "tlogs", session, n)
+    gcs_port = None if settings.gcs is not None else free_udp_port()
+    gcs = settings.gcs if gcs_port is None else f"udpin:127.0.0.1:{gcs_port}"
+    sitl = start_child(
+        f"sitl (restart {session})", argv_for(gcs), out / "logs" / f"sitl-restart{session}.log"
+    )
+    links = read_sitl_announcement(sitl, n, SITL_READY_TIMEOUT_S)
+    if links != expected:
+        raise RunError(f"the restarted SITL serves {links}, the guidance expected {expected}")
+    if gcs_port is None:
+        logger.warning(
+            "the restarted SITL's ground station is %s: select the steering mode there to "
+            "resume the guidance",
+            settings.gcs,
+        )
+        return sitl
+    key_file = mission.links.signing_key_file if mission.links is not None else None
+    signing = (
+        SigningConfig(load_key(key_file), initial_timestamp=current_signing_timestamp())
+        if key_file is not None
+        else None
+    )
+    profile: ProfileName = "px4" if settings.profile == "px4" else "ardupilot"
+    selector = select_steering_mode(("127.0.0.1", gcs_port), n, profile, signing)
+    if not selector.done:
+        raise RunError(
+            f"the restarted SITL's aircraft {sorted(selector.pending)} did not accept the "
+            f"steering mode within {MODE_SELECT_TIMEOUT_S:.0f} s ({selector.sent} DO_SET_MODE "
+            f"sent, refused: {selector.refused or 'none'})"
+        )
+    logger.info("steering mode selected on all %d aircraft of the restarted SITL", n)
+    return sitl
+
+
 # ---------------------------------------------------------------- the run
 
 
@@ -655,31 +769,49 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
                 start_child(f"guide agent {i}", argv, out / "logs" / f"guide-agent{i}.log")
             )
         wait_for_guides(guides, GuideState.WAITING, GUIDE_LOAD_TIMEOUT_S)
-        argv = sitl_argv(
-            settings.mission_path,
-            base_port,
-            settings.speedup,
-            out / "tlogs",
-            settings.adsb_rate_hz,
-            # realtime: the run stops it, this bounds an orphaned SITL; lockstep: it stops
-            # itself at the duration (or at convergence plus the margin)
-            settings.duration_s + (60.0 if settings.clock == "realtime" else 0.0),
-            settings.gcs,
-            settings.clock,
-            settings.margin_s
-            if settings.clock == "lockstep" and settings.stop_at_convergence
-            else None,
-            autopilot_for_profile(settings.profile),
-        )
-        sitls.append(start_child("sitl", argv, out / "logs" / "sitl.log"))
+
+        def argv_for(gcs: str | None) -> list[str]:
+            return sitl_argv(
+                settings.mission_path,
+                base_port,
+                settings.speedup,
+                out / "tlogs",
+                settings.adsb_rate_hz,
+                # realtime: the run stops it, this bounds an orphaned SITL; lockstep: it
+                # stops itself at the duration (or at convergence plus the margin)
+                settings.duration_s + (60.0 if settings.clock == "realtime" else 0.0),
+                gcs,
+                settings.clock,
+                settings.margin_s
+                if settings.clock == "lockstep" and settings.stop_at_convergence
+                else None,
+                autopilot_for_profile(settings.profile),
+            )
+
+        sitls.append(start_child("sitl", argv_for(settings.gcs), out / "logs" / "sitl.log"))
         links = read_sitl_announcement(sitls[0], n, SITL_READY_TIMEOUT_S)
         if links != expected:
             raise RunError(f"the SITL serves {links}, the guidance expected {expected}")
         wait_for_guides(guides, GuideState.STEERING, STEERING_TIMEOUT_S)
         logger.info("%d guidance processes steering; logs in %s", n, out / "logs")
-        followers = [TlogFollower(out / "tlogs" / f"sysid{i + 1}.tlog", i + 1) for i in range(n)]
-        progress = Progress()
-        outcome = monitor(mission, followers, [*guides, *sitls], settings, progress, sitls[0])
+        restarts = 0
+        while True:
+            followers = [
+                TlogFollower(out / "tlogs" / f"sysid{i + 1}.tlog", i + 1) for i in range(n)
+            ]
+            progress = Progress()
+            sitl = sitls[-1]
+            outcome = monitor(mission, followers, [*guides, sitl], settings, progress, sitl)
+            if restarts >= settings.sitl_restarts or not sitl_failed(sitl, guides):
+                break
+            restarts += 1
+            logger.warning(
+                "%s: restarting it on the same ports (%d of %d)",
+                sitl.failure(),
+                restarts,
+                settings.sitl_restarts,
+            )
+            sitls.append(restart_sitl(settings, mission, out, argv_for, restarts, expected))
     except RunError as err:
         logger.error("%s (logs in %s)", err, out / "logs")
         outcome = progress.outcome(f"failed: {err}")
