@@ -23,8 +23,16 @@ node forgets what was stamped on the old clock, the telemetry is asked for again
 stops steering. A rebooted autopilot comes up in another mode, and the link never
 re-engages one by itself after a reboot: when a pilot selects the steering mode again,
 steering resumes with the next own position (within one decision period). Telemetry that
-stops while HEARTBEATs still come is asked for again every ``STREAM_RETRY_S``.
-AUTOPILOT_VERSION is asked for once and its version logged.
+stops while HEARTBEATs still come is asked for again every ``STREAM_RETRY_S``; an
+own-position stream that thins out (under ``STREAM_THIN_FRACTION`` of the rate asked for,
+measured on the autopilot's clock over ``STREAM_RATE_WINDOW_S``) is asked for again with
+back-off (``STREAM_THIN_BACKOFF_S``), and logged. AUTOPILOT_VERSION is asked for once and
+its version logged.
+
+A link that has not steered ``never_steered_warning_s`` after its start logs once why
+(:meth:`GuidanceLink.not_steering_reasons`): no HEARTBEAT, no position stream, the mode not
+engaged (named), parameters missing, and packets that failed signing by cause (another
+key, unsigned while signing, stale) or that were signed while the link has no key.
 
 Delay and loss (docs/robustness.md): only the freshest own position (by time_boot_ms)
 triggers a decision; an ADSB_VEHICLE is dated by the time-stamped packet nearest to it in
