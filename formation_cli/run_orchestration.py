@@ -684,9 +684,11 @@ def restart_sitl(
     argv_for: Callable[[str | None], list[str]],
     session: int,
     expected: list[str],
+    sitls: list[Child],
 ) -> Child:
-    """Start the SITL again on the same ports and select the steering mode on every
-    aircraft (see the module docstring); raises RunError when it cannot."""
+    """Start the SITL again on the same ports (appended to ``sitls`` as soon as it runs,
+    so that the caller ends it whatever happens next) and select the steering mode on
+    every aircraft (see the module docstring); raises RunError when it cannot."""
     n = mission.agent_count
     keep_session_logs(out / "tlogs", session, n)
     gcs_port = None if settings.gcs is not None else free_udp_port()
@@ -694,6 +696,7 @@ def restart_sitl(
     sitl = start_child(
         f"sitl (restart {session})", argv_for(gcs), out / "logs" / f"sitl-restart{session}.log"
     )
+    sitls.append(sitl)
     links = read_sitl_announcement(sitl, n, SITL_READY_TIMEOUT_S)
     if links != expected:
         raise RunError(f"the restarted SITL serves {links}, the guidance expected {expected}")
@@ -811,7 +814,7 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
                 restarts,
                 settings.sitl_restarts,
             )
-            sitls.append(restart_sitl(settings, mission, out, argv_for, restarts, expected))
+            restart_sitl(settings, mission, out, argv_for, restarts, expected, sitls)
     except RunError as err:
         logger.error("%s (logs in %s)", err, out / "logs")
         outcome = progress.outcome(f"failed: {err}")

@@ -9,7 +9,12 @@ conditions polled with timeouts.
 
 from __future__ import annotations
 
+import json
+import os
+import re
 import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -88,8 +93,7 @@ def test_a_killed_sitl_is_restarted_and_the_guidance_resumes(tmp_path: Path) -> 
         sitl.process.wait(timeout=10)
         assert sitl_failed(sitl, guides)
 
-        restarted = restart_sitl(settings, mission, tmp_path, argv_for, 1, expected)
-        children.append(restarted)
+        restart_sitl(settings, mission, tmp_path, argv_for, 1, expected, children)
         assert (tmp_path / "tlogs" / "sitl-session1-sysid1.tlog").stat().st_size > 0
 
         def resumed(i: int) -> bool:
@@ -115,3 +119,71 @@ def test_a_killed_sitl_is_restarted_and_the_guidance_resumes(tmp_path: Path) -> 
     finally:
         for child in reversed(children):
             stop_child(child)
+
+
+@pytest.mark.slow
+@pytest.mark.network
+def test_formation_run_restarts_its_killed_sitl_and_flies_on(tmp_path: Path) -> None:
+    # The whole command: the run's own SITL is killed (SIGKILL, by its pid as the run
+    # logged it); with --sitl-restarts 1 the run starts it again, selects GUIDED, and flies
+    # the mission's duration on the restarted session instead of ending.
+    stderr_path = tmp_path / "stderr.txt"
+    argv = [
+        sys.executable,
+        "-m",
+        "formation_cli.main",
+        "run",
+        str(TRIANGLE),
+        "--runs-dir",
+        str(tmp_path / "runs"),
+        "--clock",
+        "realtime",
+        "--speedup",
+        "8",
+        "--duration-s",
+        "45",
+        "--no-stop-at-convergence",
+        "--sitl-restarts",
+        "1",
+        "--cache-dir",
+        str(CACHE),
+    ]
+    with stderr_path.open("w") as stderr:
+        process = subprocess.Popen(
+            argv,
+            cwd=REPO,
+            stdout=subprocess.PIPE,
+            stderr=stderr,
+            text=True,
+            env={**os.environ, "PYTHONPATH": str(REPO)},
+        )
+        try:
+
+            def flown_s() -> float:
+                times = re.findall(r"t = +(\d+\.\d) s \(wall", stderr_path.read_text())
+                return float(times[-1]) if times else 0.0
+
+            # Late enough that the restarted SITL's boot clock is behind the old one when
+            # the nodes next hear it (a reboot, as they see it): up to 2 s of wall time at
+            # 8x pass before a node asks a silent autopilot for its telemetry again.
+            wait_until(lambda: flown_s() >= 20.0 or process.poll() is not None, 120.0, "20 s flown")
+            text = stderr_path.read_text()
+            match = re.search(r"started sitl \(pid (\d+)\)", text)
+            assert match is not None and process.poll() is None, text[-2000:]
+            os.kill(int(match.group(1)), signal.SIGKILL)
+            process.communicate(timeout=180)
+        finally:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    text = stderr_path.read_text()
+    assert "restarting it on the same ports (1 of 1)" in text, text[-3000:]
+    assert "steering mode selected on all 6 aircraft of the restarted SITL" in text
+    run = next((tmp_path / "runs").iterdir())
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["stopped"] == "mission duration reached", text[-3000:]
+    assert (run / "tlogs" / "sitl-session1-sysid1.tlog").stat().st_size > 0
+    assert (run / "tlogs" / "sysid1.tlog").stat().st_size > 0
+    for agent in range(6):
+        guide_log = (run / "logs" / f"guide-agent{agent}.log").read_text(encoding="utf-8")
+        assert "selected again: resuming" in guide_log
