@@ -274,6 +274,13 @@ def guide_command(args: argparse.Namespace) -> int:
                 c.steering_messages,
                 c.acks_refused,
             )
+            if not link.steered:
+                # Also for a run shorter than the link's own never-steered warning.
+                logger.warning(
+                    "agent %d: never steered: %s",
+                    args.agent,
+                    "; ".join(link.not_steering_reasons()) or "no reason seen",
+                )
 
     # Everything loaded so far lives as long as the process: keep it out of the cyclic
     # collector's generations, so its pauses stay short while flying.

@@ -409,6 +409,11 @@ class GuidanceLink:
             self._decide(now_s, out)
         return out
 
+    @property
+    def steered(self) -> bool:
+        """True once a steering command went out with the steering mode engaged."""
+        return self._steered
+
     def not_steering_reasons(self) -> list[str]:
         """Why the link is not steering, as far as it can tell (for the user: each names
         what to check), the signing counts included."""

@@ -1,0 +1,74 @@
+"""`formation guide` without the signing key of a signing autopilot says why it never
+steered (issue 15: it logged only "limits not reported" and exited 0, silently refused).
+
+A stand-in SITL with a signing key on 127.0.0.1 (free port) in this process; the guide a
+real process without the key, stopped with SIGINT once it has given up on the limits.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mavlink_bridge.autopilot.sitl import SitlConfig
+from mavlink_bridge.autopilot.standin_fleet import line_abreast
+from tests.mavlink_bridge.sitl_thread import SitlThread
+from tests.polling import wait_until
+
+REPO = Path(__file__).resolve().parents[2]
+TRIANGLE = REPO / "missions" / "j3cub-triangle.yaml"
+CACHE = REPO / ".formation-cache" / "gains"
+
+
+@pytest.mark.network
+def test_a_guide_without_the_key_says_why_it_never_steered(tmp_path: Path) -> None:
+    key = tmp_path / "signing.key"
+    key.write_text("a passphrase the guide does not know\n", encoding="utf-8")
+    stderr_path = tmp_path / "guide.err"
+    config = SitlConfig(base_port=0, speedup=2.0, signing_key_file=key)
+    with SitlThread(line_abreast(1), config) as sitl, stderr_path.open("w") as stderr:
+        guide = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "formation_cli.main",
+                "guide",
+                "--mission",
+                str(TRIANGLE),
+                "--agent",
+                "0",
+                "--link",
+                f"udpout:127.0.0.1:{sitl.ports[0]}",
+                "--cache-dir",
+                str(CACHE),
+            ],
+            cwd=REPO,
+            stdout=subprocess.DEVNULL,
+            stderr=stderr,
+            env={**os.environ, "PYTHONPATH": str(REPO)},
+        )
+        try:
+            wait_until(
+                lambda: (
+                    "limits not reported" in stderr_path.read_text() or guide.poll() is not None
+                ),
+                60.0,
+                "the guide to give up on the limits",
+            )
+            guide.send_signal(signal.SIGINT)
+            guide.wait(timeout=30)
+        finally:
+            if guide.poll() is None:
+                guide.kill()
+                guide.wait()
+    text = stderr_path.read_text()
+    line = next((x for x in text.splitlines() if "never steered:" in x), None)
+    assert line is not None, text[-2000:]
+    assert "signed packets while this node has no signing key" in line
+    assert "pass --signing-key" in line
+    assert "mode not engaged: the autopilot is in CRUISE, not GUIDED" in line
