@@ -39,7 +39,12 @@ from mavlink_bridge.companion.profiles import (
     PROFILES,
 )
 from mavlink_bridge.companion.transport import ConnectionStringError, LinkOpenError, run_link
-from mavlink_bridge.wire.signing import SigningConfig, current_signing_timestamp, load_key
+from mavlink_bridge.wire.signing import (
+    SigningConfig,
+    SigningKeyError,
+    current_signing_timestamp,
+    load_key,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -155,7 +160,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     parser.add_argument("--tlog", type=Path, default=None, help="write this link's .tlog")
     parser.add_argument("--command-log", type=Path, default=None, help="CSV of the decisions")
-    parser.add_argument("--signing-key", type=Path, default=None, help="MAVLink 2 signing key")
+    parser.add_argument(
+        "--signing-key",
+        type=Path,
+        default=None,
+        help="MAVLink 2 signing key file (default: the mission's links.signing_key_file, "
+        "else signing off)",
+    )
     parser.add_argument(
         "--gains",
         type=Path,
@@ -238,10 +249,18 @@ def guide_command(args: argparse.Namespace) -> int:
         logger.error("--neighbours telemetry needs --shared CONNECTION (the shared network)")
         return 2
     signing = None
-    if args.signing_key is not None:
-        signing = SigningConfig(
-            load_key(args.signing_key), initial_timestamp=current_signing_timestamp()
-        )
+    # As formation sitl: the flag, else the mission's links.signing_key_file (formation
+    # run passes no flag, so a mission that signs its SITL signs its nodes too).
+    key_file = args.signing_key
+    if key_file is None and mission.links is not None:
+        key_file = mission.links.signing_key_file
+    if key_file is not None:
+        try:
+            key = load_key(key_file)
+        except SigningKeyError as err:
+            logger.error("agent %d: %s", args.agent, err)
+            return 2
+        signing = SigningConfig(key, initial_timestamp=current_signing_timestamp())
     link_config = guide_link_config(mission, args, signing)
 
     async def _main() -> None:

@@ -72,3 +72,57 @@ def test_a_guide_without_the_key_says_why_it_never_steered(tmp_path: Path) -> No
     assert "signed packets while this node has no signing key" in line
     assert "pass --signing-key" in line
     assert "mode not engaged: the autopilot is in CRUISE, not GUIDED" in line
+
+
+@pytest.mark.network
+def test_a_guide_signs_with_the_missions_key_file(tmp_path: Path) -> None:
+    # formation sitl signs with the mission's links.signing_key_file; formation run starts
+    # its guides without --signing-key, so they must read the same file (they did not).
+    key = tmp_path / "signing.key"
+    key.write_text("the mission's passphrase\n", encoding="utf-8")
+    mission = tmp_path / "mission.yaml"
+    mission.write_text(
+        TRIANGLE.read_text(encoding="utf-8") + f"links:\n  signing_key_file: {key}\n",
+        encoding="utf-8",
+    )
+    stdout_path = tmp_path / "guide.out"
+    config = SitlConfig(base_port=0, speedup=2.0, signing_key_file=key)
+    with (
+        SitlThread(line_abreast(1), config) as sitl,
+        stdout_path.open("w") as stdout,
+        (tmp_path / "guide.err").open("w") as stderr,
+    ):
+        guide = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "formation_cli.main",
+                "guide",
+                "--mission",
+                str(mission),
+                "--agent",
+                "0",
+                "--link",
+                f"udpout:127.0.0.1:{sitl.ports[0]}",
+                "--cache-dir",
+                str(CACHE),
+            ],
+            cwd=REPO,
+            stdout=stdout,
+            stderr=stderr,
+            env={**os.environ, "PYTHONPATH": str(REPO)},
+        )
+        try:
+            wait_until(
+                lambda: "agent 0 steering" in stdout_path.read_text() or guide.poll() is not None,
+                60.0,
+                "the guide to steer",
+            )
+            assert guide.poll() is None, (tmp_path / "guide.err").read_text()[-2000:]
+            guide.send_signal(signal.SIGINT)
+            guide.wait(timeout=30)
+        finally:
+            if guide.poll() is None:
+                guide.kill()
+                guide.wait()
+    assert "agent 0 steering" in stdout_path.read_text()
