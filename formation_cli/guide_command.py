@@ -50,6 +50,9 @@ logger = logging.getLogger(__name__)
 
 EXIT_NO_AUTOPILOT = 3
 """Exit status when the autopilot's HEARTBEAT never came."""
+EXIT_NEVER_STEERED = 4
+"""Exit status when the node was stopped without ever having steered (the reasons are
+logged): a node refused by its autopilot must not look like a flight that went well."""
 STEERING_WATCH_S = 0.05
 """Wall time between looks at whether the first steering command went out, s."""
 
@@ -263,7 +266,8 @@ def guide_command(args: argparse.Namespace) -> int:
         signing = SigningConfig(key, initial_timestamp=current_signing_timestamp())
     link_config = guide_link_config(mission, args, signing)
 
-    async def _main() -> None:
+    async def _main() -> bool:
+        """Run the node until stopped; whether it ever steered."""
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -300,17 +304,18 @@ def guide_command(args: argparse.Namespace) -> int:
                     args.agent,
                     "; ".join(link.not_steering_reasons()) or "no reason seen",
                 )
+        return link.steered
 
     # Everything loaded so far lives as long as the process: keep it out of the cyclic
     # collector's generations, so its pauses stay short while flying.
     gc.collect()
     gc.freeze()
     try:
-        asyncio.run(_main())
+        steered = asyncio.run(_main())
     except AutopilotNotFoundError as err:
         logger.error("agent %d: %s", args.agent, err)
         return EXIT_NO_AUTOPILOT
     except (ConnectionStringError, LinkOpenError, GuidanceLinkError) as err:
         logger.error("agent %d: %s", args.agent, err)
         return 2
-    return 0
+    return 0 if steered else EXIT_NEVER_STEERED

@@ -67,6 +67,7 @@ def test_a_guide_without_the_key_says_why_it_never_steered(tmp_path: Path) -> No
                 guide.kill()
                 guide.wait()
     text = stderr_path.read_text()
+    assert guide.returncode == 4, text[-2000:]  # not 0, as if all went well
     line = next((x for x in text.splitlines() if "never steered:" in x), None)
     assert line is not None, text[-2000:]
     assert "signed packets while this node has no signing key" in line
@@ -126,3 +127,4 @@ def test_a_guide_signs_with_the_missions_key_file(tmp_path: Path) -> None:
                 guide.kill()
                 guide.wait()
     assert "agent 0 steering" in stdout_path.read_text()
+    assert guide.returncode == 0
