@@ -39,12 +39,20 @@ from mavlink_bridge.companion.profiles import (
     PROFILES,
 )
 from mavlink_bridge.companion.transport import ConnectionStringError, LinkOpenError, run_link
-from mavlink_bridge.wire.signing import SigningConfig, current_signing_timestamp, load_key
+from mavlink_bridge.wire.signing import (
+    SigningConfig,
+    SigningKeyError,
+    current_signing_timestamp,
+    load_key,
+)
 
 logger = logging.getLogger(__name__)
 
 EXIT_NO_AUTOPILOT = 3
 """Exit status when the autopilot's HEARTBEAT never came."""
+EXIT_NEVER_STEERED = 4
+"""Exit status when the node was stopped without ever having steered (the reasons are
+logged): a node refused by its autopilot must not look like a flight that went well."""
 STEERING_WATCH_S = 0.05
 """Wall time between looks at whether the first steering command went out, s."""
 
@@ -155,7 +163,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     parser.add_argument("--tlog", type=Path, default=None, help="write this link's .tlog")
     parser.add_argument("--command-log", type=Path, default=None, help="CSV of the decisions")
-    parser.add_argument("--signing-key", type=Path, default=None, help="MAVLink 2 signing key")
+    parser.add_argument(
+        "--signing-key",
+        type=Path,
+        default=None,
+        help="MAVLink 2 signing key file (default: the mission's links.signing_key_file, "
+        "else signing off)",
+    )
     parser.add_argument(
         "--gains",
         type=Path,
@@ -238,13 +252,22 @@ def guide_command(args: argparse.Namespace) -> int:
         logger.error("--neighbours telemetry needs --shared CONNECTION (the shared network)")
         return 2
     signing = None
-    if args.signing_key is not None:
-        signing = SigningConfig(
-            load_key(args.signing_key), initial_timestamp=current_signing_timestamp()
-        )
+    # As formation sitl: the flag, else the mission's links.signing_key_file (formation
+    # run passes no flag, so a mission that signs its SITL signs its nodes too).
+    key_file = args.signing_key
+    if key_file is None and mission.links is not None:
+        key_file = mission.links.signing_key_file
+    if key_file is not None:
+        try:
+            key = load_key(key_file)
+        except SigningKeyError as err:
+            logger.error("agent %d: %s", args.agent, err)
+            return 2
+        signing = SigningConfig(key, initial_timestamp=current_signing_timestamp())
     link_config = guide_link_config(mission, args, signing)
 
-    async def _main() -> None:
+    async def _main() -> bool:
+        """Run the node until stopped; whether it ever steered."""
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -274,17 +297,25 @@ def guide_command(args: argparse.Namespace) -> int:
                 c.steering_messages,
                 c.acks_refused,
             )
+            if not link.steered:
+                # Also for a run shorter than the link's own never-steered warning.
+                logger.warning(
+                    "agent %d: never steered: %s",
+                    args.agent,
+                    "; ".join(link.not_steering_reasons()) or "no reason seen",
+                )
+        return link.steered
 
     # Everything loaded so far lives as long as the process: keep it out of the cyclic
     # collector's generations, so its pauses stay short while flying.
     gc.collect()
     gc.freeze()
     try:
-        asyncio.run(_main())
+        steered = asyncio.run(_main())
     except AutopilotNotFoundError as err:
         logger.error("agent %d: %s", args.agent, err)
         return EXIT_NO_AUTOPILOT
     except (ConnectionStringError, LinkOpenError, GuidanceLinkError) as err:
         logger.error("agent %d: %s", args.agent, err)
         return 2
-    return 0
+    return 0 if steered else EXIT_NEVER_STEERED
