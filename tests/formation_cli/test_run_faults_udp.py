@@ -96,9 +96,12 @@ def test_a_lockstep_udp_run_drops_exactly_what_its_faults_say(tmp_path: Path) ->
         # Uplink: what the endpoint recorded from its node is what the channel let through;
         # the node may have sent a few more that the SITL never read (it had stopped).
         received = _packets(tlogs / f"sysid{system}.tlog", system, 191)
-        assert up["lost"] > 0
         assert received == up["delivered"] == up["datagrams"] - up["dropped"]
         assert _packets(tlogs / f"guide-agent{agent}.tlog", system, 191) >= up["datagrams"]
+    # A node's uplink in 4 s is a few dozen packets, and how many depends on its local
+    # (wall) clock's retries while configuring: one agent may lose none at 20 %; all six
+    # together never do in practice (0.8 ** 200).
+    assert sum(injected[f"autopilot agent {i} up"]["lost"] for i in range(6)) > 0
 
 
 @pytest.mark.parametrize(
