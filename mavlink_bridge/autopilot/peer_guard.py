@@ -1,9 +1,10 @@
 """Who an aircraft's UDP port answers, and how much any one sender may make it parse.
 
-Sans-I/O: both classes are fed the sender's address and the simulated time, and read no
-clock and no socket (:mod:`mavlink_bridge.autopilot.udp` puts them behind the socket).
+Sans-I/O: fed the sender's address and the simulated time, reading no clock and no
+socket (:mod:`mavlink_bridge.autopilot.udp` puts them behind the socket).
 
-:class:`PeerSelector` decides whether a datagram's sender becomes the client that gets
+:class:`~mavlink_bridge.wire.peer.PeerSelector` (in the wire room, shared with the node's
+``udpin:`` links) decides whether a datagram's sender becomes the client that gets
 the aircraft's telemetry. Only a sender of a well-formed packet (its CRC held) qualifies,
 so junk never redirects telemetry. With signing on, the rule follows ArduPilot, which
 keeps sending telemetry to unsigned listeners and requires only commands to be signed:
@@ -28,7 +29,6 @@ from __future__ import annotations
 import logging
 from collections import OrderedDict
 from dataclasses import dataclass
-from enum import Enum
 
 from mavlink_bridge.errors import MavlinkBridgeError
 
@@ -53,70 +53,6 @@ OTHER_SOURCES = "other"
 
 class PeerGuardConfigError(MavlinkBridgeError, ValueError):
     """A flood limit is out of range."""
-
-
-class Admission(Enum):
-    """What :meth:`PeerSelector.admit` made of a datagram from a sender."""
-
-    PEER = "peer"
-    """From the current client: handled as usual."""
-    PINNED = "pinned"
-    """Its sender is the client from now on."""
-    INVALID = "invalid"
-    """No well-formed packet: not a client, not recorded."""
-    UNSIGNED = "unsigned"
-    """Signing on, a signed client already pinned, and this sender's packets unsigned."""
-    BAD_SIGNATURE = "bad_signature"
-    """Signing on, a signed client already pinned, and this sender's signatures failed."""
-
-    @property
-    def handled(self) -> bool:
-        """Whether the datagram came from the client (as it is now)."""
-        return self in (Admission.PEER, Admission.PINNED)
-
-
-def _signed(packet: bytes) -> bool:
-    """Whether a MAVLink 2 packet carries a signature block (incompat flag 0x01)."""
-    return len(packet) > 2 and packet[0] == 0xFD and bool(packet[2] & 0x01)
-
-
-class PeerSelector:
-    """The client of one aircraft's UDP port (see the module docstring)."""
-
-    def __init__(self, signing: bool) -> None:
-        """``signing``: whether the endpoint requires signed commands."""
-        self.signing = signing
-        self.peer: Address | None = None
-        self.signed_peer_seen = False
-        """A sender whose signature verified has been the client (signing on only)."""
-        self.refused_unsigned = 0
-        """Datagrams of unsigned packets refused as a client (a signed one is pinned)."""
-        self.refused_bad_signature = 0
-        """Datagrams of wrongly signed packets refused as a client (a signed one is pinned)."""
-        self.invalid = 0
-        """Datagrams from another sender than the client that held no well-formed packet."""
-
-    def admit(self, sender: Address, packets: list[bytes], verified: int) -> Admission:
-        """Decide on a datagram from ``sender``: ``packets`` are its well-formed packets
-        (CRC held), ``verified`` how many of its messages carried a verified signature."""
-        if sender == self.peer:
-            if self.signing and verified:
-                self.signed_peer_seen = True
-            return Admission.PEER
-        if not packets:
-            self.invalid += 1
-            return Admission.INVALID
-        if self.signing and not verified:
-            if self.signed_peer_seen:
-                if any(_signed(p) for p in packets):
-                    self.refused_bad_signature += 1
-                    return Admission.BAD_SIGNATURE
-                self.refused_unsigned += 1
-                return Admission.UNSIGNED
-        elif self.signing:
-            self.signed_peer_seen = True
-        self.peer = sender
-        return Admission.PINNED
 
 
 @dataclass(frozen=True)

@@ -25,14 +25,9 @@ from dataclasses import dataclass, field
 from typing import cast
 
 from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint
-from mavlink_bridge.autopilot.peer_guard import (
-    Address,
-    Admission,
-    FloodLimit,
-    FloodLimiter,
-    PeerSelector,
-)
+from mavlink_bridge.autopilot.peer_guard import FloodLimit, FloodLimiter
 from mavlink_bridge.network.faults import FaultChannel
+from mavlink_bridge.wire.peer import Address, Admission, PeerSelector
 from mavlink_bridge.wire.tlog import TlogWriter
 
 logger = logging.getLogger(__name__)

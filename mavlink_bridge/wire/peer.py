@@ -12,13 +12,74 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from enum import Enum
 
 from mavlink_bridge.wire.framing import holds_valid_packet
+from mavlink_bridge.wire.signing import is_signed
 
 logger = logging.getLogger(__name__)
 
 Address = tuple[str, int]
 """(host, port) of a UDP sender, as the socket reports it (IPv6 scope fields dropped)."""
+
+
+class Admission(Enum):
+    """What :meth:`PeerSelector.admit` made of a datagram from a sender."""
+
+    PEER = "peer"
+    """From the current client: handled as usual."""
+    PINNED = "pinned"
+    """Its sender is the client from now on."""
+    INVALID = "invalid"
+    """No well-formed packet: not a client, not recorded."""
+    UNSIGNED = "unsigned"
+    """Signing on, a signed client already pinned, and this sender's packets unsigned."""
+    BAD_SIGNATURE = "bad_signature"
+    """Signing on, a signed client already pinned, and this sender's signatures failed."""
+
+    @property
+    def handled(self) -> bool:
+        """Whether the datagram came from the client (as it is now)."""
+        return self in (Admission.PEER, Admission.PINNED)
+
+
+class PeerSelector:
+    """The client of one aircraft's UDP port (see the module docstring)."""
+
+    def __init__(self, signing: bool) -> None:
+        """``signing``: whether the endpoint requires signed commands."""
+        self.signing = signing
+        self.peer: Address | None = None
+        self.signed_peer_seen = False
+        """A sender whose signature verified has been the client (signing on only)."""
+        self.refused_unsigned = 0
+        """Datagrams of unsigned packets refused as a client (a signed one is pinned)."""
+        self.refused_bad_signature = 0
+        """Datagrams of wrongly signed packets refused as a client (a signed one is pinned)."""
+        self.invalid = 0
+        """Datagrams from another sender than the client that held no well-formed packet."""
+
+    def admit(self, sender: Address, packets: list[bytes], verified: int) -> Admission:
+        """Decide on a datagram from ``sender``: ``packets`` are its well-formed packets
+        (CRC held), ``verified`` how many of its messages carried a verified signature."""
+        if sender == self.peer:
+            if self.signing and verified:
+                self.signed_peer_seen = True
+            return Admission.PEER
+        if not packets:
+            self.invalid += 1
+            return Admission.INVALID
+        if self.signing and not verified:
+            if self.signed_peer_seen:
+                if any(is_signed(p) for p in packets):
+                    self.refused_bad_signature += 1
+                    return Admission.BAD_SIGNATURE
+                self.refused_unsigned += 1
+                return Admission.UNSIGNED
+        elif self.signing:
+            self.signed_peer_seen = True
+        self.peer = sender
+        return Admission.PINNED
 
 
 class UdpPeer:
@@ -35,6 +96,7 @@ class UdpPeer:
         """Datagrams dropped: from another sender than the fixed remote, or holding no
         valid packet from another sender than the pinned peer."""
         self._logged = False
+        self._selector = PeerSelector(signing=False)
 
     def admit(
         self, sender: Address, data: bytes, is_valid: Callable[[bytes], bool] = holds_valid_packet
@@ -43,7 +105,8 @@ class UdpPeer:
         ``is_valid`` is asked only about another sender's)."""
         if sender == self.peer:
             return True
-        if self.fixed is not None or not is_valid(data):
+        valid = self.fixed is None and is_valid(data)
+        if not valid:
             self.ignored_datagrams += 1
             if not self._logged:
                 self._logged = True
@@ -57,11 +120,14 @@ class UdpPeer:
                     else "no valid MAVLink packet in it",
                 )
             return False
-        if self.peer is not None:
+        previous = self.peer
+        # The same pinning rule as an aircraft's port, without signing (the link verifies).
+        self._selector.admit(sender, [data], verified=0)
+        self.peer = self._selector.peer
+        if previous is not None:
             logger.info(
-                "%s: peer %s:%d replaced by %s:%d", self.name, *self.peer, sender[0], sender[1]
+                "%s: peer %s:%d replaced by %s:%d", self.name, *previous, sender[0], sender[1]
             )
         else:
             logger.info("%s: peer %s:%d", self.name, sender[0], sender[1])
-        self.peer = sender
         return True

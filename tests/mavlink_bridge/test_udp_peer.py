@@ -12,9 +12,9 @@ from pathlib import Path
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl_thread import SitlThread
 
-from mavlink_bridge.autopilot.peer_guard import Admission, PeerSelector
 from mavlink_bridge.autopilot.sitl import SitlConfig
 from mavlink_bridge.autopilot.standin_fleet import line_abreast
+from mavlink_bridge.wire.peer import Admission, PeerSelector
 from mavlink_bridge.wire.signing import current_signing_timestamp, load_key
 from tests.polling import wait_until
 
@@ -141,8 +141,11 @@ def test_selector_pins_signed_senders_and_refuses_unsigned_ones_after() -> None:
     a, b, c = ("127.0.0.1", 1), ("127.0.0.1", 2), ("127.0.0.1", 3)
     assert selector.admit(a, [b"\xfd"], verified=0) is Admission.PINNED  # none signed yet
     assert selector.admit(b, [b"\xfd"], verified=1) is Admission.PINNED
-    assert selector.admit(a, [b"\xfd\x09\x00"], verified=0) is Admission.UNSIGNED
-    assert selector.admit(a, [b"\xfd\x09\x01"], verified=0) is Admission.BAD_SIGNATURE
+    # A whole packet's length (header, payload, CRC and the 13-byte signature block): the
+    # incompat flag 0x01 alone marks a signed packet.
+    assert selector.admit(a, [b"\xfd\x09\x00" + bytes(30)], verified=0) is Admission.UNSIGNED
+    signed = b"\xfd\x09\x01" + bytes(30)
+    assert selector.admit(a, [signed], verified=0) is Admission.BAD_SIGNATURE
     assert selector.admit(a, [], verified=0) is Admission.INVALID
     assert selector.admit(c, [b"\xfd"], verified=2) is Admission.PINNED  # a restarted node
     assert selector.peer == c
