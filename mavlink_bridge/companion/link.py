@@ -101,6 +101,10 @@ SEQ_LOOKUP_WINDOW = 32
 STREAM_RETRY_S = 2.0
 """Local time without own positions (HEARTBEATs coming) after which the telemetry is asked
 for again, s: a rebooted autopilot streams only what it is asked for."""
+FINISH_TIMEOUT_S = 6.0
+"""Local time a stopping node waits for the autopilot to confirm what it sets back
+(px4: FW_AIRSPD_TRIM's start-up value, written PX4_SPEED_PERIOD_S after the last write
+and once more a period later without an echo), s."""
 
 
 class GuidanceLinkError(MavlinkBridgeError, RuntimeError):
@@ -255,6 +259,9 @@ class GuidanceLink:
         """Autopilot reboots seen (boot clock went back)."""
         self.profile: SteeringProfile | None = None
         self.last_decision: Decision | None = None
+        self._finish_from_local_s: float | None = None
+        """When :meth:`finish` was first called (local time), s; None: not stopping."""
+        self._finish_gave_up = False
 
     # ---- inputs
 
@@ -344,6 +351,46 @@ class GuidanceLink:
             self._decide(now_s, out)
         return out
 
+    def finish(self, local_s: float) -> LinkOutput:
+        """The node is stopping: no more steering, and what the profile changed on the
+        autopilot is set back (px4: FW_AIRSPD_TRIM to its value at start-up). Call until
+        :meth:`finished`, feeding :meth:`receive` meanwhile."""
+        out = LinkOutput()
+        if self._finish_from_local_s is None:
+            self._finish_from_local_s = local_s
+        profile = self.profile
+        now_s = self.clock.now(local_s)
+        if profile is not None and now_s is not None and not self.finished(local_s):
+            message = profile.restore_speed(self._encoder, now_s)
+            if message is not None:
+                logger.info(
+                    "sysid %d: stopping: setting %s back to %.2f m/s",
+                    self.config.target_system,
+                    PX4_SPEED_PARAM,
+                    profile.trim_at_start_m_s,
+                )
+                self._send(out, message)
+        return out
+
+    def finished(self, local_s: float) -> bool:
+        """Whether a stopping node may go: nothing left to set back, or FINISH_TIMEOUT_S
+        (local time) passed without the autopilot's confirmation (a warning says so)."""
+        profile = self.profile
+        if profile is None or not profile.needs_restore or self._finish_gave_up:
+            return True
+        since = self._finish_from_local_s
+        if since is not None and local_s - since > FINISH_TIMEOUT_S:
+            self._finish_gave_up = True
+            logger.warning(
+                "sysid %d: PX4 did not confirm %s back at %.2f m/s within %.0f s: set it by hand",
+                self.config.target_system,
+                PX4_SPEED_PARAM,
+                profile.trim_at_start_m_s,
+                FINISH_TIMEOUT_S,
+            )
+            return True
+        return False
+
     def _progress(self, local_s: float, out: LinkOutput) -> None:
         """Configure and engage as far as what has arrived allows.
 
@@ -351,6 +398,8 @@ class GuidanceLink:
         answers the packet that made it possible (the last parameter, the ACK) at once:
         faster against a real autopilot, and a pure function of the packets received, which
         a lockstep simulator relies on."""
+        if self._finish_from_local_s is not None:
+            return  # stopping: neither configure nor engage
         if self.phase is LinkPhase.CONFIGURE:
             self._configure(local_s, out)
         if self.phase is LinkPhase.ENGAGE:
@@ -682,9 +731,9 @@ class GuidanceLink:
                     self.config.target_system,
                 )
         elif limits is not None and self.config.profile == "px4":
-            logger.warning(
-                "sysid %d: PX4's %s is %.1f m/s; the px4 profile writes it as the speed "
-                "command (TECS flies it in OFFBOARD): set it back after the flight",
+            logger.info(
+                "sysid %d: PX4's %s is %.2f m/s; the px4 profile writes the speed command "
+                "there (TECS flies it in OFFBOARD) and sets it back to this when it stops",
                 self.config.target_system,
                 PX4_SPEED_PARAM,
                 self._params[PX4_SPEED_PARAM],
@@ -713,6 +762,7 @@ class GuidanceLink:
             self.config.speed_threshold_m_s,
             self._reposition_settings(),
             self.config.altitude_msl_m,
+            self._params.get(PX4_SPEED_PARAM) if self.config.profile == "px4" else None,
         )
         self.phase = LinkPhase.ENGAGE
         if self._custom_mode is not None and mode_engaged(self._custom_mode, self.config.profile):
@@ -775,6 +825,8 @@ class GuidanceLink:
                 self._probe_latency(state.time_s, out)
 
     def _decide(self, now_s: float, out: LinkOutput) -> None:
+        if self._finish_from_local_s is not None:
+            return  # stopping: no more steering
         decision = self.node.tick(now_s)
         if decision is None or self.profile is None:
             return

@@ -30,8 +30,11 @@ MAVLink messages (not yet packed) and it reads the COMMAND_ACKs that concern it.
   feed-forward turns at V_g x curvature = omega. PX4 ignores the speed of offboard
   setpoints (``cruising_speed = NAN; // ignored``) and DO_CHANGE_SPEED in OFFBOARD, and
   TECS flies FW_AIRSPD_TRIM: the speed command is sent as PARAM_SET FW_AIRSPD_TRIM when
-  it has moved by more than the threshold, at most once a second (PX4 rate-limits its
-  parameter saving to 2 s), checked by the PARAM_VALUE echo (resent after 1 s).
+  it has moved by more than the threshold, at most every PX4_SPEED_PERIOD_S (2.5 s: each
+  write is a parameter save, and a write during a save can hang PX4 SITL), checked by the
+  PARAM_VALUE echo (resent, a period later, after 1 s without it). When the
+  node stops, FW_AIRSPD_TRIM is set back to its value at start-up
+  (:meth:`SteeringProfile.restore_speed`), checked by the echo as well.
 
 Sign conventions: the decision's omega is the paper's (ENU, positive counter-clockwise,
 a left turn); MAVLink's yaw rate and roll are NED (positive right), so both flip sign.
@@ -77,9 +80,15 @@ PX4_AIRSPEED_PARAMS = ("FW_AIRSPD_MIN", "FW_AIRSPD_TRIM", "FW_AIRSPD_MAX")
 """PX4's airspeed limits and trim (the airspeed TECS flies in OFFBOARD), m/s."""
 PX4_SPEED_PARAM = "FW_AIRSPD_TRIM"
 """The parameter the px4 profile writes to command the airspeed."""
-PX4_SPEED_PERIOD_S = 1.0
-"""Shortest time between two FW_AIRSPD_TRIM writes (autopilot clock), s: each is a
-parameter_update for every PX4 module and, within 2 s, one save of the parameters."""
+PX4_SPEED_PERIOD_S = 2.5
+"""Shortest time between two FW_AIRSPD_TRIM writes (autopilot clock), s, resends and the
+restore at exit included. Each write is a parameter_update for every PX4 module and a
+save of the parameters, 300 ms after the write when the last save is over 2 s old, else
+2 s after the last save (autosave.cpp 55-70). The save exports the file and verifies it
+against the live values (parameters.cpp 812-835): a write landing in between fails the
+verification, and the retry's px4_usleep under SITL's lockstep scheduler hung a real PX4
+SITL instance for good (docs/node.md, "Flown against real PX4"). Writes 2.5 s apart make
+each save fall 300 ms after its write and 2.2 s before the next one."""
 VELOCITY_MARGIN_M_S = 0.01
 """A velocity setpoint's speed stays this far inside the airspeed limits: its float32
 components could otherwise put |v| a hair outside them, and the autopilot drops it."""
@@ -333,12 +342,15 @@ class SteeringProfile:
         speed_threshold_m_s: float = DEFAULT_SPEED_THRESHOLD_M_S,
         reposition: RepositionSettings | None = None,
         altitude_msl_m: float | None = None,
+        trim_at_start_m_s: float | None = None,
     ) -> None:
         """``speed_threshold_m_s``: change of the speed command that triggers a new
         MAV_CMD_GUIDED_CHANGE_SPEED (ardupilot), m/s. ``reposition``: keep the GUIDED
         destination ahead (ardupilot); None: never move it. ``altitude_msl_m``: the UAV's
         altitude layer, m above mean sea level (ardupilot: GUIDED_CHANGE_ALTITUDE); None:
-        hold the altitude GUIDED was engaged at."""
+        hold the altitude GUIDED was engaged at. ``trim_at_start_m_s``: px4, the
+        FW_AIRSPD_TRIM PX4 reported before the profile wrote to it, m/s (set back by
+        :meth:`restore_speed`); None: not known, nothing is set back."""
         if name not in PROFILES:
             raise ProfileError(f"unknown profile {name!r}; expected one of {list(PROFILES)}")
         if not speed_threshold_m_s >= 0:
@@ -367,6 +379,42 @@ class SteeringProfile:
         """When the last GUIDED_CHANGE_ALTITUDE went out (autopilot clock), s."""
         self.altitude_commands_sent = 0
         self.altitude_commands_refused = 0
+        self.trim_at_start_m_s = trim_at_start_m_s if name == "px4" else None
+        self._restore_sent_s: float | None = None
+        """When the last PARAM_SET of the start-up FW_AIRSPD_TRIM went out, s."""
+        self.trim_restored = False
+        """px4: PX4 echoed FW_AIRSPD_TRIM back at its start-up value."""
+
+    @property
+    def needs_restore(self) -> bool:
+        """px4: FW_AIRSPD_TRIM was written and is not yet confirmed back at its start-up
+        value."""
+        return (
+            self.trim_at_start_m_s is not None
+            and self.speed_commands_sent > 0
+            and not self.trim_restored
+        )
+
+    def restore_speed(self, encoder: mavlink.MAVLink, now_s: float) -> Message | None:
+        """px4, when the node stops: PARAM_SET FW_AIRSPD_TRIM back to its start-up value,
+        PX4_SPEED_PERIOD_S after the last write (autopilot clock ``now_s``) and again every
+        period until PX4 echoes it (:meth:`on_param_value`); None when nothing needs setting
+        back or the period has not passed. Any speed command still awaiting its echo is
+        forgotten."""
+        if not self.needs_restore or self.trim_at_start_m_s is None:
+            return None
+        self._speed_pending = None
+        if now_s < self._next_px4_speed_s - 1e-9:
+            return None  # the period between writes holds for this one too
+        self._restore_sent_s = now_s
+        self._next_px4_speed_s = now_s + PX4_SPEED_PERIOD_S
+        return encoder.param_set_encode(
+            self.target_system,
+            mavlink.MAV_COMP_ID_AUTOPILOT1,
+            PX4_SPEED_PARAM.encode("ascii"),
+            self.trim_at_start_m_s,
+            mavlink.MAV_PARAM_TYPE_REAL32,
+        )
 
     def mode_changed(self) -> None:
         """The autopilot (re)entered the steering mode: its speed target was reset, and
@@ -444,12 +492,24 @@ class SteeringProfile:
 
     def on_param_value(self, message: Message, now_s: float) -> None:
         """Read a PARAM_VALUE: px4's echo of the FW_AIRSPD_TRIM it was sent."""
-        if self.name != "px4" or message.param_id != PX4_SPEED_PARAM or not self._speed_pending:
+        if self.name != "px4" or message.param_id != PX4_SPEED_PARAM:
+            return
+        if self._restore_sent_s is not None and self.trim_at_start_m_s is not None:
+            if _same_speed(float(message.param_value), self.trim_at_start_m_s):
+                self.trim_restored = True
+                logger.info(
+                    "sysid %d: %s set back to %.2f m/s, its value when the node started",
+                    self.target_system,
+                    PX4_SPEED_PARAM,
+                    self.trim_at_start_m_s,
+                )
+            return  # a late echo of a speed command: the restore is sent again
+        if not self._speed_pending:
             return
         speed, _ = self._speed_pending
         self._speed_pending = None
         value = float(message.param_value)
-        if abs(value - speed) <= 1e-3 * max(1.0, abs(speed)):
+        if _same_speed(value, speed):
             self._speed_acked_m_s = speed
         else:
             self.speed_commands_refused += 1
@@ -475,7 +535,7 @@ class SteeringProfile:
                 pending[0],
             )
             self._speed_pending = pending = None
-            self._next_px4_speed_s = -math.inf
+        # A resend too waits for the period: the lost write may have landed.
         if pending is not None or now_s < self._next_px4_speed_s - 1e-9:
             return None
         if (
@@ -654,6 +714,11 @@ class SteeringProfile:
             0.0,
             0.0,
         )
+
+
+def _same_speed(echoed_m_s: float, sent_m_s: float) -> bool:
+    """Whether a PARAM_VALUE echo is the speed sent (a float32 round trip)."""
+    return abs(echoed_m_s - sent_m_s) <= 1e-3 * max(1.0, abs(sent_m_s))
 
 
 def px4_right_of(north: float, east: float) -> tuple[float, float]:

@@ -223,6 +223,17 @@ async def _pump(
             last_flush = now
 
 
+async def _finish(link: GuidanceLink, dispatch: Callable[[LinkOutput, int], None]) -> None:
+    """After ``stop``: let the link set back what it changed on the autopilot (bounded by
+    the link's own timeout), the transports still open so that the answers arrive."""
+    stamp, now = _local_time()
+    dispatch(link.finish(now), stamp)
+    while not link.finished(now):
+        await asyncio.sleep(POLL_INTERVAL_S)
+        stamp, now = _local_time()
+        dispatch(link.finish(now), stamp)
+
+
 async def run_link(
     link: GuidanceLink,
     connection: str,
@@ -281,6 +292,8 @@ async def run_link(
             if problem is None:
                 raise
             raise AutopilotNotFoundError(f"{err} ({connection}: {problem})") from err
+        if not failure:
+            await _finish(link, dispatch)
     finally:
         for transport in (autopilot, shared_link):
             if transport is not None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -240,14 +241,57 @@ def test_px4_speed_is_fw_airspd_trim_with_threshold_period_and_echo() -> None:
     # Nothing while the echo is awaited; the echo acknowledges it.
     assert len(profile.steer(_encoder(), _decision(30.0, 0.0), NO_VIEW, 5.1)) == 1
     profile.on_param_value(_param_value("FW_AIRSPD_TRIM", 38.0), 5.2)
-    # Within the threshold: nothing; beyond it, but within a second of the last: nothing.
+    # Within the threshold: nothing; beyond it, but within 2.5 s of the last: nothing.
     assert len(profile.steer(_encoder(), _decision(37.7, 0.0), NO_VIEW, 5.3)) == 1
     assert len(profile.steer(_encoder(), _decision(30.0, 0.0), NO_VIEW, 5.5)) == 1
-    again = profile.steer(_encoder(), _decision(30.0, 0.0), NO_VIEW, 6.0)
+    assert len(profile.steer(_encoder(), _decision(30.0, 0.0), NO_VIEW, 7.4)) == 1
+    again = profile.steer(_encoder(), _decision(30.0, 0.0), NO_VIEW, 7.5)
     assert len(again) == 2 and _roundtrip(again[1]).param_value == pytest.approx(30.0)
     # PX4 kept another value: counted as refused.
-    profile.on_param_value(_param_value("FW_AIRSPD_TRIM", 38.0), 6.1)
+    profile.on_param_value(_param_value("FW_AIRSPD_TRIM", 38.0), 7.6)
     assert profile.speed_commands_refused == 1
+
+
+# PX4 saves its parameters 300 ms after a write, or 2 s after the previous save if that is
+# later (autosave.cpp 55-70), and a write during a save fails its verification
+# (parameters.cpp 812-835), whose retry hung a real PX4 SITL (issue 14's flight). Writes
+# at least 2.3 s apart never meet a save their predecessor caused.
+PX4_SAVE_DELAY_S = 0.3
+PX4_SAVE_RATE_LIMIT_S = 2.0
+
+
+def _param_sets(messages: list[mavlink.MAVLink_message]) -> list[mavlink.MAVLink_message]:
+    return [m for m in map(_roundtrip, messages) if m.get_type() == "PARAM_SET"]
+
+
+def test_px4_speed_writes_stay_clear_of_pxs_parameter_saves_even_when_resent() -> None:
+    profile = SteeringProfile("px4", 2, LIMITS, speed_threshold_m_s=0.1)
+    times = []
+    for k in range(200):  # 20 s of decisions at 10 Hz, a new speed each time, no echo
+        t = 5.0 + 0.1 * k
+        if _param_sets(profile.steer(_encoder(), _decision(25.0 + k % 7, 0.0), NO_VIEW, t)):
+            times.append(t)
+    assert len(times) >= 5
+    gaps = [b - a for a, b in itertools.pairwise(times)]
+    assert min(gaps) > PX4_SAVE_DELAY_S + PX4_SAVE_RATE_LIMIT_S
+
+
+def test_px4_restore_at_exit_writes_the_start_up_trim_a_period_after_the_last_write() -> None:
+    profile = SteeringProfile("px4", 2, LIMITS, trim_at_start_m_s=30.0)
+    assert profile.restore_speed(_encoder(), 4.0) is None  # nothing written yet
+    assert not profile.needs_restore
+    assert _param_sets(profile.steer(_encoder(), _decision(25.0, 0.0), NO_VIEW, 5.0))
+    assert profile.needs_restore
+    assert profile.restore_speed(_encoder(), 6.0) is None  # too soon after the write
+    message = profile.restore_speed(_encoder(), 7.5)
+    assert message is not None
+    restore = _roundtrip(message)
+    assert restore.param_id == "FW_AIRSPD_TRIM" and restore.param_value == pytest.approx(30.0)
+    # A late echo of the speed command is not the restore's; the start-up value is.
+    profile.on_param_value(_param_value("FW_AIRSPD_TRIM", 25.0), 7.6)
+    assert profile.needs_restore
+    profile.on_param_value(_param_value("FW_AIRSPD_TRIM", 30.0), 7.7)
+    assert not profile.needs_restore and profile.trim_restored
 
 
 def test_mode_commands_and_engaged_modes() -> None:

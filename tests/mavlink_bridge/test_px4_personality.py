@@ -285,6 +285,50 @@ def test_stopped_node_fails_safe_to_position_mode_and_px4_regains_offboard() -> 
     assert fresh.link.phase is LinkPhase.STEERING
 
 
+def _setpoints_sent(loop: Loop) -> int:
+    return sum(m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" for m in loop.sent)
+
+
+def test_stopping_node_sets_fw_airspd_trim_back_to_its_start_up_value(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """The node wrote its speed commands to FW_AIRSPD_TRIM; on a clean exit it writes back
+    the value PX4 reported at start-up, checked by PX4's echo (the real PX4 of issue 14
+    kept the last command, 14.84 m/s for a trim of 15, after the old node stopped)."""
+    loop = _loop(_px4_harness())
+    endpoint = _endpoint(loop)
+    at_start = endpoint.params["FW_AIRSPD_TRIM"]
+    loop.run_for(8.0)
+    assert loop.link.phase is LinkPhase.STEERING
+    assert abs(endpoint.params["FW_AIRSPD_TRIM"] - at_start) > 0.1  # the law moved it
+    setpoints = _setpoints_sent(loop)
+    with caplog.at_level(logging.INFO):
+        loop.deliver(loop.link.finish(loop.harness.now_s))
+        for _ in range(60):  # the restore waits 2.5 s after the last write, then its echo
+            if loop.link.finished(loop.harness.now_s):
+                break
+            loop.run_for(0.1)
+            loop.deliver(loop.link.finish(loop.harness.now_s))
+    assert loop.link.finished(loop.harness.now_s)
+    assert endpoint.params["FW_AIRSPD_TRIM"] == pytest.approx(at_start, abs=1e-4)
+    assert f"FW_AIRSPD_TRIM set back to {at_start:.2f} m/s" in caplog.text
+    assert _setpoints_sent(loop) == setpoints  # no steering once stopping
+
+
+def test_stopping_node_gives_up_on_a_silent_autopilot_with_a_warning(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    loop = _loop(_px4_harness())
+    loop.run_for(8.0)
+    loop.connected = False
+    start = loop.harness.now_s
+    with caplog.at_level(logging.WARNING):
+        loop.link.finish(start)
+        assert not loop.link.finished(start + 5.9)
+        assert loop.link.finished(start + 6.1)
+    assert "did not confirm FW_AIRSPD_TRIM back" in caplog.text
+
+
 # ---- bad input
 
 
