@@ -29,8 +29,8 @@ builds; file and line references below are to it):
 - Offboard loss: in OFFBOARD, COM_OF_LOSS_T (1 s) without a setpoint is a failsafe to
   Position mode (COM_OBL_RC_ACT 0: HEARTBEAT POSCTL, straight on at its altitude and
   FW_AIRSPD_TRIM, "Failsafe activated"); when setpoints resume PX4 goes back to
-  OFFBOARD by itself ("Onboard controller regained"). A mode selected meanwhile ends
-  that.
+  OFFBOARD by itself ("Onboard controller regained") after OFFBOARD_REGAIN_DELAY_S, as
+  the real PX4 SITL did. A mode selected meanwhile ends that.
 
 Not modelled: SET_ATTITUDE_TARGET (offboard attitude needs thrust and no TECS; ignored
 and counted), MAV_FRAME_BODY_NED setpoints, missions, take-off and landing, the
@@ -60,6 +60,10 @@ PX4_VERSION = (1, 17, 0)
 """Reported in AUTOPILOT_VERSION (the runbook's main, after the v1.16 branch-off)."""
 OFFBOARD_LOSS_TIMEOUT_S = 1.0
 """COM_OF_LOSS_T default, s."""
+OFFBOARD_REGAIN_DELAY_S = 0.95
+"""After the offboard-loss failsafe, how long setpoints stream before PX4 is back in
+OFFBOARD, s: measured on the real PX4 SITL (docs/node.md, "Flown against real PX4"):
+0.95 s after a restarted node's first setpoint, with no DO_SET_MODE sent."""
 PATH_COURSE_GAIN_1_S = 0.5
 """Turn rate per radian of course error towards the setpoint's path, 1/s (NPFG stands-in)."""
 PATH_TRACK_GAIN_RAD_PER_M = 0.01
@@ -161,6 +165,8 @@ class Px4Endpoint(AutopilotEndpoint):
         self._offboard_signal_s = -math.inf
         self._setpoint: _Setpoint | None = None
         self._offboard_failsafe = False
+        self._signal_resumed_s: float | None = None
+        """During the failsafe: when the offboard signal came back, s."""
         self._manual_airspeed_m_s: float | None = None
         self._loiter_centre = (initial_state.latitude_rad, initial_state.longitude_rad)
 
@@ -225,6 +231,7 @@ class Px4Endpoint(AutopilotEndpoint):
         except ValueError:
             return mavlink.MAV_RESULT_ACCEPTED  # Commander: TRANSITION_NOT_CHANGED
         self._offboard_failsafe = False  # a mode selected ends the failsafe's hold
+        self._signal_resumed_s = None
         if wanted == Px4MainMode.OFFBOARD:
             if not self._offboard_available(now_s):
                 self._text(
@@ -261,8 +268,14 @@ class Px4Endpoint(AutopilotEndpoint):
                 "Failsafe activated: no offboard, Position mode", mavlink.MAV_SEVERITY_WARNING
             )
         elif self._offboard_failsafe and self._offboard_available(now_s):
-            self._offboard_failsafe = False
-            self._enter(Px4MainMode.OFFBOARD, 0, now_s, "Onboard controller regained")
+            if self._signal_resumed_s is None:
+                self._signal_resumed_s = now_s
+            if now_s - self._signal_resumed_s >= OFFBOARD_REGAIN_DELAY_S - 1e-9:
+                self._offboard_failsafe = False
+                self._signal_resumed_s = None
+                self._enter(Px4MainMode.OFFBOARD, 0, now_s, "Onboard controller regained")
+        elif self._offboard_failsafe:
+            self._signal_resumed_s = None
 
     def _command_table(self) -> dict[int, Callable[[_Command, float], int]]:
         table = dict(super()._command_table())

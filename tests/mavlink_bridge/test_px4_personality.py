@@ -112,6 +112,10 @@ def _loop(harness: Harness, profile: ProfileName = "px4") -> Loop:
     return loop
 
 
+def _setpoints_sent(loop: Loop) -> int:
+    return sum(m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" for m in loop.sent)
+
+
 def _endpoint(loop: Loop) -> Px4Endpoint:
     endpoint = loop.harness.endpoints[0]
     assert isinstance(endpoint, Px4Endpoint)
@@ -276,17 +280,26 @@ def test_stopped_node_fails_safe_to_position_mode_and_px4_regains_offboard() -> 
     command = endpoint.command(loop.harness.now_s)
     assert command.turn_rate_ned_rad_s is not None and abs(command.turn_rate_ned_rad_s) < 0.05
     loop.run_for(5.0)  # straight on
-    # A restarted node streams setpoints: PX4 goes back to OFFBOARD by itself.
+    # A restarted node streams setpoints: PX4 goes back to OFFBOARD by itself, about 1 s
+    # after the first one (0.95 s on the real PX4 SITL, before the node's DO_SET_MODE).
     fresh = _loop(loop.harness)
     fresh.heard = loop.heard
-    fresh.run_for(8.0)
+    first_setpoint_s = regained_s = None
+    for _ in range(round(8.0 / loop.harness.step_s)):
+        fresh.step()
+        if first_setpoint_s is None and _setpoints_sent(fresh):
+            first_setpoint_s = loop.harness.now_s
+        if regained_s is None and endpoint.custom_mode == OFFBOARD_CUSTOM_MODE:
+            regained_s = loop.harness.now_s
+    assert first_setpoint_s is not None and regained_s is not None
+    assert 0.9 <= regained_s - first_setpoint_s <= 1.1
+    assert not any(
+        m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_MODE
+        for m in fresh.sent
+    )
     assert endpoint.custom_mode == OFFBOARD_CUSTOM_MODE and not endpoint.offboard_failsafe
     assert "Onboard controller regained" in fresh.texts()
     assert fresh.link.phase is LinkPhase.STEERING
-
-
-def _setpoints_sent(loop: Loop) -> int:
-    return sum(m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" for m in loop.sent)
 
 
 def test_stopping_node_sets_fw_airspd_trim_back_to_its_start_up_value(
