@@ -20,7 +20,7 @@ MAVLink messages (not yet packed) and it reads the COMMAND_ACKs that concern it.
   yaw rate, the direct form of the design card (the SITL endpoint flies it; ArduPlane
   itself uses only the altitude of that message).
 - ``px4`` (PX4 fixed-wing OFFBOARD, read from PX4 main 752ecd3d1b, see docs/node.md):
-  SET_POSITION_TARGET_LOCAL_NED with position (one period ahead along the heading),
+  SET_POSITION_TARGET_LOCAL_NED with position (one period ahead along the ground course),
   velocity and normal acceleration (type_mask 3072), streamed before the switch to
   OFFBOARD. PX4 makes a path of it: tangent = the velocity's direction, curvature
   1 / loiter_radius with ``direction = -v x a`` (FixedWingModeManager.cpp): positive
@@ -682,15 +682,21 @@ class SteeringProfile:
         own = decision.own
         assert own is not None  # checked by steer()
         omega = decision.omega_enu_rad_s
-        psi = own.heading_rad
+        # PX4 reads only the direction and the curvature |a_n| / |v|^2 of this velocity;
+        # at the ground speed, NPFG's curvature feed-forward V_g^2 kappa turns at omega.
+        ground = math.hypot(own.velocity_north_m_s, own.velocity_east_m_s)
+        moving = ground > MIN_GROUND_SPEED_M_S
+        v = ground if moving else self.clip_speed(decision.speed_m_s)
+        # NPFG steers the ground course onto the path's tangent, so the tangent is the
+        # course: the yaw of an aircraft that sideslips 2 degrees (agent 1 of the real PX4
+        # flight) made NPFG hold the course against a commanded turn of 0.03-0.05 rad/s.
+        psi = (
+            math.atan2(own.velocity_east_m_s, own.velocity_north_m_s) if moving else own.heading_rad
+        )
         north_dir, east_dir = math.cos(psi), math.sin(psi)
         x, y, z = view.local_ned_m if view.local_ned_m is not None else (0.0, 0.0, 0.0)
         if self._altitude_ned_m is None:
             self._altitude_ned_m = z  # hold the altitude at which guidance took over
-        # PX4 reads only the direction and the curvature |a_n| / |v|^2 of this velocity;
-        # at the ground speed, NPFG's curvature feed-forward V_g^2 kappa turns at omega.
-        ground = math.hypot(own.velocity_north_m_s, own.velocity_east_m_s)
-        v = ground if ground > MIN_GROUND_SPEED_M_S else self.clip_speed(decision.speed_m_s)
         right_ned = px4_right_of(north_dir, east_dir)
         # PX4: direction = -v x a, positive curvature = clockwise. A left (ENU positive)
         # turn is anticlockwise, so the normal acceleration points to the right.

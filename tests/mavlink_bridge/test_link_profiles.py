@@ -203,8 +203,9 @@ def test_px4_position_velocity_and_normal_acceleration() -> None:
     so NPFG's feed-forward turn rate V_g / radius is omega."""
     profile = SteeringProfile("px4", 2, LIMITS)
     view = VehicleView(None, (100.0, -50.0, -400.0))
-    decision = _decision(30.0, 0.1, heading_rad=math.pi / 2)
     ground = math.hypot(25.0, 8.0)
+    own = OwnState(5.0, -0.6, 2.6, 400.0, 0.0, ground, math.pi / 2)  # moving east
+    decision = Decision(5.0, SteeringMode.FORMATION, 30.0, 0.1, own)
     messages = profile.steer(_encoder(), decision, view, 5.0)
     message = _roundtrip(messages[0])
     assert message.type_mask == POSITION_VELOCITY_ACCEL_TYPE_MASK == 3072
@@ -220,6 +221,28 @@ def test_px4_position_velocity_and_normal_acceleration() -> None:
     # The altitude of the first setpoint is held even when the aircraft moves.
     later = profile.steer(_encoder(), decision, VehicleView(None, (0.0, 0.0, -380.0)), 5.1)
     assert _roundtrip(later[0]).z == pytest.approx(-400.0)
+
+
+def test_px4_path_tangent_is_the_ground_course_not_the_yaw() -> None:
+    """NPFG steers the ground course onto the setpoint's tangent. On the real PX4 SITL one
+    SIH airplane flew with its yaw 2 degrees right of its course; a tangent along the yaw
+    made NPFG hold that course against the law's left turn of 0.03-0.05 rad/s for minutes."""
+    profile = SteeringProfile("px4", 2, LIMITS)
+    view = VehicleView(None, (0.0, 0.0, -100.0))
+    course = math.radians(92.0)
+    own = OwnState(
+        5.0, -0.6, 2.6, 400.0, 12.5 * math.cos(course), 12.5 * math.sin(course), math.radians(94.0)
+    )
+    message = _roundtrip(
+        profile.steer(
+            _encoder(), Decision(5.0, SteeringMode.FORMATION, 12.5, 0.04, own), view, 5.0
+        )[0]
+    )
+    assert math.atan2(message.vy, message.vx) == pytest.approx(course, abs=1e-5)
+    assert math.atan2(message.y, message.x) == pytest.approx(course, abs=1e-5)
+    # The acceleration stays normal to the velocity, to its right for a left omega.
+    assert message.vx * message.afx + message.vy * message.afy == pytest.approx(0.0, abs=1e-4)
+    assert _px4_direction(message) == pytest.approx(-1.0)
 
 
 def _param_value(name: str, value: float) -> mavlink.MAVLink_message:
