@@ -495,7 +495,9 @@ class SteeringProfile:
         if self.name != "px4" or message.param_id != PX4_SPEED_PARAM:
             return
         if self._restore_sent_s is not None and self.trim_at_start_m_s is not None:
-            if _same_speed(float(message.param_value), self.trim_at_start_m_s):
+            if not self.trim_restored and _same_speed(
+                float(message.param_value), self.trim_at_start_m_s
+            ):
                 self.trim_restored = True
                 logger.info(
                     "sysid %d: %s set back to %.2f m/s, its value when the node started",

@@ -315,6 +315,7 @@ def test_px4_restore_at_exit_writes_the_start_up_trim_a_period_after_the_last_wr
     assert profile.needs_restore
     profile.on_param_value(_param_value("FW_AIRSPD_TRIM", 30.0), 7.7)
     assert not profile.needs_restore and profile.trim_restored
+    assert profile.restore_speed(_encoder(), 20.0) is None  # done: nothing more is sent
 
 
 def test_mode_commands_and_engaged_modes() -> None:
