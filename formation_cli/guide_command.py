@@ -132,7 +132,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "navigation takes over: ArduPlane in GUIDED, 3 s after the last attitude target, flies "
         "to its GUIDED destination and circles it (the node keeps that destination a few "
         "seconds ahead along p, see --reposition-period-s; without it, the point where GUIDED "
-        "was engaged). A pilot's mode change stops steering until GUIDED is selected again; "
+        "was engaged). With --profile px4, Ctrl-C first sets FW_AIRSPD_TRIM back to its value "
+        "at start-up (PX4's echo awaited up to 6 s); PX4 fails safe to Position mode 1 s "
+        "after the last setpoint. A pilot's mode change stops steering until GUIDED is "
+        "selected again; "
         "after an autopilot reboot the node waits for that too. On stdout (logging goes to "
         "stderr) it prints 'agent I waiting for its autopilot on CONNECTION' once loaded, "
         "then 'agent I steering' once its first steering command is sent.",
