@@ -185,11 +185,17 @@ def unicycle_command(
     heading: ArrayLike,
     direction: ArrayLike,
     params: LawParameters,
+    turn_rate_rad_s: ArrayLike | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """(v, omega) from (20) or (21), for any leading batch shape.
 
     u_m_s: (..., 2) formation term u_i; heading: (..., 2) unit heading h_i;
     direction: (..., 2) unit desired direction p_i; all in one frame per agent.
+    turn_rate_rad_s: (...,) the rate at which p turns (a filleted corner's omega_p, in
+    the frame's counter-clockwise sense), the turn-rate feed-forward: added to omega
+    before its final saturation, so that an agent aligned with p (+ feed-forward) keeps
+    turning with it; None (no term) off a fillet. The saturation to omega_max stays last,
+    so the command stays within (15) whatever the feed-forward.
     Returns v (...,) in m/s and omega (...,) in rad/s.
     """
     u = np.asarray(u_m_s, dtype=float)
@@ -202,6 +208,8 @@ def unicycle_command(
     across_u = k * np.sum(h_perp * u, axis=-1)
     along_p = c * np.sum(h * p, axis=-1)
     across_p = k * c * np.sum(h_perp * p, axis=-1)
+    if turn_rate_rad_s is not None:
+        across_p = across_p + np.asarray(turn_rate_rad_s, dtype=float)
     if not params.saturated:
         return np.asarray(along_u + along_p), np.asarray(across_u + across_p)
     limits = params.limits
@@ -281,19 +289,38 @@ def formation_term_for_agent(
     return np.asarray(terms.sum(axis=0))
 
 
+@dataclass(frozen=True, eq=False)
+class FeedForward:
+    """What a formation turning rigidly with p adds to the law (a filleted corner).
+
+    The desired positions R(p) q* rotate with p at omega_p, so each agent's desired
+    velocity relative to the formation's reference point is omega_p J R(p) d_i (d_i its
+    offset from the reference point): added to the formation term u_i, the law (21) asks
+    for it without a formation error to drive it; and omega_p itself is added to the turn
+    rate (:func:`unicycle_command`). Both come from guidance.navigation's RouteState.
+    """
+
+    velocity_m_s: FloatArray
+    """(..., 2) omega_p J R(p) d_i, m/s, in the frame of the law's other vectors."""
+    turn_rate_rad_s: FloatArray
+    """(...,) omega_p, rad/s, counter-clockwise in that frame."""
+
+
 def agent_command(
     relative_positions_m: ArrayLike,
     heading: ArrayLike,
     direction: ArrayLike,
     gains: AgentGains,
     params: LawParameters,
+    feedforward: FeedForward | None = None,
 ) -> tuple[float, float]:
     """The on-board law: (v in m/s, omega in rad/s) for one UAV.
 
     relative_positions_m: (k, 2) q_j - q_i of each neighbour in gains.neighbours'
     order; heading: (2,) own unit heading; direction: (2,) unit desired
     direction; all three in the agent's own local frame (in a body frame the
-    heading is [1, 0]). Only relative quantities enter, so any rotation and
+    heading is [1, 0]); feedforward (velocity (2,) in that frame) on a filleted
+    corner, None elsewhere. Only relative quantities enter, so any rotation and
     translation of that frame gives the same command.
     """
     h = np.asarray(heading, dtype=float)
@@ -303,7 +330,12 @@ def agent_command(
     u = formation_term_for_agent(
         relative_positions_m, gains, params.scale_term, params.orientation, p
     )
-    v, omega = unicycle_command(u, h, p, params)
+    if feedforward is None:
+        v, omega = unicycle_command(u, h, p, params)
+    else:
+        v, omega = unicycle_command(
+            u + feedforward.velocity_m_s, h, p, params, feedforward.turn_rate_rad_s
+        )
     return float(v), float(omega)
 
 
@@ -391,12 +423,15 @@ class FormationLaw:
         np.add.at(u, rows, terms)
         return u.reshape(*batch, n, 2)
 
-    def commands(self, poses: ArrayLike, directions: ArrayLike) -> FloatArray:
+    def commands(
+        self, poses: ArrayLike, directions: ArrayLike, feedforward: FeedForward | None = None
+    ) -> FloatArray:
         """(..., n, 2) commands [v in m/s, omega in rad/s] from poses (..., n, 3).
 
         poses: [east_m, north_m, yaw_rad] of each agent, ENU; directions: (..., n, 2)
-        unit desired direction of each agent, ENU. Any leading batch shape
-        (flights) passes through, the same for both.
+        unit desired direction of each agent, ENU; feedforward: (..., n, 2) and (..., n),
+        ENU, on a filleted corner (None: none). Any leading batch shape (flights) passes
+        through, the same for all.
         """
         x = np.asarray(poses, dtype=float)
         n = self.agent_count
@@ -409,5 +444,10 @@ class FormationLaw:
             raise ShapeError(f"directions: expected shape ({expected}), got {p.shape}")
         u = self.formation_term(x[..., :2], p)
         heading = np.stack([np.cos(x[..., 2]), np.sin(x[..., 2])], axis=-1)
-        v, omega = unicycle_command(u, heading, p, self.params)
+        if feedforward is None:
+            v, omega = unicycle_command(u, heading, p, self.params)
+        else:
+            ff_v = np.asarray(feedforward.velocity_m_s, dtype=float).reshape(p.shape)
+            ff_w = np.asarray(feedforward.turn_rate_rad_s, dtype=float).reshape(p.shape[:-1])
+            v, omega = unicycle_command(u + ff_v, heading, p, self.params, ff_w)
         return np.stack([v, omega], axis=-1)

@@ -29,13 +29,19 @@ from guidance.control_laws import (
     OrientationTerm,
     ScaleTerm,
 )
-from guidance.errors import GraphError, MissionError
+from guidance.errors import GraphError, MissionError, RouteError
 from guidance.formation import Formation, coincident_pairs
 from guidance.frames import GeodeticOrigin, compass_deg_to_enu_yaw_rad, unit_vector
 from guidance.gain_record import DESIGN_FORMS, DesignForm, GainDesign
 from guidance.graph import SensingGraph
 from guidance.member_loss import MemberLossConfig
-from guidance.navigation import DirectionPlan
+from guidance.navigation import (
+    CORNERS,
+    RIGID_TURN_MARGIN,
+    CornerFillet,
+    DirectionPlan,
+    rigid_turn_rate_bound_rad_s,
+)
 from guidance.safety import SafetyConfig
 from guidance.shape_sequence import SequenceLaw, ShapeSequence, ShapeStage
 
@@ -547,6 +553,7 @@ def parse_mission(data: Any, source: str) -> Mission:
     scale_config = _scale_term(guidance, formation, graph)
     orientation = _orientation(guidance)
     _check_route_legs(guidance, plan, limits)
+    plan = _corner(guidance, plan, formation, speed, limits, orientation)
     member_loss = _member_loss(guidance)
     guidance.close()
     law = LawParameters(
@@ -583,6 +590,12 @@ def parse_mission(data: Any, source: str) -> Mission:
     root.used.add("links")
     safety = _safety(root.section("safety"), formation, plan) if root.has("safety") else None
     root.used.add("safety")
+    if root.has("shape_sequence") and plan.fillet is not None:
+        root.fail(
+            "shape_sequence",
+            "guidance.corner: fillet estimates the reference point from one formation's "
+            "offsets; a shape sequence flies its corners with corner: step",
+        )
     shapes = (
         _shape_sequence(root.section("shape_sequence"), formation, plan, duration)
         if root.has("shape_sequence")
@@ -679,6 +692,76 @@ def _orientation(guidance: _Section) -> OrientationTerm | None:
     gain = section.number("gain_per_s", positive=True)
     section.close()
     return OrientationTerm(gain)
+
+
+def _corner(
+    guidance: _Section,
+    plan: DirectionPlan,
+    formation: Formation,
+    speed_m_s: float,
+    limits: DubinsLimits,
+    orientation: OrientationTerm | None,
+) -> DirectionPlan:
+    """``guidance.corner``: ``step`` (default) or ``fillet``, with an optional
+    ``corner_turn_rate_rad_s`` (default: RIGID_TURN_MARGIN times the rigid-turn bound).
+
+    A fillet turns p at omega_p along an arc tangent to both legs, the formation's
+    reference point estimated by each agent from its own position (guidance.navigation).
+    Refused: a fillet without a route or without ``orientation`` (its reference point and
+    feed-forward read positions_m in the formation frame), a rate above omega_max or above
+    the rate at which the formation can turn rigidly within the speed limits, a rate
+    without a fillet, and a leg shorter than its fillets' tangent lengths.
+    """
+    corner = guidance.choice("corner", CORNERS) if guidance.has("corner") else "step"
+    guidance.used.add("corner")
+    rate_key = guidance.key("corner_turn_rate_rad_s")
+    has_rate = guidance.has("corner_turn_rate_rad_s")
+    if corner == "step":
+        if has_rate:
+            guidance.fail(rate_key, "a corner turn rate needs corner: fillet")
+        guidance.used.add("corner_turn_rate_rad_s")
+        return plan
+    if plan.waypoints_m is None:
+        guidance.fail(guidance.key("corner"), "a fillet needs a route (waypoints_m)")
+    if orientation is None:
+        guidance.fail(
+            guidance.key("corner"),
+            "a fillet needs guidance.orientation: the reference point and the rigid turn "
+            "read formation.positions_m in the formation frame (+x along p)",
+        )
+    offsets = formation.positions_m - formation.positions_m.mean(axis=0)
+    bound = rigid_turn_rate_bound_rad_s(
+        offsets, speed_m_s, limits.v_min_m_s, limits.v_max_m_s, limits.omega_max_rad_s
+    )
+    if not bound > 0:
+        guidance.fail(
+            guidance.key("corner"),
+            "no rigid turn is possible: guidance.speed_m_s must lie strictly inside "
+            "(v_min_m_s, v_max_m_s)",
+        )
+    if has_rate:
+        rate = guidance.number("corner_turn_rate_rad_s", positive=True)
+        if rate > limits.omega_max_rad_s:
+            guidance.fail(
+                rate_key,
+                f"{rate:g} rad/s exceeds limits.omega_max_rad_s ({limits.omega_max_rad_s:g})",
+            )
+        if rate > bound:
+            r_max = float(np.max(np.linalg.norm(offsets, axis=1)))
+            guidance.fail(
+                rate_key,
+                f"{rate:g} rad/s exceeds {bound:.4g} rad/s, the fastest rigid turn of this "
+                f"formation (min(c - v_min, v_max - c) / {r_max:.1f} m, its largest distance "
+                "from its centroid): the inner aircraft would need less than v_min or the "
+                "outer ones more than v_max",
+            )
+    else:
+        rate = RIGID_TURN_MARGIN * bound
+        guidance.used.add("corner_turn_rate_rad_s")
+    try:
+        return plan.with_fillet(CornerFillet(rate, speed_m_s, offsets))
+    except RouteError as err:
+        guidance.fail(f"{guidance.key('waypoints_m')}: {err}", "guidance.corner: fillet")
 
 
 def _check_route_legs(guidance: _Section, plan: DirectionPlan, limits: DubinsLimits) -> None:

@@ -1,22 +1,152 @@
 """The desired direction p: one heading, or the legs of a waypoint route.
 
 Theorem 2 needs p identical for all agents. A route keeps it so: on leg k
-every agent flies along wp[k] -> wp[k+1], and an agent moves to the next leg
-when it passes the line through wp[k+1] perpendicular to the leg. Each agent
-decides that from its own position, so no communication is needed.
+every agent flies along wp[k] -> wp[k+1]. How p turns at a corner is the plan's
+``corner``:
+
+- ``step`` (the default, and the only way before): an agent moves to the next leg
+  when it passes the line through wp[k+1] perpendicular to the leg, from its own
+  position. p steps by the corner's angle, aircraft by aircraft from the leader back.
+- ``fillet``: the formation's reference point (the centroid of q*) follows the route
+  with each corner replaced by a circular arc of radius c / omega_p tangent to both
+  legs, and p is that path's tangent, so p turns at omega_p through the corner. Each
+  agent estimates the reference point from its own position, its own desired offset
+  d_i = q*_i - mean q* (formation frame) and its current p as
+  r_i = q_i - R(p) d_i; in a formation at R(p) q* + t every agent's estimate is the
+  same point (the centroid), so all turn p at the same place, without communication.
+  The plan also gives what a formation turning rigidly at omega_p needs besides p
+  (:class:`RouteState`): each agent's velocity relative to the reference point,
+  omega_p J R(p) d_i, and the turn rate omega_p itself, the law's feed-forward.
+
+Each agent decides everything from its own position, so no communication is needed;
+:meth:`DirectionPlan.follow` is the one function the node, the simulators and the
+flight evaluation call.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from guidance.control_laws import FeedForward
 from guidance.errors import RouteError, check_shape
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+CornerName = Literal["step", "fillet"]
+CORNERS: tuple[CornerName, ...] = ("step", "fillet")
+
+RIGID_TURN_MARGIN = 0.8
+"""The default fillet turn rate is this fraction of the rigid-turn bound
+(:func:`rigid_turn_rate_bound_rad_s`): room for the formation term to correct errors."""
+
+
+def rigid_turn_rate_bound_rad_s(
+    offsets_m: ArrayLike,
+    speed_m_s: float,
+    v_min_m_s: float,
+    v_max_m_s: float,
+    omega_max_rad_s: float,
+) -> float:
+    """The largest rate at which a formation can turn as one rigid body within (15), rad/s.
+
+    An agent at offset d (m) from the reference point of a formation whose reference
+    point moves at c along p while the formation turns at omega moves at
+    c p + omega J R(p) d: its speed lies in [c - omega |d|, c + omega |d|] and its
+    velocity turns at omega. So omega <= min(c - v_min, v_max - c) / r_max (r_max the
+    largest |d|) and omega <= omega_max keep every agent within the limits.
+    offsets_m: (n, 2) d_i, m.
+    """
+    d = np.asarray(offsets_m, dtype=float)
+    check_shape("offsets_m", d.shape, (None, 2))
+    r_max = float(np.max(np.linalg.norm(d, axis=1)))
+    room = min(speed_m_s - v_min_m_s, v_max_m_s - speed_m_s)
+    if room <= 0:
+        return 0.0
+    return min(omega_max_rad_s, room / r_max) if r_max > 0 else omega_max_rad_s
+
+
+@dataclass(frozen=True, eq=False)
+class CornerFillet:
+    """How p turns at the corners of a filleted route (see the module docstring)."""
+
+    turn_rate_rad_s: float
+    """omega_p, the rate at which p turns along a fillet, rad/s (> 0)."""
+    speed_m_s: float
+    """c, the speed of the reference point along the path, m/s (> 0)."""
+    reference_offsets_m: FloatArray
+    """(n, 2) each agent's d_i = q*_i - mean q* in the formation frame (+x along p), m."""
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.turn_rate_rad_s) and self.turn_rate_rad_s > 0):
+            raise RouteError(f"the fillet turn rate must be positive, got {self.turn_rate_rad_s}")
+        if not (np.isfinite(self.speed_m_s) and self.speed_m_s > 0):
+            raise RouteError(f"the fillet speed must be positive, got {self.speed_m_s}")
+        check_shape("reference_offsets_m", np.shape(self.reference_offsets_m), (None, 2))
+
+    @property
+    def radius_m(self) -> float:
+        """The fillet radius c / omega_p, m."""
+        return self.speed_m_s / self.turn_rate_rad_s
+
+
+@dataclass(frozen=True, eq=False)
+class FilletCorner:
+    """The geometry of one filleted corner (at waypoint k, between legs k - 1 and k)."""
+
+    turn_rad: float
+    """Signed turn, ENU (counter-clockwise, a left turn, positive), rad, |turn| < pi."""
+    tangent_length_m: float
+    """R tan(|turn| / 2): how far before and after the waypoint the arc meets the legs, m."""
+    entry_m: FloatArray
+    """(2,) the arc's first tangent point, on leg k - 1, ENU m."""
+    exit_m: FloatArray
+    """(2,) the arc's last tangent point, on leg k, ENU m."""
+    centre_m: FloatArray
+    """(2,) the arc's centre, ENU m."""
+
+    @property
+    def arc_length_m(self) -> float:
+        """Length of the arc, m: R |turn|."""
+        radius = float(np.linalg.norm(self.entry_m - self.centre_m))
+        return radius * abs(self.turn_rad)
+
+
+@dataclass(frozen=True, eq=False)
+class RouteState:
+    """What a route follower carries from one decision to the next, per agent (k agents).
+
+    For a ``step`` plan the segment is the leg; for a ``fillet`` plan segment 2 l is the
+    straight part of leg l and 2 l + 1 the arc of the corner at waypoint l + 1.
+    """
+
+    segments: IntArray
+    """(k,) current segment of each agent."""
+    directions: FloatArray
+    """(k, 2) unit desired direction p (ENU)."""
+    turn_rates_rad_s: FloatArray
+    """(k,) the rate at which p turns, ENU (counter-clockwise positive), rad/s; 0 off arcs."""
+    feedforward_m_s: FloatArray
+    """(k, 2) the agent's velocity relative to the reference point in a rigid turn at that
+    rate, omega_p J R(p) d_i, ENU m/s; zero off arcs."""
+    corner: CornerName = "step"
+    """Which kind of plan the state belongs to."""
+
+    def feedforward(self) -> FeedForward | None:
+        """The law's feed-forward for these agents (ENU), None for a step plan."""
+        if self.corner == "step":
+            return None
+        return FeedForward(self.feedforward_m_s, self.turn_rates_rad_s)
+
+    @property
+    def legs(self) -> IntArray:
+        """(k,) each agent's leg: on a fillet, the arc counts as the leg after it."""
+        if self.corner == "step":
+            return self.segments
+        return np.asarray((self.segments + 1) // 2, dtype=np.int64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -27,6 +157,9 @@ class DirectionPlan:
     """(w, 2) route waypoints, east/north m, w >= 2; None for a constant direction."""
     constant_direction: FloatArray | None
     """(2,) unit ENU direction when there is no route."""
+    fillet: CornerFillet | None = None
+    """How p turns at corners: None for ``step`` (each agent takes the next leg at the
+    line through the corner), or the fillet (a route only)."""
 
     @classmethod
     def constant(cls, direction: ArrayLike) -> DirectionPlan:
@@ -53,6 +186,58 @@ class DirectionPlan:
             raise RouteError(f"waypoints {k} and {k + 1} coincide")
         w.setflags(write=False)
         return cls(w, None)
+
+    def with_fillet(self, fillet: CornerFillet) -> DirectionPlan:
+        """This route with filleted corners; every corner must fit its legs
+        (:meth:`fillet_corners`)."""
+        if self.waypoints_m is None:
+            raise RouteError("a fillet needs a route (waypoints), not a constant direction")
+        plan = DirectionPlan(self.waypoints_m, None, fillet)
+        plan.check_fillet_fits()
+        return plan
+
+    @property
+    def corner(self) -> CornerName:
+        """``step`` or ``fillet``."""
+        return "step" if self.fillet is None else "fillet"
+
+    def fillet_corners(self) -> tuple[FilletCorner, ...]:
+        """The geometry of each inner waypoint's fillet (waypoints 1 .. w - 2)."""
+        if self.fillet is None or self.waypoints_m is None:
+            return ()
+        radius = self.fillet.radius_m
+        d = self.leg_directions()
+        corners = []
+        for k in range(1, self.leg_count):
+            before, after = d[k - 1], d[k]
+            cross = float(before[0] * after[1] - before[1] * after[0])
+            turn = float(np.arctan2(cross, float(before @ after)))
+            tangent = radius * float(np.tan(0.5 * abs(turn)))
+            w = self.waypoints_m[k]
+            entry = w - tangent * before
+            left = np.array([-before[1], before[0]])
+            centre = entry + float(np.sign(turn)) * radius * left
+            corners.append(FilletCorner(turn, tangent, entry, w + tangent * after, centre))
+        return tuple(corners)
+
+    def check_fillet_fits(self) -> None:
+        """RouteError naming the leg if a leg is shorter than its fillets' tangent lengths."""
+        if self.waypoints_m is None or self.fillet is None:
+            return
+        lengths = np.linalg.norm(np.diff(self.waypoints_m, axis=0), axis=1)
+        corners = self.fillet_corners()
+        for leg in range(self.leg_count):
+            if leg < self.leg_count - 1 and abs(corners[leg].turn_rad) > np.pi - 1e-6:
+                raise RouteError(f"waypoint {leg + 1}: a reversal cannot be filleted")
+            needed = (corners[leg - 1].tangent_length_m if leg > 0 else 0.0) + (
+                corners[leg].tangent_length_m if leg < self.leg_count - 1 else 0.0
+            )
+            if lengths[leg] < needed:
+                raise RouteError(
+                    f"leg {leg} (waypoints {leg} -> {leg + 1}): {lengths[leg]:.1f} m long, "
+                    f"shorter than the {needed:.1f} m its fillets' tangents take at radius "
+                    f"{self.fillet.radius_m:.1f} m (c / omega_p)"
+                )
 
     @property
     def leg_count(self) -> int:
@@ -93,3 +278,98 @@ class DirectionPlan:
     def directions(self, legs: ArrayLike) -> FloatArray:
         """(n, 2) unit desired direction of each agent from its leg (n,)."""
         return np.asarray(self.leg_directions()[np.asarray(legs, dtype=np.int64)])
+
+    def follow(
+        self,
+        positions_m: ArrayLike,
+        state: RouteState | None,
+        agents: ArrayLike | None = None,
+    ) -> RouteState:
+        """Each agent's route state after its position ``positions_m`` (k, 2) ENU m.
+
+        ``state`` is the previous decision's (None at the start: every agent on the first
+        leg, then advanced); ``agents`` (k,) the agent index of each row (default
+        0 .. k - 1), which picks its desired offset on a fillet. A step plan is
+        :meth:`advance` and :meth:`directions`. On a fillet each agent estimates the
+        reference point r_i = q_i - R(p) d_i with the p of ``state``, moves on along the
+        segments r_i has passed, and takes p as the path's tangent at r_i.
+        """
+        q = np.asarray(positions_m, dtype=float)
+        check_shape("positions_m", q.shape, (None, 2))
+        k = q.shape[0]
+        if self.fillet is None:
+            legs = np.zeros(k, dtype=np.int64) if state is None else state.segments
+            legs = self.advance(q, legs)
+            zeros = np.zeros(k)
+            return RouteState(legs, self.directions(legs), zeros, np.zeros((k, 2)), "step")
+        ids = np.arange(k) if agents is None else np.asarray(agents, dtype=np.int64)
+        check_shape("agents", ids.shape, (k,))
+        offsets = np.asarray(self.fillet.reference_offsets_m, dtype=float)[ids]
+        d = self.leg_directions()
+        if state is None:
+            segment = np.zeros(k, dtype=np.int64)
+            p = np.broadcast_to(d[0], (k, 2))
+        else:
+            segment = np.asarray(state.segments, dtype=np.int64).copy()
+            p = np.asarray(state.directions, dtype=float)
+        reference = q - _rotate(offsets, p)
+        corners = self.fillet_corners()
+        last = 2 * (self.leg_count - 1)
+        swept = np.zeros(k)
+        for _ in range(last + 1):
+            moved = np.zeros(k, dtype=bool)
+            for s in range(last):
+                on = segment == s
+                if not np.any(on):
+                    continue
+                corner = corners[s // 2]
+                if s % 2 == 0:
+                    # Straight part of leg s / 2: done at the arc's entry line.
+                    done = np.sum((reference[on] - corner.entry_m) * d[s // 2], axis=1) >= 0.0
+                else:
+                    angle = _swept_rad(corner, reference[on])
+                    swept[on] = angle
+                    done = angle >= abs(corner.turn_rad)
+                rows = np.nonzero(on)[0][done]
+                moved[rows] = True
+                segment[rows] += 1
+            if not np.any(moved):
+                break
+        leg = (segment + 1) // 2
+        directions = d[leg].copy()
+        rates = np.zeros(k)
+        arc = segment % 2 == 1
+        for s in np.unique(segment[arc]):
+            corner = corners[int(s) // 2]
+            on = segment == s
+            turned = np.clip(_swept_rad(corner, reference[on]), 0.0, abs(corner.turn_rad))
+            sign = float(np.sign(corner.turn_rad))
+            directions[on] = _rotate_by(d[int(s) // 2], sign * turned)
+            rates[on] = np.where(turned > 0.0, sign * self.fillet.turn_rate_rad_s, 0.0)
+        rotated = _rotate(offsets, directions)
+        feedforward = rates[:, None] * np.stack([-rotated[:, 1], rotated[:, 0]], axis=1)
+        return RouteState(segment, directions, rates, feedforward, "fillet")
+
+
+def _rotate(offsets: FloatArray, directions: FloatArray) -> FloatArray:
+    """R(p) d for rows of formation-frame offsets (k, 2) and unit p (k, 2)."""
+    px, py = directions[:, 0], directions[:, 1]
+    return np.stack(
+        [px * offsets[:, 0] - py * offsets[:, 1], py * offsets[:, 0] + px * offsets[:, 1]], axis=1
+    )
+
+
+def _rotate_by(vector: FloatArray, angles_rad: FloatArray) -> FloatArray:
+    """(k, 2): ``vector`` (2,) turned counter-clockwise by each of ``angles_rad`` (k,)."""
+    c, s = np.cos(angles_rad), np.sin(angles_rad)
+    return np.stack([c * vector[0] - s * vector[1], s * vector[0] + c * vector[1]], axis=1)
+
+
+def _swept_rad(corner: FilletCorner, points_m: FloatArray) -> FloatArray:
+    """(k,) angle from the arc's entry to each point seen from the centre, in the turn's
+    sense (positive once past the entry), rad."""
+    a = corner.entry_m - corner.centre_m
+    b = points_m - corner.centre_m
+    cross = a[0] * b[:, 1] - a[1] * b[:, 0]
+    dot = b @ a
+    return np.asarray(float(np.sign(corner.turn_rad)) * np.arctan2(cross, dot))

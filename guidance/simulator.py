@@ -30,7 +30,7 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
-from guidance.control_laws import FormationLaw
+from guidance.control_laws import FeedForward, FormationLaw
 from guidance.errors import ShapeError, check_shape
 from guidance.mission import INTEGRATORS, IntegratorName
 from guidance.navigation import DirectionPlan
@@ -125,19 +125,21 @@ def simulate(
     poses = np.empty((steps + 1, n, 3))
     commands = np.empty((steps + 1, n, 2))
     directions = np.empty((steps + 1, n, 2))
-    legs = plan.advance(x0[:, :2], np.zeros(n, dtype=np.int64))
+    followed = plan.follow(x0[:, :2], None)
 
-    def rates(state: FloatArray, p: FloatArray) -> FloatArray:
-        return unicycle_rates(state, law.commands(state, p))
+    def rates(state: FloatArray, p: FloatArray, ff: FeedForward | None) -> FloatArray:
+        return unicycle_rates(state, law.commands(state, p, ff))
 
-    def flat_rates(p: FloatArray) -> Callable[[float, FloatArray], FloatArray]:
-        return lambda _t, y: rates(y.reshape(n, 3), p).reshape(-1)
+    def flat_rates(
+        p: FloatArray, ff: FeedForward | None = None
+    ) -> Callable[[float, FloatArray], FloatArray]:
+        return lambda _t, y: rates(y.reshape(n, 3), p, ff).reshape(-1)
 
     x = x0
     dense: FloatArray | None = None
     if plan.waypoints_m is None:
         # One adaptive solve over the whole span when p never changes.
-        p0 = plan.directions(legs)
+        p0 = followed.directions
         solution = solve_ivp(
             flat_rates(p0), (0.0, float(times[-1])), x0.reshape(-1),
             method="RK45", t_eval=times, rtol=1e-6, atol=1e-6,
@@ -148,21 +150,22 @@ def simulate(
     for k in range(steps + 1):
         if dense is not None:
             x = dense[k]
-        p = plan.directions(legs)
+        p = followed.directions
+        ff = followed.feedforward()
         poses[k] = x
         directions[k] = p
-        commands[k] = law.commands(x, p)
+        commands[k] = law.commands(x, p, ff)
         if progress is not None:
             progress(float(times[k]))
         if k == steps or dense is not None:
             continue
         solution = solve_ivp(
-            flat_rates(p), (0.0, step_s), x.reshape(-1), method="RK45", rtol=1e-6, atol=1e-6
+            flat_rates(p, ff), (0.0, step_s), x.reshape(-1), method="RK45", rtol=1e-6, atol=1e-6
         )
         if not solution.success:
             raise RuntimeError(f"ode45 failed at t = {times[k]:.2f} s: {solution.message}")
         x = solution.y[:, -1].reshape(n, 3)
-        legs = plan.advance(x[:, :2], legs)
+        followed = plan.follow(x[:, :2], followed)
     return SimulationResult(times, poses, commands, directions)
 
 
@@ -243,18 +246,23 @@ def simulate_batch(
 
     state = np.ascontiguousarray(x0.transpose(2, 1, 0))  # (3, n, B)
     route = plan.waypoints_m is not None
-    legs = plan.advance(x0[..., :2].reshape(-1, 2), np.zeros(flights * n, dtype=np.int64))
+    if plan.fillet is not None and not isinstance(loop, _LawLoop):
+        raise ValueError("a filleted route needs the oriented law (guidance.orientation)")
+    agents = np.tile(np.arange(n), flights)
+    followed = plan.follow(x0[..., :2].reshape(-1, 2), None, agents)
     half = 0.5 * step_s
     sixth = step_s / 6.0
     k1, k2, k3, k4 = (np.empty_like(state) for _ in range(4))
     stage = np.empty_like(state)
     sample = 0
-    p = plan.directions(legs)  # (B n, 2)
+    p = followed.directions  # (B n, 2)
     direction = loop.directions(p)
+    loop.feedforward = followed.feedforward()
     for k in range(steps + 1):
         if route and k > 0:
-            p = plan.directions(legs)
+            p = followed.directions
             direction = loop.directions(p)
+            loop.feedforward = followed.feedforward()
         loop.rates(state, direction, k1)
         if loop.infeasible is not None:
             loop.infeasible_steps += np.any(loop.infeasible, axis=0)
@@ -286,7 +294,7 @@ def simulate_batch(
         state += stage
         if route:
             positions = state[:2].transpose(2, 1, 0).reshape(-1, 2)
-            legs = plan.advance(positions, legs)
+            followed = plan.follow(positions, followed, agents)
     return BatchSimulationResult(
         times,
         poses,
@@ -310,6 +318,8 @@ class _LawLoop:
         self.command = np.empty((2, self.n, flights))
         self.infeasible: NDArray[np.bool_] | None = None  # no safety filter on this path
         self.infeasible_steps = np.zeros(flights)
+        self.feedforward: FeedForward | None = None
+        """The route's feed-forward of the current step, rows (B n, ...) (None: none)."""
 
     def directions(self, p: FloatArray) -> FloatArray:
         """p (B n, 2) as (B, n, 2)."""
@@ -318,7 +328,13 @@ class _LawLoop:
     def rates(self, state: FloatArray, direction: FloatArray, out: FloatArray) -> None:
         """(14) under the law: d/dt of the state (3, n, B) into ``out``; keeps the commands."""
         poses = state.transpose(2, 1, 0)
-        commands = self.law.commands(poses, direction)  # (B, n, 2)
+        ff = self.feedforward
+        if ff is not None:
+            ff = FeedForward(
+                ff.velocity_m_s.reshape(self.flights, self.n, 2),
+                ff.turn_rate_rad_s.reshape(self.flights, self.n),
+            )
+        commands = self.law.commands(poses, direction, ff)  # (B, n, 2)
         np.copyto(self.command, commands.transpose(2, 1, 0))
         out[0] = self.command[0] * np.cos(state[2])
         out[1] = self.command[0] * np.sin(state[2])
@@ -334,6 +350,9 @@ class _ClosedLoop:
     take positions as (n, 2B). See the module
     docstring for why the law is restated here and how it stays identical.
     """
+
+    feedforward: FeedForward | None = None
+    """Never set: a filleted route flies the oriented law (_LawLoop)."""
 
     def __init__(
         self,
