@@ -134,6 +134,11 @@ class RouteState:
     rate, omega_p J R(p) d_i, ENU m/s; zero off arcs."""
     corner: CornerName = "step"
     """Which kind of plan the state belongs to."""
+    arc_centres_m: FloatArray | None = None
+    """(k, 2) on a fillet, the centre of the arc each agent turns about, ENU m (NaN off
+    arcs): the corner's, shifted by how far the agent's reference point was off the leg
+    when it entered the arc, so that p turns at exactly c / R (the feed-forward's rate)
+    along a formation path parallel to the route's."""
 
     def feedforward(self) -> FeedForward | None:
         """The law's feed-forward for these agents (ENU), None for a step plan."""
@@ -306,16 +311,17 @@ class DirectionPlan:
         check_shape("agents", ids.shape, (k,))
         offsets = np.asarray(self.fillet.reference_offsets_m, dtype=float)[ids]
         d = self.leg_directions()
-        if state is None:
+        if state is None or state.arc_centres_m is None:
             segment = np.zeros(k, dtype=np.int64)
             p = np.broadcast_to(d[0], (k, 2))
+            centres = np.full((k, 2), np.nan)
         else:
             segment = np.asarray(state.segments, dtype=np.int64).copy()
             p = np.asarray(state.directions, dtype=float)
+            centres = np.array(state.arc_centres_m, dtype=float)
         reference = q - _rotate(offsets, p)
         corners = self.fillet_corners()
         last = 2 * (self.leg_count - 1)
-        swept = np.zeros(k)
         for _ in range(last + 1):
             moved = np.zeros(k, dtype=bool)
             for s in range(last):
@@ -323,32 +329,37 @@ class DirectionPlan:
                 if not np.any(on):
                     continue
                 corner = corners[s // 2]
+                rows = np.nonzero(on)[0]
                 if s % 2 == 0:
-                    # Straight part of leg s / 2: done at the arc's entry line.
-                    done = np.sum((reference[on] - corner.entry_m) * d[s // 2], axis=1) >= 0.0
+                    # Straight part of leg s / 2: done at the arc's entry line; the arc is
+                    # centred R to the turn's side of the reference point there.
+                    leg_d = d[s // 2]
+                    done = np.sum((reference[on] - corner.entry_m) * leg_d, axis=1) >= 0.0
+                    across = np.array([-leg_d[1], leg_d[0]]) * float(np.sign(corner.turn_rad))
+                    off_leg = (reference[rows[done]] - corner.entry_m) @ across
+                    centres[rows[done]] = corner.centre_m + off_leg[:, None] * across
                 else:
-                    angle = _swept_rad(corner, reference[on])
-                    swept[on] = angle
+                    angle = _swept_rad(corner, reference[on], centres[on])
                     done = angle >= abs(corner.turn_rad)
-                rows = np.nonzero(on)[0][done]
-                moved[rows] = True
-                segment[rows] += 1
+                    centres[rows[done]] = np.nan
+                moved[rows[done]] = True
+                segment[rows[done]] += 1
             if not np.any(moved):
                 break
         leg = (segment + 1) // 2
         directions = d[leg].copy()
         rates = np.zeros(k)
-        arc = segment % 2 == 1
-        for s in np.unique(segment[arc]):
+        for s in np.unique(segment[segment % 2 == 1]):
             corner = corners[int(s) // 2]
             on = segment == s
-            turned = np.clip(_swept_rad(corner, reference[on]), 0.0, abs(corner.turn_rad))
+            swept = _swept_rad(corner, reference[on], centres[on])
+            turned = np.clip(swept, 0.0, abs(corner.turn_rad))
             sign = float(np.sign(corner.turn_rad))
             directions[on] = _rotate_by(d[int(s) // 2], sign * turned)
             rates[on] = np.where(turned > 0.0, sign * self.fillet.turn_rate_rad_s, 0.0)
         rotated = _rotate(offsets, directions)
         feedforward = rates[:, None] * np.stack([-rotated[:, 1], rotated[:, 0]], axis=1)
-        return RouteState(segment, directions, rates, feedforward, "fillet")
+        return RouteState(segment, directions, rates, feedforward, "fillet", centres)
 
 
 def _rotate(offsets: FloatArray, directions: FloatArray) -> FloatArray:
@@ -365,11 +376,11 @@ def _rotate_by(vector: FloatArray, angles_rad: FloatArray) -> FloatArray:
     return np.stack([c * vector[0] - s * vector[1], s * vector[0] + c * vector[1]], axis=1)
 
 
-def _swept_rad(corner: FilletCorner, points_m: FloatArray) -> FloatArray:
-    """(k,) angle from the arc's entry to each point seen from the centre, in the turn's
-    sense (positive once past the entry), rad."""
+def _swept_rad(corner: FilletCorner, points_m: FloatArray, centres_m: FloatArray) -> FloatArray:
+    """(k,) angle each point (k, 2) has swept about its arc centre (k, 2) since the arc's
+    entry direction (the corner's entry seen from its centre), in the turn's sense, rad."""
     a = corner.entry_m - corner.centre_m
-    b = points_m - corner.centre_m
+    b = points_m - centres_m
     cross = a[0] * b[:, 1] - a[1] * b[:, 0]
     dot = b @ a
     return np.asarray(float(np.sign(corner.turn_rad)) * np.arctan2(cross, dot))
