@@ -29,6 +29,7 @@ from guidance.frames import enu_to_ned_turn_rate_rad_s
 from guidance.gain_record import GainDesign
 from guidance.metrics import FormationFit, RunMetrics, fit_formation, mission_run_metrics
 from guidance.mission import AircraftConfig, Mission, formation_law, refuse_shape_sequence
+from guidance.navigation import RouteState
 
 logger = logging.getLogger(__name__)
 
@@ -166,7 +167,7 @@ def fly_mission(
     steps = round(mission.duration_s * cfg.guidance_rate_hz)
     recorder = _Recorder(steps + 1, mission.agent_count)
     altitudes = aircraft.altitudes_msl_m(mission.agent_count)
-    legs: NDArray[np.int64] | None = None
+    route: RouteState | None = None
     report_every = max(1, round(cfg.progress_fraction * steps))
     for k in range(steps + 1):
         try:
@@ -177,12 +178,9 @@ def fly_mission(
         heading = enu.yaw_rad
         theta = enu.course_rad if cfg.track_angle == "course" else heading
         poses = np.column_stack([enu.position_m[:, :2], theta])
-        if legs is None:
-            legs = mission.plan.advance(poses[:, :2], np.zeros(mission.agent_count, np.int64))
-        else:
-            legs = mission.plan.advance(poses[:, :2], legs)
-        directions = mission.plan.directions(legs)
-        commands = law.commands(poses, directions)
+        route = mission.plan.follow(poses[:, :2], route)
+        directions = route.directions
+        commands = law.commands(poses, directions, route.feedforward())
         recorder.record(k, state.time_s, poses, enu, directions, commands, state, altitudes)
         if k % report_every == 0 or k == steps:
             _report(mission, aircraft, poses, state.time_s, progress)

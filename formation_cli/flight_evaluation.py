@@ -213,14 +213,15 @@ def _agent_series(
 
 
 def _directions(mission: Mission, positions_m: FloatArray) -> FloatArray:
-    """(T, n, 2) desired direction of each agent, legs advanced along the flown positions."""
+    """(T, n, 2) desired direction of each agent, the route followed along the flown
+    positions (guidance.navigation.DirectionPlan.follow, as the nodes follow it)."""
     plan = mission.plan
     t_count, n = positions_m.shape[:2]
-    legs = np.zeros(n, dtype=np.int64)
+    route = None
     out = np.empty((t_count, n, 2))
     for k in range(t_count):
-        legs = plan.advance(positions_m[k], legs)
-        out[k] = plan.directions(legs)
+        route = plan.follow(positions_m[k], route)
+        out[k] = route.directions
     return out
 
 

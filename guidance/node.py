@@ -28,7 +28,13 @@ from enum import Enum
 import numpy as np
 from numpy.typing import NDArray
 
-from guidance.control_laws import AgentGains, LawParameters, agent_command, unicycle_command
+from guidance.control_laws import (
+    AgentGains,
+    FeedForward,
+    LawParameters,
+    agent_command,
+    unicycle_command,
+)
 from guidance.frames import (
     GeodeticOrigin,
     compass_rad_to_enu_yaw_rad,
@@ -36,7 +42,7 @@ from guidance.frames import (
     rotate_into_frame,
 )
 from guidance.member_loss import MemberLossPlan, MemberLossTracker
-from guidance.navigation import DirectionPlan
+from guidance.navigation import DirectionPlan, RouteState
 from guidance.safety import SafetyConfig, filter_command
 from guidance.shape_sequence import AgentShapes, StageClock, sequence_agent_command
 
@@ -261,6 +267,7 @@ class GuidanceNode:
         self._safety_infeasible = False
         self._next_tick_s: float | None = None
         self._leg = 0
+        self._route: RouteState | None = None
         self._last_mode: SteeringMode | None = None
         self._last_stale: tuple[int, ...] = ()
         self._first_decision_s: float | None = None
@@ -419,13 +426,19 @@ class GuidanceNode:
             decision = Decision(now_s, SteeringMode.STOP, math.nan, math.nan, own)
             self._report_transition(decision)
             return decision
-        direction_enu = self._direction(own)
+        direction_enu, ff_enu = self._direction(own)
         p_enu = (float(direction_enu[0]), float(direction_enu[1]))
         effect_s = now_s + self._latency_s
         displacement, heading_rad = self._predict_own(own, effect_s)
         predicted = dataclasses.replace(own, heading_rad=heading_rad)
         yaw = float(compass_rad_to_enu_yaw_rad(predicted.heading_rad))
         direction = rotate_into_frame(direction_enu, yaw)
+        # The own frame is ENU rotated: the turn rate (counter-clockwise) carries over.
+        ff = (
+            None
+            if ff_enu is None
+            else FeedForward(rotate_into_frame(ff_enu.velocity_m_s, yaw), ff_enu.turn_rate_rad_s)
+        )
         heading = np.array([1.0, 0.0])
         gains = cfg.gains if self._loss is None else self._loss.gains(now_s, cfg.gains)
         stale = tuple(
@@ -435,7 +448,12 @@ class GuidanceNode:
             or now_s - self._neighbours[j].time_s > cfg.neighbour_timeout_s
         )
         if stale:
-            v, omega = unicycle_command(np.zeros(2), heading, direction, cfg.law)
+            if ff is None:
+                v, omega = unicycle_command(np.zeros(2), heading, direction, cfg.law)
+            else:
+                v, omega = unicycle_command(
+                    ff.velocity_m_s, heading, direction, cfg.law, ff.turn_rate_rad_s
+                )
             decision = Decision(
                 now_s, SteeringMode.DIRECTION_ONLY, float(v), float(omega), own, stale, p_enu
             )
@@ -457,7 +475,7 @@ class GuidanceNode:
                     relative, heading, direction, cfg.shapes.stage_gains, progress, cfg.law
                 )
             else:
-                v_f, omega_f = agent_command(relative, heading, direction, gains, cfg.law)
+                v_f, omega_f = agent_command(relative, heading, direction, gains, cfg.law, ff)
             decision = Decision(
                 now_s, SteeringMode.FORMATION, v_f, omega_f, own, direction_enu=p_enu
             )
@@ -562,14 +580,23 @@ class GuidanceNode:
             rate = omega
         return self._yaw_rate_rad_s if rate is None or not math.isfinite(rate) else -rate
 
-    def _direction(self, own: OwnState) -> FloatArray:
+    def _direction(self, own: OwnState) -> tuple[FloatArray, FeedForward | None]:
+        """p (2,) ENU from the own position along the route (DirectionPlan.follow, as the
+        simulators), and on a filleted corner the law's feed-forward (ENU)."""
         plan = self.config.plan
-        if plan.waypoints_m is not None and self.config.origin is not None:
-            here = geodetic_to_enu_m(
-                own.latitude_rad, own.longitude_rad, own.altitude_msl_m, self.config.origin
-            )[:2]
-            self._leg = int(plan.advance(here[None, :], np.array([self._leg]))[0])
-        return np.asarray(plan.directions(np.array([self._leg]))[0])
+        if plan.waypoints_m is None or self.config.origin is None:
+            return np.asarray(plan.directions(np.array([self._leg]))[0]), None
+        here = geodetic_to_enu_m(
+            own.latitude_rad, own.longitude_rad, own.altitude_msl_m, self.config.origin
+        )[:2]
+        self._route = plan.follow(here[None, :], self._route, np.array([self.config.agent]))
+        self._leg = int(self._route.legs[0])
+        ff = self._route.feedforward()
+        if ff is None:
+            return np.asarray(self._route.directions[0]), None
+        return np.asarray(self._route.directions[0]), FeedForward(
+            ff.velocity_m_s[0], ff.turn_rate_rad_s[0]
+        )
 
     def _report_transition(self, decision: Decision) -> None:
         mode = decision.mode

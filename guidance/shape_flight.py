@@ -43,6 +43,8 @@ def simulate_sequence(
     The blend progress follows time within the step (the law is evaluated at each RK4
     stage's time); p and the stage starts change between steps, as legs do in simulate.
     """
+    if plan.fillet is not None:
+        raise ValueError("a shape sequence flies its corners as steps (guidance.corner: step)")
     x = np.array(initial_poses, dtype=float)
     n = law.agent_count
     check_shape("initial_poses", x.shape, (n, 3))
