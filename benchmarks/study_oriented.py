@@ -10,8 +10,10 @@ prints:
   at a few times, the convergence time to 1 % and the fitted scale;
 - for a route, one row per corner: the largest formation and orientation errors between
   the corner and the next, how long after the corner the error is back below 1 % for
-  good (within that span), and the share of samples with some aircraft's command at a
-  Dubins limit (v_min, v_max or omega_max);
+  good (within that span), the share of samples with some aircraft's command at a
+  Dubins limit (v_min, v_max or omega_max), and the range of the commands; a route with
+  a twin in FILLETED (``guidance.corner: fillet``) is flown with both corners, step and
+  fillet;
 
 and writes a figure of the route run (error and orientation against time, the corners
 marked) into ``--out``.
@@ -40,6 +42,10 @@ MISSIONS = (
     REPO / "missions" / "j3cub-triangle-oriented.yaml",
     REPO / "missions" / "j3cub-triangle-oriented-route.yaml",
 )
+FILLETED = {
+    "j3cub-triangle-oriented-route": REPO / "missions" / "j3cub-triangle-oriented-route-fillet.yaml"
+}
+"""Each route mission's twin with ``guidance.corner: fillet``, flown next to it."""
 SHAPES = REPO / "missions" / "j3cub-triangle-shapes.yaml"
 SAMPLE_TIMES_S = (30.0, 60.0, 120.0)
 
@@ -109,17 +115,29 @@ def straight_row(label: str, flight: Flight) -> str:
     return f"| {label:<22} | " + " | ".join(cells) + f" | {conv_text} | {flight.scale[-1]:.3f} |"
 
 
-def corner_times_s(mission: Mission, flight: Flight) -> list[float]:
-    """When the first aircraft takes each new leg of the mission's route, s."""
+def corner_spans_s(mission: Mission, flight: Flight) -> list[tuple[float, float]]:
+    """(start, end) of each corner of the route, s: from when the first aircraft's p
+    leaves the leg before (a step: it takes the new leg; a fillet: its p starts turning)
+    until the last aircraft's p is the new leg's."""
     legs = mission.plan.leg_directions()  # (L, 2)
-    # Each sample's leg per aircraft: the leg whose direction its p is.
-    leg = np.argmax(np.einsum("tnc,lc->tnl", flight.directions, legs), axis=-1).max(axis=1)
-    times = []
+    along = np.einsum("tnc,lc->tnl", flight.directions, legs)  # (T, n, L)
+    spans = []
+    after = 0
     for c in range(1, len(legs)):
-        reached = np.nonzero(leg >= c)[0]
-        if reached.size:
-            times.append(float(flight.times_s[reached[0]]))
-    return times
+        left = np.nonzero(np.any(along[after:, :, c - 1] < 1.0 - 1e-12, axis=1))[0]
+        if not left.size:
+            break
+        start = after + int(left[0])
+        arrived = np.nonzero(np.all(along[start:, :, c] > 1.0 - 1e-12, axis=1))[0]
+        end = start + int(arrived[0]) if arrived.size else len(flight.times_s) - 1
+        spans.append((float(flight.times_s[start]), float(flight.times_s[end])))
+        after = end
+    return spans
+
+
+def corner_times_s(mission: Mission, flight: Flight) -> list[float]:
+    """When the first aircraft's p leaves each leg of the mission's route, s."""
+    return [start for start, _ in corner_spans_s(mission, flight)]
 
 
 def at_limits(mission: Mission, commands: np.ndarray) -> np.ndarray:
@@ -134,21 +152,34 @@ def at_limits(mission: Mission, commands: np.ndarray) -> np.ndarray:
     return np.asarray(np.any(hit, axis=1))
 
 
+CORNER_HEADER = (
+    "| law, simulator | corner (first aircraft) | p turning until | max formation error "
+    "| max abs orientation error, deg | back within 1 % after | samples at a limit "
+    "| commanded v, m/s (min - max) | max abs omega, rad/s "
+    "| orientation error at span end, deg |\n|---|---|---|---|---|---|---|---|---|---|"
+)
+
+
 def corner_rows(label: str, mission: Mission, flight: Flight) -> list[str]:
-    corners = corner_times_s(mission, flight)
+    """One row per corner; the span runs from the corner's start to the next one's (or the
+    end of the flight)."""
+    corners = corner_spans_s(mission, flight)
     rows = []
     limits = at_limits(mission, flight.commands)
-    for c, start in enumerate(corners):
-        end = corners[c + 1] if c + 1 < len(corners) else float(flight.times_s[-1])
+    for c, (start, turned) in enumerate(corners):
+        end = corners[c + 1][0] if c + 1 < len(corners) else float(flight.times_s[-1])
         span = (flight.times_s >= start) & (flight.times_s < end)
         times = flight.times_s[span]
         back = convergence_time_s(times, flight.relative_error[span], CONVERGENCE_FRACTION)
         back_text = "not within span" if back is None else f"{back - start:5.1f} s"
+        v = flight.commands[span][..., 0]
+        omega = flight.commands[span][..., 1]
         rows.append(
-            f"| {label:<22} | {c + 1} at {start:5.1f} s "
+            f"| {label:<22} | {c + 1} at {start:5.1f} s | {turned:5.1f} s "
             f"| {100 * np.max(flight.relative_error[span]):6.1f} % "
             f"| {np.max(np.abs(flight.orientation_deg[span])):6.1f} "
             f"| {back_text} | {100 * np.mean(limits[span]):5.1f} % "
+            f"| {np.nanmin(v):4.1f} - {np.nanmax(v):4.1f} | {np.nanmax(np.abs(omega)):.3f} "
             f"| {flight.orientation_deg[span][-1]:6.1f} |"
         )
     return rows
@@ -290,19 +321,18 @@ def main() -> int:
         print(f"| law, simulator | {header} | end | converged (1 %), s | scale |")
         print("|---|" + "---|" * (len(SAMPLE_TIMES_S) + 3))
         flights: dict[str, Flight] = {}
+        laws = [("free", free_rotation(oriented)), ("oriented", oriented)]
+        if oriented.name in FILLETED:
+            laws[1] = ("oriented, step", oriented)
+            laws.append(("oriented, fillet", load_mission(FILLETED[oriented.name])))
         for sim_name, fly in simulators:
-            for law_name, mission in (("free", free_rotation(oriented)), ("oriented", oriented)):
+            for law_name, mission in laws:
                 label = f"{law_name}, {sim_name}"
                 flights[label] = fly(mission, args.cache)
-                print(straight_row(label, flights[label]))
+                print(straight_row(label, flights[label]), flush=True)
         if route:
             print(f"\n{oriented.name}: through each corner (until the next corner or the end)")
-            print(
-                "| law, simulator | corner (first aircraft) | max formation error "
-                "| max abs orientation error, deg | back within 1 % after | samples at a limit "
-                "| orientation error at span end, deg |"
-            )
-            print("|---|---|---|---|---|---|---|")
+            print(CORNER_HEADER)
             for label, flight in flights.items():
                 for row in corner_rows(label, oriented, flight):
                     print(row)
