@@ -39,8 +39,16 @@ from guidance.frames import (
     ned_to_enu_turn_rate_rad_s,
     turn_rate_for_bank_rad_s,
 )
-from guidance.metrics import FormationFit, RunMetrics, mission_run_metrics, neighbour_distances_m
+from guidance.metrics import (
+    FormationFit,
+    RunMetrics,
+    mission_formations,
+    mission_run_metrics,
+    neighbour_distances_m,
+    stages_in_force,
+)
 from guidance.mission import Mission
+from guidance.navigation import follow_along
 from mavlink_bridge.autopilot.endpoint import GUIDED_STEERING_TIMEOUT_S
 from mavlink_bridge.logs.flight_log import AircraftLog, FlightLog
 from mavlink_bridge.wire.modes import PlaneMode
@@ -215,14 +223,7 @@ def _agent_series(
 def _directions(mission: Mission, positions_m: FloatArray) -> FloatArray:
     """(T, n, 2) desired direction of each agent, the route followed along the flown
     positions (guidance.navigation.DirectionPlan.follow, as the nodes follow it)."""
-    plan = mission.plan
-    t_count, n = positions_m.shape[:2]
-    route = None
-    out = np.empty((t_count, n, 2))
-    for k in range(t_count):
-        route = plan.follow(positions_m[k], route)
-        out[k] = route.directions
-    return out
+    return follow_along(mission.plan, positions_m)[0]
 
 
 def flight_series(
@@ -340,15 +341,26 @@ def analyse_flight(series: FlightSeries, mission: Mission) -> FlightReport:
     distances = (
         None if mission.scale_term is None else np.array(mission.scale_term.edge_distances_m)
     )
+    # A shape sequence is judged against the stage in force, its times on the agents' clock.
     metrics, fit = mission_run_metrics(
-        mission, series.times_s, series.poses, series.airspeed_m_s, series.directions
+        mission,
+        series.times_s,
+        series.poses,
+        series.airspeed_m_s,
+        series.directions,
+        series.autopilot_time_s,
     )
     lengths = neighbour_distances_m(series.poses[..., :2], mission.graph)
-    desired = (
-        mission.formation.edge_lengths_m(mission.graph)[None, :] * fit.scale[:, None]
-        if distances is None
-        else np.broadcast_to(distances, lengths.shape)
-    )
+    if distances is None:
+        stages = stages_in_force(
+            mission, series.autopilot_time_s, series.directions, series.poses[..., :2]
+        )
+        stage_lengths = np.stack(
+            [f.edge_lengths_m(mission.graph) for f in mission_formations(mission)]
+        )
+        desired = stage_lengths[stages] * fit.scale[:, None]
+    else:
+        desired = np.broadcast_to(distances, lengths.shape)
     edge_error = lengths - desired
     worst = np.unravel_index(int(np.argmax(np.abs(edge_error))), edge_error.shape)
     edges = [tuple(int(v) for v in e) for e in mission.graph.edges]

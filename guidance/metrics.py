@@ -18,6 +18,8 @@ from guidance.formation import Formation
 from guidance.frames import wrap_angle_rad
 from guidance.graph import SensingGraph
 from guidance.mission import Mission
+from guidance.navigation import follow_along
+from guidance.shape_sequence import StageClock
 
 FloatArray = NDArray[np.float64]
 
@@ -146,6 +148,50 @@ class RunMetrics:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
+def fit_stages(
+    positions_m: ArrayLike,
+    formations: tuple[Formation, ...],
+    stages: ArrayLike,
+    fit_scale: bool,
+) -> FormationFit:
+    """fit_formation of each sample (T, n, 2) against the formation of its stage (T,):
+    sample k is fitted to ``formations[stages[k]]``."""
+    q = np.asarray(positions_m, dtype=float)
+    stage = np.asarray(stages, dtype=np.int64)
+    check_shape("stages", stage.shape, (q.shape[0],))
+    error, scale, size, rotation = (np.empty(q.shape[0]) for _ in range(4))
+    for s in np.unique(stage):
+        rows = stage == s
+        fit = fit_formation(q[rows], formations[int(s)], fit_scale)
+        error[rows], scale[rows], size[rows] = fit.error_m, fit.scale, fit.size_m
+        rotation[rows] = fit.rotation_rad if fit.rotation_rad is not None else 0.0
+    return FormationFit(error, scale, size, rotation)
+
+
+def stages_in_force(
+    mission: Mission, clock_s: ArrayLike, directions: ArrayLike, positions_m: ArrayLike
+) -> NDArray[np.int64]:
+    """(T,) the stage of the mission's shape_sequence in force at each sample (0 without
+    one): the latest stage some agent has started, its start decided as on board
+    (guidance.shape_sequence.StageClock: a time on the agents' clock ``clock_s`` (T,), or
+    taking the leg from a waypoint, the legs followed along ``positions_m`` (T, n, 2)).
+    ``directions`` (T, n, 2) gives T."""
+    t = np.asarray(clock_s, dtype=float)
+    count = np.asarray(directions).shape[0]
+    check_shape("clock_s", t.shape, (count,))
+    sequence = mission.shape_sequence
+    if sequence is None:
+        return np.zeros(count, dtype=np.int64)
+    _, legs = follow_along(mission.plan, positions_m)
+    clock = StageClock(sequence, mission.agent_count)
+    stages = np.empty(count, dtype=np.int64)
+    for k in range(count):
+        clock.update(float(t[k]), legs[k])
+        started = np.any(clock.started_s <= t[k] + 1e-9, axis=1)  # (S,)
+        stages[k] = int(np.nonzero(started)[0][-1])
+    return stages
+
+
 def run_metrics(
     times_s: FloatArray,
     poses: FloatArray,
@@ -156,13 +202,17 @@ def run_metrics(
     speed_m_s: float,
     fit_scale: bool,
     edge_distances_m: FloatArray | None = None,
+    fit: FormationFit | None = None,
 ) -> tuple[RunMetrics, FormationFit]:
     """Metrics of a run: poses (T, n, 3), speeds (T, n) in m/s, directions (T, n, 2).
 
     ``edge_distances_m`` (m,) are the desired edge lengths of a fixed-scale run;
-    otherwise the desired formation's own lengths times the fitted scale.
+    otherwise the desired formation's own lengths times the fitted scale. ``fit``: the
+    fit of every sample when it is not ``formation``'s alone (a shape sequence:
+    :func:`fit_stages`); ``formation`` is then the one of the final sample.
     """
-    fit = fit_formation(poses[..., :2], formation, fit_scale)
+    if fit is None:
+        fit = fit_formation(poses[..., :2], formation, fit_scale)
     relative = fit.relative_error
     final_scale = float(fit.scale[-1])
     desired = (
@@ -187,15 +237,26 @@ def run_metrics(
     return metrics, fit
 
 
+def mission_formations(mission: Mission) -> tuple[Formation, ...]:
+    """The formation of each stage of the mission (one, without a shape_sequence)."""
+    if mission.shape_sequence is None:
+        return (mission.formation,)
+    return tuple(stage.formation for stage in mission.shape_sequence.stages)
+
+
 def mission_run_metrics(
     mission: Mission,
     times_s: FloatArray,
     poses: FloatArray,
     speeds_m_s: FloatArray,
     directions: FloatArray,
+    stage_clock_s: FloatArray | None = None,
 ) -> tuple[RunMetrics, FormationFit]:
     """run_metrics for a run of ``mission``: the scale is fitted for the free-scale law only,
-    and a fixed-scale run is judged against the mission's own edge distances.
+    and a fixed-scale run is judged against the mission's own edge distances. A mission
+    with a shape_sequence is judged at each sample against the formation in force then
+    (:func:`stages_in_force`), its stage times read on ``stage_clock_s`` (T,) (default
+    ``times_s``: the agents' own clock).
 
     poses (T, n, 3) [east_m, north_m, yaw_rad]; speeds (T, n) m/s (commanded on the
     unicycle, measured in flight); directions (T, n, 2) unit p.
@@ -203,16 +264,25 @@ def mission_run_metrics(
     distances = (
         None if mission.scale_term is None else np.array(mission.scale_term.edge_distances_m)
     )
+    formation = mission.formation
+    fit = None
+    if mission.shape_sequence is not None:
+        clock = times_s if stage_clock_s is None else stage_clock_s
+        stages = stages_in_force(mission, clock, directions, poses[..., :2])
+        formations = mission_formations(mission)
+        fit = fit_stages(poses[..., :2], formations, stages, mission.scale_term is None)
+        formation = formations[int(stages[-1])]
     return run_metrics(
         times_s,
         poses,
         speeds_m_s,
         directions,
-        mission.formation,
+        formation,
         mission.graph,
         mission.law.speed_m_s,
         fit_scale=mission.scale_term is None,
         edge_distances_m=distances,
+        fit=fit,
     )
 
 

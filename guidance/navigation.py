@@ -362,6 +362,21 @@ class DirectionPlan:
         return RouteState(segment, directions, rates, feedforward, "fillet", centres)
 
 
+def follow_along(plan: DirectionPlan, positions_m: ArrayLike) -> tuple[FloatArray, IntArray]:
+    """p (T, n, 2) and legs (T, n) of agents 0 .. n - 1 following ``plan`` along the
+    sampled positions (T, n, 2) ENU m, from the start of the route (as the nodes do)."""
+    q = np.asarray(positions_m, dtype=float)
+    check_shape("positions_m", q.shape, (None, None, 2))
+    directions = np.empty(q.shape)
+    legs = np.empty(q.shape[:2], dtype=np.int64)
+    state = None
+    for k in range(q.shape[0]):
+        state = plan.follow(q[k], state)
+        directions[k] = state.directions
+        legs[k] = state.legs
+    return directions, legs
+
+
 def _rotate(offsets: FloatArray, directions: FloatArray) -> FloatArray:
     """R(p) d for rows of formation-frame offsets (k, 2) and unit p (k, 2)."""
     px, py = directions[:, 0], directions[:, 1]

@@ -16,7 +16,7 @@ from guidance.gain_design import design_gains
 from guidance.gain_record import GainDesign
 from guidance.metrics import fit_formation, orientation_error_rad
 from guidance.mission import Mission, load_mission, sequence_law
-from guidance.shape_flight import simulate_sequence
+from guidance.shape_flight import SequenceRun, simulate_sequence
 from guidance.shape_sequence import (
     SequenceLaw,
     StageClock,
@@ -40,6 +40,11 @@ def shapes() -> Mission:
 @pytest.fixture(scope="module")
 def law(shapes: Mission) -> SequenceLaw:
     return sequence_law(shapes, stage_designs(shapes, Path("unused"), _design))
+
+
+@pytest.fixture(scope="module")
+def flown(shapes: Mission, law: SequenceLaw) -> SequenceRun:
+    return simulate_sequence(law, shapes.plan, shapes.initial.poses, shapes.duration_s, 0.1)
 
 
 def test_the_shapes_mission_loads(shapes: Mission) -> None:
@@ -197,9 +202,9 @@ def test_laws_share_one_parameter_set(law: SequenceLaw) -> None:
 
 
 def test_the_formation_changes_smoothly_and_reaches_each_stage(
-    shapes: Mission, law: SequenceLaw
+    shapes: Mission, flown: SequenceRun
 ) -> None:
-    run = simulate_sequence(law, shapes.plan, shapes.initial.poses, shapes.duration_s, 0.1)
+    run = flown
     r = run.result
     assert shapes.shape_sequence is not None
     stages = shapes.shape_sequence.stages
@@ -232,3 +237,30 @@ def test_single_formation_tools_refuse_a_sequence(shapes: Mission) -> None:
 
     with pytest.raises(MissionError, match=r"shape_sequence: formation sim flies one formation"):
         run_kinematic(shapes, _design(shapes, Path("unused")))
+
+
+def test_run_metrics_judge_each_stage_against_its_own_formation(
+    shapes: Mission, flown: SequenceRun
+) -> None:
+    # Regression: mission_run_metrics fitted the first formation (the triangle) to the whole
+    # flight, so a sequence that ends held as a column of pairs scored as unconverged.
+    from guidance.metrics import mission_run_metrics, stages_in_force
+
+    run = flown
+    r = run.result
+    stages = stages_in_force(shapes, r.times_s, r.directions, r.poses[..., :2])
+    # The stage in force switches where the first agent starts it, as on board.
+    first_start = np.nanmin(run.started_s, axis=1)
+    for s in range(3):
+        expected = np.nonzero(r.times_s >= first_start[s] - 1e-9)[0]
+        assert int(np.nonzero(stages >= s)[0][0]) == int(expected[0]), s
+    metrics, fit = mission_run_metrics(shapes, r.times_s, r.poses, r.commands[..., 0], r.directions)
+    assert metrics.formation_error_fraction < 0.01
+    assert metrics.convergence_time_s is not None and metrics.convergence_time_s > first_start[2]
+    assert metrics.max_edge_length_error_fraction < 0.02
+    # Before the first change, the triangle; the fit of a sample is its stage's fit.
+    k = int(np.argmin(np.abs(r.times_s - 99.0)))
+    single = fit_formation(r.poses[k, :, :2], shapes.formation, True)
+    assert fit.error_m[k] == pytest.approx(float(single.error_m[0]))
+    # Judged against the triangle, the final column of pairs is far off.
+    assert fit_formation(r.poses[-1, :, :2], shapes.formation, True).relative_error[0] > 0.1
