@@ -37,6 +37,7 @@ from guidance.graph import SensingGraph
 from guidance.member_loss import MemberLossConfig
 from guidance.navigation import (
     CORNERS,
+    FILLET_RAMP_S,
     RIGID_TURN_MARGIN,
     CornerFillet,
     DirectionPlan,
@@ -703,7 +704,8 @@ def _corner(
     orientation: OrientationTerm | None,
 ) -> DirectionPlan:
     """``guidance.corner``: ``step`` (default) or ``fillet``, with an optional
-    ``corner_turn_rate_rad_s`` (default: RIGID_TURN_MARGIN times the rigid-turn bound).
+    ``corner_turn_rate_rad_s`` (default: RIGID_TURN_MARGIN times the rigid-turn bound) and
+    ``corner_ramp_s`` (default FILLET_RAMP_S: the time p's rate ramps at each end).
 
     A fillet turns p at omega_p along an arc tangent to both legs, the formation's
     reference point estimated by each agent from its own position (guidance.navigation).
@@ -716,10 +718,12 @@ def _corner(
     guidance.used.add("corner")
     rate_key = guidance.key("corner_turn_rate_rad_s")
     has_rate = guidance.has("corner_turn_rate_rad_s")
+    has_ramp = guidance.has("corner_ramp_s")
     if corner == "step":
-        if has_rate:
-            guidance.fail(rate_key, "a corner turn rate needs corner: fillet")
-        guidance.used.add("corner_turn_rate_rad_s")
+        if has_rate or has_ramp:
+            name = "corner_turn_rate_rad_s" if has_rate else "corner_ramp_s"
+            guidance.fail(guidance.key(name), f"{name} needs corner: fillet")
+        guidance.used.update(("corner_turn_rate_rad_s", "corner_ramp_s"))
         return plan
     if plan.waypoints_m is None:
         guidance.fail(guidance.key("corner"), "a fillet needs a route (waypoints_m)")
@@ -758,10 +762,16 @@ def _corner(
     else:
         rate = RIGID_TURN_MARGIN * bound
         guidance.used.add("corner_turn_rate_rad_s")
+    ramp = FILLET_RAMP_S
+    if has_ramp:
+        ramp = guidance.number("corner_ramp_s")
+        if ramp < 0:
+            guidance.fail(guidance.key("corner_ramp_s"), f"must be >= 0, got {ramp:g}")
+    guidance.used.add("corner_ramp_s")
     try:
-        return plan.with_fillet(CornerFillet(rate, speed_m_s, offsets))
+        return plan.with_fillet(CornerFillet(rate, speed_m_s, offsets, ramp))
     except RouteError as err:
-        guidance.fail(f"{guidance.key('waypoints_m')}: {err}", "guidance.corner: fillet")
+        guidance.fail(guidance.key("waypoints_m"), f"{err} (guidance.corner: fillet)")
 
 
 def _check_route_legs(guidance: _Section, plan: DirectionPlan, limits: DubinsLimits) -> None:

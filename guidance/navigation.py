@@ -39,6 +39,11 @@ IntArray = NDArray[np.int64]
 CornerName = Literal["step", "fillet"]
 CORNERS: tuple[CornerName, ...] = ("step", "fillet")
 
+FILLET_RAMP_S = 20.0
+"""Time over which p's turn rate ramps up to omega_p at a fillet's entry (and down at its
+exit), s: the desired velocities of a rigid turn then change continuously instead of
+stepping (an easement; the leader's heading cannot jump by omega_p r_max / c)."""
+
 RIGID_TURN_MARGIN = 0.8
 """The default fillet turn rate is this fraction of the rigid-turn bound
 (:func:`rigid_turn_rate_bound_rad_s`): room for the formation term to correct errors."""
@@ -79,6 +84,8 @@ class CornerFillet:
     """c, the speed of the reference point along the path, m/s (> 0)."""
     reference_offsets_m: FloatArray
     """(n, 2) each agent's d_i = q*_i - mean q* in the formation frame (+x along p), m."""
+    ramp_s: float = FILLET_RAMP_S
+    """Time over which p's turn rate ramps between 0 and omega_p at each end, s (>= 0)."""
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.turn_rate_rad_s) and self.turn_rate_rad_s > 0):
@@ -86,6 +93,8 @@ class CornerFillet:
         if not (np.isfinite(self.speed_m_s) and self.speed_m_s > 0):
             raise RouteError(f"the fillet speed must be positive, got {self.speed_m_s}")
         check_shape("reference_offsets_m", np.shape(self.reference_offsets_m), (None, 2))
+        if not (np.isfinite(self.ramp_s) and self.ramp_s >= 0):
+            raise RouteError(f"the fillet ramp must be >= 0 s, got {self.ramp_s}")
 
     @property
     def radius_m(self) -> float:
@@ -107,6 +116,38 @@ class FilletCorner:
     """(2,) the arc's last tangent point, on leg k, ENU m."""
     centre_m: FloatArray
     """(2,) the arc's centre, ENU m."""
+    ramp_rad: float = 0.0
+    """phi_r, rad: seen from the centre, p's rate ramps from 0 to omega_p between the
+    angles -phi_r and phi_r from the entry, and back between |turn| - phi_r and
+    |turn| + phi_r (omega_p ramp_s / 2, at most |turn| / 2)."""
+
+    @property
+    def reach_m(self) -> float:
+        """How much of each leg the corner takes, m: R (tan(|turn| / 2) + tan(phi_r))."""
+        radius = float(np.linalg.norm(self.entry_m - self.centre_m))
+        return self.tangent_length_m + radius * float(np.tan(self.ramp_rad))
+
+    def turned(self, swept_rad: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """p's turn g (rad) from the entry leg, and dg/dphi, at swept angles phi (k,) rad.
+
+        dg/dphi ramps linearly 0 -> 1 over [-phi_r, phi_r], is 1 up to |turn| - phi_r,
+        and ramps 1 -> 0 over [|turn| - phi_r, |turn| + phi_r]; g runs from 0 to |turn|.
+        Without a ramp g = clip(phi, 0, |turn|).
+        """
+        phi = np.asarray(swept_rad, dtype=float)
+        total, ramp = abs(self.turn_rad), self.ramp_rad
+        if ramp <= 0:
+            inside = (phi > 0) & (phi < total)
+            return np.clip(phi, 0.0, total), inside.astype(float)
+        start = np.clip(phi + ramp, 0.0, 2 * ramp)
+        end = np.clip(total + ramp - phi, 0.0, 2 * ramp)
+        slope = np.minimum(np.minimum(start, end) / (2 * ramp), 1.0)
+        g = np.where(
+            phi <= ramp,
+            start * start / (4 * ramp),
+            np.where(phi >= total - ramp, total - end * end / (4 * ramp), phi),
+        )
+        return np.asarray(g), np.asarray(slope)
 
     @property
     def arc_length_m(self) -> float:
@@ -222,7 +263,8 @@ class DirectionPlan:
             entry = w - tangent * before
             left = np.array([-before[1], before[0]])
             centre = entry + float(np.sign(turn)) * radius * left
-            corners.append(FilletCorner(turn, tangent, entry, w + tangent * after, centre))
+            ramp = min(0.5 * self.fillet.turn_rate_rad_s * self.fillet.ramp_s, 0.5 * abs(turn))
+            corners.append(FilletCorner(turn, tangent, entry, w + tangent * after, centre, ramp))
         return tuple(corners)
 
     def check_fillet_fits(self) -> None:
@@ -234,14 +276,14 @@ class DirectionPlan:
         for leg in range(self.leg_count):
             if leg < self.leg_count - 1 and abs(corners[leg].turn_rad) > np.pi - 1e-6:
                 raise RouteError(f"waypoint {leg + 1}: a reversal cannot be filleted")
-            needed = (corners[leg - 1].tangent_length_m if leg > 0 else 0.0) + (
-                corners[leg].tangent_length_m if leg < self.leg_count - 1 else 0.0
+            needed = (corners[leg - 1].reach_m if leg > 0 else 0.0) + (
+                corners[leg].reach_m if leg < self.leg_count - 1 else 0.0
             )
             if lengths[leg] < needed:
                 raise RouteError(
                     f"leg {leg} (waypoints {leg} -> {leg + 1}): {lengths[leg]:.1f} m long, "
-                    f"shorter than the {needed:.1f} m its fillets' tangents take at radius "
-                    f"{self.fillet.radius_m:.1f} m (c / omega_p)"
+                    f"shorter than the {needed:.1f} m its fillets take at radius "
+                    f"{self.fillet.radius_m:.1f} m (c / omega_p), with their rate ramps"
                 )
 
     @property
@@ -334,13 +376,14 @@ class DirectionPlan:
                     # Straight part of leg s / 2: done at the arc's entry line; the arc is
                     # centred R to the turn's side of the reference point there.
                     leg_d = d[s // 2]
-                    done = np.sum((reference[on] - corner.entry_m) * leg_d, axis=1) >= 0.0
+                    start = corner.entry_m - (corner.reach_m - corner.tangent_length_m) * leg_d
+                    done = np.sum((reference[on] - start) * leg_d, axis=1) >= 0.0
                     across = np.array([-leg_d[1], leg_d[0]]) * float(np.sign(corner.turn_rad))
-                    off_leg = (reference[rows[done]] - corner.entry_m) @ across
+                    off_leg = (reference[rows[done]] - start) @ across
                     centres[rows[done]] = corner.centre_m + off_leg[:, None] * across
                 else:
                     angle = _swept_rad(corner, reference[on], centres[on])
-                    done = angle >= abs(corner.turn_rad)
+                    done = angle >= abs(corner.turn_rad) + corner.ramp_rad
                     centres[rows[done]] = np.nan
                 moved[rows[done]] = True
                 segment[rows[done]] += 1
@@ -353,10 +396,14 @@ class DirectionPlan:
             corner = corners[int(s) // 2]
             on = segment == s
             swept = _swept_rad(corner, reference[on], centres[on])
-            turned = np.clip(swept, 0.0, abs(corner.turn_rad))
+            turned, slope = corner.turned(swept)
             sign = float(np.sign(corner.turn_rad))
             directions[on] = _rotate_by(d[int(s) // 2], sign * turned)
-            rates[on] = np.where(turned > 0.0, sign * self.fillet.turn_rate_rad_s, 0.0)
+            # p turns at dg/dphi times the reference point's angular rate about the centre,
+            # c cos(p - tangent) / distance, at most omega_p (on the arc: exactly omega_p).
+            distance = np.linalg.norm(reference[on] - centres[on], axis=1)
+            angular = self.fillet.speed_m_s * np.cos(turned - swept) / np.maximum(distance, 1e-9)
+            rates[on] = sign * slope * np.minimum(angular, self.fillet.turn_rate_rad_s)
         rotated = _rotate(offsets, directions)
         feedforward = rates[:, None] * np.stack([-rotated[:, 1], rotated[:, 0]], axis=1)
         return RouteState(segment, directions, rates, feedforward, "fillet", centres)

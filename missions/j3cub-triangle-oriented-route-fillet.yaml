@@ -4,6 +4,7 @@
 # formation can follow rigidly, omega_p = 0.8 min(c - v_min, v_max - c) / r_max
 # (6 m/s / 119.3 m: 0.0402 rad/s, radius 746 m), and every aircraft turns p at the same
 # place, estimating the formation's centroid from its own position as q_i - R(p) d_i.
+# p's rate ramps between 0 and omega_p over 20 s at each end of a fillet (corner_ramp_s).
 # The inner aircraft slow and the outer ones speed up by omega_p J R(p) d_i (the law's
 # feed-forward). docs/oriented.md has the measurements against the step corners.
 # Frame: ENU metres from the aircraft origin; headings in compass degrees; agents from 0.
@@ -37,6 +38,7 @@ guidance:
   orientation:      # hold q* rotated to p (Oh, Park, Ahn 2015): positions_m have +x along p
     gain_per_s: 0.05
   corner: fillet    # p turns along an arc at the rigid-turn rate (default: 0.8 of the bound)
+                    # corner_turn_rate_rad_s and corner_ramp_s (20 s) are optional
 design:
   norm_bound: 10.0
   form: complex

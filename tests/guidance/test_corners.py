@@ -59,10 +59,13 @@ def rotation(angle_rad: float) -> np.ndarray:
 
 
 def single_point_plan(
-    waypoints: list[list[float]], rate_rad_s: float = 0.05, speed_m_s: float = 30.0
+    waypoints: list[list[float]],
+    rate_rad_s: float = 0.05,
+    speed_m_s: float = 30.0,
+    ramp_s: float = 0.0,
 ) -> DirectionPlan:
     """A filleted route for one agent at the reference point (offset 0)."""
-    fillet = CornerFillet(rate_rad_s, speed_m_s, np.zeros((1, 2)))
+    fillet = CornerFillet(rate_rad_s, speed_m_s, np.zeros((1, 2)), ramp_s)
     return DirectionPlan.route(waypoints).with_fillet(fillet)
 
 
@@ -114,6 +117,38 @@ def test_p_is_the_tangent_of_the_arc_and_turns_at_omega_p() -> None:
     assert state.segments[0] == 2
 
 
+def test_the_rate_ramps_smoothly_to_omega_p_and_back() -> None:
+    # 90 deg left, radius 600 m, omega_p 0.05 rad/s, a 10 s ramp: phi_r = 0.25 rad.
+    plan = single_point_plan([[0.0, 0.0], [2000.0, 0.0], [2000.0, 5000.0]], ramp_s=10.0)
+    (corner,) = plan.fillet_corners()
+    assert corner.ramp_rad == pytest.approx(0.25)
+    assert corner.reach_m == pytest.approx(600.0 + 600.0 * math.tan(0.25))
+    phi = np.linspace(-0.5, math.pi / 2 + 0.5, 2001)
+    g, slope = corner.turned(phi)
+    assert g[0] == 0.0 and g[-1] == pytest.approx(math.pi / 2)
+    # C1: g' is the slope (numerically), continuous, within [0, 1], 1 on the arc's middle.
+    np.testing.assert_allclose(np.gradient(g, phi), slope, atol=2e-3)
+    # (a linear ramp over 2 phi_r: at most dphi / (2 phi_r) per sample)
+    assert np.max(np.abs(np.diff(slope))) <= (phi[1] - phi[0]) / 0.5 * (1 + 1e-9)
+    assert np.all((slope >= 0) & (slope <= 1))
+    middle = (phi > 0.25 + 1e-9) & (phi < math.pi / 2 - 0.25 - 1e-9)
+    np.testing.assert_array_equal(slope[middle], 1.0)
+    np.testing.assert_allclose(g[middle], phi[middle])
+    # Flown as the reference point: p's rate rises from 0 to omega_p and falls back to 0.
+    state = plan.follow(np.array([[0.0, 0.0]]), None)
+    q = np.array([0.0, 0.0])
+    rates = []
+    for _ in range(1200):  # 120 s at 0.1 s along p at 30 m/s
+        q = q + 3.0 * state.directions[0]
+        state = plan.follow(q[None, :], state)
+        rates.append(state.turn_rates_rad_s[0])
+    assert state.segments[0] == 2
+    np.testing.assert_allclose(state.directions[0], [0.0, 1.0], atol=1e-15)
+    r = np.array(rates)
+    assert r.max() == pytest.approx(0.05, rel=1e-3) and r.min() == 0.0
+    assert np.max(np.abs(np.diff(r))) < 0.05 * 3.0 / (600.0 * 0.5) * 1.1  # ramped, no step
+
+
 def test_the_rigid_turn_bound_is_the_inner_aircrafts_speed_margin(fillet: Mission) -> None:
     offsets = fillet.formation.positions_m - fillet.formation.positions_m.mean(axis=0)
     r_max = float(np.max(np.linalg.norm(offsets, axis=1)))
@@ -141,10 +176,13 @@ def test_a_converged_formation_turns_p_together_and_the_step_corner_does_not(
     (first, _) = plan.fillet_corners()
     east = np.array([1.0, 0.0])
     state: RouteState | None = None
-    # The centroid 1 m before the arc, 1 m into it, then round the arc of the 90 deg corner.
-    for along in (-1.0, 1.0):
+    # The formation at R(p) q* for the p its agents hold: the centroid before the corner's
+    # rate ramp, on it, then round the arc of the 90 deg corner.
+    ramp_m = first.reach_m - first.tangent_length_m
+    for along in (-ramp_m - 100.0, -ramp_m - 1.0, -ramp_m + 1.0, -100.0, 1.0):
         centroid = first.entry_m + along * east
-        state = plan.follow(converged_positions(fillet, centroid, east), state)
+        p = east if state is None else state.directions[0]
+        state = plan.follow(converged_positions(fillet, centroid, p), state)
         assert len(set(state.segments.tolist())) == 1, state.segments
         np.testing.assert_allclose(state.directions, np.tile(state.directions[0], (n, 1)))
     assert state is not None and state.segments[0] == 1
@@ -155,7 +193,9 @@ def test_a_converged_formation_turns_p_together_and_the_step_corner_does_not(
         state = plan.follow(converged_positions(fillet, centroid, p), state)
         # Every agent's estimate q_i - R(p) d_i is the centroid: one p, one rate.
         np.testing.assert_allclose(state.directions, np.tile(state.directions[0], (n, 1)))
-        np.testing.assert_allclose(state.turn_rates_rad_s, plan.fillet.turn_rate_rad_s)  # type: ignore[union-attr]
+        rates = state.turn_rates_rad_s
+        np.testing.assert_allclose(rates, rates[0])
+        assert 0.0 < rates[0] <= plan.fillet.turn_rate_rad_s  # type: ignore[union-attr]
     # The step corner at the same place: the leader takes the new leg 119 m before the
     # aircraft behind it, p differs across the formation by the corner's 90 deg.
     step = load_mission(STEP).plan
@@ -171,7 +211,8 @@ def test_the_feed_forward_is_the_rigid_turns_velocity(fillet: Mission) -> None:
     (first, _) = plan.fillet_corners()
     centroid = first.entry_m + np.array([1.0, 0.0])
     state = plan.follow(converged_positions(fillet, centroid, np.array([1.0, 0.0])), None)
-    omega = plan.fillet.turn_rate_rad_s
+    omega = float(state.turn_rates_rad_s[0])  # on the rate ramp: 0 < omega < omega_p
+    assert 0.0 < omega < plan.fillet.turn_rate_rad_s
     d = plan.fillet.reference_offsets_m
     expected = omega * rotate_to_direction(d, state.directions) @ np.array([[0, 1], [-1, 0]])
     np.testing.assert_allclose(state.feedforward_m_s, expected)
@@ -182,7 +223,7 @@ def test_the_feed_forward_is_the_rigid_turns_velocity(fillet: Mission) -> None:
     )
     assert speed[5] < 30.0 < speed[3]
     ff = state.feedforward()
-    assert ff is not None and np.all(ff.turn_rate_rad_s == omega)
+    assert ff is not None and np.all(ff.turn_rate_rad_s == state.turn_rates_rad_s)
     assert load_mission(STEP).plan.follow(d, None).feedforward() is None
 
 
@@ -301,15 +342,30 @@ def test_the_fillet_mission_loads_and_the_step_stays_the_default() -> None:
         ({"corner": "round"}, r"guidance\.corner: .*round"),
         (
             {"corner": "step", "corner_turn_rate_rad_s": 0.03},
-            r"guidance\.corner_turn_rate_rad_s: a corner turn rate needs corner: fillet",
+            r"guidance\.corner_turn_rate_rad_s: corner_turn_rate_rad_s needs corner: fillet",
         ),
         ({"orientation": None}, r"guidance\.corner: a fillet needs guidance\.orientation"),
         ({"waypoints_m": None, "heading_deg": 90.0}, r"guidance\.corner: a fillet needs a route"),
-        # 0.04 rad/s: radius 750 m, so the 90 deg corner's tangent takes 750 m of leg 0.
+        # 0.04 rad/s: radius 750 m, so the 90 deg corner's tangent takes 750 m of leg 0 ...
         (
-            {"corner_turn_rate_rad_s": 0.04, "waypoints_m": [[0, 0], [700, 0], [700, 5000]]},
+            {
+                "corner_turn_rate_rad_s": 0.04,
+                "corner_ramp_s": 0.0,
+                "waypoints_m": [[0, 0], [700, 0], [700, 5000]],
+            },
             r"guidance\.waypoints_m: leg 0 \(waypoints 0 -> 1\): 700\.0 m long, shorter "
-            r"than the 750\.0 m its fillets' tangents take",
+            r"than the 750\.0 m its fillets take",
+        ),
+        # ... and its 20 s rate ramp (phi_r = 0.4 rad) 750 tan(0.4) = 317.1 m more.
+        (
+            {"corner_turn_rate_rad_s": 0.04, "waypoints_m": [[0, 0], [1000, 0], [1000, 5000]]},
+            r"guidance\.waypoints_m: leg 0 \(waypoints 0 -> 1\): 1000\.0 m long, shorter "
+            r"than the 1067\.1 m its fillets take",
+        ),
+        ({"corner_ramp_s": -1.0}, r"guidance\.corner_ramp_s: must be >= 0, got -1"),
+        (
+            {"corner": "step", "corner_ramp_s": 5.0},
+            r"guidance\.corner_ramp_s: corner_ramp_s needs corner: fillet",
         ),
     ],
 )
@@ -340,7 +396,8 @@ def test_the_node_takes_p_and_the_feed_forward_from_the_same_function(
     (first, _) = fillet.plan.fillet_corners()
     state: RouteState | None = None
     p = np.array([1.0, 0.0])
-    for k, along in enumerate(np.linspace(-200.0, 900.0, 23)):
+    slowed = []
+    for k, along in enumerate(np.linspace(-400.0, 900.0, 27)):
         if along < 0:
             centroid = first.entry_m + along * np.array([1.0, 0.0])
         else:
@@ -359,9 +416,12 @@ def test_the_node_takes_p_and_the_feed_forward_from_the_same_function(
         decision = node.decide(float(k))
         assert decision.direction_enu is not None
         np.testing.assert_allclose(decision.direction_enu, p, atol=1e-9)
-        # No neighbours heard: along p at c plus the rigid turn's feed-forward.
+        # No neighbours heard: along p at c plus the rigid turn's feed-forward, which slows
+        # this inner aircraft (agent 5, 89 m to the left) by omega d_y once p turns.
         ff = state.feedforward()
         assert ff is not None
-        expected = np.hypot(*(30.0 * p + ff.velocity_m_s[0])) if along > 0 else 30.0
+        expected = 30.0 + float(p @ ff.velocity_m_s[0])
         assert decision.speed_m_s == pytest.approx(expected, abs=1e-6)
+        slowed.append(30.0 - decision.speed_m_s)
     assert node.leg == 1
+    assert max(slowed) == pytest.approx(fillet.plan.fillet.turn_rate_rad_s * 89.442719, rel=1e-3)  # type: ignore[union-attr]
