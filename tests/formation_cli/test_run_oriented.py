@@ -23,6 +23,7 @@ REPO = Path(__file__).resolve().parents[2]
 CACHE = REPO / ".formation-cache" / "gains"
 ORIENTED = REPO / "missions" / "j3cub-triangle-oriented.yaml"
 ROUTE = REPO / "missions" / "j3cub-triangle-oriented-route.yaml"
+FILLET = REPO / "missions" / "j3cub-triangle-oriented-route-fillet.yaml"
 SHAPES = REPO / "missions" / "j3cub-triangle-shapes.yaml"
 
 
@@ -91,6 +92,24 @@ def test_oriented_route_turns_at_both_corners_over_mavlink_and_replays_exactly(
 
 
 @pytest.mark.slow
+def test_filleted_route_turns_as_one_formation_over_mavlink_and_replays_exactly(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # guidance.corner: fillet: every node turns p along the same arc from its own estimate
+    # of the centroid, with the rigid turn's feed-forward; through the 90 deg corner
+    # (p turning from ~70 s to ~125 s) the step corner peaks at 64 % on JSBSim; measured
+    # here: at most 0.8 % from 75 s to the second corner's start (~168 s).
+    out = _run(tmp_path, FILLET, "--duration-s", "200", "--no-stop-at-convergence")
+    times, orientation, relative = _orientation_deg(out)
+    corner = (times >= 75.0) & (times <= 165.0)
+    assert np.max(relative[corner]) < 0.02, np.max(relative[corner])
+    assert np.max(np.abs(orientation[corner])) < 3.0
+    k = int(np.argmin(np.abs(times - 150.0)))
+    assert abs(orientation[k]) < 1.0 and relative[k] < 0.01
+    _replays_exactly(out, 6, capsys)
+
+
+@pytest.mark.slow
 def test_shape_changes_fly_over_mavlink_and_replay_exactly(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -109,4 +128,10 @@ def test_shape_changes_fly_over_mavlink_and_replay_exactly(
         error = orientation_error_rad(series.poses[k, :, :2], formation, series.directions[k])
         assert fit.relative_error[0] < 0.015, (stage, t, fit.relative_error[0])
         assert abs(np.rad2deg(error[0])) < 1.0, (stage, t, error[0])
+    # metrics.json judges the stage in force (the column of pairs at the end), not the
+    # first formation, which the column misses by tens of percent.
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["formation_error_fraction"] < 0.015
+    triangle = fit_formation(series.poses[-1, :, :2], mission.formation, True)
+    assert triangle.relative_error[0] > 0.1
     _replays_exactly(out, 6, capsys)
