@@ -249,7 +249,7 @@ def shapes_mavlink(mission_path: Path, cache: Path, out: Path, duration_s: float
     tlogs, run_mission = find_flight_logs([run_dir])
     assert run_mission is not None
     s = evaluate_flight(decode_flight_log(tlogs), load_mission(run_mission)).series
-    commands = np.stack([s.commanded_airspeed_m_s, s.commanded_turn_rate_rad_s], axis=-1)
+    commands = np.stack([s.commanded_airspeed_m_s, s.commanded_turn_rate_enu_rad_s], axis=-1)
     return ShapeFlight(s.autopilot_time_s, s.poses, commands, s.directions)
 
 
