@@ -9,7 +9,8 @@ every agent flies along wp[k] -> wp[k+1]. How p turns at a corner is the plan's
   position. p steps by the corner's angle, aircraft by aircraft from the leader back.
 - ``fillet``: the formation's reference point (the centroid of q*) follows the route
   with each corner replaced by a circular arc of radius c / omega_p tangent to both
-  legs, and p is that path's tangent, so p turns at omega_p through the corner. Each
+  legs, and p is that path's tangent, so p turns at omega_p through the corner (its
+  rate ramping from 0 over ``ramp_s`` at the ends: :meth:`FilletCorner.turned`). Each
   agent estimates the reference point from its own position, its own desired offset
   d_i = q*_i - mean q* (formation frame) and its current p as
   r_i = q_i - R(p) d_i; in a formation at R(p) q* + t every agent's estimate is the
@@ -373,8 +374,9 @@ class DirectionPlan:
                 corner = corners[s // 2]
                 rows = np.nonzero(on)[0]
                 if s % 2 == 0:
-                    # Straight part of leg s / 2: done at the arc's entry line; the arc is
-                    # centred R to the turn's side of the reference point there.
+                    # Straight part of leg s / 2: done at the line where the corner's rate
+                    # ramp starts (the arc's entry without a ramp); the arc is centred R to
+                    # the turn's side of the reference point there.
                     leg_d = d[s // 2]
                     start = corner.entry_m - (corner.reach_m - corner.tangent_length_m) * leg_d
                     done = np.sum((reference[on] - start) * leg_d, axis=1) >= 0.0
