@@ -297,13 +297,14 @@ def test_a_unicycle_formation_turns_the_90_deg_corner_as_one(
         v = r.commands[span, :, 0]
         if name == "fillet":
             # No aircraft at a limit through the corner; the inner ones slowed, outer sped.
-            print(np.max(omega), np.min(v), np.max(v))
-            assert np.max(omega) < fillet.law.limits.omega_max_rad_s - 0.005
-            assert 25.0 < np.min(v) < 28.0 and 32.0 < np.max(v) < 37.0
+            # (measured: |omega| <= 0.051 rad/s, v from 26.3 to 33.8 m/s)
+            assert np.max(omega) < 0.06
+            assert 26.0 < np.min(v) < 28.0 and 32.0 < np.max(v) < 34.0
         else:
             assert np.max(omega) == pytest.approx(step.law.limits.omega_max_rad_s)
+    # (measured: 72 % with the step, 0.70 % with the fillet)
     assert peaks["step"] > 0.5
-    assert peaks["fillet"] < 0.025
+    assert peaks["fillet"] < 0.01
 
 
 def mission_data(path: Path = FILLET) -> dict[str, Any]:
