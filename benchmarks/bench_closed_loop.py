@@ -13,7 +13,10 @@ table row with, all measured in the same run:
   paced at 10x), for the sizes in --udp-counts.
 
 Each figure is simulated seconds per wall second over --sim-seconds (flown after start-up,
-without stopping at convergence); memory and lockstep also as a share of the bound.
+without stopping at convergence); memory and lockstep also as a share of the bound. For
+every mode the wall time is the flight's, from the run's own clock (``RunOutcome``): the
+bound does not count building the JSBSim fleet either. The in-memory run's set-up (building
+the fleet, endpoints, nodes and tlogs) is shown apart, in the ``setup`` column.
 ``--adsb-radius-m`` (default: the endpoint's default) limits the traffic each aircraft
 reports, as ArduPilot's ADSB_LIST_RADIUS does; the ``adsb`` column says which.
 
@@ -92,8 +95,9 @@ def bound_factor(mission: Mission, sim_s: float) -> float:
 
 def run_factor(
     mission_path: Path, mission: Mission, sim_s: float, network: str, clock: str, out: Path
-) -> float:
-    """Simulated s per wall s of one `formation run` flight of ``sim_s`` (no early stop)."""
+) -> tuple[float, float]:
+    """Simulated s per wall s of one `formation run` flight of ``sim_s`` (no early stop),
+    and the wall time spent before the flight started (in memory; NaN over UDP), s."""
     cache = out / "gains"
     design = designed_gains(mission, cache)
     settings = RunSettings(
@@ -115,9 +119,10 @@ def run_factor(
     if network == "memory":
         start = time.perf_counter()
         outcome = fly_in_memory(settings, mission, design, run_dir)
-        return outcome.sim_time_s / (time.perf_counter() - start)
+        setup_s = time.perf_counter() - start - outcome.wall_time_s
+        return outcome.sim_time_s / max(outcome.wall_time_s, 1e-9), setup_s
     outcome = fly(settings, mission, run_dir)
-    return outcome.sim_time_s / max(outcome.wall_time_s, 1e-9)
+    return outcome.sim_time_s / max(outcome.wall_time_s, 1e-9), math.nan
 
 
 def main() -> None:
@@ -135,7 +140,7 @@ def main() -> None:
     )
     print(
         f"{'n':>4} {'bound':>8} {'memory':>8} {'% bound':>8} {'lockstep':>9} {'% bound':>8} "
-        f"{'free':>6}"
+        f"{'free':>6} {'setup':>6}"
     )
     with tempfile.TemporaryDirectory() as tmp:
         directory = Path(tmp)
@@ -143,14 +148,19 @@ def main() -> None:
             path = grid_mission(n, directory, rng, args.adsb_radius_m)
             mission = load_mission(path)
             bound = bound_factor(mission, args.sim_seconds)
-            memory = run_factor(path, mission, args.sim_seconds, "memory", "lockstep", directory)
+            memory, setup_s = run_factor(
+                path, mission, args.sim_seconds, "memory", "lockstep", directory
+            )
             lockstep = free = math.nan
             if n in args.udp_counts:
-                lockstep = run_factor(path, mission, args.sim_seconds, "udp", "lockstep", directory)
-                free = run_factor(path, mission, args.sim_seconds, "udp", "realtime", directory)
+                lockstep, _ = run_factor(
+                    path, mission, args.sim_seconds, "udp", "lockstep", directory
+                )
+                free, _ = run_factor(path, mission, args.sim_seconds, "udp", "realtime", directory)
             print(
                 f"{n:>4} {bound:>7.1f}x {memory:>7.1f}x {100 * memory / bound:>7.0f}% "
-                f"{lockstep:>8.1f}x {100 * lockstep / bound:>7.0f}% {free:>5.1f}x",
+                f"{lockstep:>8.1f}x {100 * lockstep / bound:>7.0f}% {free:>5.1f}x "
+                f"{setup_s:>5.2f}s",
                 flush=True,
             )
 

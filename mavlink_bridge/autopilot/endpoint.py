@@ -108,6 +108,7 @@ from mavlink_bridge.wire.ardupilot import (
     MAV_CMD_GUIDED_CHANGE_SPEED,
     is_velocity_yaw_rate_mask,
 )
+from mavlink_bridge.wire.codec import pack_message
 from mavlink_bridge.wire.framing import DropReason, decode_datagram
 from mavlink_bridge.wire.messages import FirmwareVersion, encode_flight_sw_version
 from mavlink_bridge.wire.modes import IMPLEMENTED_MODES, PlaneMode
@@ -537,7 +538,7 @@ class AutopilotEndpoint:
         if self._deferred is not None:
             self._deferred.append(message)
             return
-        packet = message.pack(self._encoder)
+        packet = pack_message(self._encoder, message)
         self._encoder.seq = (self._encoder.seq + 1) % 256
         if self._verifier is not None:
             # Our signing timestamps never fall behind the newest one we accepted.

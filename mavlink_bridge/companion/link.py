@@ -73,6 +73,7 @@ from mavlink_bridge.companion.profiles import (
 )
 from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire import units
+from mavlink_bridge.wire.codec import pack_message
 from mavlink_bridge.wire.framing import decode_datagram
 from mavlink_bridge.wire.messages import decode_flight_sw_version
 from mavlink_bridge.wire.signing import SignatureVerifier, SigningConfig
@@ -361,7 +362,7 @@ class GuidanceLink:
     # ---- handling
 
     def _send(self, out: LinkOutput, message: Message) -> None:
-        packet = message.pack(self._encoder)
+        packet = pack_message(self._encoder, message)
         self._encoder.seq = (self._encoder.seq + 1) % 256
         if self._verifier is not None:
             stamp = max(self._encoder.signing.timestamp, self._verifier.timestamp + 1)

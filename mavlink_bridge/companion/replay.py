@@ -30,6 +30,7 @@ from mavlink_bridge.companion.link import COMPANION_COMPONENT_ID, GuidanceLink
 from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire import units
 from mavlink_bridge.wire.ardupilot import MAV_CMD_GUIDED_CHANGE_SPEED
+from mavlink_bridge.wire.codec import decode_packet
 
 logger = logging.getLogger(__name__)
 
@@ -128,7 +129,7 @@ def replay_link(
     def collect(packets: list[bytes], local_s: float, into: list[SteeringCommand]) -> None:
         assert link is not None  # made before the first packet
         for packet in packets:
-            message = parser.decode(bytearray(packet))
+            message = decode_packet(parser, packet)
             decoded = steering_values(message)
             if decoded is not None:
                 kind, values = decoded

@@ -57,6 +57,7 @@ from mavlink_bridge.wire.ardupilot import (
     MAV_CMD_GUIDED_CHANGE_SPEED,
     is_velocity_yaw_rate_mask,
 )
+from mavlink_bridge.wire.codec import decode_packet
 from mavlink_bridge.wire.messages import decode_global_position
 from mavlink_bridge.wire.tlog import TlogDamage, scan_tlog
 
@@ -584,7 +585,7 @@ def _decode_file(
     out: list[_Record] = []
     for record in scan.records:
         try:
-            message = parser.decode(bytearray(record.packet))
+            message = decode_packet(parser, record.packet)
         except mavlink.MAVError as exc:  # framing and CRC held, so the payload is odd
             logger.warning("%s: byte %d: undecodable packet: %s", path, record.offset_bytes, exc)
             continue

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mavlink_bridge.wire.codec import decode_packet
 from mavlink_bridge.wire.messages import decode_global_position
 from mavlink_bridge.wire.tlog import TlogTail
 
@@ -66,7 +67,7 @@ class TlogFollower:
         """Read what was appended; returns the aircraft so far."""
         for record in self._tail.read():
             try:
-                message = self._parser.decode(bytearray(record.packet))
+                message = decode_packet(self._parser, record.packet)
             except mavlink.MAVError:
                 continue  # framing and CRC held: an odd payload, as flight_log skips it
             if (

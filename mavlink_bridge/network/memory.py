@@ -29,7 +29,7 @@ import heapq
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 
@@ -68,13 +68,15 @@ class MemoryStats:
     """Fault counters by channel name, for the channels that had faults."""
 
 
-@dataclass(order=True)
-class _InFlight:
+class _InFlight(NamedTuple):
+    """A datagram on its way; ordered by arrival, then by sending (``order`` is unique, so
+    the comparison never reaches the fields after it). A tuple: compared in C."""
+
     arrival_s: float
     order: int
-    destination: Destination = field(compare=False)
-    agent: int = field(compare=False)
-    data: bytes = field(compare=False)
+    destination: Destination
+    agent: int
+    data: bytes
 
 
 class MemoryNetwork:

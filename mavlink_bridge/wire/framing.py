@@ -2,9 +2,11 @@
 
 pymavlink's streaming parser keeps state between calls, so a truncated packet in one
 datagram would swallow the start of the next. A datagram is a closed unit here: it is
-framed on its own, each candidate packet is decoded with ``MAVLink.decode`` (which checks
-the CRC), signatures are checked by :class:`~mavlink_bridge.wire.signing.SignatureVerifier`,
-and anything that fails is counted and skipped by resynchronising on the next marker.
+framed on its own, each candidate packet is decoded by
+:func:`~mavlink_bridge.wire.codec.decode_packet` (pymavlink's ``MAVLink.decode`` to the
+byte, which checks the CRC), signatures are checked by
+:class:`~mavlink_bridge.wire.signing.SignatureVerifier`, and anything that fails is
+counted and skipped by resynchronising on the next marker.
 
 A byte stream (TCP, serial) has no datagram boundaries: :class:`StreamSplitter` keeps a
 partial packet across chunks, checks each complete frame's CRC so that a false marker in
@@ -19,6 +21,7 @@ from enum import Enum
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mavlink_bridge.wire.codec import crc16, decode_packet
 from mavlink_bridge.wire.signing import UNSIGNED_ALLOWED_MESSAGE_IDS, SignatureVerifier
 
 V1_MARKER = 0xFE
@@ -117,9 +120,11 @@ def decode_datagram(
             result.drops.append(DropReason.BAD_FLAGS)
             i += 1
             continue
-        packet = bytes(data[i : i + total])
+        # A datagram is usually one whole packet: no copy then.
+        whole = i == 0 and total == n and type(data) is bytes
+        packet = data if whole else bytes(data[i : i + total])
         try:
-            message = parser.decode(bytearray(packet))
+            message = decode_packet(parser, packet)
         except mavlink.MAVError:
             result.drops.append(DropReason.BAD_PACKET)
             i += 1
@@ -223,8 +228,7 @@ def _check_crc(packet: bytes) -> DropReason | None:
         return DropReason.UNKNOWN_MESSAGE
     header = 10 if packet[0] == V2_MARKER else 6
     end = header + packet[1]
-    crc = mavlink.x25crc(packet[1:end])
-    crc.accumulate(bytes((message_type.crc_extra,)))
-    if crc.crc != packet[end] | (packet[end + 1] << 8):
+    crc = crc16(bytes((message_type.crc_extra,)), crc16(packet[1:end], 0xFFFF))
+    if crc != packet[end] | (packet[end + 1] << 8):
         return DropReason.BAD_PACKET
     return None
