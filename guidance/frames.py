@@ -119,7 +119,13 @@ def geodetic_to_ecef_m(
     x = (radius_n + h) * np.cos(lat) * np.cos(lon)
     y = (radius_n + h) * np.cos(lat) * np.sin(lon)
     z = (radius_n * (1.0 - WGS84_E2) + h) * sin_lat
-    return np.stack(np.broadcast_arrays(x, y, z), axis=-1)
+    # Filled in place rather than stacked: the same values at half the cost on the
+    # guidance node's few-neighbour arrays.
+    out = np.empty((*np.broadcast_shapes(np.shape(x), np.shape(y), np.shape(z)), 3))
+    out[..., 0] = x
+    out[..., 1] = y
+    out[..., 2] = z
+    return out
 
 
 def _enu_rotation(origin: GeodeticOrigin) -> FloatArray:
@@ -175,7 +181,11 @@ def rotate_into_frame(vectors: ArrayLike, frame_yaw_rad: float) -> FloatArray:
     """Express (..., 2) world vectors in a frame whose x axis is at ``frame_yaw_rad``."""
     v = np.asarray(vectors, dtype=float)
     c, s = np.cos(frame_yaw_rad), np.sin(frame_yaw_rad)
-    return np.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], axis=-1)
+    x, y = v[..., 0], v[..., 1]
+    out = np.empty((*v.shape[:-1], 2))
+    out[..., 0] = c * x + s * y
+    out[..., 1] = -s * x + c * y
+    return out
 
 
 # Flat-earth local NED about a reference point, on plain floats: the per-packet fast path

@@ -100,8 +100,7 @@ class NeighbourReport:
 
 
 def _check_finite(obs: OwnState | NeighbourReport) -> None:
-    for name in obs.__dataclass_fields__:
-        value = getattr(obs, name)
+    for name, value in obs.__dict__.items():
         if isinstance(value, float) and not math.isfinite(value):
             raise ObservationError(f"{type(obs).__name__}.{name} is not finite: {value}")
 
@@ -224,13 +223,24 @@ def relative_positions_in_own_frame(
     k = len(neighbours)
     if k == 0:
         return np.zeros((0, 2))
-    lat = np.array([n.latitude_rad for n in neighbours])
-    lon = np.array([n.longitude_rad for n in neighbours])
-    alt = np.array([n.altitude_msl_m for n in neighbours])
+    # One (k, 6) array for all the reports' numbers, then columns of it.
+    table = np.array(
+        [
+            (
+                n.latitude_rad,
+                n.longitude_rad,
+                n.altitude_msl_m,
+                at_time_s - n.time_s,
+                n.velocity_east_m_s,
+                n.velocity_north_m_s,
+            )
+            for n in neighbours
+        ]
+    )
     here = GeodeticOrigin(own.latitude_rad, own.longitude_rad, own.altitude_msl_m)
-    enu = geodetic_to_enu_m(lat, lon, alt, here)[:, :2]
-    dt = np.array([at_time_s - n.time_s for n in neighbours])
-    velocity_en = np.array([[n.velocity_east_m_s, n.velocity_north_m_s] for n in neighbours])
+    enu = geodetic_to_enu_m(table[:, 0], table[:, 1], table[:, 2], here)[:, :2]
+    dt = table[:, 3]
+    velocity_en = table[:, 4:6]
     if turn_rates_ccw_rad_s is None:
         predicted = enu + velocity_en * dt[:, None]
     else:

@@ -449,6 +449,8 @@ class GuidanceLink:
                 if seen[0] is not None:
                     candidates.append((complete, seen[0]))
                     break
+            if candidates and candidates[0][0]:
+                return candidates[0][1]  # complete before it: the one answer, so stop
         for complete, stamp in candidates:
             if complete:
                 return stamp
