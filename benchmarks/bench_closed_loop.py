@@ -16,7 +16,10 @@ Each figure is simulated seconds per wall second over --sim-seconds (flown after
 without stopping at convergence); memory and lockstep also as a share of the bound. For
 every mode the wall time is the flight's, from the run's own clock (``RunOutcome``): the
 bound does not count building the JSBSim fleet either. The in-memory run's set-up (building
-the fleet, endpoints, nodes and tlogs) is shown apart, in the ``setup`` column.
+the fleet, endpoints, nodes and tlogs) is shown apart, in the ``setup`` column. On a shared
+machine wall time follows the load; ``cpu % bound`` is the in-memory share of the bound by
+this process's CPU time instead (set-up included, so it errs low), which the load moves
+much less.
 ``--adsb-radius-m`` (default: the endpoint's default) limits the traffic each aircraft
 reports, as ArduPilot's ADSB_LIST_RADIUS does; the ``adsb`` column says which.
 
@@ -75,8 +78,9 @@ def grid_mission(n: int, directory: Path, rng: np.random.Generator, radius_m: fl
     return path
 
 
-def bound_factor(mission: Mission, sim_s: float) -> float:
-    """Simulated s per wall s of the JSBSim fleet with its autopilot alone."""
+def bound_factor(mission: Mission, sim_s: float) -> tuple[float, float]:
+    """Simulated s per wall s, and per CPU s of this process, of the JSBSim fleet with its
+    autopilot alone."""
     fleet = build_fleet(mission, rng=np.random.default_rng(0))
     assert mission.aircraft is not None
     hold = AutopilotCommand(
@@ -88,16 +92,19 @@ def bound_factor(mission: Mission, sim_s: float) -> float:
         fleet.set_command(i, hold)
     steps = round(sim_s / FLEET_STEP_S)
     start = time.perf_counter()
+    cpu_start = time.process_time()
     for _ in range(steps):
         fleet.step(FLEET_STEP_S)
-    return steps * FLEET_STEP_S / (time.perf_counter() - start)
+    cpu_s = time.process_time() - cpu_start
+    return steps * FLEET_STEP_S / (time.perf_counter() - start), steps * FLEET_STEP_S / cpu_s
 
 
 def run_factor(
     mission_path: Path, mission: Mission, sim_s: float, network: str, clock: str, out: Path
-) -> tuple[float, float]:
+) -> tuple[float, float, float]:
     """Simulated s per wall s of one `formation run` flight of ``sim_s`` (no early stop),
-    and the wall time spent before the flight started (in memory; NaN over UDP), s."""
+    the wall time spent before the flight started, s, and simulated s per CPU s of this
+    process, set-up included (the last two in memory only; NaN over UDP)."""
     cache = out / "gains"
     design = designed_gains(mission, cache)
     settings = RunSettings(
@@ -118,11 +125,14 @@ def run_factor(
     run_dir.mkdir(parents=True)
     if network == "memory":
         start = time.perf_counter()
+        cpu_start = time.process_time()
         outcome = fly_in_memory(settings, mission, design, run_dir)
+        cpu_s = time.process_time() - cpu_start
         setup_s = time.perf_counter() - start - outcome.wall_time_s
-        return outcome.sim_time_s / max(outcome.wall_time_s, 1e-9), setup_s
+        factor = outcome.sim_time_s / max(outcome.wall_time_s, 1e-9)
+        return factor, setup_s, outcome.sim_time_s / cpu_s
     outcome = fly(settings, mission, run_dir)
-    return outcome.sim_time_s / max(outcome.wall_time_s, 1e-9), math.nan
+    return outcome.sim_time_s / max(outcome.wall_time_s, 1e-9), math.nan, math.nan
 
 
 def main() -> None:
@@ -140,27 +150,29 @@ def main() -> None:
     )
     print(
         f"{'n':>4} {'bound':>8} {'memory':>8} {'% bound':>8} {'lockstep':>9} {'% bound':>8} "
-        f"{'free':>6} {'setup':>6}"
+        f"{'free':>6} {'setup':>6} {'cpu % bound':>11}"
     )
     with tempfile.TemporaryDirectory() as tmp:
         directory = Path(tmp)
         for n in args.counts:
             path = grid_mission(n, directory, rng, args.adsb_radius_m)
             mission = load_mission(path)
-            bound = bound_factor(mission, args.sim_seconds)
-            memory, setup_s = run_factor(
+            bound, bound_cpu = bound_factor(mission, args.sim_seconds)
+            memory, setup_s, memory_cpu = run_factor(
                 path, mission, args.sim_seconds, "memory", "lockstep", directory
             )
             lockstep = free = math.nan
             if n in args.udp_counts:
-                lockstep, _ = run_factor(
+                lockstep, _, _ = run_factor(
                     path, mission, args.sim_seconds, "udp", "lockstep", directory
                 )
-                free, _ = run_factor(path, mission, args.sim_seconds, "udp", "realtime", directory)
+                free, _, _ = run_factor(
+                    path, mission, args.sim_seconds, "udp", "realtime", directory
+                )
             print(
                 f"{n:>4} {bound:>7.1f}x {memory:>7.1f}x {100 * memory / bound:>7.0f}% "
                 f"{lockstep:>8.1f}x {100 * lockstep / bound:>7.0f}% {free:>5.1f}x "
-                f"{setup_s:>5.2f}s",
+                f"{setup_s:>5.2f}s {100 * memory_cpu / bound_cpu:>10.0f}%",
                 flush=True,
             )
 

@@ -195,13 +195,18 @@ def unicycle_command(
     u = np.asarray(u_m_s, dtype=float)
     h = np.asarray(heading, dtype=float)
     p = np.asarray(direction, dtype=float)
-    h_perp = np.stack([-h[..., 1], h[..., 0]], axis=-1)
+    # Filled in place and summed by the ufunc itself (what np.stack and np.sum do, without
+    # their overhead, which dominates on the node's one-agent arrays).
+    h_perp = np.empty(np.shape(h))
+    h_perp[..., 0] = -h[..., 1]
+    h_perp[..., 1] = h[..., 0]
     c = params.speed_m_s
     k = params.turn_gain_rad_per_m
-    along_u = np.sum(h * u, axis=-1)
-    across_u = k * np.sum(h_perp * u, axis=-1)
-    along_p = c * np.sum(h * p, axis=-1)
-    across_p = k * c * np.sum(h_perp * p, axis=-1)
+    add = np.add.reduce
+    along_u = add(h * u, axis=-1)
+    across_u = k * add(h_perp * u, axis=-1)
+    along_p = c * add(h * p, axis=-1)
+    across_p = k * c * add(h_perp * p, axis=-1)
     if not params.saturated:
         return np.asarray(along_u + along_p), np.asarray(across_u + across_p)
     limits = params.limits
