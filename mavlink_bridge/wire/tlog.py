@@ -27,6 +27,7 @@ from typing import BinaryIO
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.errors import MavlinkBridgeError
+from mavlink_bridge.wire.codec import crc16
 
 logger = logging.getLogger(__name__)
 
@@ -209,9 +210,8 @@ def _check_record(data: bytes, offset: int, recent_us: int | None) -> tuple[int,
             return f"unknown message id {message_id}"
         return (timestamp_us, _STAMP.size + length)
     crc_end = start + header + payload
-    crc = mavlink.x25crc(data[start + 1 : crc_end])
-    crc.accumulate(bytes([spec.crc_extra]))
-    if crc.crc != (data[crc_end] | (data[crc_end + 1] << 8)):
+    crc = crc16(bytes((spec.crc_extra,)), crc16(data[start + 1 : crc_end], 0xFFFF))
+    if crc != (data[crc_end] | (data[crc_end + 1] << 8)):
         return f"bad CRC in message id {message_id}"
     return (timestamp_us, _STAMP.size + length)
 
