@@ -82,6 +82,13 @@ class _Layout:
     simple: tuple[int, ...] | None
     """Struct item per constructor argument when the message has no array and no
     string; None otherwise."""
+    wire_names: tuple[str, ...]
+    """The fields in wire order (``ordered_fieldnames``)."""
+    template: dict[str, Any] | None
+    """For a message without arrays and strings, whose constructor only stores its
+    arguments: the attributes of an instance built with zeros, which a decoded message
+    takes with its own field values (what the constructor would have stored, without
+    calling it); None otherwise."""
 
 
 def _layout(message_class: type[Message]) -> _Layout:
@@ -106,8 +113,10 @@ def _layout(message_class: type[Message]) -> _Layout:
         is_string = types[name] == "char"
         fields.append((tip, length, length != 1 and not is_string, is_string))
     simple = None
+    template = None
     if sum(len_map) == len(len_map) and not any(f[3] for f in fields):
         simple = tuple(order_map)
+        template = dict(message_class(*([0] * len(order_map))).__dict__)
     return _Layout(
         message_class=message_class,
         crc_extra=bytes((message_class.crc_extra,)),
@@ -115,6 +124,8 @@ def _layout(message_class: type[Message]) -> _Layout:
         wire_values=wire_values,
         fields=tuple(fields),
         simple=simple,
+        wire_names=tuple(ordered),
+        template=template,
     )
 
 
@@ -216,28 +227,36 @@ def decode_packet(parser: mavlink.MAVLink, packet: bytes | bytearray) -> Message
     elif mlen > size:
         body = body[:size]
     values = layout.struct_.unpack(body)
-    args: list[Any]
-    if layout.simple is not None:
-        args = [values[i] for i in layout.simple]
-    else:
-        args = []
-        for tip, length, as_list, is_string in layout.fields:
-            value: Any = list(values[tip : tip + length]) if as_list else values[tip]
-            if is_string:
-                value = value.rstrip(b"\x00")
-            args.append(value)
+    buffer = bytearray(packet)
+    header = mavlink.MAVLink_header(
+        message_id, flags, packet[3], mlen, packet[4], packet[5], packet[6]
+    )
+    if layout.template is not None:
+        # The constructor of such a message only stores its arguments: store them here.
+        message = object.__new__(layout.message_class)
+        state = layout.template.copy()
+        state.update(zip(layout.wire_names, values, strict=True))
+        state["_msgbuf"] = buffer
+        state["_payload"] = buffer[6 : n - 2 - signature_len]
+        state["_crc"] = crc
+        state["_header"] = header
+        message.__dict__ = state
+        return message
+    args: list[Any] = []
+    for tip, length, as_list, is_string in layout.fields:
+        value: Any = list(values[tip : tip + length]) if as_list else values[tip]
+        if is_string:
+            value = value.rstrip(b"\x00")
+        args.append(value)
     try:
         message = layout.message_class(*args)
     except Exception as err:  # pymavlink wraps every constructor failure the same way
         raise mavlink.MAVError(
             f"Unable to instantiate MAVLink message of type {layout.message_class} : {err}"
         ) from err
-    buffer = bytearray(packet)
     message._signed = False
     message._msgbuf = buffer
     message._payload = buffer[6 : n - 2 - signature_len]
     message._crc = crc
-    message._header = mavlink.MAVLink_header(
-        message_id, flags, packet[3], mlen, packet[4], packet[5], packet[6]
-    )
+    message._header = header
     return message
