@@ -250,7 +250,10 @@ def relative_positions_in_own_frame(
         along = np.where(small, dt, np.sin(safe) / safe * dt)
         across = np.where(small, 0.0, (1.0 - np.cos(safe)) / safe * dt)
         ve, vn = velocity_en[:, 0], velocity_en[:, 1]
-        predicted = enu + np.stack([along * ve - across * vn, across * ve + along * vn], axis=1)
+        arc = np.empty((k, 2))
+        arc[:, 0] = along * ve - across * vn
+        arc[:, 1] = across * ve + along * vn
+        predicted = enu + arc
     # The own position is predicted too when the tick is later than the own report.
     if own_displacement_enu_m is None:
         own_dt = at_time_s - own.time_s
