@@ -81,6 +81,7 @@ from mavlink_bridge.companion.profiles import (
 )
 from mavlink_bridge.errors import MavlinkBridgeError
 from mavlink_bridge.wire import units
+from mavlink_bridge.wire.codec import pack_message
 from mavlink_bridge.wire.framing import DecodeResult, DropReason, decode_datagram, first_message_id
 from mavlink_bridge.wire.messages import decode_flight_sw_version
 from mavlink_bridge.wire.signing import (
@@ -623,7 +624,7 @@ class GuidanceLink:
     # ---- handling
 
     def _send(self, out: LinkOutput, message: Message) -> None:
-        packet = message.pack(self._encoder)
+        packet = pack_message(self._encoder, message)
         self._encoder.seq = (self._encoder.seq + 1) % 256
         if self._verifier is not None:
             stamp = max(self._encoder.signing.timestamp, self._verifier.timestamp + 1)
@@ -711,6 +712,8 @@ class GuidanceLink:
                 if seen[0] is not None:
                     candidates.append((complete, seen[0]))
                     break
+            if candidates and candidates[0][0]:
+                return candidates[0][1]  # complete before it: the one answer, so stop
         for complete, stamp in candidates:
             if complete:
                 return stamp
