@@ -41,6 +41,33 @@ logger = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 
 
+@dataclass(frozen=True)
+class ActuatorLag:
+    """The autopilot's lag behind the law's commands, for the unicycle (simulate_batch).
+
+    The flown speed and turn rate are states: dv/dt = clip((v_cmd - v) / tau_v, +-a_max),
+    domega/dt = (omega_cmd - omega) / tau_omega. Both start at the flight's desired speed
+    and 0 (trimmed straight flight, as the JSBSim aircraft start). Being lags of commands
+    inside the Dubins limits, the flown v and omega stay inside them.
+    """
+
+    speed_time_constant_s: float
+    """tau_v of the airspeed loop, s."""
+    turn_rate_time_constant_s: float
+    """tau_omega of the turn-rate loop (roll and heading dynamics), s."""
+    max_acceleration_m_s2: float | None = None
+    """a_max, the airspeed reference's ramp limit, m/s^2 (None: no limit)."""
+
+    def __post_init__(self) -> None:
+        for name in ("speed_time_constant_s", "turn_rate_time_constant_s"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive and finite, got {value!r}")
+        a = self.max_acceleration_m_s2
+        if a is not None and not (np.isfinite(a) and a > 0):
+            raise ValueError(f"max_acceleration_m_s2 must be positive and finite, got {a!r}")
+
+
 @dataclass(frozen=True, eq=False)
 class SimulationResult:
     """A simulated run, sampled every output step."""
@@ -194,6 +221,7 @@ def simulate_batch(
     sample_every_steps: int = 1,
     progress: Callable[[float], None] | None = None,
     safety: SafetyConfig | None = None,
+    lag: ActuatorLag | None = None,
 ) -> BatchSimulationResult:
     """Fly B flights of ``law`` at once with fixed-step RK4, from ``initial_poses`` (B, n, 3).
 
@@ -205,9 +233,11 @@ def simulate_batch(
     large batches. ``progress`` is called with the simulated time after each sample.
     ``safety`` applies the safety filter (guidance.safety) to every agent's command at every
     evaluation of the law, each agent hearing every other of its flight, the others' ground
-    velocity taken from their previous evaluation's commands.
+    velocity taken from their previous evaluation's commands. ``lag`` flies the law's
+    commands through ActuatorLag's first-order lags (the commands kept are the law's; the
+    flown speed and turn rate show in the poses).
 
-    A flight gives the same numbers, bit for bit, as simulate() of the law with
+    Without a lag, a flight gives the same numbers, bit for bit, as simulate() of the law with
     its gains scaled by the flight's factor and its speed set to the flight's.
     """
     _check_span(duration_s, step_s)
@@ -223,7 +253,7 @@ def simulate_batch(
         raise ValueError("initial_poses must be finite")
     scales = None if gain_scales is None else _per_flight("gain_scales", gain_scales, 1.0, flights)
     speeds = _per_flight("speeds_m_s", speeds_m_s, law.params.speed_m_s, flights)
-    loop: _ClosedLoop | _LawLoop
+    loop: _ClosedLoop | _LawLoop | _LaggedLoop
     if law.params.orientation is not None:
         if gain_scales is not None or speeds_m_s is not None or safety is not None:
             raise ValueError(
@@ -233,6 +263,10 @@ def simulate_batch(
         loop = _LawLoop(law, flights)
     else:
         loop = _ClosedLoop(law, flights, scales, None if speeds_m_s is None else speeds, safety)
+    components = 3
+    if lag is not None:
+        loop = _LaggedLoop(loop, lag, n, flights)
+        components = 5
 
     steps = round(duration_s / step_s)
     kept = [k for k in range(steps + 1) if k % sample_every_steps == 0 or k == steps]
@@ -241,7 +275,11 @@ def simulate_batch(
     commands = np.empty((flights, len(kept), n, 2))
     directions = np.empty((flights, len(kept), n, 2))
 
-    state = np.ascontiguousarray(x0.transpose(2, 1, 0))  # (3, n, B)
+    state = np.empty((components, n, flights))  # (3, n, B), or (5, n, B) with v, omega flown
+    state[:3] = x0.transpose(2, 1, 0)
+    if lag is not None:
+        state[_LaggedLoop.SPEED] = speeds[None, :]
+        state[_LaggedLoop.TURN_RATE] = 0.0
     route = plan.waypoints_m is not None
     legs = plan.advance(x0[..., :2].reshape(-1, 2), np.zeros(flights * n, dtype=np.int64))
     half = 0.5 * step_s
@@ -259,7 +297,7 @@ def simulate_batch(
         if loop.infeasible is not None:
             loop.infeasible_steps += np.any(loop.infeasible, axis=0)
         if k == kept[sample]:
-            poses[:, sample] = state.transpose(2, 1, 0)
+            poses[:, sample] = state[:3].transpose(2, 1, 0)
             commands[:, sample] = loop.command.transpose(2, 1, 0)
             directions[:, sample] = p.reshape(flights, n, 2)
             sample += 1
@@ -296,6 +334,58 @@ def simulate_batch(
         speeds,
         None if safety is None else loop.infeasible_steps,
     )
+
+
+class _LaggedLoop:
+    """A loop whose commands are flown through ActuatorLag: the state (5, n, B) holds
+    [east, north, yaw, v flown, omega flown]; the inner loop sees the pose alone."""
+
+    SPEED = 3
+    TURN_RATE = 4
+
+    def __init__(
+        self, inner: _ClosedLoop | _LawLoop, lag: ActuatorLag, n: int, flights: int
+    ) -> None:
+        self.inner = inner
+        self.inv_tau_v = 1.0 / lag.speed_time_constant_s
+        self.inv_tau_omega = 1.0 / lag.turn_rate_time_constant_s
+        self.max_acceleration = lag.max_acceleration_m_s2
+        self.pose_rates = np.empty((3, n, flights))
+        # The same array object as the inner loop's: simulate_batch adds to it in place.
+        self.infeasible_steps = inner.infeasible_steps
+
+    @property
+    def command(self) -> FloatArray:
+        """(2, n, B) the law's commands of the last evaluation [v, omega]."""
+        return self.inner.command
+
+    @property
+    def infeasible(self) -> NDArray[np.bool_] | None:
+        """The inner loop's safety-filter infeasibility of the last evaluation."""
+        return self.inner.infeasible
+
+    def directions(self, p: FloatArray) -> FloatArray:
+        return self.inner.directions(p)
+
+    def rates(self, state: FloatArray, direction: FloatArray, out: FloatArray) -> None:
+        """d/dt of the state (5, n, B) into ``out`` (5, n, B): (14) at the flown v and
+        omega, and their lags behind the law's commands."""
+        self.inner.rates(state[:3], direction, self.pose_rates)
+        command = self.inner.command
+        v, omega = state[self.SPEED], state[self.TURN_RATE]
+        np.cos(state[2], out=out[0])
+        out[0] *= v
+        np.sin(state[2], out=out[1])
+        out[1] *= v
+        out[2] = omega
+        np.subtract(command[0], v, out=out[self.SPEED])
+        out[self.SPEED] *= self.inv_tau_v
+        if self.max_acceleration is not None:
+            np.clip(
+                out[self.SPEED], -self.max_acceleration, self.max_acceleration, out=out[self.SPEED]
+            )
+        np.subtract(command[1], omega, out=out[self.TURN_RATE])
+        out[self.TURN_RATE] *= self.inv_tau_omega
 
 
 class _LawLoop:
