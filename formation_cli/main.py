@@ -29,6 +29,7 @@ COMMAND_MODULES: dict[str, str] = {
     "report": "formation_cli.report_command",
     "replay": "formation_cli.replay_command",
     "sweep": "formation_cli.sweep_command",
+    "tune": "formation_cli.tune_command",
 }
 """Subcommand -> the module whose ``register(subparsers)`` adds it (in --help order)."""
 

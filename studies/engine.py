@@ -101,6 +101,11 @@ def check_mission(spec: StudySpec) -> tuple[Mission, dict[str, Any]]:
             f"{spec.source}: mission: the unicycle model flies batches with rk4, and "
             f"{spec.mission_path} asks for simulation.integrator {mission.integrator}"
         )
+    if "scale_gain_per_s" in spec.parameters and mission.scale_term is None:
+        raise StudyError(
+            f"{spec.source}: parameters.scale_gain_per_s: {spec.mission_path} flies the "
+            "free-scale law (scale_term: none), which has no scale gain"
+        )
     with spec.mission_path.open(encoding="utf-8") as f:
         data = yaml.safe_load(f)
     return mission, data
@@ -154,10 +159,12 @@ class LocalPoolExecutor:
         self._pool: cf.ProcessPoolExecutor | None = None
 
     def results(self, tasks: list[FlightTask]) -> Iterator[TaskResult]:
-        self._pool = cf.ProcessPoolExecutor(
-            max_workers=min(self.workers, max(1, len(tasks))),
-            mp_context=multiprocessing.get_context("spawn"),
-        )
+        # One pool for every call (formation tune sends a round of flights per call).
+        if self._pool is None:
+            self._pool = cf.ProcessPoolExecutor(
+                max_workers=min(self.workers, max(1, len(tasks))),
+                mp_context=multiprocessing.get_context("spawn"),
+            )
         futures = [self._pool.submit(run_task, task) for task in tasks]
         try:
             for future in cf.as_completed(futures):
@@ -310,7 +317,7 @@ def _typed(raw: dict[str, str]) -> Row:
 # ---------------------------------------------------------------- the study
 
 
-class _Progress:
+class Progress:
     """Progress lines on the log: flights done, failed, throughput, time left."""
 
     def __init__(self, total: int, done_before: int) -> None:
@@ -372,7 +379,7 @@ def run_study(prepared: PreparedStudy, store: ResultStore, executor: Executor) -
         logger.info(
             "%s: %d of %d flights already flown: resuming", spec.name, len(done), spec.flights
         )
-    progress = _Progress(spec.flights, len(done))
+    progress = Progress(spec.flights, len(done))
     interrupted = False
     started = time.monotonic()
     try:

@@ -65,7 +65,7 @@ INPUT_COLUMNS: tuple[str, ...] = ("flight_index", "model", "seed", *PARAMETERS, 
 COLUMNS: tuple[str, ...] = (*INPUT_COLUMNS, *METRIC_COLUMNS, "error", "wall_time_s")
 """The table's columns, in order: one row per flight, every input and every metric.
 initial_poses is JSON [[east_m, north_m, heading_deg], ...]; error is empty for a
-flight that flew."""
+flight that flew; scale_gain_per_s is 0 for the free-scale law (no scale term)."""
 
 Row = dict[str, Any]
 
@@ -120,7 +120,7 @@ def draw_inputs(spec: StudySpec, agent_count: int, index: int) -> FlightInputs:
     """Flight ``index``'s inputs, from ``default_rng([spec.seed, index])`` alone."""
     rng = np.random.default_rng([spec.seed, index])
     seed = int(rng.integers(2**31 - 1))
-    poses = None if spec.initial is None else _draw_poses(spec, spec.initial, agent_count, rng)
+    poses = None if spec.initial is None else draw_poses(spec, spec.initial, agent_count, rng)
     values: dict[str, float] = {}
     for name, dist in spec.parameters.items():
         if dist.values is not None:
@@ -131,7 +131,7 @@ def draw_inputs(spec: StudySpec, agent_count: int, index: int) -> FlightInputs:
     return FlightInputs(index, seed, poses, values)
 
 
-def _draw_poses(
+def draw_poses(
     spec: StudySpec, spread: InitialSpread, n: int, rng: np.random.Generator
 ) -> tuple[tuple[float, float, float], ...]:
     for _ in range(MAX_SEPARATION_DRAWS):
@@ -169,6 +169,16 @@ def flight_mission_data(
         data["guidance"]["gain_scale"] = values["gain_scale"]
     if "speed_m_s" in values:
         data["guidance"]["speed_m_s"] = values["speed_m_s"]
+    if "turn_gain_rad_per_m" in values:
+        data["guidance"]["turn_gain_rad_per_m"] = values["turn_gain_rad_per_m"]
+    if "scale_gain_per_s" in values:
+        scale_term = data["guidance"].get("scale_term")
+        if not isinstance(scale_term, dict):
+            raise StudyError(
+                f"{spec.source}: parameters.scale_gain_per_s: the mission has no scale_term "
+                "(a free-scale formation has no scale gain)"
+            )
+        data["guidance"]["scale_term"] = {**scale_term, "gain_per_s": values["scale_gain_per_s"]}
     if any(k in values for k in ("wind_north_m_s", "wind_east_m_s", "turbulence_severity")):
         wind = dict(data.get("wind") or {"north_m_s": 0.0, "east_m_s": 0.0, "down_m_s": 0.0})
         for key in ("north_m_s", "east_m_s"):
@@ -232,6 +242,10 @@ def _input_row(model: ModelName, inputs: FlightInputs, mission: Mission) -> Row:
         "seed": inputs.seed,
         "gain_scale": mission.gain_scale,
         "speed_m_s": mission.law.speed_m_s,
+        "turn_gain_rad_per_m": mission.law.turn_gain_rad_per_m,
+        "scale_gain_per_s": (
+            0.0 if mission.law.scale_term is None else mission.law.scale_term.gain_per_s
+        ),
         "wind_north_m_s": 0.0 if wind is None else wind.north_m_s,
         "wind_east_m_s": 0.0 if wind is None else wind.east_m_s,
         "turbulence_severity": (
@@ -291,13 +305,28 @@ def _fly_unicycle(
 ) -> None:
     """The valid flights of a task in batches of simulate_batch (a failing batch: one by one).
 
+    A batch shares one law: flights are grouped by their turn gain and scale term first
+    (the gain scale and the speed vary within a batch).
+
     The law carries the design's gains unscaled and each flight's gain scale multiplies
     them inside simulate_batch, as EdgeGains.scaled does: a flight equals `formation sim`
     of its mission file to the bit (its metrics are taken on the thinned samples).
     """
-    flying = [(k, m) for k, m in enumerate(missions) if m is not None]
-    if not flying:
-        return
+    groups: dict[tuple[Any, ...], list[tuple[int, Mission]]] = {}
+    for k, m in enumerate(missions):
+        if m is not None:
+            key = (m.law.turn_gain_rad_per_m, m.law.scale_term)
+            groups.setdefault(key, []).append((k, m))
+    for flying in groups.values():
+        _fly_unicycle_group(task, flying, rows, trajectories)
+
+
+def _fly_unicycle_group(
+    task: FlightTask,
+    flying: list[tuple[int, Mission]],
+    rows: list[Row],
+    trajectories: dict[int, Trajectory],
+) -> None:
     first = flying[0][1]
     every = 1
     if task.spec.record.sample_step_s is not None:
@@ -337,6 +366,7 @@ def _fly_unicycle_batch(
         gain_scales=[m.gain_scale for m in missions],
         speeds_m_s=[m.law.speed_m_s for m in missions],
         sample_every_steps=every,
+        lag=task.spec.lag,
     )
     wall_s = (time.perf_counter() - started) / len(missions)
     for b, (mission, row) in enumerate(zip(missions, rows, strict=True)):

@@ -11,6 +11,10 @@ file and the key, raised before any flight starts. Example (missions/studies/)::
     seed: 1
     flights_per_task: 100            # optional: flights per task sent to a worker
     duration_s: 150.0                # optional: overrides simulation.duration_s
+    lag:                             # optional, unicycle only: the autopilot's lags
+      speed_time_constant_s: 2.0     #   tau_v, s
+      turn_rate_time_constant_s: 0.7 #   tau_omega, s
+      max_acceleration_m_s2: 0.6     #   optional ramp limit on the flown speed, m/s^2
     parameters:
       initial:                       # random starts, drawn per flight
         east_m: [-20.0, 20.0]
@@ -19,6 +23,8 @@ file and the key, raised before any flight starts. Example (missions/studies/)::
         min_separation_m: 1.0
       gain_scale: {range: [0.5, 2.0]}     # uniform in [low, high)
       speed_m_s: {values: [3.5, 4.0]}     # one of the values, uniformly
+      turn_gain_rad_per_m: {values: [0.5, 1.0]}
+      scale_gain_per_s: {range: [0.5, 2.0]}  # only for a mission with a scale_term
     record:
       sample_step_s: 0.5             # metrics are taken on samples this far apart
       nonconverged_missions: true    # write a mission file per flight that did not converge
@@ -36,6 +42,7 @@ from typing import Any, Literal, NoReturn
 
 import yaml
 
+from guidance.simulator import ActuatorLag
 from studies.errors import StudyError
 
 ModelName = Literal["unicycle", "jsbsim", "memory"]
@@ -47,6 +54,8 @@ closed_loop.runner.fly_mission; memory: the full MAVLink loop in one process
 PARAMETERS: dict[str, tuple[ModelName, ...]] = {
     "gain_scale": MODELS,
     "speed_m_s": MODELS,
+    "turn_gain_rad_per_m": MODELS,
+    "scale_gain_per_s": MODELS,
     "wind_north_m_s": ("jsbsim", "memory"),
     "wind_east_m_s": ("jsbsim", "memory"),
     "turbulence_severity": ("jsbsim", "memory"),
@@ -57,6 +66,11 @@ PARAMETERS: dict[str, tuple[ModelName, ...]] = {
 no air mass and no links). The initial poses are the ``initial`` parameter."""
 
 INTEGER_PARAMETERS = frozenset({"turbulence_severity"})
+POSITIVE_PARAMETERS = frozenset(
+    {"gain_scale", "speed_m_s", "turn_gain_rad_per_m", "scale_gain_per_s"}
+)
+"""Parameters whose every value must be > 0 (guidance.gain_scale, guidance.speed_m_s,
+guidance.turn_gain_rad_per_m, guidance.scale_term.gain_per_s)."""
 TURBULENCE_WINDSPEED_20FT_M_S = 10.0
 """Wind speed at 20 ft that sets the turbulence intensity when a study varies the
 severity and the mission gives no turbulence of its own, m/s."""
@@ -128,6 +142,8 @@ class StudySpec:
     """What to keep."""
     content_hash: str
     """SHA-256 of the study's content: a resumed study must have the same."""
+    lag: ActuatorLag | None = None
+    """The autopilot's lags the unicycle flies its commands through (None: none)."""
 
     @property
     def varied(self) -> tuple[str, ...]:
@@ -280,6 +296,11 @@ def parse_study(data: Any, source: str) -> StudySpec:
             r.boolean("worst_flight_figure", True),
         )
         r.close(("sample_step_s", "nonconverged_missions", "worst_flight_figure"))
+    lag: ActuatorLag | None = None
+    if root.has("lag"):
+        if model != "unicycle":
+            root.fail("lag", f"only the unicycle model flies lags (the {model} model has its own)")
+        lag = _lag(root.section("lag"))
     root.close()
     content_hash = hashlib.sha256(
         json.dumps(data, sort_keys=True, default=str).encode("utf-8")
@@ -297,7 +318,23 @@ def parse_study(data: Any, source: str) -> StudySpec:
         parameters=parameters,
         record=record,
         content_hash=content_hash,
+        lag=lag,
     )
+
+
+def _lag(section: _Section) -> ActuatorLag:
+    accel = (
+        section.number("max_acceleration_m_s2", positive=True)
+        if section.has("max_acceleration_m_s2")
+        else None
+    )
+    lag = ActuatorLag(
+        section.number("speed_time_constant_s", positive=True),
+        section.number("turn_rate_time_constant_s", positive=True),
+        accel,
+    )
+    section.close()
+    return lag
 
 
 def _initial(section: _Section) -> InitialSpread:
@@ -323,7 +360,7 @@ def _distribution(section: _Section, parameter: str) -> Distribution:
         low, high = section.interval("range")
         if parameter in INTEGER_PARAMETERS:
             section.fail(section.key("range"), f"{parameter} takes values: [...] (integers)")
-        if parameter in ("gain_scale", "speed_m_s") and low <= 0:
+        if parameter in POSITIVE_PARAMETERS and low <= 0:
             section.fail(section.key("range"), f"must be positive, got [{low:g}, {high:g}]")
         if parameter.startswith("link_") and low < 0:
             section.fail(section.key("range"), f"must be >= 0, got [{low:g}, {high:g}]")
@@ -339,7 +376,7 @@ def _distribution(section: _Section, parameter: str) -> Distribution:
             section.fail(f"{key}[{k}]", f"{parameter} takes integers, got {value!r}")
         if parameter == "turbulence_severity" and not 0 <= value <= 7:
             section.fail(f"{key}[{k}]", f"expected a severity 0..7, got {value!r}")
-        if parameter in ("gain_scale", "speed_m_s") and value <= 0:
+        if parameter in POSITIVE_PARAMETERS and value <= 0:
             section.fail(f"{key}[{k}]", f"must be positive, got {value!r}")
         if parameter.startswith("link_") and value < 0:
             section.fail(f"{key}[{k}]", f"must be >= 0, got {value!r}")
