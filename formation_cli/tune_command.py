@@ -180,15 +180,12 @@ def _lag(args: argparse.Namespace, mission: Mission, source: str) -> ActuatorLag
     ):
         if value is not None and not (math.isfinite(value) and value > 0):
             raise TuneError(f"{flag}: must be positive and finite, got {value}")
-    return ActuatorLag(
-        args.lag_speed_s if args.lag_speed_s is not None else known.speed_time_constant_s,  # type: ignore[union-attr]
-        args.lag_turn_rate_s
-        if args.lag_turn_rate_s is not None
-        else known.turn_rate_time_constant_s,  # type: ignore[union-attr]
-        args.lag_max_acceleration_m_s2
-        if args.lag_max_acceleration_m_s2 is not None
-        else (None if known is None else known.max_acceleration_m_s2),
-    )
+    speed_s, turn_s, accel = args.lag_speed_s, args.lag_turn_rate_s, args.lag_max_acceleration_m_s2
+    if known is not None:
+        speed_s = known.speed_time_constant_s if speed_s is None else speed_s
+        turn_s = known.turn_rate_time_constant_s if turn_s is None else turn_s
+        accel = known.max_acceleration_m_s2 if accel is None else accel
+    return ActuatorLag(speed_s, turn_s, accel)
 
 
 def tune_command(args: argparse.Namespace) -> int:

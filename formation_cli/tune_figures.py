@@ -12,6 +12,7 @@ matplotlib.use("Agg")  # no display on the machines this runs on
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import NullFormatter
 
 from studies.tune import Evaluation
 
@@ -45,6 +46,7 @@ def plot_search(path: Path, evaluations: Sequence[Evaluation], title: str) -> No
                   label="tuned")  # fmt: skip
     right.set_xscale("log")
     right.set_yscale("log")
+    right.xaxis.set_minor_formatter(NullFormatter())  # minor labels overlap on a log axis
     right.set_xlabel("gain_scale")
     right.set_ylabel("turn_gain_rad_per_m (rad/m)")
     right.legend(fontsize=8)
