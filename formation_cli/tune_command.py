@@ -231,7 +231,7 @@ def tune_command(args: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     header = (
         f"# Tuned by `formation tune {args.mission} --model {settings.model} --budget "
-        f"{settings.budget_flights} --starts {settings.starts} --seed {settings.seed}`: "
+        f"{settings.budget_flights} --starts {settings.starts} --seed {settings.seed}`:\n# "
         + ", ".join(f"{k} {before.gains[k]:g} -> {after.gains[k]:g}" for k in after.gains)
         + f";\n# worst convergence over the starts {_seconds(before.worst_convergence_s)} -> "
         f"{_seconds(after.worst_convergence_s)} on {settings.model}.\n"
