@@ -43,11 +43,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         mission = load_mission(original)
         tuned = load_mission(tuned_path)
         data = yaml.safe_load(Path(original).read_text(encoding="utf-8"))
-        lag = None
+        lags = ()
         if args.model == "unicycle-lag":
             assert mission.aircraft is not None
-            lag = AIRFRAME_LAGS[mission.aircraft.model]
-        settings = TuneSettings(args.model, 2 * args.starts, args.starts, args.seed, lag)
+            lags = AIRFRAME_LAGS[mission.aircraft.model]
+        settings = TuneSettings(args.model, 2 * args.starts, args.starts, args.seed, lags)
         executor = make_executor(None, args.workers)
         try:
             design = designed_gains(mission, args.cache_dir)

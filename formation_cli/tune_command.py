@@ -140,14 +140,6 @@ def check_arguments(args: argparse.Namespace, mission: Mission) -> TuneSettings:
             f"{source}: simulation.integrator: formation tune flies rk4, the mission asks for "
             f"{mission.integrator}"
         )
-    dimensions = len(tuned_names(mission))
-    least = minimum_budget_flights(dimensions, args.starts)
-    if args.budget < least:
-        raise TuneError(
-            f"--budget: {args.budget} flights is too few: the coarse grid is 3^{dimensions} "
-            f"candidates x {args.starts} starts = {least} flights (give --budget >= {least} "
-            "or fewer --starts)"
-        )
     lag_flags = (args.lag_speed_s, args.lag_turn_rate_s, args.lag_max_acceleration_m_s2)
     if args.model == "jsbsim":
         if mission.aircraft is None:
@@ -157,13 +149,24 @@ def check_arguments(args: argparse.Namespace, mission: Mission) -> TuneSettings:
             )
         if any(v is not None for v in lag_flags):
             raise TuneError("--lag-*: only --model unicycle-lag flies lags (JSBSim has its own)")
-        lag = None
+        lags: tuple[ActuatorLag, ...] = ()
     else:
-        lag = _lag(args, mission, source)
-    return TuneSettings(args.model, args.budget, args.starts, args.seed, lag)
+        lags = _lags(args, mission, source)
+    settings = TuneSettings(args.model, args.budget, args.starts, args.seed, lags)
+    dimensions = len(tuned_names(mission))
+    least = minimum_budget_flights(dimensions, settings.flights_per_candidate)
+    if args.budget < least:
+        raise TuneError(
+            f"--budget: {args.budget} flights is too few: the coarse grid is 3^{dimensions} "
+            f"candidates x {settings.flights_per_candidate} flights ({args.starts} starts x "
+            f"{max(1, len(lags))} lags) = {least} flights (give --budget >= {least} or fewer "
+            "--starts)"
+        )
+    return settings
 
 
-def _lag(args: argparse.Namespace, mission: Mission, source: str) -> ActuatorLag:
+def _lags(args: argparse.Namespace, mission: Mission, source: str) -> tuple[ActuatorLag, ...]:
+    """The aircraft's measured lags, or the one lag the --lag-* flags give."""
     model = None if mission.aircraft is None else mission.aircraft.model
     known = AIRFRAME_LAGS.get(model) if model is not None else None
     if known is None and (args.lag_speed_s is None or args.lag_turn_rate_s is None):
@@ -182,10 +185,13 @@ def _lag(args: argparse.Namespace, mission: Mission, source: str) -> ActuatorLag
             raise TuneError(f"{flag}: must be positive and finite, got {value}")
     speed_s, turn_s, accel = args.lag_speed_s, args.lag_turn_rate_s, args.lag_max_acceleration_m_s2
     if known is not None:
-        speed_s = known.speed_time_constant_s if speed_s is None else speed_s
-        turn_s = known.turn_rate_time_constant_s if turn_s is None else turn_s
-        accel = known.max_acceleration_m_s2 if accel is None else accel
-    return ActuatorLag(speed_s, turn_s, accel)
+        if speed_s is None and turn_s is None and accel is None:
+            return known
+        nominal = known[0]
+        speed_s = nominal.speed_time_constant_s if speed_s is None else speed_s
+        turn_s = nominal.turn_rate_time_constant_s if turn_s is None else turn_s
+        accel = nominal.max_acceleration_m_s2 if accel is None else accel
+    return (ActuatorLag(speed_s, turn_s, accel),)
 
 
 def tune_command(args: argparse.Namespace) -> int:
@@ -209,18 +215,18 @@ def tune_command(args: argparse.Namespace) -> int:
     try:
         design = designed_gains(mission, args.cache_dir)
         start = mission_gains(mission)
-        budget_candidates = settings.budget_flights // settings.starts
+        budget_candidates = settings.budget_flights // settings.flights_per_candidate
         logger.info(
-            "tuning %s on %s: %s from %s, up to %d candidates x %d starts, flown on %s",
+            "tuning %s on %s: %s from %s, up to %d candidates x %d flights, flown on %s",
             mission.name,
             settings.model,
             ", ".join(start),
             ", ".join(f"{v:g}" for v in start.values()),
             budget_candidates,
-            settings.starts,
+            settings.flights_per_candidate,
             executor.description,
         )
-        progress = Progress(budget_candidates * settings.starts, 0)
+        progress = Progress(budget_candidates * settings.flights_per_candidate, 0)
         tuner = Tuner(mission, data, design, settings, executor, progress)
         evaluations = search(start, budget_candidates, tuner.evaluate)
         progress.update([], final=True)
@@ -274,7 +280,8 @@ def format_table(
     )
     lines = [
         f"{mission.name}: {candidates} candidates, {flights} flights on {settings.model}, "
-        f"{settings.starts} starts (seed {settings.seed})",
+        f"{settings.starts} starts (seed {settings.seed})"
+        + (f" x {len(settings.lags)} lags" if settings.lags else ""),
         "",
         head,
         "| --- |" + " ---: |" * (len(names) + 6),

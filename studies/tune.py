@@ -16,7 +16,9 @@ Each flight's cost, in seconds (D: the flight's duration):
 - not converged: 2 D + D min(final error fraction, 1);
 - failed (an exception): 4 D.
 
-A candidate's objective is the worst cost over its K flights. The search is a coarse
+A candidate's objective is the worst cost over its flights: K starts, each flown with
+every lag of the airframe (AIRFRAME_LAGS: the nominal and the slow end of the measured
+range) on the unicycle-lag model. The search is a coarse
 grid, GRID_SPAN below and above each starting value in log space, then a compass search
 around the best point, halving the step when no neighbour improves, until the budget of
 flights is spent or the step is below MIN_STEP_LOG. Everything is deterministic for a
@@ -57,15 +59,23 @@ TUNABLE: tuple[str, ...] = ("gain_scale", "turn_gain_rad_per_m", "scale_gain_per
 """The gains tuned: guidance.gain_scale, guidance.turn_gain_rad_per_m (rad/m) and
 guidance.scale_term.gain_per_s (1/s, only for a mission with a scale term)."""
 
-AIRFRAME_LAGS: dict[str, ActuatorLag] = {
+AIRFRAME_LAGS: dict[str, tuple[ActuatorLag, ...]] = {
     # benchmarks/measure_lags.py on JSBSim J3Cub (calm, 400 m MSL): speed-up steps follow
     # the 0.6 m/s^2 ramp (tau behind it <= 0.2 s), slow-down steps lag it by 2.2-3.5 s;
-    # turn-rate steps 0 -> 0.05..0.15 rad/s fit tau 0.49-1.06 s (median 0.70 s).
-    "J3Cub": ActuatorLag(
-        speed_time_constant_s=2.0, turn_rate_time_constant_s=0.7, max_acceleration_m_s2=0.6
+    # turn-rate steps 0 -> 0.05..0.15 rad/s at 25-35 m/s fit tau 0.49-1.06 s (median 0.70).
+    # Both ends are flown: gains tuned on the nominal lags alone sat at the edge of
+    # stability for a turn-rate lag of 1.0 s, within the measured range (docs/tune.md).
+    "J3Cub": (
+        ActuatorLag(
+            speed_time_constant_s=2.0, turn_rate_time_constant_s=0.7, max_acceleration_m_s2=0.6
+        ),
+        ActuatorLag(
+            speed_time_constant_s=3.5, turn_rate_time_constant_s=1.1, max_acceleration_m_s2=0.6
+        ),
     ),
 }
-"""Measured lags of the autopilot on each aircraft model, for --model unicycle-lag."""
+"""Measured lags of the autopilot on each aircraft model, for --model unicycle-lag: the
+nominal ones and the slow end of the measured range; every candidate flies each."""
 
 GRID_SPAN = 4.0
 """The coarse grid runs from start / GRID_SPAN to start x GRID_SPAN for each gain."""
@@ -96,11 +106,16 @@ class TuneSettings:
     budget_flights: int
     """Most flights the search may fly (each candidate costs ``starts`` flights)."""
     starts: int
-    """K: flights per candidate, from the mission's start and K - 1 random ones."""
+    """K: starts per candidate, the mission's own and K - 1 random ones."""
     seed: int
     """Seed of the random starts (start k: default_rng([seed, k]))."""
-    lag: ActuatorLag | None
-    """The lags of the unicycle-lag model (None for jsbsim)."""
+    lags: tuple[ActuatorLag, ...] = ()
+    """The unicycle-lag model's lags, each flown from every start (empty for jsbsim)."""
+
+    @property
+    def flights_per_candidate(self) -> int:
+        """K starts times the lags flown (one for JSBSim)."""
+        return self.starts * max(1, len(self.lags))
 
 
 @dataclass(frozen=True)
@@ -216,9 +231,9 @@ def grid_size(budget_candidates: int, dimensions: int) -> int:
     )
 
 
-def minimum_budget_flights(dimensions: int, starts: int) -> int:
-    """The smallest --budget that holds the coarsest grid: 3^d candidates x K starts."""
-    return int(3**dimensions * starts)
+def minimum_budget_flights(dimensions: int, flights_per_candidate: int) -> int:
+    """The smallest --budget that holds the coarsest grid: 3^d candidates x their flights."""
+    return int(3**dimensions * flights_per_candidate)
 
 
 def _rounded(value: float) -> float:
@@ -401,9 +416,11 @@ class Tuner:
         self.model: Literal["unicycle", "jsbsim"] = (
             "unicycle" if settings.model == "unicycle-lag" else "jsbsim"
         )
-        self.spec = _spec(
-            mission, mission.source, self.model, settings.starts, settings.seed, settings.lag
-        )
+        lags: tuple[ActuatorLag | None, ...] = settings.lags if settings.lags else (None,)
+        self.specs = [
+            _spec(mission, mission.source, self.model, settings.starts, settings.seed, lag)
+            for lag in lags
+        ]
         self.starts = random_starts(mission, settings.starts, settings.seed, mission.source)
         # The same turbulence / noise seed for start k in every candidate.
         self.seeds = [
@@ -413,19 +430,26 @@ class Tuner:
         self.flown = 0
 
     def evaluate(self, candidates: list[dict[str, float]], phase: str) -> list[Evaluation]:
-        """Fly every candidate from every start in one round of tasks."""
+        """Fly every candidate from every start (with every lag) in one round of tasks."""
         k_starts = self.settings.starts
+        per_candidate = k_starts * len(self.specs)
         tasks: list[FlightTask] = []
         index = self.flown
         for gains in candidates:
-            flights = []
-            for k in range(k_starts):
-                flights.append(FlightInputs(index, self.seeds[k], self.starts[k], dict(gains)))
-                index += 1
-            if self.model == "unicycle":
-                tasks.append(self._task(tuple(flights)))
-            else:
-                tasks.extend(self._task((f,)) for f in flights)
+            for spec in self.specs:
+                flights = []
+                for k in range(k_starts):
+                    flights.append(FlightInputs(index, self.seeds[k], self.starts[k], dict(gains)))
+                    index += 1
+                if self.model == "unicycle":
+                    tasks.append(
+                        FlightTask(spec, self.mission_data, self.design, tuple(flights), True)
+                    )
+                else:
+                    tasks.extend(
+                        FlightTask(spec, self.mission_data, self.design, (f,), True)
+                        for f in flights
+                    )
         rows: dict[int, Row] = {}
         trajectories: dict[int, Trajectory] = {}
         for result in self.executor.results(tasks):
@@ -437,18 +461,15 @@ class Tuner:
         evaluations = []
         duration = self.mission.duration_s
         for c, gains in enumerate(candidates):
-            first = self.flown + c * k_starts
+            first = self.flown + c * per_candidate
             scores = tuple(
                 score_flight(self.mission, rows[i], trajectories.get(i), duration)
-                for i in range(first, first + k_starts)
+                for i in range(first, first + per_candidate)
             )
             objective = max(s.cost_s for s in scores)
             evaluations.append(Evaluation(-1, phase, dict(gains), objective, scores))
         self.flown = index
         return evaluations
-
-    def _task(self, flights: tuple[FlightInputs, ...]) -> FlightTask:
-        return FlightTask(self.spec, self.mission_data, self.design, flights, True)
 
 
 # ---------------------------------------------------------------- the tuned mission

@@ -25,7 +25,7 @@ def test_tune_writes_the_tuned_mission_table_and_figure(
     mission = tmp_path / "short.yaml"
     mission.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
     out = tmp_path / "tuned" / "short-tuned.yaml"
-    argv = ["tune", str(mission), "--budget", "11", "--starts", "1", "--workers", "0"]
+    argv = ["tune", str(mission), "--budget", "22", "--starts", "1", "--workers", "0"]
     status = main([*argv, "--out", str(out), "--cache-dir", str(tmp_path / "gains")])
     printed = capsys.readouterr().out
     assert status == 0

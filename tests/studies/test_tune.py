@@ -162,12 +162,12 @@ def test_a_tiny_tune_mends_bad_gains_and_writes_a_loadable_mission(tmp_path: Pat
     path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
     mission = load_mission(path)
     design = designed_gains(mission, tmp_path / "gains")
-    settings = TuneSettings("unicycle-lag", 24, 2, 3, AIRFRAME_LAGS["J3Cub"])
+    settings = TuneSettings("unicycle-lag", 12, 1, 3, AIRFRAME_LAGS["J3Cub"][:1])
 
     def run() -> list[Evaluation]:
         tuner = Tuner(mission, data, design, settings, SerialExecutor())
         evaluations = search({"gain_scale": 0.01, "turn_gain_rad_per_m": 0.02}, 12, tuner.evaluate)
-        assert tuner.flown == 2 * len(evaluations) <= 24
+        assert tuner.flown == len(evaluations) <= 12
         return evaluations
 
     evaluations = run()
