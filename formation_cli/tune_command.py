@@ -35,8 +35,8 @@ from studies.tune import (
 
 logger = logging.getLogger(__name__)
 
-DEFAULT_BUDGET_FLIGHTS = 400
-DEFAULT_STARTS = 8
+DEFAULT_BUDGET_FLIGHTS = 600
+DEFAULT_STARTS = 6
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -65,7 +65,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         type=int,
         default=DEFAULT_BUDGET_FLIGHTS,
         metavar="FLIGHTS",
-        help="most flights the search flies, K per candidate (default: %(default)s)",
+        help="most flights the search flies: K starts x the lags flown per candidate "
+        "(default: %(default)s)",
     )
     tune.add_argument(
         "--starts",
