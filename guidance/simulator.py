@@ -30,6 +30,11 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
+# scipy's own kernel behind csr_matrix @ dense, called without the operator's per-call
+# checks and allocations (about 15 us a call, a quarter of a stage at 1,000 agents).
+# Private to scipy: tests/guidance/test_simulator_batch.py holds it to the same numbers.
+from scipy.sparse import _sparsetools
+
 from guidance.control_laws import FormationLaw
 from guidance.errors import ShapeError, check_shape
 from guidance.mission import INTEGRATORS, IntegratorName
@@ -336,6 +341,18 @@ def simulate_batch(
     )
 
 
+def _csr_times(matrix: sp.csr_matrix, x: FloatArray, out: FloatArray) -> FloatArray:
+    """``matrix @ x`` into ``out`` (C-contiguous (rows, k) and (columns, k) arrays): the
+    kernel csr_matrix @ calls, so the same sums in the same order."""
+    out.fill(0.0)
+    rows, columns = matrix.shape
+    _sparsetools.csr_matvecs(
+        rows, columns, x.shape[1], matrix.indptr, matrix.indices, matrix.data,
+        x.ravel(), out.ravel(),
+    )  # fmt: skip
+    return out
+
+
 class _LaggedLoop:
     """A loop whose commands are flown through ActuatorLag: the state (5, n, B) holds
     [east, north, yaw, v flown, omega flown]; the inner loop sees the pose alone."""
@@ -466,6 +483,8 @@ class _ClosedLoop:
         if self.scale_term is not None and law.edge_distances_m is not None:
             self.desired = np.asarray(law.edge_distances_m, dtype=float)[:, None]
         self.terms = np.empty((2 * m, 2 * flights))
+        self.relative = np.empty((m, 2 * flights))  # q_j - q_i per edge, (m, 2B)
+        self.gathered = np.empty((n, 2 * flights))  # u as (n, 2B)
         self.edge_products = np.empty((4, m, flights))
         self.positions = np.empty((n, 2, flights))
         params = law.params
@@ -513,7 +532,7 @@ class _ClosedLoop:
         """
         m, b = self.m, self.flights
         np.copyto(self.positions, state[:2].transpose(1, 0, 2))
-        relative = self.difference @ self.positions.reshape(self.n, 2 * b)  # (m, 2B)
+        relative = _csr_times(self.difference, self.positions.reshape(self.n, 2 * b), self.relative)
         rx, ry = relative[:, :b], relative[:, b:]
         p1, p2, p3, p4 = self.edge_products
         np.multiply(self.a, rx, out=p1)
@@ -534,7 +553,8 @@ class _ClosedLoop:
             fwd_y += p2
             rev_x -= p1
             rev_y -= p2
-        np.copyto(self.u, (self.gather @ t).reshape(self.n, 2, b).transpose(1, 0, 2))
+        gathered = _csr_times(self.gather, t, self.gathered)
+        np.copyto(self.u, gathered.reshape(self.n, 2, b).transpose(1, 0, 2))
         return self.u
 
     def rates(self, state: FloatArray, direction: FloatArray, out: FloatArray) -> None:
