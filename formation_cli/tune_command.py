@@ -196,7 +196,7 @@ def _lags(args: argparse.Namespace, mission: Mission, source: str) -> tuple[Actu
 
 
 def tune_command(args: argparse.Namespace) -> int:
-    """Tune, print the table, write the tuned mission; 2 on bad input."""
+    """Tune, print the table, write the tuned mission; 2 on bad input, 130 if interrupted."""
     try:
         mission = load_mission(args.mission)
         settings = check_arguments(args, mission)
@@ -231,6 +231,9 @@ def tune_command(args: argparse.Namespace) -> int:
         tuner = Tuner(mission, data, design, settings, executor, progress)
         evaluations = search(start, budget_candidates, tuner.evaluate)
         progress.update([], final=True)
+    except KeyboardInterrupt:
+        logger.warning("interrupted: nothing written (a tune does not resume)")
+        return 130
     finally:
         executor.close()
     before, after = evaluations[0], best(evaluations)
