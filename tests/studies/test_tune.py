@@ -187,8 +187,8 @@ def test_a_tiny_tune_mends_bad_gains_and_writes_a_loadable_mission(tmp_path: Pat
 
 
 def test_a_task_of_several_turn_gains_flies_each_with_its_own(tmp_path: Path) -> None:
-    """Regression: a unicycle task batched every flight with its first flight's law, so a
-    study varying a law parameter (the turn gain) flew them all with one value."""
+    """Batching a unicycle task's flights with its first flight's law (as the sweep did when
+    no law parameter could vary) flies every turn gain with the first one: fails so."""
     data = study_data(
         flights=4,
         flights_per_task=4,
