@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+import guidance.simulator as simulator_module
 from guidance.control_laws import FormationLaw
 from guidance.errors import ShapeError
 from guidance.gain_design import design_gains
@@ -161,3 +162,16 @@ def test_bad_batch_inputs_are_refused(triangle: Mission, triangle_law: Formation
     bad[1, 2, 0] = np.nan
     with pytest.raises(ValueError, match="initial_poses must be finite"):
         simulate_batch(triangle_law, plan, bad, 1.0, 0.1)
+
+
+def test_the_public_sparse_operator_gives_the_private_kernels_numbers(
+    triangle: Mission, triangle_law: FormationLaw, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The batch calls scipy's private CSR kernel when it exists; without it (a scipy that
+    # moved it) it falls back to csr_matrix @, the same kernel, so the same numbers.
+    x0 = starts(triangle, 3, seed=5)
+    fast = simulate_batch(triangle_law, triangle.plan, x0, 10.0, 0.05)
+    monkeypatch.setattr(simulator_module, "_CSR_MATVECS", None)
+    public = simulate_batch(triangle_law, triangle.plan, x0, 10.0, 0.05)
+    np.testing.assert_array_equal(public.poses, fast.poses)
+    np.testing.assert_array_equal(public.commands, fast.commands)
