@@ -30,6 +30,22 @@ from studies.summary import StudySummary, format_summary, summarize
 logger = logging.getLogger(__name__)
 
 
+def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
+    """--scheduler and --workers: where a study's (or a tune's) flights run."""
+    parser.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="Dask scheduler to run the flights on, e.g. tcp://HOST:8786 (default: local pool)",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="processes of the local pool (default: one per core; 0: in this process)",
+    )
+
+
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``sweep`` to the ``formation`` command."""
     sweep = subparsers.add_parser(
@@ -42,18 +58,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "written as flights complete: running the same study again resumes it.",
     )
     sweep.add_argument("study", type=Path, help="study YAML file")
-    sweep.add_argument(
-        "--scheduler",
-        default=None,
-        metavar="ADDRESS",
-        help="Dask scheduler to run the flights on, e.g. tcp://HOST:8786 (default: local pool)",
-    )
-    sweep.add_argument(
-        "--workers",
-        type=int,
-        default=None,
-        help="processes of the local pool (default: one per core; 0: in this process)",
-    )
+    add_executor_arguments(sweep)
     sweep.add_argument(
         "--out", type=Path, default=None, help="output directory (default: runs/sweep-<name>)"
     )

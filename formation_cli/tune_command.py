@@ -12,6 +12,7 @@ from pathlib import Path
 
 import yaml
 
+from formation_cli.sweep_command import add_executor_arguments
 from formation_cli.tune_figures import plot_search
 from guidance.gain_cache import designed_gains
 from guidance.mission import Mission, load_mission, refuse_shape_sequence
@@ -77,18 +78,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "box of its starts (default: %(default)s)",
     )
     tune.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
-    tune.add_argument(
-        "--workers",
-        type=int,
-        default=None,
-        help="processes of the local pool (default: one per core; 0: in this process)",
-    )
-    tune.add_argument(
-        "--scheduler",
-        default=None,
-        metavar="ADDRESS",
-        help="Dask scheduler to fly on, e.g. tcp://HOST:8786 (default: local pool)",
-    )
+    add_executor_arguments(tune)
     tune.add_argument(
         "--out",
         type=Path,

@@ -7,22 +7,17 @@ real process without the key, stopped with SIGINT once it has given up on the li
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from mavlink_bridge.autopilot.sitl import SitlConfig
 from mavlink_bridge.autopilot.standin_fleet import line_abreast
+from tests.guide_process import TRIANGLE, guide_argv, start_guide
 from tests.mavlink_bridge.sitl_thread import SitlThread
 from tests.polling import wait_until
-
-REPO = Path(__file__).resolve().parents[2]
-TRIANGLE = REPO / "missions" / "j3cub-triangle.yaml"
-CACHE = REPO / ".formation-cache" / "gains"
 
 
 @pytest.mark.network
@@ -32,26 +27,7 @@ def test_a_guide_without_the_key_says_why_it_never_steered(tmp_path: Path) -> No
     stderr_path = tmp_path / "guide.err"
     config = SitlConfig(base_port=0, speedup=2.0, signing_key_file=key)
     with SitlThread(line_abreast(1), config) as sitl, stderr_path.open("w") as stderr:
-        guide = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "formation_cli.main",
-                "guide",
-                "--mission",
-                str(TRIANGLE),
-                "--agent",
-                "0",
-                "--link",
-                f"udpout:127.0.0.1:{sitl.ports[0]}",
-                "--cache-dir",
-                str(CACHE),
-            ],
-            cwd=REPO,
-            stdout=subprocess.DEVNULL,
-            stderr=stderr,
-            env={**os.environ, "PYTHONPATH": str(REPO)},
-        )
+        guide = start_guide(guide_argv(sitl.ports[0]), subprocess.DEVNULL, stderr)
         try:
             wait_until(
                 lambda: (
@@ -93,26 +69,7 @@ def test_a_guide_signs_with_the_missions_key_file(tmp_path: Path) -> None:
         stdout_path.open("w") as stdout,
         (tmp_path / "guide.err").open("w") as stderr,
     ):
-        guide = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "formation_cli.main",
-                "guide",
-                "--mission",
-                str(mission),
-                "--agent",
-                "0",
-                "--link",
-                f"udpout:127.0.0.1:{sitl.ports[0]}",
-                "--cache-dir",
-                str(CACHE),
-            ],
-            cwd=REPO,
-            stdout=stdout,
-            stderr=stderr,
-            env={**os.environ, "PYTHONPATH": str(REPO)},
-        )
+        guide = start_guide(guide_argv(sitl.ports[0], mission=mission), stdout, stderr)
         try:
             wait_until(
                 lambda: "agent 0 steering" in stdout_path.read_text() or guide.poll() is not None,

@@ -7,11 +7,9 @@ station beside guidance links.
 
 from __future__ import annotations
 
-import os
 import signal
 import socket
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -26,12 +24,10 @@ from mavlink_bridge.autopilot.sitl import SitlConfig
 from mavlink_bridge.autopilot.standin_fleet import line_abreast
 from mavlink_bridge.logs.flight_log import decode_flight_log
 from mavlink_bridge.wire.modes import PlaneMode
+from tests.guide_process import guide_argv, start_guide
 from tests.polling import wait_until
 
 GPI = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
-REPO = Path(__file__).resolve().parents[2]
-TRIANGLE = REPO / "missions" / "j3cub-triangle.yaml"
-CACHE = REPO / ".formation-cache" / "gains"
 HEARTBEAT_PERIOD_S = 1.0
 """The endpoint's HEARTBEAT period (autopilot clock), s: how late a node hears of a mode."""
 
@@ -207,27 +203,12 @@ def _free_udp_port() -> int:
 def _guide(agent: int, port: int, log: Path) -> subprocess.Popen[str]:
     """``formation guide`` of the J3Cub triangle's agent ``agent`` on a stand-in aircraft."""
     with log.open("w") as stderr:
-        return subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "formation_cli.main",
-                "guide",
-                "--mission",
-                str(TRIANGLE),
-                "--agent",
-                str(agent),
-                "--link",
-                f"udpout:127.0.0.1:{port}",
-                "--cache-dir",
-                str(CACHE),
-            ],
-            cwd=REPO,
+        return start_guide(
+            guide_argv(port, agent=agent),
+            subprocess.PIPE,
+            stderr,
             stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=stderr,
             text=True,
-            env={**os.environ, "PYTHONPATH": str(REPO)},
         )
 
 

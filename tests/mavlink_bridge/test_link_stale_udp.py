@@ -8,10 +8,7 @@ and warns; when traffic returns the formation term comes back. STAND-IN fleet
 from __future__ import annotations
 
 import math
-import os
 import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -21,11 +18,8 @@ from mavlink_bridge.autopilot.adsb import AdsbConfig
 from mavlink_bridge.autopilot.sitl import SitlConfig
 from mavlink_bridge.autopilot.standin_fleet import line_abreast
 from mavlink_bridge.wire.modes import PlaneMode
+from tests.guide_process import guide_argv, start_guide
 from tests.polling import wait_until
-
-REPO = Path(__file__).resolve().parents[2]
-TRIANGLE = REPO / "missions" / "j3cub-triangle.yaml"
-CACHE = REPO / ".formation-cache" / "gains"
 
 
 @pytest.mark.slow
@@ -37,28 +31,8 @@ def test_no_neighbour_data_flies_along_p_at_c_then_resumes(tmp_path: Path) -> No
     log_path = tmp_path / "guide.log"
     with SitlThread(fleet, config) as sitl:
         endpoint = sitl.runner.endpoints[0]
-        argv = [
-            sys.executable,
-            "-m",
-            "formation_cli.main",
-            "guide",
-            "--mission",
-            str(TRIANGLE),
-            "--agent",
-            "0",
-            "--link",
-            f"udpout:127.0.0.1:{sitl.ports[0]}",
-            "--cache-dir",
-            str(CACHE),
-        ]
         with log_path.open("wb") as log:
-            process = subprocess.Popen(
-                argv,
-                cwd=REPO,
-                stdout=log,
-                stderr=log,
-                env={**os.environ, "PYTHONPATH": str(REPO)},
-            )
+            process = start_guide(guide_argv(sitl.ports[0]), log, log)
             try:
                 wait_until(
                     lambda: "formation term off" in log_path.read_text(), 30.0, "the warning"
