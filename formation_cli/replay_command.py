@@ -123,15 +123,10 @@ def replay_command(args: argparse.Namespace) -> int:
         for r in scan.records
         if not scan.damage or r.offset_bytes < scan.damage[0].offset_bytes
     ]
-    if written_by_autopilot(readable, link_config.target_system):
-        logger.error(
-            "%s is the autopilot side's log of system %d (a formation sitl sysid<N>.tlog: what "
-            "its endpoint received and sent), not a guidance node's: replay the node's own "
-            "--tlog (formation run writes it as runs/<run>/tlogs/guide-agent<I>.tlog)",
-            args.tlog,
-            link_config.target_system,
-        )
-        return EXIT_UNUSABLE
+    # On one simulated clock (an in-memory run) both sides log an answer under its
+    # request's stamp, so the hint can fire on a node's own log: it decides only when the
+    # replay does not reproduce the log.
+    autopilot_side = written_by_autopilot(readable, link_config.target_system)
     try:
         result = replay_link(
             readable,
@@ -139,10 +134,25 @@ def replay_command(args: argparse.Namespace) -> int:
             lambda local_s: GuidanceLink(link_config, GuidanceNode(config), local_s),
         )
     except (ReplayError, GuidanceLinkError) as err:
+        if autopilot_side:
+            return _wrong_log(args.tlog, link_config.target_system)
         logger.error("%s: %s", args.tlog, err)
         return EXIT_UNUSABLE
     comparison = compare_commands(result, tolerances(args.tolerance_rad, args.tolerance_m_s))
+    if autopilot_side and not comparison.within_tolerance:
+        return _wrong_log(args.tlog, link_config.target_system)
     sys.stdout.write(format_comparison(comparison, result) + "\n")
     if scan.damage:
         return EXIT_UNUSABLE if comparison.within_tolerance else EXIT_DIVERGED
     return 0 if comparison.within_tolerance else EXIT_DIVERGED
+
+
+def _wrong_log(tlog: Path, system_id: int) -> int:
+    logger.error(
+        "%s is the autopilot side's log of system %d (a formation sitl sysid<N>.tlog: what "
+        "its endpoint received and sent), not a guidance node's: replay the node's own "
+        "--tlog (formation run writes it as runs/<run>/tlogs/guide-agent<I>.tlog)",
+        tlog,
+        system_id,
+    )
+    return EXIT_UNUSABLE

@@ -118,7 +118,9 @@ def written_by_autopilot(records: Sequence[tuple[int, bytes]], system_id: int) -
     most of the node's commands and parameter requests are followed at once, under the
     same stamp, by the autopilot's COMMAND_ACK or PARAM_VALUE, the autopilot wrote the log
     (measured on tests/data/j3cub-run: 89 of 92 in an endpoint's log, 0 of 92 in the
-    node's log of the same link).
+    node's log of the same link). A hint, not a proof: on one simulated clock (an
+    in-memory run) the answer arrives under the request's stamp on both sides, so
+    ``formation replay`` acts on it only when the replay does not reproduce the log.
     """
     requests = answered_at_once = 0
     for k, (stamp_us, packet) in enumerate(records):
