@@ -471,11 +471,15 @@ class _LawLoop:
 class _ClosedLoop:
     """The law (2) or (9) with (20) or (21), closed with (14), for B flights at once.
 
-    Arrays are laid out component first, then agent, then flight: state
-    (3, n, B) [east, north, yaw], (east, north) pairs and commands (2, n, B),
-    so every operation runs over n B contiguous numbers; the sums over edges
-    take positions as (n, 2B). See the module
-    docstring for why the law is restated here and how it stays identical.
+    The state is (3, n, B) [east, north, yaw] and the commands (2, n, B) [v, omega]: agent
+    then flight, so every operation runs over n B contiguous numbers. Inside, a plane
+    vector (east, north) is the complex number east + i north, held (n, B): a gain block
+    [[a, b], [-b, a]] is the product by a - i b, and the projections of (20)-(21) on the
+    heading h = cos + i sin are the product by its conjugate, (h . x) + i (h_perp . x).
+    Each complex product forms the real and imaginary parts with the same multiplications
+    and sums, in the same order, as edge_terms and unicycle_command form the two
+    components, so a stage is about 20 numpy calls instead of 35 (see the module
+    docstring for why the law is restated here and how it stays identical).
     """
 
     feedforward: FeedForward | None = None
@@ -495,37 +499,46 @@ class _ClosedLoop:
         self.infeasible: NDArray[np.bool_] | None = None  # (n, B) of the last evaluation
         self.infeasible_steps = np.zeros(flights)
         owner, neighbour, blocks = law.gains.directed_blocks()
-        m = owner.shape[0] // 2
+        edges = owner.shape[0]  # 2m directed edges
         self.n = n
-        self.m = m
         self.flights = flights
         self.params = law.params
-        # directed_blocks lists each edge (i, j), i < j, as i -> j with [[a, b], [-b, a]],
-        # then as j -> i with the transpose; the relative position flips sign.
-        a = blocks[:m, 0, 0][:, None]
-        b = blocks[:m, 0, 1][:, None]
+        # Each directed edge's block [[a, b], [-b, a]] as the complex factor a - i b.
+        coefficients = blocks[:, 0, 0] - 1j * blocks[:, 0, 1]
+        # Without per-flight scales or a scale term, the gather multiplies by the gains
+        # itself; otherwise each edge's term is formed first, as edge_terms forms it.
+        fold = gain_scales is None and law.params.scale_term is None
+        self.folded = fold
+        self.edge_a = blocks[:, 0, 0][:, None]
+        self.edge_b = blocks[:, 0, 1][:, None]
         if gain_scales is not None:
-            # What EdgeGains.scaled computes: a * s and b * s.
-            a = a * gain_scales[None, :]
-            b = b * gain_scales[None, :]
-        self.a, self.b, self.minus_b = a, b, -b
-        # q_j - q_i per edge: -1 and +1 in each row, so the product is the exact difference.
-        pairs = np.stack([owner[:m], neighbour[:m]], axis=1).reshape(-1)
+            # What EdgeGains.scaled computes, a s and b s, per flight: (2m, B).
+            self.edge_a = self.edge_a * gain_scales[None, :]
+            self.edge_b = self.edge_b * gain_scales[None, :]
+        # q_neighbour - q_owner per directed edge: -1 and +1 in each row, the exact difference.
+        rows = np.repeat(np.arange(edges), 2)
         self.difference = sp.csr_matrix(
-            (np.tile([-1.0, 1.0], m), (np.repeat(np.arange(m), 2), pairs)), shape=(m, n)
+            (
+                np.tile([-1.0 + 0j, 1.0 + 0j], edges),
+                (rows, np.stack([owner, neighbour], axis=1).reshape(-1)),
+            ),
+            shape=(edges, n),
         )
+        self.difference.sort_indices()
         # u_i = the sum of its directed edges' terms, in directed-edge order (as np.add.at).
-        self.gather = sp.csr_matrix((np.ones(2 * m), (owner, np.arange(2 * m))), shape=(n, 2 * m))
+        gather_data = coefficients if fold else np.ones(edges, dtype=complex)
+        self.gather = sp.csr_matrix((gather_data, (owner, np.arange(edges))), shape=(n, edges))
         self.gather.sort_indices()
         self.scale_term = law.params.scale_term
         self.desired: FloatArray | None = None
         if self.scale_term is not None and law.edge_distances_m is not None:
-            self.desired = np.asarray(law.edge_distances_m, dtype=float)[:, None]
-        self.terms = np.empty((2 * m, 2 * flights))
-        self.relative = np.empty((m, 2 * flights))  # q_j - q_i per edge, (m, 2B)
-        self.gathered = np.empty((n, 2 * flights))  # u as (n, 2B)
-        self.edge_products = np.empty((4, m, flights))
-        self.positions = np.empty((n, 2, flights))
+            distances = np.asarray(law.edge_distances_m, dtype=float)
+            self.desired = np.concatenate([distances, distances])[:, None]
+        self.positions = np.empty((n, flights), dtype=complex)  # east + i north
+        self.relative = np.empty((edges, flights), dtype=complex)
+        self.terms = np.empty((edges, flights), dtype=complex)
+        self.edge_products = np.empty((2, edges, flights))
+        self.u = np.empty((n, flights), dtype=complex)
         params = law.params
         speed = params.speed_m_s if speeds_m_s is None else speeds_m_s[None, :]
         # Factors on (h . p, h_perp . p): c and k c, as unicycle_command forms them.
@@ -539,12 +552,13 @@ class _ClosedLoop:
         self.term_high = -self.term_low
         self.command_low = np.array([limits.v_min_m_s, -limits.omega_max_rad_s]).reshape(2, 1, 1)
         self.command_high = np.array([limits.v_max_m_s, limits.omega_max_rad_s]).reshape(2, 1, 1)
-        shape = (2, n, flights)
-        self.u = np.empty(shape)
-        self.heading = np.empty(shape)  # (cos, sin) of the yaw
-        self.products = np.empty(shape)
-        self.formation = np.empty(shape)  # (h . u, h_perp . u)
-        self.command = np.empty(shape)  # (v, omega)
+        shape = (n, flights)
+        self.u_parts = _components(self.u)  # (2, n, B) view: (east, north)
+        shape2 = (2, n, flights)
+        self.heading = np.empty(shape2)  # (cos, sin) of the yaw
+        self.products = np.empty(shape2)
+        self.formation = np.empty(shape2)  # (h . u, h_perp . u)
+        self.command = np.empty(shape2)  # (v, omega)
 
     @property
     def v(self) -> FloatArray:
@@ -562,39 +576,40 @@ class _ClosedLoop:
             return p[0].reshape(2, 1, 1).copy()
         return np.ascontiguousarray(p.reshape(self.flights, self.n, 2).transpose(2, 1, 0))
 
-    def formation_term(self, state: FloatArray) -> FloatArray:
-        """u (2, n, B) [east, north], from the state (3, n, B).
+    def formation_term(self, state: FloatArray) -> NDArray[np.complex128]:
+        """u (n, B) as east + i north, from the state (3, n, B).
 
         Per directed edge, A_owner,neighbour (q_neighbour - q_owner) as edge_terms
-        computes it, both directions from one set of products: for i -> j,
-        (a rx + b ry, a ry - b rx); for j -> i, (b ry - a rx, -b rx - a ry).
+        computes it: (a - i b)(rx + i ry) = (a rx + b ry) + i (a ry - b rx).
         """
-        m, b = self.m, self.flights
-        np.copyto(self.positions, state[:2].transpose(1, 0, 2))
-        relative = _csr_times(self.difference, self.positions.reshape(self.n, 2 * b), self.relative)
-        rx, ry = relative[:, :b], relative[:, b:]
-        p1, p2, p3, p4 = self.edge_products
-        np.multiply(self.a, rx, out=p1)
-        np.multiply(self.b, ry, out=p2)
-        np.multiply(self.minus_b, rx, out=p3)  # -b rx
-        np.multiply(self.a, ry, out=p4)
-        t = self.terms
-        fwd_x, fwd_y, rev_x, rev_y = t[:m, :b], t[:m, b:], t[m:, :b], t[m:, b:]
-        np.add(p1, p2, out=fwd_x)
-        np.add(p3, p4, out=fwd_y)
-        np.subtract(p2, p1, out=rev_x)
-        np.subtract(p3, p4, out=rev_y)
+        z = self.positions
+        np.copyto(_components(z), state[:2])
+        relative = _csr_times(self.difference, z, self.relative)
+        if self.folded:
+            return _csr_times(self.gather, relative, self.u)
+        # numpy's complex product may fuse multiply-adds (AVX-512), so the edge terms are
+        # formed on the parts, as edge_terms forms them: (a rx + b ry, a ry - b rx).
+        a, b = self.edge_a, self.edge_b
+        rx, ry = relative.real, relative.imag
+        terms = self.terms
+        tx, ty = terms.real, terms.imag
+        p1, p2 = self.edge_products
+        np.multiply(a, rx, out=tx)
+        np.multiply(b, ry, out=p1)
+        tx += p1
+        np.multiply(a, ry, out=ty)
+        np.multiply(b, rx, out=p1)
+        ty -= p1
         if self.scale_term is not None and self.desired is not None:
-            shaped = self.scale_term.f(np.sqrt(rx * rx + ry * ry) - self.desired)
+            np.multiply(rx, rx, out=p1)
+            np.multiply(ry, ry, out=p2)
+            p1 += p2
+            shaped = self.scale_term.f(np.sqrt(p1) - self.desired)
             np.multiply(shaped, rx, out=p1)
             np.multiply(shaped, ry, out=p2)
-            fwd_x += p1
-            fwd_y += p2
-            rev_x -= p1
-            rev_y -= p2
-        gathered = _csr_times(self.gather, t, self.gathered)
-        np.copyto(self.u, gathered.reshape(self.n, 2, b).transpose(1, 0, 2))
-        return self.u
+            tx += p1
+            ty += p2
+        return _csr_times(self.gather, terms, self.u)
 
     def rates(self, state: FloatArray, direction: FloatArray, out: FloatArray) -> None:
         """(14) under the law: d/dt of the state (3, n, B) into ``out``; keeps the commands.
@@ -603,7 +618,8 @@ class _ClosedLoop:
         unicycle_command's, on (east, north) pairs held along axis 0: h = (c, s),
         h . x = c x_e + s x_n and h_perp . x = c x_n - s x_e.
         """
-        u = self.formation_term(state)
+        self.formation_term(state)
+        u = self.u_parts
         h = self.heading
         np.cos(state[2], out=h[0])
         np.sin(state[2], out=h[1])
@@ -632,7 +648,7 @@ class _ClosedLoop:
         if self.safety is not None:
             self._filter(state, command)
         np.multiply(command[0], h, out=out[:2])
-        out[2] = command[1]
+        np.copyto(out[2], command[1])
 
     def _filter(self, state: FloatArray, command: FloatArray) -> None:
         """The safety filter on ``command`` (2, n, B), in place; the others' speeds are
@@ -651,3 +667,8 @@ class _ClosedLoop:
         np.copyto(command, filtered.transpose(2, 1, 0))
         self.flown_speed = command[0].copy()
         self.infeasible = infeasible.T
+
+
+def _components(z: NDArray[np.complex128]) -> FloatArray:
+    """The real and imaginary parts of ``z`` (n, B) as a (2, n, B) view."""
+    return np.moveaxis(z.view(float).reshape(*z.shape, 2), -1, 0)
