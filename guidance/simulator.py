@@ -38,8 +38,9 @@ try:
     from scipy.sparse import _sparsetools
 
     _CSR_MATVECS = getattr(_sparsetools, "csr_matvecs", None)
+    _CSR_MATVEC = getattr(_sparsetools, "csr_matvec", None)
 except ImportError:  # a scipy that moved its private kernels
-    _CSR_MATVECS = None
+    _CSR_MATVECS = _CSR_MATVEC = None
 
 from guidance.control_laws import FeedForward, FormationLaw
 from guidance.errors import ShapeError, check_shape
@@ -365,6 +366,12 @@ def _csr_times(matrix: sp.csr_matrix, x: FloatArray, out: FloatArray) -> FloatAr
         return out
     out.fill(0.0)
     rows, columns = matrix.shape
+    if x.shape[1] == 1 and _CSR_MATVEC is not None:
+        # One column (one flight) as the operator takes it: the vector kernel, twice as fast.
+        _CSR_MATVEC(
+            rows, columns, matrix.indptr, matrix.indices, matrix.data, x.ravel(), out.ravel()
+        )
+        return out
     _CSR_MATVECS(
         rows, columns, x.shape[1], matrix.indptr, matrix.indices, matrix.data,
         x.ravel(), out.ravel(),
@@ -499,45 +506,53 @@ class _ClosedLoop:
         self.infeasible: NDArray[np.bool_] | None = None  # (n, B) of the last evaluation
         self.infeasible_steps = np.zeros(flights)
         owner, neighbour, blocks = law.gains.directed_blocks()
-        edges = owner.shape[0]  # 2m directed edges
+        m = owner.shape[0] // 2
         self.n = n
         self.flights = flights
         self.params = law.params
-        # Each directed edge's block [[a, b], [-b, a]] as the complex factor a - i b.
-        coefficients = blocks[:, 0, 0] - 1j * blocks[:, 0, 1]
-        # Without per-flight scales or a scale term, the gather multiplies by the gains
-        # itself; otherwise each edge's term is formed first, as edge_terms forms it.
-        fold = gain_scales is None and law.params.scale_term is None
-        self.folded = fold
-        self.edge_a = blocks[:, 0, 0][:, None]
-        self.edge_b = blocks[:, 0, 1][:, None]
-        if gain_scales is not None:
-            # What EdgeGains.scaled computes, a s and b s, per flight: (2m, B).
-            self.edge_a = self.edge_a * gain_scales[None, :]
-            self.edge_b = self.edge_b * gain_scales[None, :]
-        # q_neighbour - q_owner per directed edge: -1 and +1 in each row, the exact difference.
-        rows = np.repeat(np.arange(edges), 2)
+        # directed_blocks lists each edge (i, j), i < j, as i -> j with [[a, b], [-b, a]],
+        # then as j -> i with the transpose; the relative position flips sign.
+        a = blocks[:m, 0, 0]
+        b = blocks[:m, 0, 1]
+        # q_j - q_i per edge: -1 and +1 in each row, so the product is the exact difference.
         self.difference = sp.csr_matrix(
             (
-                np.tile([-1.0 + 0j, 1.0 + 0j], edges),
-                (rows, np.stack([owner, neighbour], axis=1).reshape(-1)),
+                np.tile([-1.0 + 0j, 1.0 + 0j], m),
+                (np.repeat(np.arange(m), 2), np.stack([owner[:m], neighbour[:m]], 1).reshape(-1)),
             ),
-            shape=(edges, n),
+            shape=(m, n),
         )
         self.difference.sort_indices()
-        # u_i = the sum of its directed edges' terms, in directed-edge order (as np.add.at).
-        gather_data = coefficients if fold else np.ones(edges, dtype=complex)
-        self.gather = sp.csr_matrix((gather_data, (owner, np.arange(edges))), shape=(n, edges))
-        self.gather.sort_indices()
+        # u_i sums its directed edges' terms in directed-edge order (as np.add.at): row i of
+        # the gather lists them in that order (not by column), which the kernel keeps.
+        order = np.argsort(owner, kind="stable")
+        self.folded = gain_scales is None and law.params.scale_term is None
+        if self.folded:
+            # The gather applies the gains itself: i -> j is (a - i b) r, and j -> i, the
+            # transpose on -r, is (-a - i b) r, with the products edge_terms forms.
+            data = np.concatenate([a - 1j * b, -a - 1j * b])
+            columns = np.concatenate([np.arange(m), np.arange(m)])
+        else:
+            data = np.ones(2 * m, dtype=complex)
+            columns = np.arange(2 * m)
+        self.gather = sp.csr_matrix(
+            (data[order], columns[order], np.searchsorted(owner[order], np.arange(n + 1))),
+            shape=(n, m if self.folded else 2 * m),
+        )
+        a, b = a[:, None], b[:, None]
+        if gain_scales is not None:
+            # What EdgeGains.scaled computes: a * s and b * s.
+            a = a * gain_scales[None, :]
+            b = b * gain_scales[None, :]
+        self.a, self.b, self.minus_b = a, b, -b
         self.scale_term = law.params.scale_term
         self.desired: FloatArray | None = None
         if self.scale_term is not None and law.edge_distances_m is not None:
-            distances = np.asarray(law.edge_distances_m, dtype=float)
-            self.desired = np.concatenate([distances, distances])[:, None]
+            self.desired = np.asarray(law.edge_distances_m, dtype=float)[:, None]
         self.positions = np.empty((n, flights), dtype=complex)  # east + i north
-        self.relative = np.empty((edges, flights), dtype=complex)
-        self.terms = np.empty((edges, flights), dtype=complex)
-        self.edge_products = np.empty((2, edges, flights))
+        self.relative = np.empty((m, flights), dtype=complex)  # q_j - q_i per edge
+        self.terms = np.empty((2 * m, flights), dtype=complex)
+        self.edge_products = np.empty((4, m, flights))
         self.u = np.empty((n, flights), dtype=complex)
         params = law.params
         speed = params.speed_m_s if speeds_m_s is None else speeds_m_s[None, :]
@@ -552,13 +567,12 @@ class _ClosedLoop:
         self.term_high = -self.term_low
         self.command_low = np.array([limits.v_min_m_s, -limits.omega_max_rad_s]).reshape(2, 1, 1)
         self.command_high = np.array([limits.v_max_m_s, limits.omega_max_rad_s]).reshape(2, 1, 1)
-        shape = (n, flights)
         self.u_parts = _components(self.u)  # (2, n, B) view: (east, north)
-        shape2 = (2, n, flights)
-        self.heading = np.empty(shape2)  # (cos, sin) of the yaw
-        self.products = np.empty(shape2)
-        self.formation = np.empty(shape2)  # (h . u, h_perp . u)
-        self.command = np.empty(shape2)  # (v, omega)
+        shape = (2, n, flights)
+        self.heading = np.empty(shape)  # (cos, sin) of the yaw
+        self.products = np.empty(shape)
+        self.formation = np.empty(shape)  # (h . u, h_perp . u)
+        self.command = np.empty(shape)  # (v, omega)
 
     @property
     def v(self) -> FloatArray:
@@ -583,33 +597,33 @@ class _ClosedLoop:
         computes it: (a - i b)(rx + i ry) = (a rx + b ry) + i (a ry - b rx).
         """
         z = self.positions
-        np.copyto(_components(z), state[:2])
+        np.copyto(z.real, state[0])
+        np.copyto(z.imag, state[1])
         relative = _csr_times(self.difference, z, self.relative)
         if self.folded:
             return _csr_times(self.gather, relative, self.u)
-        # numpy's complex product may fuse multiply-adds (AVX-512), so the edge terms are
-        # formed on the parts, as edge_terms forms them: (a rx + b ry, a ry - b rx).
-        a, b = self.edge_a, self.edge_b
+        m = self.relative.shape[0]
         rx, ry = relative.real, relative.imag
-        terms = self.terms
-        tx, ty = terms.real, terms.imag
-        p1, p2 = self.edge_products
-        np.multiply(a, rx, out=tx)
-        np.multiply(b, ry, out=p1)
-        tx += p1
-        np.multiply(a, ry, out=ty)
-        np.multiply(b, rx, out=p1)
-        ty -= p1
+        p1, p2, p3, p4 = self.edge_products
+        np.multiply(self.a, rx, out=p1)
+        np.multiply(self.b, ry, out=p2)
+        np.multiply(self.minus_b, rx, out=p3)  # -b rx
+        np.multiply(self.a, ry, out=p4)
+        t = self.terms
+        fwd_x, fwd_y, rev_x, rev_y = t[:m].real, t[:m].imag, t[m:].real, t[m:].imag
+        np.add(p1, p2, out=fwd_x)
+        np.add(p3, p4, out=fwd_y)
+        np.subtract(p2, p1, out=rev_x)
+        np.subtract(p3, p4, out=rev_y)
         if self.scale_term is not None and self.desired is not None:
-            np.multiply(rx, rx, out=p1)
-            np.multiply(ry, ry, out=p2)
-            p1 += p2
-            shaped = self.scale_term.f(np.sqrt(p1) - self.desired)
+            shaped = self.scale_term.f(np.sqrt(rx * rx + ry * ry) - self.desired)
             np.multiply(shaped, rx, out=p1)
             np.multiply(shaped, ry, out=p2)
-            tx += p1
-            ty += p2
-        return _csr_times(self.gather, terms, self.u)
+            fwd_x += p1
+            fwd_y += p2
+            rev_x -= p1
+            rev_y -= p2
+        return _csr_times(self.gather, t, self.u)
 
     def rates(self, state: FloatArray, direction: FloatArray, out: FloatArray) -> None:
         """(14) under the law: d/dt of the state (3, n, B) into ``out``; keeps the commands.
