@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -51,6 +52,8 @@ from guidance.safety import SafetyConfig, filter_fleet
 logger = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
+ComplexArray = NDArray[np.complex128]
+_Array = TypeVar("_Array", FloatArray, ComplexArray)
 
 
 @dataclass(frozen=True)
@@ -358,7 +361,7 @@ def simulate_batch(
     )
 
 
-def _csr_times(matrix: sp.csr_matrix, x: FloatArray, out: FloatArray) -> FloatArray:
+def _csr_times(matrix: sp.csr_matrix, x: _Array, out: _Array) -> _Array:
     """``matrix @ x`` into ``out`` (C-contiguous (rows, k) and (columns, k) arrays): the
     kernel csr_matrix @ calls, so the same sums in the same order."""
     if _CSR_MATVECS is None:
@@ -549,11 +552,11 @@ class _ClosedLoop:
         self.desired: FloatArray | None = None
         if self.scale_term is not None and law.edge_distances_m is not None:
             self.desired = np.asarray(law.edge_distances_m, dtype=float)[:, None]
-        self.positions = np.empty((n, flights), dtype=complex)  # east + i north
-        self.relative = np.empty((m, flights), dtype=complex)  # q_j - q_i per edge
-        self.terms = np.empty((2 * m, flights), dtype=complex)
+        self.positions: ComplexArray = np.empty((n, flights), dtype=np.complex128)  # east + i north
+        self.relative: ComplexArray = np.empty((m, flights), dtype=np.complex128)  # q_j - q_i
+        self.terms: ComplexArray = np.empty((2 * m, flights), dtype=np.complex128)
         self.edge_products = np.empty((4, m, flights))
-        self.u = np.empty((n, flights), dtype=complex)
+        self.u: ComplexArray = np.empty((n, flights), dtype=np.complex128)
         params = law.params
         speed = params.speed_m_s if speeds_m_s is None else speeds_m_s[None, :]
         # Factors on (h . p, h_perp . p): c and k c, as unicycle_command forms them.
@@ -590,7 +593,7 @@ class _ClosedLoop:
             return p[0].reshape(2, 1, 1).copy()
         return np.ascontiguousarray(p.reshape(self.flights, self.n, 2).transpose(2, 1, 0))
 
-    def formation_term(self, state: FloatArray) -> NDArray[np.complex128]:
+    def formation_term(self, state: FloatArray) -> ComplexArray:
         """u (n, B) as east + i north, from the state (3, n, B).
 
         Per directed edge, A_owner,neighbour (q_neighbour - q_owner) as edge_terms
@@ -683,6 +686,6 @@ class _ClosedLoop:
         self.infeasible = infeasible.T
 
 
-def _components(z: NDArray[np.complex128]) -> FloatArray:
+def _components(z: ComplexArray) -> FloatArray:
     """The real and imaginary parts of ``z`` (n, B) as a (2, n, B) view."""
     return np.moveaxis(z.view(float).reshape(*z.shape, 2), -1, 0)
