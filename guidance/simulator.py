@@ -573,6 +573,8 @@ class _ClosedLoop:
         self.u_parts = _components(self.u)  # (2, n, B) view: (east, north)
         shape = (2, n, flights)
         self.heading = np.empty(shape)  # (cos, sin) of the yaw
+        self.direction: FloatArray | None = None  # the last p (2, n, B) or (2, 1, 1) and
+        self.swapped_direction = np.empty(0)  # (north, east) of it
         self.products = np.empty(shape)
         self.formation = np.empty(shape)  # (h . u, h_perp . u)
         self.command = np.empty(shape)  # (v, omega)
@@ -655,7 +657,11 @@ class _ClosedLoop:
         command = self.command
         np.multiply(h, direction, out=prod)
         np.add(prod[0], prod[1], out=command[0])
-        np.multiply(h, direction[::-1], out=prod)
+        if direction is not self.direction:
+            # p is the same for the four stages of a step: swap its components once.
+            self.direction = direction
+            self.swapped_direction = np.ascontiguousarray(direction[::-1])
+        np.multiply(h, self.swapped_direction, out=prod)
         np.subtract(prod[0], prod[1], out=command[1])
         command *= self.direction_gain
         command += term
