@@ -7,9 +7,13 @@ simulate_batch flies B flights at once: initial poses (B, n, 3), and per flight
 a gain scale and a desired speed. Its fixed-step RK4 evaluates the law and (14)
 for every agent of every flight in one pass of array operations, on arrays
 laid out (3, n, B): component, agent, flight. The sums over each agent's edges
-are sparse (m, n) and (n, 2m) products with B contiguous columns, which form
-each edge's term as edge_terms does and accumulate them in the order np.add.at
-does in FormationLaw.formation_term; the law (20)/(21) repeats
+take the positions as complex numbers east + i north, (n, B), through two sparse
+products in scipy's own CSR kernel: an (m, n) difference, exact with its +-1
+entries, and an (n, m) gather whose complex entries are the gain blocks
+[[a, b], [-b, a]] as a - i b (the kernel's complex product forms a rx + b ry and
+a ry - b rx as edge_terms does, with no fused multiply-add, unlike numpy's
+AVX-512 complex multiply), each row listing its directed edges in the order
+np.add.at sums them in FormationLaw.formation_term; the law (20)/(21) repeats
 unicycle_command's operations, in its order, on split components. A flight of
 a batch is therefore bit for bit that flight alone, and bit for bit the RK4 on
 FormationLaw.commands that simulate ran before (tests/guidance/test_simulator_batch.py
@@ -481,15 +485,11 @@ class _LawLoop:
 class _ClosedLoop:
     """The law (2) or (9) with (20) or (21), closed with (14), for B flights at once.
 
-    The state is (3, n, B) [east, north, yaw] and the commands (2, n, B) [v, omega]: agent
-    then flight, so every operation runs over n B contiguous numbers. Inside, a plane
-    vector (east, north) is the complex number east + i north, held (n, B): a gain block
-    [[a, b], [-b, a]] is the product by a - i b, and the projections of (20)-(21) on the
-    heading h = cos + i sin are the product by its conjugate, (h . x) + i (h_perp . x).
-    Each complex product forms the real and imaginary parts with the same multiplications
-    and sums, in the same order, as edge_terms and unicycle_command form the two
-    components, so a stage is about 20 numpy calls instead of 35 (see the module
-    docstring for why the law is restated here and how it stays identical).
+    Arrays are laid out component first, then agent, then flight: state (3, n, B)
+    [east, north, yaw], (east, north) pairs and commands (2, n, B), so every operation
+    runs over n B contiguous numbers. The sums over edges take the positions as complex
+    numbers east + i north, (n, B). See the module docstring for why the law is restated
+    here and how it stays identical.
     """
 
     feedforward: FeedForward | None = None

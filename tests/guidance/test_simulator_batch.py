@@ -175,3 +175,23 @@ def test_the_public_sparse_operator_gives_the_private_kernels_numbers(
     public = simulate_batch(triangle_law, triangle.plan, x0, 10.0, 0.05)
     np.testing.assert_array_equal(public.poses, fast.poses)
     np.testing.assert_array_equal(public.commands, fast.commands)
+
+
+@pytest.mark.parametrize("scaled", [False, True], ids=["gains-in-gather", "per-flight-scales"])
+def test_the_batch_formation_term_is_formation_laws_bit_for_bit(
+    paper_mission: Mission, scaled: bool
+) -> None:
+    # The batch sums edges as complex numbers in scipy's CSR kernel, with the gains in the
+    # gather; this holds it to the real arithmetic of edge_terms and np.add.at exactly
+    # (a fused multiply-add, as numpy's AVX-512 complex product uses, would break it).
+    m = paper_mission
+    law = formation_law(m, design_gains(m.formation, m.graph, norm_bound=m.norm_bound))
+    poses = starts(m, 5, seed=7) * np.array([40.0, 40.0, 1.0])
+    scales = np.array([1.0, 0.5, 1.7, 0.9, 1.3]) if scaled else None
+    loop = simulator_module._ClosedLoop(law, 5, scales, None)
+    u = loop.formation_term(np.ascontiguousarray(poses.transpose(2, 1, 0)))
+    for b in range(5):
+        alone = law if scales is None else replace(law, gains=law.gains.scaled(scales[b]))
+        expected = alone.formation_term(poses[b, :, :2])
+        np.testing.assert_array_equal(u[:, b].real, expected[:, 0])
+        np.testing.assert_array_equal(u[:, b].imag, expected[:, 1])
