@@ -7,9 +7,13 @@ simulate_batch flies B flights at once: initial poses (B, n, 3), and per flight
 a gain scale and a desired speed. Its fixed-step RK4 evaluates the law and (14)
 for every agent of every flight in one pass of array operations, on arrays
 laid out (3, n, B): component, agent, flight. The sums over each agent's edges
-are sparse (m, n) and (n, 2m) products with B contiguous columns, which form
-each edge's term as edge_terms does and accumulate them in the order np.add.at
-does in FormationLaw.formation_term; the law (20)/(21) repeats
+take the positions as complex numbers east + i north, (n, B), through two sparse
+products in scipy's own CSR kernel: an (m, n) difference, exact with its +-1
+entries, and an (n, m) gather whose complex entries are the gain blocks
+[[a, b], [-b, a]] as a - i b (the kernel's complex product forms a rx + b ry and
+a ry - b rx as edge_terms does, with no fused multiply-add, unlike numpy's
+AVX-512 complex multiply), each row listing its directed edges in the order
+np.add.at sums them in FormationLaw.formation_term; the law (20)/(21) repeats
 unicycle_command's operations, in its order, on split components. A flight of
 a batch is therefore bit for bit that flight alone, and bit for bit the RK4 on
 FormationLaw.commands that simulate ran before (tests/guidance/test_simulator_batch.py
@@ -24,6 +28,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -38,8 +43,9 @@ try:
     from scipy.sparse import _sparsetools
 
     _CSR_MATVECS = getattr(_sparsetools, "csr_matvecs", None)
+    _CSR_MATVEC = getattr(_sparsetools, "csr_matvec", None)
 except ImportError:  # a scipy that moved its private kernels
-    _CSR_MATVECS = None
+    _CSR_MATVECS = _CSR_MATVEC = None
 
 from guidance.control_laws import FeedForward, FormationLaw
 from guidance.errors import ShapeError, check_shape
@@ -50,6 +56,8 @@ from guidance.safety import SafetyConfig, filter_fleet
 logger = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
+ComplexArray = NDArray[np.complex128]
+_Array = TypeVar("_Array", FloatArray, ComplexArray)
 
 
 @dataclass(frozen=True)
@@ -357,7 +365,7 @@ def simulate_batch(
     )
 
 
-def _csr_times(matrix: sp.csr_matrix, x: FloatArray, out: FloatArray) -> FloatArray:
+def _csr_times(matrix: sp.csr_matrix, x: _Array, out: _Array) -> _Array:
     """``matrix @ x`` into ``out`` (C-contiguous (rows, k) and (columns, k) arrays): the
     kernel csr_matrix @ calls, so the same sums in the same order."""
     if _CSR_MATVECS is None:
@@ -365,6 +373,12 @@ def _csr_times(matrix: sp.csr_matrix, x: FloatArray, out: FloatArray) -> FloatAr
         return out
     out.fill(0.0)
     rows, columns = matrix.shape
+    if x.shape[1] == 1 and _CSR_MATVEC is not None:
+        # One column (one flight) as the operator takes it: the vector kernel, twice as fast.
+        _CSR_MATVEC(
+            rows, columns, matrix.indptr, matrix.indices, matrix.data, x.ravel(), out.ravel()
+        )
+        return out
     _CSR_MATVECS(
         rows, columns, x.shape[1], matrix.indptr, matrix.indices, matrix.data,
         x.ravel(), out.ravel(),
@@ -471,11 +485,11 @@ class _LawLoop:
 class _ClosedLoop:
     """The law (2) or (9) with (20) or (21), closed with (14), for B flights at once.
 
-    Arrays are laid out component first, then agent, then flight: state
-    (3, n, B) [east, north, yaw], (east, north) pairs and commands (2, n, B),
-    so every operation runs over n B contiguous numbers; the sums over edges
-    take positions as (n, 2B). See the module
-    docstring for why the law is restated here and how it stays identical.
+    Arrays are laid out component first, then agent, then flight: state (3, n, B)
+    [east, north, yaw], (east, north) pairs and commands (2, n, B), so every operation
+    runs over n B contiguous numbers. The sums over edges take the positions as complex
+    numbers east + i north, (n, B). See the module docstring for why the law is restated
+    here and how it stays identical.
     """
 
     feedforward: FeedForward | None = None
@@ -497,35 +511,52 @@ class _ClosedLoop:
         owner, neighbour, blocks = law.gains.directed_blocks()
         m = owner.shape[0] // 2
         self.n = n
-        self.m = m
         self.flights = flights
         self.params = law.params
         # directed_blocks lists each edge (i, j), i < j, as i -> j with [[a, b], [-b, a]],
         # then as j -> i with the transpose; the relative position flips sign.
-        a = blocks[:m, 0, 0][:, None]
-        b = blocks[:m, 0, 1][:, None]
+        a = blocks[:m, 0, 0]
+        b = blocks[:m, 0, 1]
+        # q_j - q_i per edge: -1 and +1 in each row, so the product is the exact difference.
+        self.difference = sp.csr_matrix(
+            (
+                np.tile([-1.0 + 0j, 1.0 + 0j], m),
+                (np.repeat(np.arange(m), 2), np.stack([owner[:m], neighbour[:m]], 1).reshape(-1)),
+            ),
+            shape=(m, n),
+        )
+        self.difference.sort_indices()
+        # u_i sums its directed edges' terms in directed-edge order (as np.add.at): row i of
+        # the gather lists them in that order (not by column), which the kernel keeps.
+        order = np.argsort(owner, kind="stable")
+        self.folded = gain_scales is None and law.params.scale_term is None
+        if self.folded:
+            # The gather applies the gains itself: i -> j is (a - i b) r, and j -> i, the
+            # transpose on -r, is (-a - i b) r, with the products edge_terms forms.
+            data = np.concatenate([a - 1j * b, -a - 1j * b])
+            columns = np.concatenate([np.arange(m), np.arange(m)])
+        else:
+            data = np.ones(2 * m, dtype=complex)
+            columns = np.arange(2 * m)
+        self.gather = sp.csr_matrix(
+            (data[order], columns[order], np.searchsorted(owner[order], np.arange(n + 1))),
+            shape=(n, m if self.folded else 2 * m),
+        )
+        a, b = a[:, None], b[:, None]
         if gain_scales is not None:
             # What EdgeGains.scaled computes: a * s and b * s.
             a = a * gain_scales[None, :]
             b = b * gain_scales[None, :]
         self.a, self.b, self.minus_b = a, b, -b
-        # q_j - q_i per edge: -1 and +1 in each row, so the product is the exact difference.
-        pairs = np.stack([owner[:m], neighbour[:m]], axis=1).reshape(-1)
-        self.difference = sp.csr_matrix(
-            (np.tile([-1.0, 1.0], m), (np.repeat(np.arange(m), 2), pairs)), shape=(m, n)
-        )
-        # u_i = the sum of its directed edges' terms, in directed-edge order (as np.add.at).
-        self.gather = sp.csr_matrix((np.ones(2 * m), (owner, np.arange(2 * m))), shape=(n, 2 * m))
-        self.gather.sort_indices()
         self.scale_term = law.params.scale_term
         self.desired: FloatArray | None = None
         if self.scale_term is not None and law.edge_distances_m is not None:
             self.desired = np.asarray(law.edge_distances_m, dtype=float)[:, None]
-        self.terms = np.empty((2 * m, 2 * flights))
-        self.relative = np.empty((m, 2 * flights))  # q_j - q_i per edge, (m, 2B)
-        self.gathered = np.empty((n, 2 * flights))  # u as (n, 2B)
+        self.positions: ComplexArray = np.empty((n, flights), dtype=np.complex128)  # east + i north
+        self.relative: ComplexArray = np.empty((m, flights), dtype=np.complex128)  # q_j - q_i
+        self.terms: ComplexArray = np.empty((2 * m, flights), dtype=np.complex128)
         self.edge_products = np.empty((4, m, flights))
-        self.positions = np.empty((n, 2, flights))
+        self.u: ComplexArray = np.empty((n, flights), dtype=np.complex128)
         params = law.params
         speed = params.speed_m_s if speeds_m_s is None else speeds_m_s[None, :]
         # Factors on (h . p, h_perp . p): c and k c, as unicycle_command forms them.
@@ -539,9 +570,11 @@ class _ClosedLoop:
         self.term_high = -self.term_low
         self.command_low = np.array([limits.v_min_m_s, -limits.omega_max_rad_s]).reshape(2, 1, 1)
         self.command_high = np.array([limits.v_max_m_s, limits.omega_max_rad_s]).reshape(2, 1, 1)
+        self.u_parts = _components(self.u)  # (2, n, B) view: (east, north)
         shape = (2, n, flights)
-        self.u = np.empty(shape)
         self.heading = np.empty(shape)  # (cos, sin) of the yaw
+        self.direction: FloatArray | None = None  # the last p (2, n, B) or (2, 1, 1) and
+        self.swapped_direction = np.empty(0)  # (north, east) of it
         self.products = np.empty(shape)
         self.formation = np.empty(shape)  # (h . u, h_perp . u)
         self.command = np.empty(shape)  # (v, omega)
@@ -562,24 +595,27 @@ class _ClosedLoop:
             return p[0].reshape(2, 1, 1).copy()
         return np.ascontiguousarray(p.reshape(self.flights, self.n, 2).transpose(2, 1, 0))
 
-    def formation_term(self, state: FloatArray) -> FloatArray:
-        """u (2, n, B) [east, north], from the state (3, n, B).
+    def formation_term(self, state: FloatArray) -> ComplexArray:
+        """u (n, B) as east + i north, from the state (3, n, B).
 
         Per directed edge, A_owner,neighbour (q_neighbour - q_owner) as edge_terms
-        computes it, both directions from one set of products: for i -> j,
-        (a rx + b ry, a ry - b rx); for j -> i, (b ry - a rx, -b rx - a ry).
+        computes it: (a - i b)(rx + i ry) = (a rx + b ry) + i (a ry - b rx).
         """
-        m, b = self.m, self.flights
-        np.copyto(self.positions, state[:2].transpose(1, 0, 2))
-        relative = _csr_times(self.difference, self.positions.reshape(self.n, 2 * b), self.relative)
-        rx, ry = relative[:, :b], relative[:, b:]
+        z = self.positions
+        np.copyto(z.real, state[0])
+        np.copyto(z.imag, state[1])
+        relative = _csr_times(self.difference, z, self.relative)
+        if self.folded:
+            return _csr_times(self.gather, relative, self.u)
+        m = self.relative.shape[0]
+        rx, ry = relative.real, relative.imag
         p1, p2, p3, p4 = self.edge_products
         np.multiply(self.a, rx, out=p1)
         np.multiply(self.b, ry, out=p2)
         np.multiply(self.minus_b, rx, out=p3)  # -b rx
         np.multiply(self.a, ry, out=p4)
         t = self.terms
-        fwd_x, fwd_y, rev_x, rev_y = t[:m, :b], t[:m, b:], t[m:, :b], t[m:, b:]
+        fwd_x, fwd_y, rev_x, rev_y = t[:m].real, t[:m].imag, t[m:].real, t[m:].imag
         np.add(p1, p2, out=fwd_x)
         np.add(p3, p4, out=fwd_y)
         np.subtract(p2, p1, out=rev_x)
@@ -592,9 +628,7 @@ class _ClosedLoop:
             fwd_y += p2
             rev_x -= p1
             rev_y -= p2
-        gathered = _csr_times(self.gather, t, self.gathered)
-        np.copyto(self.u, gathered.reshape(self.n, 2, b).transpose(1, 0, 2))
-        return self.u
+        return _csr_times(self.gather, t, self.u)
 
     def rates(self, state: FloatArray, direction: FloatArray, out: FloatArray) -> None:
         """(14) under the law: d/dt of the state (3, n, B) into ``out``; keeps the commands.
@@ -603,7 +637,8 @@ class _ClosedLoop:
         unicycle_command's, on (east, north) pairs held along axis 0: h = (c, s),
         h . x = c x_e + s x_n and h_perp . x = c x_n - s x_e.
         """
-        u = self.formation_term(state)
+        self.formation_term(state)
+        u = self.u_parts
         h = self.heading
         np.cos(state[2], out=h[0])
         np.sin(state[2], out=h[1])
@@ -622,7 +657,11 @@ class _ClosedLoop:
         command = self.command
         np.multiply(h, direction, out=prod)
         np.add(prod[0], prod[1], out=command[0])
-        np.multiply(h, direction[::-1], out=prod)
+        if direction is not self.direction:
+            # p is the same for the four stages of a step: swap its components once.
+            self.direction = direction
+            self.swapped_direction = np.ascontiguousarray(direction[::-1])
+        np.multiply(h, self.swapped_direction, out=prod)
         np.subtract(prod[0], prod[1], out=command[1])
         command *= self.direction_gain
         command += term
@@ -632,7 +671,7 @@ class _ClosedLoop:
         if self.safety is not None:
             self._filter(state, command)
         np.multiply(command[0], h, out=out[:2])
-        out[2] = command[1]
+        np.copyto(out[2], command[1])
 
     def _filter(self, state: FloatArray, command: FloatArray) -> None:
         """The safety filter on ``command`` (2, n, B), in place; the others' speeds are
@@ -651,3 +690,8 @@ class _ClosedLoop:
         np.copyto(command, filtered.transpose(2, 1, 0))
         self.flown_speed = command[0].copy()
         self.infeasible = infeasible.T
+
+
+def _components(z: ComplexArray) -> FloatArray:
+    """The real and imaginary parts of ``z`` (n, B) as a (2, n, B) view."""
+    return np.moveaxis(z.view(float).reshape(*z.shape, 2), -1, 0)
