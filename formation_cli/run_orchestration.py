@@ -74,6 +74,12 @@ from mavlink_bridge.wire.signing import SigningConfig, current_signing_timestamp
 
 logger = logging.getLogger(__name__)
 
+REALTIME_SITL_SLACK_S = 600.0
+"""Simulated time a free-running SITL may fly past the mission's duration before it stops
+by itself (the run stops it first; this only bounds one left orphaned), s. A restarted SITL
+flies on while the run selects the steering mode: under load that took 14 s of wall time,
+112 s of simulated time at 8x, past the 60 s this used to be."""
+
 FloatArray = NDArray[np.float64]
 T = TypeVar("T")
 
@@ -796,9 +802,12 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
                 settings.speedup,
                 out / "tlogs",
                 settings.adsb_rate_hz,
-                # realtime: the run stops it, this bounds an orphaned SITL; lockstep: it
-                # stops itself at the duration (or at convergence plus the margin)
-                settings.duration_s + (60.0 if settings.clock == "realtime" else 0.0),
+                # realtime: the run stops it, this bounds an orphaned SITL (with room for
+                # a restarted one that keeps flying while the run selects its modes on a
+                # loaded machine); lockstep: it stops itself at the duration (or at
+                # convergence plus the margin)
+                settings.duration_s
+                + (REALTIME_SITL_SLACK_S if settings.clock == "realtime" else 0.0),
                 gcs,
                 settings.clock,
                 settings.margin_s
