@@ -74,11 +74,13 @@ from mavlink_bridge.wire.signing import SigningConfig, current_signing_timestamp
 
 logger = logging.getLogger(__name__)
 
+MODE_SELECT_DRAIN_S = 0.2
+"""Wall time the ground station reads answers between two rounds of DO_SET_MODE, s."""
 REALTIME_SITL_SLACK_S = 600.0
 """Simulated time a free-running SITL may fly past the mission's duration before it stops
 by itself (the run stops it first; this only bounds one left orphaned), s. A restarted SITL
-flies on while the run selects the steering mode: under load that took 14 s of wall time,
-112 s of simulated time at 8x, past the 60 s this used to be."""
+flies on while the run selects the steering mode (which took 14 s of wall time, 112 s of
+simulated time at 8x, past the 60 s this used to be, while its reading never stopped)."""
 
 FloatArray = NDArray[np.float64]
 T = TypeVar("T")
@@ -689,8 +691,11 @@ def select_steering_mode(
         while not selector.done and time.monotonic() < deadline:
             for packet in selector.poll(time.monotonic()):
                 sock.sendto(packet, gcs)
+            # Drain what came (the router mirrors all telemetry here, so there is always
+            # more: stop once every aircraft accepted, and go back to resending in time).
+            resend_at = time.monotonic() + MODE_SELECT_DRAIN_S
             with contextlib.suppress(TimeoutError, ConnectionRefusedError):
-                while True:  # drain: the router mirrors all telemetry here
+                while not selector.done and time.monotonic() < resend_at:
                     data, sender = sock.recvfrom(65536)
                     if sender[:2] == gcs:
                         selector.receive(data)
