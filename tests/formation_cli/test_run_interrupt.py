@@ -41,6 +41,12 @@ def test_ctrl_c_stops_every_process_and_writes_the_run(tmp_path: Path) -> None:
                 str(tmp_path / "runs"),
                 "--speedup",
                 "10",
+                # Long enough that the run cannot end by itself before the Ctrl-C: on busy
+                # cores the lockstep run converged and stopped (exit 0) before the test,
+                # starved of CPU, got to send it.
+                "--duration-s",
+                "100000",
+                "--no-stop-at-convergence",
                 "--cache-dir",
                 str(REPO / ".formation-cache" / "gains"),
             ],
