@@ -57,13 +57,15 @@ def test_ctrl_c_stops_every_process_and_writes_the_run(tmp_path: Path) -> None:
             env={**os.environ, "PYTHONPATH": str(REPO)},
         )
         try:
-            deadline = time.monotonic() + 90.0
+            # The run itself allows its guides 90 s to load, the SITL 60 s to be ready and
+            # the guides 60 s to steer: on busy cores the first progress line can come late.
+            deadline = time.monotonic() + 300.0
             while "formation error" not in stderr_path.read_text():
                 assert time.monotonic() < deadline, stderr_path.read_text()[-2000:]
                 assert process.poll() is None, stderr_path.read_text()[-2000:]
                 time.sleep(0.2)
             process.send_signal(signal.SIGINT)
-            stdout, _ = process.communicate(timeout=60)
+            stdout, _ = process.communicate(timeout=180)
         finally:
             if process.poll() is None:
                 process.kill()
