@@ -298,6 +298,13 @@ class _Section:
     def has(self, name: str) -> bool:
         return name in self.data and self.data[name] is not None
 
+    def absent(self, name: str) -> bool:
+        """True when an optional key is missing or null (it then counts as read)."""
+        if self.has(name):
+            return False
+        self.used.add(name)
+        return True
+
     def raw(self, name: str) -> Any:
         if name not in self.data:
             self.fail(self.key(name), "missing" + self._misspelling_hint(name))
@@ -636,8 +643,7 @@ def parse_mission(data: Any, source: str) -> Mission:
 
 def _member_loss(guidance: _Section) -> MemberLossConfig | None:
     """``guidance.member_loss: {after_s}``: absent or null leaves it off."""
-    if not guidance.has("member_loss"):
-        guidance.used.add("member_loss")
+    if guidance.absent("member_loss"):
         return None
     section = guidance.section("member_loss")
     after = section.number("after_s", positive=True)
@@ -686,8 +692,7 @@ def _orientation(guidance: _Section) -> OrientationTerm | None:
     flying ``heading_deg`` (or a route leg) with heading psi holds q* rotated from +x to
     psi; for heading_deg 90 (east) the positions are ENU as written.
     """
-    if not guidance.has("orientation"):
-        guidance.used.add("orientation")
+    if guidance.absent("orientation"):
         return None
     section = guidance.section("orientation")
     gain = section.number("gain_per_s", positive=True)
@@ -949,8 +954,7 @@ def _aircraft(section: _Section, n: int) -> AircraftConfig:
 def _altitude_layers(section: _Section, n: int, base_msl_m: float) -> tuple[float, ...] | None:
     """``aircraft.altitude_layers_m``: ``{spacing_m: s}`` puts agent i at altitude_msl_m +
     i s; a list gives each agent's altitude above mean sea level, agent order."""
-    if not section.has("altitude_layers_m"):
-        section.used.add("altitude_layers_m")
+    if section.absent("altitude_layers_m"):
         return None
     raw = section.raw("altitude_layers_m")
     key = section.key("altitude_layers_m")
@@ -1031,8 +1035,7 @@ def _links(section: _Section, source: str, agent_count: int) -> LinksConfig:
 
 
 def _percent(section: _Section, name: str, default: float = 0.0) -> float:
-    if not section.has(name):
-        section.used.add(name)
+    if section.absent(name):
         return default
     value = section.number(name)
     if not 0.0 <= value <= 100.0:
@@ -1041,8 +1044,7 @@ def _percent(section: _Section, name: str, default: float = 0.0) -> float:
 
 
 def _non_negative(section: _Section, name: str) -> float:
-    if not section.has(name):
-        section.used.add(name)
+    if section.absent(name):
         return 0.0
     value = section.number(name)
     if value < 0:

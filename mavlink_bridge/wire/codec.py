@@ -38,7 +38,6 @@ _HEADER = struct.Struct("<BBBBBBBHB")
 def _crc_table() -> tuple[int, ...]:
     table = []
     for byte in range(256):
-        crc = 0
         tmp = byte
         tmp ^= tmp << 4
         tmp &= 0xFF
@@ -63,6 +62,17 @@ crc16: Callable[[bytes | bytearray, int], int] = _mcrf4xx if _mcrf4xx is not Non
 """X.25 / CRC-16/MCRF4XX of bytes continued from a CRC (start with 0xFFFF), as MAVLink
 computes it: ``fastcrc`` (the C extension pymavlink uses when it is installed), else the
 table."""
+
+
+def frame_crc(data: bytes | bytearray, start: int, end: int, crc_extra: bytes) -> int:
+    """The CRC of the MAVLink frame starting at ``data[start]`` whose CRC field sits at
+    ``end``: over the bytes after the start marker, then the message's CRC_EXTRA byte."""
+    return crc16(crc_extra, crc16(data[start + 1 : end], 0xFFFF))
+
+
+def stored_crc(data: bytes | bytearray, end: int) -> int:
+    """The CRC field of a frame at ``data[end]`` (little-endian)."""
+    return data[end] | (data[end + 1] << 8)
 
 
 @dataclass(frozen=True)
@@ -188,7 +198,7 @@ def pack_message(encoder: mavlink.MAVLink, message: Message) -> bytes:
         )
         + payload
     )
-    crc = crc16(layout.crc_extra, crc16(packet[1:], 0xFFFF))
+    crc = frame_crc(packet, 0, len(packet), layout.crc_extra)
     return packet + bytes((crc & 0xFF, crc >> 8))
 
 
@@ -213,10 +223,8 @@ def decode_packet(parser: mavlink.MAVLink, packet: bytes | bytearray) -> Message
     layout = _layout_of(message_id)
     if layout is None or n != end + 2 + signature_len:
         return parser.decode(bytearray(packet))
-    crc = packet[end] | (packet[end + 1] << 8)
-    if crc != crc16(layout.crc_extra, crc16(packet[1:end], 0xFFFF)) and not (
-        mavlink.MAVLINK_IGNORE_CRC
-    ):
+    crc = stored_crc(packet, end)
+    if crc != frame_crc(packet, 0, end, layout.crc_extra) and not (mavlink.MAVLINK_IGNORE_CRC):
         return parser.decode(bytearray(packet))  # raises pymavlink's own MAVError
     if signature_len:
         parser.signing.sig_count += 1

@@ -21,7 +21,7 @@ from enum import Enum
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavlink_bridge.wire.codec import crc16, decode_packet
+from mavlink_bridge.wire.codec import decode_packet, frame_crc, stored_crc
 from mavlink_bridge.wire.signing import UNSIGNED_ALLOWED_MESSAGE_IDS, SignatureVerifier
 
 V1_MARKER = 0xFE
@@ -228,8 +228,7 @@ def _check_crc(packet: bytes) -> DropReason | None:
         return DropReason.UNKNOWN_MESSAGE
     header = 10 if packet[0] == V2_MARKER else 6
     end = header + packet[1]
-    crc = crc16(bytes((message_type.crc_extra,)), crc16(packet[1:end], 0xFFFF))
-    if crc != packet[end] | (packet[end + 1] << 8):
+    if frame_crc(packet, 0, end, bytes((message_type.crc_extra,))) != stored_crc(packet, end):
         return DropReason.BAD_PACKET
     return None
 

@@ -96,7 +96,6 @@ class UdpPeer:
         """Datagrams dropped: from another sender than the fixed remote, or holding no
         valid packet from another sender than the pinned peer."""
         self._logged = False
-        self._selector = PeerSelector(signing=False)
 
     def admit(
         self, sender: Address, data: bytes, is_valid: Callable[[bytes], bool] = holds_valid_packet
@@ -120,14 +119,12 @@ class UdpPeer:
                     else "no valid MAVLink packet in it",
                 )
             return False
-        previous = self.peer
-        # The same pinning rule as an aircraft's port, without signing (the link verifies).
-        self._selector.admit(sender, [data], verified=0)
-        self.peer = self._selector.peer
-        if previous is not None:
+        # PeerSelector's rule without signing (the link verifies signatures itself).
+        if self.peer is not None:
             logger.info(
-                "%s: peer %s:%d replaced by %s:%d", self.name, *previous, sender[0], sender[1]
+                "%s: peer %s:%d replaced by %s:%d", self.name, *self.peer, sender[0], sender[1]
             )
         else:
             logger.info("%s: peer %s:%d", self.name, sender[0], sender[1])
+        self.peer = sender
         return True

@@ -27,7 +27,7 @@ from typing import BinaryIO
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mavlink_bridge.errors import MavlinkBridgeError
-from mavlink_bridge.wire.codec import crc16
+from mavlink_bridge.wire.codec import frame_crc, stored_crc
 
 logger = logging.getLogger(__name__)
 
@@ -210,8 +210,7 @@ def _check_record(data: bytes, offset: int, recent_us: int | None) -> tuple[int,
             return f"unknown message id {message_id}"
         return (timestamp_us, _STAMP.size + length)
     crc_end = start + header + payload
-    crc = crc16(bytes((spec.crc_extra,)), crc16(data[start + 1 : crc_end], 0xFFFF))
-    if crc != (data[crc_end] | (data[crc_end + 1] << 8)):
+    if frame_crc(data, start, crc_end, bytes((spec.crc_extra,))) != stored_crc(data, crc_end):
         return f"bad CRC in message id {message_id}"
     return (timestamp_us, _STAMP.size + length)
 
