@@ -245,7 +245,7 @@ def test_recording_script_records_a_flight_the_report_reads(tmp_path: Path) -> N
             "--duration-s",
             "12",
             "--speedup",
-            "20",
+            "4",
         ],
         cwd=ROOT,
         capture_output=True,
@@ -259,7 +259,17 @@ def test_recording_script_records_a_flight_the_report_reads(tmp_path: Path) -> N
     assert metrics["tlog_damage"] == [] and metrics["agents"] == 6
     assert metrics["duration_s"] > 10.0
     assert metrics["steered_fraction"] > 0.5
-    assert metrics["turn_rate_tracking_rms_rad_s"] < 0.05
+    # The script steers on the simulated clock from a thread beside the runner's, so how
+    # late its banks land depends on the machine (0.036-0.040 rad/s quiet or busy at
+    # speedup 4 or 20, 0.053 once in CI at 20). Commands paired with the wrong aircraft,
+    # sample or sign, or an autopilot that ignored them, give at least the commanded
+    # rate's own rms (0.063 rad/s; 0.115 with the sign flipped).
+    flown = flight_series(
+        decode_flight_log(sorted(out.glob("*.tlog"))), load_mission(out / "mission.yaml")
+    )
+    commanded = flown.commanded_turn_rate_enu_rad_s
+    commanded_rms = float(np.sqrt(np.nanmean(commanded**2)))
+    assert metrics["turn_rate_tracking_rms_rad_s"] < 0.8 * commanded_rms
 
 
 def test_from_guided_starts_when_the_last_aircraft_entered_guided(mission: Mission) -> None:
