@@ -702,6 +702,8 @@ class AutopilotClock:
         rebooted = self._latest is not None and autopilot_s < self._latest[0] - REBOOT_BACKSTEP_S
         if rebooted:
             self._anchor = None
+        elif self._latest is not None and autopilot_s < self._latest[0]:
+            return False  # late or reordered: it says nothing newer of the clock
         if self._anchor is None:
             self._anchor = (autopilot_s, local_s)
         self._latest = (autopilot_s, local_s)

@@ -112,6 +112,10 @@ LATENCY_SAMPLES = 5
 """The latency compensated is the median of this many latest samples."""
 MAX_LATENCY_SAMPLE_S = 10.0
 """A latency sample beyond this (or negative) is not one (a reboot in between), s."""
+DECISION_GRACE_PERIODS = 0.5
+"""A decision of a running grid due this many periods ago with no fresher own position in
+is taken when another time-stamped packet arrives (on the latest own state, predicted): a
+lost or late position does not skip a tick."""
 SEQ_LOOKUP_WINDOW = 32
 """How far in sequence numbers an ADSB_VEHICLE is matched to a time-stamped packet."""
 STREAM_RETRY_S = 2.0
@@ -643,6 +647,8 @@ class GuidanceLink:
             if self.clock.observe(boot_s, local_s) and before_s is not None:
                 self._on_reboot(before_s, boot_s, local_s, out)
             self._seq_seen[message.get_seq()] = (boot_s, self.clock.latest_autopilot_s or boot_s)
+            if kind != "GLOBAL_POSITION_INT":
+                self._tick_without_position(boot_s, out)
         elif self.clock.latest_autopilot_s is not None:
             self._seq_seen[message.get_seq()] = (None, self.clock.latest_autopilot_s)
         if kind == "HEARTBEAT":
@@ -865,6 +871,9 @@ class GuidanceLink:
         rate = self.config.telemetry_rate_hz
         wanted = [(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, rate)]
         wanted.append((mavlink.MAVLINK_MSG_ID_VFR_HUD, rate / 2.0))
+        # Stamped on the autopilot's clock: a tick whose own position is lost or late is
+        # taken when one of these arrives (_tick_without_position).
+        wanted.append((mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, rate))
         if self.config.profile == "px4":
             wanted.append((mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, rate))
         for message_id, hz in wanted:
@@ -1044,6 +1053,26 @@ class GuidanceLink:
             self._decide(state.time_s, out)
             if self.phase is LinkPhase.STEERING:
                 self._probe_latency(state.time_s, out)
+
+    def _tick_without_position(self, now_s: float, out: LinkOutput) -> None:
+        """A tick of the running grid whose own position is lost or late (a jittered stream
+        brings a fresher one less often than its rate), due ``DECISION_GRACE_PERIODS`` ago
+        by another time-stamped packet of the autopilot (stamped ``now_s``): decided on the
+        latest own state, predicted to it. Triggered by arrivals, not the local clock, so
+        lockstep and in-memory runs stay the same. A grid long overdue (steering resumed, a
+        gap) waits for a fresh position instead."""
+        own = self.node.own
+        if (
+            self.phase not in (LinkPhase.STEERING, LinkPhase.ENGAGE)
+            or own is None
+            or not 0.0 < now_s - own.time_s <= self.node.config.own_state_timeout_s
+        ):
+            return
+        period_s = self.node.config.period_s
+        if self.node.due(now_s - DECISION_GRACE_PERIODS * period_s) and not self.node.due(
+            now_s - (1.0 + DECISION_GRACE_PERIODS) * period_s
+        ):
+            self._decide(now_s, out)
 
     def _decide(self, now_s: float, out: LinkOutput) -> None:
         if self._finish_from_local_s is not None:

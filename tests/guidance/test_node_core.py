@@ -331,6 +331,18 @@ def test_after_a_clock_restart_the_new_clock_is_taken_at_once(
     assert node.tick(4.15) is None and node.tick(4.2) is not None  # the grid on the new clock
 
 
+def test_a_late_report_does_not_set_the_autopilot_clock_back() -> None:
+    """The bug of issue 15: the clock followed the last report to arrive, so a report that
+    a jittery link delivered late (200 ms here) set it back, and ticks taken on it fell
+    behind the own states."""
+    clock = AutopilotClock()
+    for k in range(50):
+        clock.observe(100.0 + 0.1 * k, 10.0 + 0.1 * k)
+    assert not clock.observe(104.7, 14.95)  # late, not a reboot
+    assert clock.latest_autopilot_s == pytest.approx(104.9)
+    assert clock.now(15.0) == pytest.approx(105.0, abs=0.01)
+
+
 def test_autopilot_clock_reports_a_reboot_and_starts_again() -> None:
     clock = AutopilotClock()
     assert not any(clock.observe(800.0 + 0.1 * k, 10.0 + 0.1 * k) for k in range(50))

@@ -316,3 +316,31 @@ def test_autopilot_version_is_asked_once_and_logged(caplog: pytest.LogCaptureFix
     asks = [m for m in loop.sent if getattr(m, "command", None) == 512]
     assert len(asks) == 1 and asks[0].param1 == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
     assert "autopilot version 4.5.7 (official)" in caplog.text
+
+
+def test_lost_own_positions_do_not_skip_decisions() -> None:
+    """The bug of issue 15: only an arriving own position triggered a decision, so every
+    position lost (50 % loss) or overtaken (1 s +- 200 ms of jitter) skipped a tick, and the
+    node decided about 7 times a second instead of 10. A tick of the running grid is now
+    taken when another packet stamped on the autopilot's clock (SYSTEM_TIME) arrives, from
+    the latest own state predicted to it."""
+    loop = _loop()
+    loop.run_for(5.0)
+    assert loop.link.phase is LinkPhase.STEERING
+    receive = loop.link.receive
+    parser = mavlink.MAVLink(None)
+
+    def without_positions(data: bytes, local_s: float) -> LinkOutput:
+        message = parser.decode(bytearray(data))
+        if message.get_type() == "GLOBAL_POSITION_INT":
+            return LinkOutput()  # lost on the way
+        return receive(data, local_s)
+
+    loop.link.receive = without_positions  # type: ignore[method-assign]
+    mark = len(loop.sent)
+    last_own = loop.link.node.own
+    loop.run_for(0.6)  # well inside the 1 s own-state timeout
+    assert loop.link.node.own is last_own
+    # The 10 Hz grid went on: 6 ticks in 0.6 s (5 or more, whatever the phase of the grid).
+    assert loop.count("SET_ATTITUDE_TARGET", mark) >= 5
+    assert loop.harness.endpoints[0].failsafe_active is False
