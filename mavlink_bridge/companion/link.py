@@ -35,10 +35,12 @@ engaged (named), parameters missing, and packets that failed signing by cause (a
 key, unsigned while signing, stale) or that were signed while the link has no key.
 
 Delay and loss (docs/robustness.md): only the freshest own position (by time_boot_ms)
-triggers a decision; an ADSB_VEHICLE is dated by the time-stamped packet nearest to it in
-the autopilot's sequence numbers; a TIMESYNC request every ``LATENCY_PROBE_PERIOD_S``
-carries the autopilot time of the state decided on, and its answer gives the command
-latency on the autopilot's clock alone, which the node compensates by prediction.
+triggers a decision, and a tick whose position is lost or late is taken when a fresher
+SYSTEM_TIME arrives (on the latest own state, predicted); an ADSB_VEHICLE is dated by
+the time-stamped packet nearest to it in the autopilot's sequence numbers; a TIMESYNC
+request every ``LATENCY_PROBE_PERIOD_S`` carries the autopilot time of the state decided
+on, and its answer gives the command latency on the autopilot's clock alone, which the
+node compensates by prediction.
 """
 
 from __future__ import annotations
