@@ -41,7 +41,7 @@ from guidance.gain_cache import designed_gains  # noqa: E402
 from guidance.metrics import CONVERGENCE_FRACTION, convergence_time_s  # noqa: E402
 from guidance.mission import BurstLoss, LinkFault, LinksConfig, load_mission  # noqa: E402
 from mavlink_bridge.logs.flight_log import decode_flight_log  # noqa: E402
-from mavlink_bridge.network.memory import MemoryNetwork  # noqa: E402
+from mavlink_bridge.network.memory import Destination, MemoryNetwork  # noqa: E402
 from mavlink_bridge.wire.tlog import read_tlog  # noqa: E402
 
 logger = logging.getLogger("bench_faults")
@@ -117,15 +117,34 @@ def _packets(path: Path, source: tuple[int, int] | None, exclude: tuple[int, int
     return count
 
 
+def _intact_in_flight(network: MemoryNetwork, destination: Destination, agent: int) -> int:
+    """Datagrams still in flight that their receiver will accept: a corrupted one is lost
+    already (the faults counted it as corrupted when it was sent)."""
+    count = 0
+    for datagram in network.datagrams_in_flight(destination, agent):
+        parser = mavlink.MAVLink(None)
+        parser.robust_parsing = True
+        try:
+            messages = parser.parse_buffer(bytearray(datagram)) or []
+        except mavlink.MAVError:
+            continue
+        count += bool(messages) and all(m.get_type() != "BAD_DATA" for m in messages)
+    return count
+
+
 def missing_packets(network: MemoryNetwork, tlogs: Path, agents: int) -> int:
-    """Packets in a sender's tlog that the receiver's lacks, less those still in flight."""
+    """Packets in a sender's tlog that the receiver's lacks, less those still in flight
+    that will arrive intact."""
     missing = 0
     for i in range(agents):
         autopilot = (i + 1, mavlink.MAV_COMP_ID_AUTOPILOT1)
         endpoint, guide = tlogs / f"sysid{i + 1}.tlog", tlogs / f"guide-agent{i}.tlog"
         down = _packets(endpoint, autopilot, None) - _packets(guide, autopilot, None)
         up = _packets(guide, None, autopilot) - _packets(endpoint, None, autopilot)
-        missing += down - network.in_flight("link", i) + up - network.in_flight("endpoint", i)
+        in_flight = _intact_in_flight(network, "link", i) + _intact_in_flight(
+            network, "endpoint", i
+        )
+        missing += down + up - in_flight
     return missing
 
 

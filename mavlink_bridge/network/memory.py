@@ -146,7 +146,12 @@ class MemoryNetwork:
 
     def in_flight(self, destination: Destination, agent: int) -> int:
         """Datagrams sent towards ``destination`` of ``agent`` that have not arrived yet."""
-        return sum(1 for d in self._queue if d.destination == destination and d.agent == agent)
+        return len(self.datagrams_in_flight(destination, agent))
+
+    def datagrams_in_flight(self, destination: Destination, agent: int) -> list[bytes]:
+        """The datagrams :meth:`in_flight` counts, as they will arrive (corrupted ones
+        included)."""
+        return [d.data for d in self._queue if d.destination == destination and d.agent == agent]
 
     # -- the network ----------------------------------------------------------------------
     def _send(

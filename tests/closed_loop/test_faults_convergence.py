@@ -21,21 +21,31 @@ from bench_faults import fly_row  # noqa: E402
 
 @pytest.mark.slow
 def test_the_triangle_converges_at_50_percent_loss() -> None:
-    """It reaches 1 % at 95 s and stays within 2.2 % after (never below 1 % before);
-    issue 15's 2 % is not quite reached."""
+    """Issue 15's target: it first reaches 1 % at 54.5 s and stays within 1.64 % after
+    (before the fixes it swung between 3.7 and 9 %)."""
     row = fly_row("loss-50", 150.0)
     assert row.error is None
     assert row.first_below_s is not None and row.first_below_s < 110.0
-    assert row.worst_after_percent is not None and row.worst_after_percent < 2.5
+    assert row.worst_after_percent is not None and row.worst_after_percent < 2.0
     assert row.failsafe_s == 0.0
     assert row.missing == row.dropped > 0
 
 
 @pytest.mark.slow
 def test_the_triangle_converges_at_1_s_delay_with_20_percent_jitter() -> None:
-    """Issue 15's target (below 2 % after convergence) is not reached yet: the error
-    first reaches 1 % at 76 s and stays within 2.8 % after (12-24 % before)."""
+    """Issue 15's target (below 2 % after convergence) is not quite reached: the error
+    first reaches 1 % at 73.7 s and stays within 2.06 % after (12-24 % before)."""
     row = fly_row("delay-1000", 150.0)
     assert row.error is None
-    assert row.late_worst_percent < 3.0
+    assert row.first_below_s is not None and row.first_below_s < 110.0
+    assert row.late_worst_percent < 2.5
     assert row.failsafe_s == 0.0 and row.missing == 0
+
+
+@pytest.mark.slow
+def test_every_corrupted_datagram_is_found_missing() -> None:
+    """The accounting of the corruption row: each flipped datagram is rejected by CRC and
+    nothing else is lost (one of them is still in flight when the run ends)."""
+    row = fly_row("corrupt-5", 150.0)
+    assert row.error is None and row.failsafe_s == 0.0
+    assert row.dropped == 0 and row.missing == row.corrupted > 0
