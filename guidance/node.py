@@ -354,7 +354,13 @@ class GuidanceNode:
 
     def observe_own(self, state: OwnState) -> bool:
         """A new own state from the autopilot; True if it is the freshest by the autopilot's
-        timestamp (an older one, late or reordered, changes nothing and returns False)."""
+        timestamp (an older one, late or reordered, changes nothing and returns False).
+
+        The freshest state there is, yet more than a period behind the decision grid: the
+        grid ran ahead on a clock extrapolated while the autopilot's stood still (a
+        simulator killed and started again, its clock not back by ``REBOOT_BACKSTEP_S``
+        when first heard, or paused); the grid starts again from this state, so a decision
+        falls due at once instead of when the autopilot's clock reaches the grid."""
         previous = self._own
         if previous is not None and state.time_s <= previous.time_s:
             return False
@@ -365,6 +371,11 @@ class GuidanceNode:
             dheading = math.remainder(state.heading_rad - previous.heading_rad, math.tau)
             self._yaw_rate_rad_s = dheading / (state.time_s - previous.time_s)
         self._own = state
+        if (
+            self._next_tick_s is not None
+            and state.time_s < self._next_tick_s - self.config.period_s
+        ):
+            self._next_tick_s = None
         return True
 
     def observe_neighbour(self, report: NeighbourReport) -> None:

@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from formation_cli.guide_lines import GuideState
 from formation_cli.run_orchestration import (
@@ -34,12 +35,51 @@ from formation_cli.run_orchestration import (
     wait_for_guides,
 )
 from guidance.mission import load_mission
+from mavlink_bridge.autopilot.endpoint import GUIDED_STEERING_TIMEOUT_S
 from mavlink_bridge.logs.follower import TlogFollower
+from mavlink_bridge.wire.codec import decode_packet
+from mavlink_bridge.wire.modes import PlaneMode
+from mavlink_bridge.wire.tlog import read_tlog
 from tests.polling import wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 TRIANGLE = REPO / "missions" / "j3cub-triangle.yaml"
 CACHE = REPO / ".formation-cache" / "gains"
+
+
+def _steered_in_guided(follower: TlogFollower) -> bool:
+    """Whether the aircraft of a tlog flew GUIDED with the failsafe clear (ArduPlane's 3 s
+    steering timeout) at least two timeouts after GUIDED came in, which an aircraft left
+    unsteered cannot show."""
+    log = follower.poll()
+    guided = [t for t, mode in log.custom_modes if mode == int(PlaneMode.GUIDED)]
+    if not guided:
+        return False
+    return any(
+        t >= guided[0] + 2 * GUIDED_STEERING_TIMEOUT_S
+        and mode == int(PlaneMode.GUIDED)
+        and not critical
+        for (t, mode), (_, critical) in zip(log.custom_modes, log.failsafe, strict=True)
+    )
+
+
+def _unsteered_s(tlog: Path, system_id: int) -> float | None:
+    """Autopilot time from the first position report of a session's tlog to the first
+    attitude target its node sent (None if none came), s."""
+    parser = mavlink.MAVLink(None)
+    first_s = latest_s = None
+    for _, packet in read_tlog(tlog):
+        try:
+            message = decode_packet(parser, packet)
+        except mavlink.MAVError:
+            continue
+        if message.get_srcSystem() == system_id and message.get_type() == "GLOBAL_POSITION_INT":
+            latest_s = message.time_boot_ms / 1000.0
+            first_s = latest_s if first_s is None else first_s
+        elif message.get_type() == "SET_ATTITUDE_TARGET" and latest_s is not None:
+            assert first_s is not None
+            return latest_s - first_s
+    return None
 
 
 @pytest.mark.slow
@@ -95,13 +135,28 @@ def test_a_killed_sitl_is_restarted_and_the_guidance_resumes(tmp_path: Path) -> 
         restart_sitl(settings, mission, tmp_path, argv_for, 1, expected, children)
         assert (tmp_path / "tlogs" / "sitl-session1-sysid1.tlog").stat().st_size > 0
 
-        # Whether each node then steers the new session is a race this test does not
-        # assert (issue 15, left open): a node that hears the new session only after GUIDED
-        # was selected, with its boot clock not yet back by REBOOT_BACKSTEP_S, waits for a
-        # fresher own state than the old session's last one, and its aircraft fails safe
-        # meanwhile. What is certain: the SITL came back on the same ports, its old logs
-        # were kept, every aircraft accepted GUIDED (restart_sitl raises otherwise), and no
-        # guide died.
+        # Each node steers the new session: its aircraft flies GUIDED with the failsafe
+        # clear (ArduPlane's 3 s steering timeout) at least 2 timeouts after GUIDED came
+        # in, which an aircraft left unsteered cannot show; and it steers from its first
+        # position report on. Before the fix of issue 15's restart race, a node whose
+        # decision grid had run ahead on the clock it extrapolated while the SITL was down,
+        # and which saw no reboot (the new clock already past the old one), stayed silent
+        # until the new clock reached that grid: 11.9-12.1 s of simulated time in 2 of 3
+        # runs here, its aircraft in failsafe; after it, 0.0-0.9 s (with busy cores). The
+        # bound is two of ArduPlane's steering timeouts.
+        followers = [
+            TlogFollower(tmp_path / "tlogs" / f"sysid{i + 1}.tlog", i + 1) for i in range(n)
+        ]
+        for i, follower in enumerate(followers):
+            wait_until(
+                lambda f=follower: _steered_in_guided(f), 120.0, f"aircraft {i + 1} steered again"
+            )
+        unsteered = [
+            _unsteered_s(tmp_path / "tlogs" / f"sysid{i + 1}.tlog", i + 1) for i in range(n)
+        ]
+        assert all(u is not None and u < 2 * GUIDED_STEERING_TIMEOUT_S for u in unsteered), (
+            unsteered
+        )
         assert all(g.process.poll() is None for g in guides)
     finally:
         for child in reversed(children):
@@ -171,4 +226,8 @@ def test_formation_run_restarts_its_killed_sitl_and_flies_on(tmp_path: Path) -> 
     assert metrics["stopped"] == "mission duration reached", text[-3000:]
     assert (run / "tlogs" / "sitl-session1-sysid1.tlog").stat().st_size > 0
     assert (run / "tlogs" / "sysid1.tlog").stat().st_size > 0
-    # (Whether each node steered the new session is the race described above.)
+    for i in range(6):  # every node steered the restarted session's aircraft, at once
+        assert _steered_in_guided(TlogFollower(run / "tlogs" / f"sysid{i + 1}.tlog", i + 1)), i
+    unsteered = [_unsteered_s(run / "tlogs" / f"sysid{i + 1}.tlog", i + 1) for i in range(6)]
+    print("unsteered after the first position report, s:", unsteered)
+    assert all(u is not None and u < 2 * GUIDED_STEERING_TIMEOUT_S for u in unsteered), unsteered
