@@ -354,13 +354,7 @@ class GuidanceNode:
 
     def observe_own(self, state: OwnState) -> bool:
         """A new own state from the autopilot; True if it is the freshest by the autopilot's
-        timestamp (an older one, late or reordered, changes nothing and returns False).
-
-        The freshest state there is, yet more than a period behind the decision grid: the
-        grid ran ahead on a clock extrapolated while the autopilot's stood still (a
-        simulator killed and started again, its clock not back by ``REBOOT_BACKSTEP_S``
-        when first heard, or paused); the grid starts again from this state, so a decision
-        falls due at once instead of when the autopilot's clock reaches the grid."""
+        timestamp (an older one, late or reordered, changes nothing and returns False)."""
         previous = self._own
         if previous is not None and state.time_s <= previous.time_s:
             return False
@@ -371,11 +365,6 @@ class GuidanceNode:
             dheading = math.remainder(state.heading_rad - previous.heading_rad, math.tau)
             self._yaw_rate_rad_s = dheading / (state.time_s - previous.time_s)
         self._own = state
-        if (
-            self._next_tick_s is not None
-            and state.time_s < self._next_tick_s - self.config.period_s
-        ):
-            self._next_tick_s = None
         return True
 
     def observe_neighbour(self, report: NeighbourReport) -> None:
@@ -418,6 +407,14 @@ class GuidanceNode:
                 report.time_s,
             )
             self._all_heard_reported = True
+
+    def restart_grid(self) -> None:
+        """The next tick falls due at once, and the grid runs from it: for a grid that ran
+        ahead on a clock extrapolated while the autopilot's stood still (a simulator
+        killed and started again, its clock not back by ``REBOOT_BACKSTEP_S`` when first
+        heard, or paused), which would otherwise hold every decision until the
+        autopilot's clock reached it."""
+        self._next_tick_s = None
 
     def due(self, now_s: float) -> bool:
         """Whether a decision is due at ``now_s`` (autopilot clock)."""

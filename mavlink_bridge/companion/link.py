@@ -311,6 +311,9 @@ class GuidanceLink:
         self._seq_seen: dict[int, tuple[float | None, float]] = {}
         """By sequence number, the recent packets of the autopilot: their own time (s; None
         for a packet without one) and the newest autopilot time when each arrived (s)."""
+        self._grid_extrapolated = False
+        """A tick was taken on the extrapolated clock past every stamp seen (stale own
+        state): the next own state restarts the decision grid."""
         self._next_probe_s = -math.inf
         self._latency_samples: list[float] = []
         self.reboots = 0
@@ -421,6 +424,11 @@ class GuidanceLink:
         ):
             # No fresh own state to trigger the tick: the node decides to stop steering.
             self._decide(now_s, out)
+            latest_s = self.clock.latest_autopilot_s
+            if latest_s is not None and now_s > latest_s + self.node.config.period_s:
+                # On the extrapolated clock, past every stamp: if the autopilot's clock
+                # stood still meanwhile, the grid is ahead of it (_on_own_position).
+                self._grid_extrapolated = True
         return out
 
     @property
@@ -769,6 +777,7 @@ class GuidanceLink:
         # the engagement time, the sharing and command timers.
         self.node.clock_restarted()
         self._seq_seen.clear()
+        self._grid_extrapolated = False
         self._next_probe_s = -math.inf
         self._latency_samples.clear()
         self._rate_window_start_s = None
@@ -1051,6 +1060,12 @@ class GuidanceLink:
             # Forward the autopilot's own packet unchanged (its signature stays valid).
             out.to_shared.append(bytes(message.get_msgbuf()))
             self._next_share_s = state.time_s + 1.0 / self.config.share_rate_hz
+        if self._grid_extrapolated:
+            # The first own state after ticks on the extrapolated clock: the grid starts
+            # again from it (the autopilot's clock may have stood still: a killed and
+            # restarted simulator that did not look rebooted, or a paused one).
+            self._grid_extrapolated = False
+            self.node.restart_grid()
         if self.phase in (LinkPhase.STEERING, LinkPhase.ENGAGE) and self.node.due(state.time_s):
             self._decide(state.time_s, out)
             if self.phase is LinkPhase.STEERING:

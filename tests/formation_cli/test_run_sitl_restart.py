@@ -142,7 +142,7 @@ def test_a_killed_sitl_is_restarted_and_the_guidance_resumes(tmp_path: Path) -> 
         # decision grid had run ahead on the clock it extrapolated while the SITL was down,
         # and which saw no reboot (the new clock already past the old one), stayed silent
         # until the new clock reached that grid: 11.9-12.1 s of simulated time in 2 of 3
-        # runs here, its aircraft in failsafe; after it, 0.0-0.9 s (with busy cores). The
+        # runs here, its aircraft in failsafe; after it, 0.2-0.9 s (with busy cores). The
         # bound is two of ArduPlane's steering timeouts.
         followers = [
             TlogFollower(tmp_path / "tlogs" / f"sysid{i + 1}.tlog", i + 1) for i in range(n)

@@ -331,28 +331,28 @@ def test_after_a_clock_restart_the_new_clock_is_taken_at_once(
     assert node.tick(4.15) is None and node.tick(4.2) is not None  # the grid on the new clock
 
 
-def test_a_grid_run_ahead_of_the_autopilot_clock_starts_again_from_a_fresh_state(
+def test_a_grid_run_ahead_of_the_autopilot_clock_starts_again_on_request(
     mission: Mission, law: FormationLaw
 ) -> None:
     """The restart race of issue 15: while a killed SITL was silent, the link ticked on
     the autopilot clock extrapolated at the speed-up (stop decisions, own state stale), so
     the grid ran ahead; the restarted SITL's clock came back less than REBOOT_BACKSTEP_S
-    behind the old one (no reboot seen) and the node stayed silent, its aircraft failing
-    safe, until the new clock reached the grid."""
+    behind the old one or past it (no reboot seen) and the node stayed silent, its
+    aircraft failing safe, until the new clock reached the grid. The link now restarts
+    the grid at the first own state after such ticks."""
     node = _one_node(mission, law)
     old = _states(mission.initial.poses[:1], np.zeros((1, 2)), 12.0, ORIGIN)[0]
     node.observe_own(old)
     assert node.tick(12.0) is not None
     ticks = [node.tick(12.0 + 0.1 * k) for k in range(1, 200)]  # 20 s, no own state
     assert all(t is not None for t in ticks) and not any(t.steering for t in ticks[10:] if t)
-    assert not node.due(12.05)
     fresh = OwnState(**{**old.__dict__, "time_s": 12.05})
     assert node.observe_own(fresh)
+    assert not node.due(12.05)  # silent until 32 s of the autopilot clock
+    node.restart_grid()
     decision = node.tick(12.05)
     assert decision is not None and decision.steering
     assert node.tick(12.1) is None and node.tick(12.15) is not None  # the grid from 12.05
-    # An ordinary fresh state, within a period of the grid, leaves the grid alone.
-    assert node.observe_own(OwnState(**{**old.__dict__, "time_s": 12.2})) and not node.due(12.2)
 
 
 def test_a_late_report_does_not_set_the_autopilot_clock_back() -> None:
