@@ -16,6 +16,7 @@ agree, so nothing but the injected faults lost a packet.
 The metrics are computed from the endpoints' tlogs as ``formation report`` computes them.
 
 Usage: PYTHONPATH=. python benchmarks/bench_faults.py [--duration-s 150] [--rows loss-50 ...]
+[--fault-seeds 15 1 2 ...] (one table per seed: how much a row owes to its one seed)
 """
 
 from __future__ import annotations
@@ -148,11 +149,11 @@ def missing_packets(network: MemoryNetwork, tlogs: Path, agents: int) -> int:
     return missing
 
 
-def fly_row(name: str, duration_s: float) -> Row:
+def fly_row(name: str, duration_s: float, fault_seed: int = FAULT_SEED) -> Row:
     """One row: fly, then score the endpoints' tlogs."""
     _, faults = ROWS[name]
     mission = load_mission(MISSION)
-    mission = dataclasses.replace(mission, links=LinksConfig(faults=faults, fault_seed=FAULT_SEED))
+    mission = dataclasses.replace(mission, links=LinksConfig(faults=faults, fault_seed=fault_seed))
     design = designed_gains(mission, CACHE)
     start = time.monotonic()
     with tempfile.TemporaryDirectory() as tmp:
@@ -221,18 +222,29 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration-s", type=float, default=150.0, help="simulated s per row")
     parser.add_argument("--rows", nargs="*", choices=sorted(ROWS), default=list(ROWS))
+    parser.add_argument(
+        "--fault-seeds",
+        nargs="+",
+        type=int,
+        default=[FAULT_SEED],
+        metavar="SEED",
+        help=f"one table per seed of the faults (default {FAULT_SEED}, the docs' table)",
+    )
     args = parser.parse_args()
     logging.basicConfig(level=logging.ERROR, format="%(levelname)s %(name)s: %(message)s")
     rows = []
-    for name in args.rows:
-        row = fly_row(name, args.duration_s)
-        print(f"{name}: {row.wall_s:.1f} s wall", file=sys.stderr, flush=True)
-        rows.append(row)
-    print(
-        f"J3Cub triangle in memory, {args.duration_s:g} s simulated per row, fault seed "
-        f"{FAULT_SEED}, all six autopilot links in both directions unless named"
-    )
-    print(table(rows))
+    for seed in args.fault_seeds:
+        seed_rows = []
+        for name in args.rows:
+            row = fly_row(name, args.duration_s, seed)
+            print(f"{name} (seed {seed}): {row.wall_s:.1f} s wall", file=sys.stderr, flush=True)
+            seed_rows.append(row)
+        print(
+            f"J3Cub triangle in memory, {args.duration_s:g} s simulated per row, fault seed "
+            f"{seed}, all six autopilot links in both directions unless named"
+        )
+        print(table(seed_rows))
+        rows += seed_rows
     agree = all(r.missing == r.dropped + r.corrupted for r in rows)
     print(f"dropped + corrupted == missing in tlogs on every row: {agree}")
     return 0 if agree and all(r.error is None for r in rows) else 1
