@@ -377,8 +377,17 @@ class Child:
         )
 
 
+def _sigint_default() -> None:
+    """In the child before exec: SIGINT back to its default, so that Python installs its
+    Ctrl-C handler there. A run started in the background by a shell script inherits
+    SIGINT ignored, and so would its children: they then ignored the SIGINT that stops
+    them (stop_child), lost their graceful stop and were killed after the timeout."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start_child(name: str, argv: list[str], log_path: Path) -> Child:
-    """Start a process in a session of its own; its stdout and stderr go to ``log_path``."""
+    """Start a process in a session of its own, SIGINT at its default (the signal that
+    stops it); its stdout and stderr go to ``log_path``."""
     log = log_path.open("ab")  # appended by the child (stderr) and the reader (stdout)
     process = subprocess.Popen(
         argv,
@@ -388,6 +397,7 @@ def start_child(name: str, argv: list[str], log_path: Path) -> Child:
         stdout=subprocess.PIPE,
         stderr=log,
         start_new_session=True,  # Ctrl-C reaches us only; we stop the children in order
+        preexec_fn=_sigint_default,
     )
     assert process.stdout is not None  # piped just above
     logger.info("started %s (pid %d)", name, process.pid)

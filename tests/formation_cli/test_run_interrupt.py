@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from formation_cli.run_orchestration import start_child, stop_child
+
 REPO = Path(__file__).resolve().parents[2]
 TRIANGLE = REPO / "missions" / "j3cub-triangle.yaml"
 
@@ -23,6 +25,35 @@ def _alive(pid: int) -> bool:
     except FileNotFoundError:
         return False
     return state != "Z"
+
+
+def _sigint_default() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def _ignores_sigint(pid: int) -> bool:
+    status = Path(f"/proc/{pid}/status").read_text()
+    mask = int(next(x for x in status.splitlines() if x.startswith("SigIgn:")).split()[1], 16)
+    return bool(mask & (1 << (signal.SIGINT - 1)))
+
+
+def test_children_are_started_with_sigint_at_its_default(tmp_path: Path) -> None:
+    """The signal that stops a child (stop_child) must not be ignored there, even when the
+    run itself was started with SIGINT ignored (in the background by a shell script):
+    such children used to ignore it and were killed after the timeout."""
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        assert _ignores_sigint(os.getpid())
+        child = start_child(
+            "sleeper", [sys.executable, "-c", "import time; time.sleep(60)"], tmp_path / "log"
+        )
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    try:
+        assert not _ignores_sigint(child.process.pid)
+    finally:
+        status = stop_child(child, timeout_s=30.0)
+    assert status is not None and status != -signal.SIGKILL  # stopped by the SIGINT
 
 
 @pytest.mark.slow
@@ -55,6 +86,9 @@ def test_ctrl_c_stops_every_process_and_writes_the_run(tmp_path: Path) -> None:
             stderr=stderr,
             text=True,
             env={**os.environ, "PYTHONPATH": str(REPO)},
+            # As from a terminal: a test run started in the background by a shell script
+            # inherits SIGINT ignored, and Python then installs no Ctrl-C handler.
+            preexec_fn=_sigint_default,
         )
         try:
             # The run itself allows its guides 90 s to load, the SITL 60 s to be ready and
