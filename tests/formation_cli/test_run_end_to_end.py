@@ -31,7 +31,7 @@ from mavlink_bridge.wire.tlog import read_tlog
 REPO = Path(__file__).resolve().parents[2]
 TRIANGLE = REPO / "missions" / "j3cub-triangle.yaml"
 FIXED_SCALE_TRIANGLE = REPO / "missions" / "j3cub-triangle-fixed-scale.yaml"
-REALTIME = ("--clock", "realtime", "--speedup", "12")
+REALTIME = ("--clock", "realtime", "--speedup", "4")
 RUN_ONLY_KEYS = {"wall_time_s", "start_unix_s", "tlog_records", "network", "run_clock"}
 """Metrics that say how the run was made, not what it flew: wall times, and the count of
 records, which includes the guides' HEARTBEATs at 1 Hz of the wall clock and the barrier's
@@ -148,8 +148,10 @@ def test_in_memory_runs_repeat_exactly_and_a_gain_change_changes_them(tmp_path: 
 @pytest.mark.slow
 @pytest.mark.network
 def test_free_running_smoke_velocity_profile_and_telemetry(tmp_path: Path) -> None:
-    # Free-running at 12x over real sockets, telemetry neighbours through the shared relay
+    # Free-running at 4x over real sockets, telemetry neighbours through the shared relay
     # (whose hop the lockstep barrier does not cover): converged, with no exact numbers.
+    # At 12x, beside two busy loops, the processes fell behind the paced clock and the
+    # error hovered at 1-2 % without converging (2 runs of 2); at 4x it converged (2 of 2).
     metrics, out, output = _run(
         tmp_path, str(TRIANGLE), "--profile", "velocity", "--neighbours", "telemetry", *REALTIME
     )
