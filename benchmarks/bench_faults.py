@@ -43,6 +43,7 @@ from guidance.metrics import CONVERGENCE_FRACTION, convergence_time_s  # noqa: E
 from guidance.mission import BurstLoss, LinkFault, LinksConfig, load_mission  # noqa: E402
 from mavlink_bridge.logs.flight_log import decode_flight_log  # noqa: E402
 from mavlink_bridge.network.memory import Destination, MemoryNetwork  # noqa: E402
+from mavlink_bridge.wire.framing import holds_valid_packet  # noqa: E402
 from mavlink_bridge.wire.tlog import read_tlog  # noqa: E402
 
 logger = logging.getLogger("bench_faults")
@@ -119,18 +120,9 @@ def _packets(path: Path, source: tuple[int, int] | None, exclude: tuple[int, int
 
 
 def _intact_in_flight(network: MemoryNetwork, destination: Destination, agent: int) -> int:
-    """Datagrams still in flight that their receiver will accept: a corrupted one is lost
-    already (the faults counted it as corrupted when it was sent)."""
-    count = 0
-    for datagram in network.datagrams_in_flight(destination, agent):
-        parser = mavlink.MAVLink(None)
-        parser.robust_parsing = True
-        try:
-            messages = parser.parse_buffer(bytearray(datagram)) or []
-        except mavlink.MAVError:
-            continue
-        count += bool(messages) and all(m.get_type() != "BAD_DATA" for m in messages)
-    return count
+    """Datagrams (one packet each) still in flight that their receiver will accept: a
+    corrupted one is lost already (the faults counted it as corrupted when it was sent)."""
+    return sum(map(holds_valid_packet, network.datagrams_in_flight(destination, agent)))
 
 
 def missing_packets(network: MemoryNetwork, tlogs: Path, agents: int) -> int:

@@ -377,7 +377,7 @@ class Child:
         )
 
 
-def _sigint_default() -> None:
+def sigint_default() -> None:
     """In the child before exec: SIGINT back to its default, so that Python installs its
     Ctrl-C handler there. A run started in the background by a shell script inherits
     SIGINT ignored, and so would its children: they then ignored the SIGINT that stops
@@ -397,7 +397,7 @@ def start_child(name: str, argv: list[str], log_path: Path) -> Child:
         stdout=subprocess.PIPE,
         stderr=log,
         start_new_session=True,  # Ctrl-C reaches us only; we stop the children in order
-        preexec_fn=_sigint_default,
+        preexec_fn=sigint_default,
     )
     assert process.stdout is not None  # piped just above
     logger.info("started %s (pid %d)", name, process.pid)

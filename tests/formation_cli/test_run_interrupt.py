@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from formation_cli.run_orchestration import start_child, stop_child
+from formation_cli.run_orchestration import sigint_default, start_child, stop_child
 
 REPO = Path(__file__).resolve().parents[2]
 TRIANGLE = REPO / "missions" / "j3cub-triangle.yaml"
@@ -25,10 +25,6 @@ def _alive(pid: int) -> bool:
     except FileNotFoundError:
         return False
     return state != "Z"
-
-
-def _sigint_default() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _ignores_sigint(pid: int) -> bool:
@@ -88,7 +84,7 @@ def test_ctrl_c_stops_every_process_and_writes_the_run(tmp_path: Path) -> None:
             env={**os.environ, "PYTHONPATH": str(REPO)},
             # As from a terminal: a test run started in the background by a shell script
             # inherits SIGINT ignored, and Python then installs no Ctrl-C handler.
-            preexec_fn=_sigint_default,
+            preexec_fn=sigint_default,
         )
         try:
             # The run itself allows its guides 90 s to load, the SITL 60 s to be ready and

@@ -229,5 +229,4 @@ def test_formation_run_restarts_its_killed_sitl_and_flies_on(tmp_path: Path) -> 
     for i in range(6):  # every node steered the restarted session's aircraft, at once
         assert _steered_in_guided(TlogFollower(run / "tlogs" / f"sysid{i + 1}.tlog", i + 1)), i
     unsteered = [_unsteered_s(run / "tlogs" / f"sysid{i + 1}.tlog", i + 1) for i in range(6)]
-    print("unsteered after the first position report, s:", unsteered)
     assert all(u is not None and u < 2 * GUIDED_STEERING_TIMEOUT_S for u in unsteered), unsteered
