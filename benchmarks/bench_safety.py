@@ -5,18 +5,26 @@
 2. separation: random feasible starts per formation flown on the batched unicycle
    (simulate_batch), filter off and on from the same starts: the minimum separation over each
    flight (sampled every RK4 step), the fraction of flights below the safety distance, and the
-   median convergence time (1 % formation error, guidance.metrics).
+   convergence time (1 % formation error, guidance.metrics): its median over every flight
+   (a flight that does not converge counts as slower than all) and the median of each
+   flight's ratio on / off.
+3. ``--jsbsim N``: the first N starts of each formation flown on JSBSim over MAVLink (the
+   in-memory network: endpoints, links and nodes, the filter in the node), off and on.
 
-A start is feasible when every ordered pair satisfies the filter's barrier at t = 0,
-|q_j - (q_i + l h_i)| >= D + l, which implies a separation of at least D; positions are uniform
-in a square of side ``--spread`` times the formation's size, headings uniform.
+A start is feasible when every ordered pair meets every measured filter's barrier at t = 0
+(guidance.safety.barrier_constraints; for the turning circles: the two right-turn circles
+of radius v_min / omega_max are D apart, headings considered); positions are uniform in a
+square of side ``--spread`` times the formation's size, headings uniform, drawn one aircraft
+at a time (an aircraft that meets a barrier with one already placed is drawn again).
 
 Usage: PYTHONPATH=. python benchmarks/bench_safety.py [--flights 1000] [--chunk 100]
+           [--barriers turning_circle lookahead] [--jsbsim 10]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import math
 import sys
@@ -28,26 +36,35 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from closed_loop.mavlink_memory import memory_network  # noqa: E402
+from closed_loop.mission_fleet import enu_state  # noqa: E402
 from guidance.gain_cache import designed_gains  # noqa: E402
 from guidance.metrics import convergence_time_s, fit_formation  # noqa: E402
-from guidance.mission import Mission, formation_law, load_mission  # noqa: E402
+from guidance.mission import InitialPoses, Mission, formation_law, load_mission  # noqa: E402
 from guidance.node import GuidanceNode, NeighbourReport, NodeConfig, OwnState  # noqa: E402
-from guidance.safety import SafetyConfig  # noqa: E402
+from guidance.safety import SafetyConfig, barrier_constraints  # noqa: E402
 from guidance.simulator import simulate_batch  # noqa: E402
 
 logger = logging.getLogger("bench_safety")
 CACHE = REPO / ".formation-cache" / "gains"
-SAFETY = SafetyConfig(distance_m=30.0, lookahead_m=15.0, gamma_per_s=0.3)
+SAFETY = SafetyConfig(distance_m=30.0, gamma_per_s=8.0)
+LOOKAHEAD = SafetyConfig(distance_m=30.0, gamma_per_s=0.3, barrier="lookahead", lookahead_m=15.0)
+SAMPLE_S = 0.1
+"""Sampling period of the JSBSim flights' positions, s."""
+MAX_DRAWS = 10_000
+"""Draws of one aircraft before the start is begun again."""
 
 
-def measure_cost(mission: Mission, traffic: int, decisions: int = 2000) -> dict[str, float]:
+def measure_cost(
+    mission: Mission, traffic: int, safety_on: SafetyConfig, decisions: int = 2000
+) -> dict[str, float]:
     """p50 and p99 of decide(), us, filter off and on, with ``traffic`` other aircraft heard."""
     law = formation_law(mission, designed_gains(mission, CACHE))
     gains = law.agent_gains(0)
     rng = np.random.default_rng(0)
     lat0, lon0, metre = math.radians(-35.36), math.radians(149.16), 1.0 / 6_371_000.0
     out: dict[str, float] = {}
-    for label, safety in (("off", None), ("on", SAFETY)):
+    for label, safety in (("off", None), ("on", safety_on)):
         node = GuidanceNode(NodeConfig(0, gains, mission.law, mission.plan, safety=safety))
         durations = []
         for k in range(decisions):
@@ -75,26 +92,48 @@ def measure_cost(mission: Mission, traffic: int, decisions: int = 2000) -> dict[
     return out
 
 
+def _meets(
+    pose: np.ndarray, others: np.ndarray, configs: list[SafetyConfig], mission: Mission
+) -> bool:
+    """True when ``pose`` [x, y, yaw] and every pose of ``others`` (k, 3) meet each barrier,
+    both ways."""
+    if others.shape[0] == 0:
+        return True
+    for first, second in ((pose[None, :], others), (others, pose[None, :])):
+        cos, sin = np.cos(first[:, 2]), np.sin(first[:, 2])
+        d = second[:, :2] - first[:, :2]
+        rel = np.column_stack([cos * d[:, 0] + sin * d[:, 1], -sin * d[:, 0] + cos * d[:, 1]])
+        dyaw = second[:, 2] - first[:, 2]
+        velocity = np.column_stack([np.cos(dyaw), np.sin(dyaw)]) * mission.law.speed_m_s
+        for config in configs:
+            _, _, barrier = barrier_constraints(rel, velocity, config, mission.law.limits)
+            if np.min(barrier) < 0:
+                return False
+    return True
+
+
 def feasible_starts(
     mission: Mission,
     flights: int,
     spread: float,
     rng: np.random.Generator,
-    safety: SafetyConfig = SAFETY,
+    configs: list[SafetyConfig],
 ) -> np.ndarray:
-    """(flights, n, 3) random starts meeting every barrier at t = 0 (rejection sampling)."""
+    """(flights, n, 3) random starts meeting every barrier at t = 0 (module docstring)."""
     n = mission.agent_count
     side = spread * float(np.ptp(mission.formation.positions_m, axis=0).max())
     starts = np.empty((flights, n, 3))
     for f in range(flights):
-        while True:
-            q = rng.uniform(-0.5 * side, 0.5 * side, (n, 2))
-            yaw = rng.uniform(-np.pi, np.pi, n)
-            ahead = q + safety.lookahead_m * np.column_stack([np.cos(yaw), np.sin(yaw)])
-            gap = np.linalg.norm(q[None, :, :] - ahead[:, None, :], axis=-1) + np.eye(n) * 1e9
-            if np.min(gap) >= safety.barrier_radius_m:
-                starts[f] = np.column_stack([q, yaw])
-                break
+        placed = np.empty((0, 3))
+        while placed.shape[0] < n:
+            for _ in range(MAX_DRAWS):
+                pose = np.r_[rng.uniform(-0.5 * side, 0.5 * side, 2), rng.uniform(-np.pi, np.pi)]
+                if _meets(pose, placed, configs, mission):
+                    placed = np.vstack([placed, pose])
+                    break
+            else:
+                placed = np.empty((0, 3))
+        starts[f] = placed
     return starts
 
 
@@ -127,52 +166,103 @@ def fly(
     return np.array(separation), np.array(converged), time.perf_counter() - t0
 
 
+def fly_jsbsim(
+    mission: Mission, starts: np.ndarray, safety: SafetyConfig | None
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """As :func:`fly`, on JSBSim over MAVLink in memory (positions sampled every 0.1 s)."""
+    design = designed_gains(mission, CACHE)
+    assert mission.aircraft is not None
+    origin = mission.aircraft.origin
+    separation, converged = [], []
+    t0 = time.perf_counter()
+    for f, start in enumerate(starts):
+        flown = dataclasses.replace(mission, initial=InitialPoses(start, None), safety=safety)
+        network = memory_network(flown, design)
+        times, positions = [], []
+        while network.time_s < mission.duration_s - 1e-9:
+            network.run(SAMPLE_S)
+            times.append(network.time_s)
+            positions.append(enu_state(network.fleet.state(), origin).position_m[:, :2])
+        network.close()
+        q = np.array(positions)
+        gaps = np.linalg.norm(q[:, :, None] - q[:, None], axis=-1)
+        gaps[:, np.arange(q.shape[1]), np.arange(q.shape[1])] = np.inf
+        separation.append(float(gaps.min()))
+        fit = fit_formation(q, mission.formation, mission.scale_term is None)
+        t = convergence_time_s(np.array(times), fit.relative_error)
+        converged.append(math.nan if t is None else t)
+        logger.info("%s JSBSim: %d/%d flights", mission.name, f + 1, starts.shape[0])
+    return np.array(separation), np.array(converged), time.perf_counter() - t0
+
+
+def _row(
+    name: str, label: str, sep: np.ndarray, conv: np.ndarray, off: np.ndarray, wall: float
+) -> str:
+    """One table row; ``off`` the convergence times of the same starts without the filter."""
+    slow = np.where(np.isfinite(conv), conv, np.inf)
+    ratio = np.where(np.isfinite(off), slow / off, np.nan)
+    return (
+        f"| {name} | {len(sep)} | {label} | {np.min(sep):.1f} / {np.percentile(sep, 1):.1f} / "
+        f"{np.median(sep):.1f} | {100 * np.mean(sep < SAFETY.distance_m):.1f} % | "
+        f"{100 * np.mean(np.isfinite(conv)):.1f} % | {np.median(slow):.1f} | "
+        f"{np.nanmedian(ratio):.3f} | {wall:.0f} |"
+    )
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--flights", type=int, default=1000, help="random starts per formation")
     parser.add_argument("--chunk", type=int, default=100, help="flights per batch")
     parser.add_argument("--spread", type=float, default=3.0, help="start square / formation")
-    parser.add_argument("--missions", nargs="+", default=["j3cub-triangle", "j3cub-grid"])
+    parser.add_argument(
+        "--missions", nargs="+", default=["j3cub-triangle", "j3cub-grid", "j3cub-grid-20"]
+    )
+    parser.add_argument(
+        "--barriers", nargs="+", choices=["turning_circle", "lookahead"], default=["turning_circle"]
+    )
+    parser.add_argument("--jsbsim", type=int, default=0, help="starts flown on JSBSim too")
     parser.add_argument("--skip-cost", action="store_true")
     parser.add_argument("--distance-m", type=float, default=SAFETY.distance_m)
-    parser.add_argument("--lookahead-m", type=float, default=SAFETY.lookahead_m)
     parser.add_argument("--gamma-per-s", type=float, default=SAFETY.gamma_per_s)
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    safety_on = SafetyConfig(
-        distance_m=args.distance_m, lookahead_m=args.lookahead_m, gamma_per_s=args.gamma_per_s
-    )
-    print(f"safety: {safety_on}")
+    configs = {
+        "turning_circle": SafetyConfig(args.distance_m, args.gamma_per_s),
+        "lookahead": dataclasses.replace(LOOKAHEAD, distance_m=args.distance_m),
+    }
+    chosen = [configs[b] for b in args.barriers]
+    for config in chosen:
+        print(f"safety: {config}")
     if not args.skip_cost:
         triangle = load_mission(REPO / "missions" / "j3cub-triangle.yaml")
         for traffic in (2, 5, 19):
-            c = measure_cost(triangle, traffic)
+            c = measure_cost(triangle, traffic, chosen[0])
             print(
                 f"decide() hearing {traffic:2d}: off p50 {c['off_p50_us']:6.0f} us "
                 f"p99 {c['off_p99_us']:6.0f} us | on p50 {c['on_p50_us']:6.0f} us "
                 f"p99 {c['on_p99_us']:6.0f} us"
             )
     print(
-        "| formation | flights | filter | min sep p1 / p50 (m) | < D | converged | "
-        "median conv. (s) | wall (s) |"
+        "| formation | flights | filter | min sep min / p1 / p50 (m) | < D | converged | "
+        "median conv. (s) | median ratio on/off | wall (s) |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for name in args.missions:
         mission = load_mission(REPO / "missions" / f"{name}.yaml")
         starts = feasible_starts(
-            mission, args.flights, args.spread, np.random.default_rng(12), safety_on
+            mission, args.flights, args.spread, np.random.default_rng(12), chosen
         )
-        for label, safety in (("off", None), ("on", safety_on)):
-            sep, conv, wall = fly(mission, starts, safety, args.chunk)
-            below = float(np.mean(sep < safety_on.distance_m))
-            ok = np.isfinite(conv)
-            median = float(np.median(conv[ok])) if np.any(ok) else math.nan
-            print(
-                f"| {name} | {len(sep)} | {label} | {np.percentile(sep, 1):.1f} / "
-                f"{np.median(sep):.1f} | {100 * below:.1f} % | {100 * np.mean(ok):.0f} % | "
-                f"{median:.1f} | {wall:.0f} |",
-                flush=True,
-            )
+        sep, off, wall = fly(mission, starts, None, args.chunk)
+        print(_row(name, "off", sep, off, off, wall), flush=True)
+        for label, config in zip(args.barriers, chosen, strict=True):
+            sep, conv, wall = fly(mission, starts, config, args.chunk)
+            print(_row(name, label, sep, conv, off, wall), flush=True)
+        if args.jsbsim > 0:
+            sep, off, wall = fly_jsbsim(mission, starts[: args.jsbsim], None)
+            print(_row(name, "JSBSim off", sep, off, off, wall), flush=True)
+            for label, config in zip(args.barriers, chosen, strict=True):
+                sep, conv, wall = fly_jsbsim(mission, starts[: args.jsbsim], config)
+                print(_row(name, f"JSBSim {label}", sep, conv, off, wall), flush=True)
     return 0
 
 

@@ -43,7 +43,7 @@ from guidance.navigation import (
     DirectionPlan,
     rigid_turn_rate_bound_rad_s,
 )
-from guidance.safety import SafetyConfig
+from guidance.safety import BARRIERS, SafetyConfig
 from guidance.shape_sequence import SequenceLaw, ShapeSequence, ShapeStage
 
 logger = logging.getLogger(__name__)
@@ -596,7 +596,9 @@ def parse_mission(data: Any, source: str) -> Mission:
         _links(root.section("links"), source, formation.agent_count) if root.has("links") else None
     )
     root.used.add("links")
-    safety = _safety(root.section("safety"), formation, plan) if root.has("safety") else None
+    safety = (
+        _safety(root.section("safety"), formation, plan, limits) if root.has("safety") else None
+    )
     root.used.add("safety")
     if root.has("shape_sequence") and plan.fillet is not None:
         root.fail(
@@ -1130,24 +1132,44 @@ def _link_fault(section: _Section, agent_count: int) -> LinkFault:
     return fault
 
 
-def _safety(section: _Section, formation: Formation, plan: DirectionPlan) -> SafetyConfig:
-    """``safety: {distance_m, lookahead_m, gamma_per_s}``: the filter must leave the desired
-    formation itself admissible, or it would fight the law for ever."""
+def _safety(
+    section: _Section, formation: Formation, plan: DirectionPlan, limits: DubinsLimits
+) -> SafetyConfig:
+    """``safety: {distance_m, gamma_per_s, barrier, lookahead_m}``: the filter must leave the
+    desired formation itself admissible, or it would fight the law for ever."""
     distance = section.number("distance_m", positive=True)
-    lookahead = section.number("lookahead_m", positive=True)
     gamma = section.number("gamma_per_s", positive=True)
+    barrier = section.choice("barrier", BARRIERS) if section.has("barrier") else BARRIERS[0]
+    if barrier == "lookahead":
+        lookahead: float | None = section.number("lookahead_m", positive=True)
+    elif section.has("lookahead_m"):
+        section.fail(
+            section.key("lookahead_m"),
+            f"is the lookahead barrier's look-ahead; barrier {barrier} has none",
+        )
+    else:
+        lookahead = None
     section.close()
-    config = SafetyConfig(distance, lookahead, gamma)
+    config = SafetyConfig(distance, gamma, barrier, lookahead)
     q = formation.positions_m
     n = q.shape[0]
     gaps = np.linalg.norm(q[None, :, :] - q[:, None, :], axis=-1)[~np.eye(n, dtype=bool)]
     closest = float(np.min(gaps))
-    if distance >= closest:
+    needed = config.formation_clearance_m(limits)
+    if needed >= closest:
+        margin = (
+            ""
+            if needed == distance
+            else f" plus the turning-circle barrier's margin at equal headings, "
+            f"{needed - distance:.1f} m,"
+        )
         section.fail(
             section.key("distance_m"),
-            f"{distance} m is not less than the formation's smallest distance between two "
-            f"aircraft, {closest:.1f} m: the filter would keep the formation from forming",
+            f"{distance} m{margin} is not less than the formation's smallest distance between "
+            f"two aircraft, {closest:.1f} m: the filter would keep the formation from forming",
         )
+    if lookahead is None:
+        return config
     # In formation, flying along each leg's p, every look-ahead point must clear D + l.
     for direction in plan.leg_directions():
         ahead = q[:, None, :] + lookahead * np.asarray(direction)[None, None, :]

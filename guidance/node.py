@@ -537,11 +537,11 @@ class GuidanceNode:
                 )
             else:
                 logger.warning(
-                    "agent %d: safety filter infeasible at t = %.2f s (closest barrier %.0f m^2): "
+                    "agent %d: safety filter infeasible at t = %.2f s (closest barrier %.1f): "
                     "flying the safest command v = %.1f m/s, omega = %.3f rad/s",
                     cfg.agent,
                     now_s,
-                    result.min_barrier_m2,
+                    result.min_barrier,
                     result.speed_m_s,
                     result.omega_enu_rad_s,
                 )

@@ -4,52 +4,71 @@ Each UAV, on its own and from what it measures (the relative position and ground
 every aircraft it hears, graph neighbour or not), replaces the command (v0, omega0) of (21) by
 the closest command (v, omega) within the Dubins limits (15) that keeps a barrier function of
 each pair non-negative. The same functions run on board (:class:`guidance.node.GuidanceNode`)
-and in the batched unicycle simulator (:func:`guidance.simulator.simulate_batch`).
+and in the batched unicycle simulator (:func:`guidance.simulator.simulate_batch`). Two
+barriers are offered (``SafetyConfig.barrier``).
 
-The barrier (the Robotarium's unicycle barrier certificates): a point a_i = q_i + l h_i a
-look-ahead l ahead of the UAV moves as da_i/dt = v h_i + l omega h_perp_i, linear in both
-inputs. For each other aircraft j at q_j with ground velocity w_j,
+**turning_circle (the default): cooperative, always feasible.** The backup manoeuvre of every
+UAV is the same: a right turn at omega_max and v_min, on a circle of the minimum radius
+R = v_min / omega_max about c_i = q_i + R r_i (r_i the unit vector to the right of the
+heading; dc_i/dt = (v + R omega) h_i, zero in the backup). With every pair in its backup the
+centres stand still and the heading difference is constant, so the pair keeps
+
+    |q_j - q_i|  >=  |c_i - c_j| - R |r_i - r_j|      at every instant, and the barrier
+
+    H_ij = |c_i - c_j| - R s_ij - D,   s_ij = sqrt(|r_i - r_j|^2 + eps^2) >= |r_i - r_j|,
+
+(smoothed by eps = TURN_SMOOTHING at equal headings) gives H_ij >= 0 => separation >= D. Its
+derivative splits into one term per UAV, linear in that UAV's (v, omega); in its own frame
+(x forward, y left), with the other's relative position (x, y), relative heading phi,
+u = (c_i - c_j) / |c_i - c_j|:
+
+    L_i(v, omega) = u_x v + R (u_x + sin(phi) / s) omega.
+
+Each UAV takes its half: L_i(v, omega) >= L_i(backup) - (gamma / 2) H_ij, which the backup
+meets whenever H_ij >= 0, whatever the number of aircraft. Guaranteed (Dubins unicycle
+(14)-(15), continuous time, exact measurements, every aircraft heard running this filter
+with the same limits): if H_ij >= 0 for every pair at the start, the QP is feasible at every
+instant and every separation stays >= D. Not guaranteed: traffic that does not run the
+filter (its half is assumed); an H_ij < 0 (after a sampling or modelling error) is pushed
+back at rate gamma, and the QP may then be infeasible (the safest command is flown, below).
+The other's heading is the direction of its ground velocity (its speed does not enter).
+
+**lookahead: non-cooperative, not always feasible.** The Robotarium's unicycle barrier
+certificate: a point a_i = q_i + l h_i a look-ahead l ahead of the UAV moves as
+da_i/dt = v h_i + l omega h_perp_i, linear in both inputs. For each other aircraft j at q_j
+with ground velocity w_j,
 
     B_ij = |q_j - a_i|^2 - (D + l)^2,
     dB_ij/dt = 2 (q_j - a_i) . (w_j - v h_i - l omega h_perp_i)  >=  -gamma B_ij,
 
 a constraint linear in (v, omega). B_ij >= 0 implies |q_j - q_i| >= |q_j - a_i| - l >= D.
-In the UAV's own frame (x along its heading), with d = q_j - q_i - [l, 0]:
+In the UAV's own frame, with d = q_j - q_i - [l, 0]:
 
     2 d_x v + 2 l d_y omega  <=  2 d . w_j + gamma B_ij.
 
-The QP  min ((v - v0) / (v_max - v_min))^2 + ((omega - omega0) / (2 omega_max))^2  subject
-to these constraints and v_min <= v <= v_max, |omega| <= omega_max has two variables; it is
+The other's measured ground velocity is dq_j/dt, so no assumption on its future manoeuvres
+enters (it need not run the filter), and each UAV takes the whole constraint. But
+v >= v_min > 0 (a fixed-wing cannot stop) and the turn acts only through the lever
+l omega_max, so an encounter can leave no feasible command: a head-on approach at v_min is
+the typical one (on the line of approach the turn rate drops out of the constraint).
+
+**The QP**  min ((v - v0) / (v_max - v_min))^2 + ((omega - omega0) / (2 omega_max))^2  subject
+to the constraints and v_min <= v <= v_max, |omega| <= omega_max has two variables; it is
 solved in closed form by enumerating its candidate optima (the unconstrained one, the
 projection on each constraint's line, the intersection of each pair of lines, box edges
 included) and keeping the feasible one of least cost. No solver, no scipy: the node on a
-companion computer runs it with numpy alone.
+companion computer runs it with numpy alone. When no command meets every constraint, the
+filter returns the *safest* one: on a grid of the Dubins box, the command that maximises the
+smallest margin of the constraints, (b_j - A_j . (v, omega)) / |A_j|, ties broken towards a
+right turn (the rules of the air) and then towards the nominal command. It is reported as
+infeasible (the node logs it with agent and time), never NaN.
 
-What is guaranteed (for the Dubins unicycle (14)-(15), continuous time, exact measurements):
-if B_ij >= 0 at the start for every pair and the QP stays feasible, B_ij stays >= 0 and the
-separation stays >= D, whatever the other aircraft does: its measured ground velocity is
-exactly dq_j/dt, so no assumption on its future manoeuvres enters (it need not run the
-filter). With both running it, each takes the whole constraint (conservative, not halved).
-
-What is not guaranteed:
-
-- Feasibility. v >= v_min > 0 (a fixed-wing cannot stop) and the turn acts only through the
-  lever l omega_max, so an encounter can leave no command satisfying every constraint: a
-  head-on approach at v_min is the typical one (on the line of approach the turn rate drops
-  out of the constraint). The filter then returns the *safest* feasible command: on a grid
-  of the Dubins box, the command that maximises the smallest margin of the constraints,
-  (2 d . w_j + gamma B_ij - A_j . (v, omega)) / |A_j| with A_j = [2 d_x, 2 l d_y], ties broken
-  towards a right turn (the rules of the air: head-on, both turn right; on the line of
-  approach the turn rate does not change the margin) and then towards the nominal command. It is
-  reported as infeasible (the node logs it with agent and time), never NaN.
-- Discrete time and latency. The node decides at its rate and the other's position is
-  predicted from a report along its reported velocity (constant between reports); the
-  simulator evaluates the other's velocity from its previous command. Both err by the
-  distance flown in one period; a margin in D covers it.
-- The flight-dynamics model: the autopilot follows (v, omega) with a lag; the filter is
-  computed on the unicycle, so on JSBSim the separation is measured, not guaranteed.
-- Wind: own motion is taken as airspeed along the heading, the other's as ground velocity.
-- Altitude: the filter is horizontal; aircraft on altitude layers are still separated by it.
+Not guaranteed by either barrier: discrete decisions and report latency (the node decides at
+its rate and predicts the other's position along its reported velocity; a margin in D covers
+the distance flown in one period); the flight-dynamics model (the autopilot follows
+(v, omega) with a lag: on JSBSim the separation is measured, not guaranteed); wind (own motion
+is taken along the heading, the other's along its ground velocity); altitude (the filter is
+horizontal: aircraft on altitude layers are still separated by it).
 
 Units: m, m/s, rad/s; own frame x forward, y left; omega positive counter-clockwise (ENU).
 """
@@ -82,27 +101,56 @@ class SafetyConfigError(ValueError):
     """A safety-filter setting is out of range."""
 
 
+BARRIERS = ("turning_circle", "lookahead")
+"""The barriers of the filter: cooperative turning circles (default), or a look-ahead point."""
+TURN_SMOOTHING = 0.1
+"""eps of the turning-circle barrier's s_ij = sqrt(|r_i - r_j|^2 + eps^2): R eps of margin at
+equal headings (16 m for J3Cub) against a kink that the integration cannot follow (0.05 let
+2 % of the bench's flights below D, 0.1 none)."""
+
+
 @dataclass(frozen=True)
 class SafetyConfig:
     """The horizontal safety filter's settings (mission key ``safety``)."""
 
     distance_m: float
     """Safety distance D: the horizontal separation to keep from every aircraft heard, m."""
-    lookahead_m: float
-    """Look-ahead l of the barrier's point a_i = q_i + l h_i, m (> 0: the turn acts through it)."""
     gamma_per_s: float
-    """Class-K rate gamma of dB/dt >= -gamma B, 1/s (larger: the filter acts later, harder)."""
+    """Class-K rate gamma of dH/dt >= -gamma H, 1/s (larger: the filter acts later, harder)."""
+    barrier: str = "turning_circle"
+    """One of BARRIERS (module docstring)."""
+    lookahead_m: float | None = None
+    """Look-ahead l of the lookahead barrier's point a_i = q_i + l h_i, m; only with it."""
 
     def __post_init__(self) -> None:
-        for name in ("distance_m", "lookahead_m", "gamma_per_s"):
+        if self.barrier not in BARRIERS:
+            raise SafetyConfigError(
+                f"safety.barrier must be one of {', '.join(BARRIERS)}, got {self.barrier!r}"
+            )
+        if (self.barrier == "lookahead") != (self.lookahead_m is not None):
+            raise SafetyConfigError(
+                "safety.lookahead_m is the lookahead barrier's look-ahead: give it with "
+                f"barrier lookahead and only then (barrier {self.barrier}, lookahead_m "
+                f"{self.lookahead_m})"
+            )
+        for name in ("distance_m", "gamma_per_s", "lookahead_m"):
             value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
+            if value is not None and not (np.isfinite(value) and value > 0):
                 raise SafetyConfigError(f"safety.{name} must be positive and finite, got {value}")
 
     @property
     def barrier_radius_m(self) -> float:
         """D + l: the radius the look-ahead point keeps from the other aircraft, m."""
+        if self.lookahead_m is None:
+            raise SafetyConfigError("barrier_radius_m is the lookahead barrier's")
         return self.distance_m + self.lookahead_m
+
+    def formation_clearance_m(self, limits: DubinsLimits) -> float:
+        """The distance two aircraft flying the same heading need for a non-negative barrier,
+        m: D + R eps for turning circles (the look-ahead's needs the geometry: mission.py)."""
+        if self.barrier == "turning_circle":
+            return self.distance_m + turn_radius_m(limits) * TURN_SMOOTHING
+        return self.distance_m
 
 
 @dataclass(frozen=True)
@@ -117,18 +165,27 @@ class FilteredCommand:
     """True when the nominal command violated a constraint and was changed."""
     feasible: bool
     """False when no command met every constraint (the safest command was returned)."""
-    min_barrier_m2: float
-    """Smallest B_ij over the aircraft heard, m^2 (inf with none)."""
+    min_barrier: float
+    """Smallest barrier value over the aircraft heard (inf with none): m for turning circles,
+    m^2 for the look-ahead."""
+
+
+def turn_radius_m(limits: DubinsLimits) -> float:
+    """R = v_min / omega_max: the radius of the backup turn, m."""
+    return limits.v_min_m_s / limits.omega_max_rad_s
 
 
 def barrier_constraints(
-    relative_m: ArrayLike, other_velocity_m_s: ArrayLike, config: SafetyConfig
+    relative_m: ArrayLike,
+    other_velocity_m_s: ArrayLike,
+    config: SafetyConfig,
+    limits: DubinsLimits,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The constraints A [v, omega] <= b, for any leading batch shape.
+    """The constraints A [v, omega] <= b of the configured barrier, for any leading batch shape.
 
     relative_m: (..., k, 2) q_j - q_i in the UAV's own frame (x forward, y left), m;
     other_velocity_m_s: (..., k, 2) ground velocity of each j in the same frame, m/s.
-    Returns A (..., k, 2), b (..., k) and the barrier values B (..., k) in m^2.
+    Returns A (..., k, 2), b (..., k) and the barrier values (..., k) (m or m^2).
     """
     r = np.asarray(relative_m, dtype=float)
     w = np.asarray(other_velocity_m_s, dtype=float)
@@ -137,7 +194,37 @@ def barrier_constraints(
             f"relative_m and other_velocity_m_s: expected equal shapes (..., k, 2), "
             f"got {r.shape} and {w.shape}"
         )
-    lookahead = config.lookahead_m
+    if config.barrier == "turning_circle":
+        return _turning_circle_constraints(r, np.arctan2(w[..., 1], w[..., 0]), config, limits)
+    return _lookahead_constraints(r, w, config)
+
+
+def _turning_circle_constraints(
+    r: FloatArray, phi: FloatArray, config: SafetyConfig, limits: DubinsLimits
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """This UAV's half of dH/dt >= -gamma H for the others at r (..., k, 2) with relative
+    heading phi (..., k), in its own frame (module docstring)."""
+    radius = turn_radius_m(limits)
+    sin, cos = np.sin(phi), np.cos(phi)
+    # c_i - c_j with c_i = (0, -R) and c_j = r + R (sin phi, -cos phi).
+    cx = -r[..., 0] - radius * sin
+    cy = radius * (cos - 1.0) - r[..., 1]
+    gap = np.hypot(cx, cy)
+    ux = cx / np.where(gap > 0, gap, 1.0)
+    s = np.sqrt(2.0 - 2.0 * cos + TURN_SMOOTHING**2)
+    barrier = gap - radius * s - config.distance_m
+    turn = radius * sin / s
+    a = np.stack([-ux, -(radius * ux + turn)], axis=-1)
+    # -L_i(z) <= -L_i(backup) + (gamma / 2) H, with -L_i(backup) = turn * omega_max.
+    b = turn * limits.omega_max_rad_s + 0.5 * config.gamma_per_s * barrier
+    return a, b, barrier
+
+
+def _lookahead_constraints(
+    r: FloatArray, w: FloatArray, config: SafetyConfig
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """dB/dt >= -gamma B of the look-ahead point (module docstring)."""
+    lookahead = config.barrier_radius_m - config.distance_m
     dx = r[..., 0] - lookahead
     dy = r[..., 1]
     barrier = dx * dx + dy * dy - config.barrier_radius_m**2
@@ -315,7 +402,7 @@ def filter_command(
     r = np.asarray(relative_m, dtype=float).reshape(-1, 2)
     w = np.asarray(other_velocity_m_s, dtype=float).reshape(-1, 2)
     check_shape("other_velocity_m_s", w.shape, (r.shape[0], 2))
-    a, b, barrier = barrier_constraints(r, w, config)
+    a, b, barrier = barrier_constraints(r, w, config, limits)
     x, modified, feasible = solve_filter(
         np.array([[nominal_speed_m_s, nominal_omega_enu_rad_s]]), a[None], b[None], limits
     )
@@ -324,7 +411,7 @@ def filter_command(
         omega_enu_rad_s=float(x[0, 1]),
         modified=bool(modified[0]),
         feasible=bool(feasible[0]),
-        min_barrier_m2=float(np.min(barrier)) if barrier.size else float("inf"),
+        min_barrier=float(np.min(barrier)) if barrier.size else float("inf"),
     )
 
 
@@ -359,7 +446,7 @@ def filter_fleet(
     ry = -s_i * rel[..., 0] + c_i * rel[..., 1]
     wx = c_i * ve[:, None, :] + s_i * vn[:, None, :]
     wy = -s_i * ve[:, None, :] + c_i * vn[:, None, :]
-    a, b, _ = barrier_constraints(np.stack([rx, ry], -1), np.stack([wx, wy], -1), config)
+    a, b, _ = barrier_constraints(np.stack([rx, ry], -1), np.stack([wx, wy], -1), config, limits)
     eye = np.eye(n, dtype=bool)[None]
     a = np.where(eye[..., None], 0.0, a)
     b = np.where(eye, np.inf, b)

@@ -27,11 +27,13 @@ from guidance.simulator import simulate_batch
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 LIMITS = DubinsLimits(24.0, 38.0, 0.15)
-CONFIG = SafetyConfig(distance_m=30.0, lookahead_m=15.0, gamma_per_s=0.3)
+CONFIG = SafetyConfig(distance_m=30.0, gamma_per_s=0.3, barrier="lookahead", lookahead_m=15.0)
+"""The look-ahead barrier: the tests below the turning circles' are its."""
+TURNING = SafetyConfig(distance_m=30.0, gamma_per_s=8.0)
 
 
 def _slacks(v: float, omega: float, relative: Any, velocity: Any) -> np.ndarray:
-    a, b, _ = barrier_constraints(np.atleast_2d(relative), np.atleast_2d(velocity), CONFIG)
+    a, b, _ = barrier_constraints(np.atleast_2d(relative), np.atleast_2d(velocity), CONFIG, LIMITS)
     return np.asarray(b - a @ np.array([v, omega]))
 
 
@@ -45,7 +47,7 @@ def test_far_traffic_leaves_the_command_unchanged_bit_for_bit() -> None:
 def test_no_traffic_leaves_the_command_unchanged() -> None:
     out = filter_command(30.0, -0.1, np.zeros((0, 2)), np.zeros((0, 2)), CONFIG, LIMITS)
     assert (out.speed_m_s, out.omega_enu_rad_s, out.modified) == (30.0, -0.1, False)
-    assert out.min_barrier_m2 == math.inf
+    assert out.min_barrier == math.inf
 
 
 def test_overtaking_a_slower_aircraft_slows_down_to_the_constraint() -> None:
@@ -69,7 +71,7 @@ def test_crossing_traffic_gets_the_least_change_that_meets_the_constraint() -> N
     v = np.linspace(24.0, 38.0, 701)
     w = np.linspace(-0.15, 0.15, 701)
     vv, ww = np.meshgrid(v, w, indexing="ij")
-    a, b, _ = barrier_constraints(np.array(relative), np.array(velocity), CONFIG)
+    a, b, _ = barrier_constraints(np.array(relative), np.array(velocity), CONFIG, LIMITS)
     ok = a[0, 0] * vv + a[0, 1] * ww <= b[0]
     cost = ((vv - 30.0) / 14.0) ** 2 + (ww / 0.3) ** 2
     best = np.min(np.where(ok, cost, np.inf))
@@ -115,13 +117,14 @@ def test_a_coincident_aircraft_gives_a_finite_command() -> None:
     assert not out.feasible
 
 
-def test_fleet_filter_equals_the_on_board_filter() -> None:
+@pytest.mark.parametrize("config", [CONFIG, TURNING], ids=["lookahead", "turning_circle"])
+def test_fleet_filter_equals_the_on_board_filter(config: SafetyConfig) -> None:
     rng = np.random.default_rng(3)
     q = rng.uniform(-150.0, 150.0, (2, 4, 2))
     yaw = rng.uniform(-np.pi, np.pi, (2, 4))
     nominal = np.stack([rng.uniform(24, 38, (2, 4)), rng.uniform(-0.15, 0.15, (2, 4))], -1)
     speed = rng.uniform(24.0, 38.0, (2, 4))
-    fleet, _ = filter_fleet(q, yaw, nominal, speed, CONFIG, LIMITS)
+    fleet, _ = filter_fleet(q, yaw, nominal, speed, config, LIMITS)
     for f in range(2):
         for i in range(4):
             others = [j for j in range(4) if j != i]
@@ -130,14 +133,130 @@ def test_fleet_filter_equals_the_on_board_filter() -> None:
             rel = (q[f, others] - q[f, i]) @ rot.T
             vel = (speed[f, others, None] * np.stack([np.cos(yaw[f, others]),
                    np.sin(yaw[f, others])], -1)) @ rot.T  # fmt: skip
-            one = filter_command(*nominal[f, i], rel, vel, CONFIG, LIMITS)
+            one = filter_command(*nominal[f, i], rel, vel, config, LIMITS)
             assert fleet[f, i] == pytest.approx([one.speed_m_s, one.omega_enu_rad_s], abs=1e-9)
+
+
+# The turning-circle barrier (the default).
+
+
+def _turning(relative: Any, velocity: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return barrier_constraints(np.asarray(relative), np.asarray(velocity), TURNING, LIMITS)
+
+
+def test_the_backup_turn_meets_every_turning_circle_constraint_with_a_non_negative_barrier() -> (
+    None
+):
+    # The backup (v_min, a right turn at omega_max) has L_i(backup) on the right-hand side:
+    # it meets its half exactly when H >= 0, whatever the geometry. This is the feasibility.
+    rng = np.random.default_rng(5)
+    relative = rng.uniform(-600.0, 600.0, (4000, 2))
+    heading = rng.uniform(-np.pi, np.pi, 4000)
+    velocity = 30.0 * np.stack([np.cos(heading), np.sin(heading)], -1)
+    a, b, barrier = _turning(relative, velocity)
+    backup = np.array([LIMITS.v_min_m_s, -LIMITS.omega_max_rad_s])
+    slack = b - a @ backup
+    assert np.count_nonzero(barrier >= 0) > 1000 and np.count_nonzero(barrier < 0) > 100
+    assert np.all(slack[barrier >= 0] >= -1e-9)
+    assert np.all(slack[barrier < 0] < 0)
+
+
+def _frame(pose: np.ndarray, other: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The other's position and unit heading in pose's frame (x forward, y left)."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    rot = np.array([[c, s], [-s, c]])
+    return rot @ (other[:2] - pose[:2]), rot @ np.array([np.cos(other[2]), np.sin(other[2])])
+
+
+def test_the_turning_circle_barrier_is_symmetric_and_its_halves_sum_to_its_derivative() -> None:
+    # Two unicycles on random commands: H seen by i equals H seen by j, and the finite
+    # difference of H equals L_i(z_i) + L_j(z_j) = -(A_i z_i) - (A_j z_j).
+    rng = np.random.default_rng(8)
+    step = 1e-5
+    for _ in range(200):
+        poses = np.column_stack([rng.uniform(-300, 300, (2, 2)), rng.uniform(-np.pi, np.pi, 2)])
+        z = np.column_stack([rng.uniform(24.0, 38.0, 2), rng.uniform(-0.15, 0.15, 2)])
+        a_i, _, h_i = _turning(*(x[None] for x in _frame(poses[0], poses[1])))
+        a_j, _, h_j = _turning(*(x[None] for x in _frame(poses[1], poses[0])))
+        assert h_i[0] == pytest.approx(h_j[0], abs=1e-9)
+        moved = poses + step * np.column_stack(
+            [z[:, 0] * np.cos(poses[:, 2]), z[:, 0] * np.sin(poses[:, 2]), z[:, 1]]
+        )
+        back = poses - (moved - poses)
+        _, _, h_plus = _turning(*(x[None] for x in _frame(moved[0], moved[1])))
+        _, _, h_minus = _turning(*(x[None] for x in _frame(back[0], back[1])))
+        rate = (h_plus[0] - h_minus[0]) / (2 * step)
+        assert rate == pytest.approx(-(a_i[0] @ z[0]) - (a_j[0] @ z[1]), abs=1e-4)
+
+
+def test_turning_circle_barrier_is_clearance_beyond_d_at_equal_headings() -> None:
+    # Side by side, same heading: the circles are as far apart as the aircraft and
+    # H = gap - R eps - D.
+    _, _, barrier = _turning([[0.0, 100.0]], [[30.0, 0.0]])
+    clearance = TURNING.formation_clearance_m(LIMITS)
+    assert clearance == pytest.approx(30.0 + 160.0 * 0.1)
+    assert barrier[0] == pytest.approx(100.0 - clearance)
+
+
+def test_head_on_on_the_line_of_approach_is_feasible_with_turning_circles() -> None:
+    # The encounter that leaves the look-ahead barrier without a command (above): the
+    # turning circles hold a feasible command there (their barrier is still positive), and
+    # turn right; the filter acts late at gamma 8 (at 160 m it leaves the command alone).
+    far = filter_command(30.0, 0.0, [[160.0, 0.0]], [[-30.0, 0.0]], TURNING, LIMITS)
+    assert not far.modified
+    out = filter_command(30.0, 0.0, [[150.0, 0.0]], [[-30.0, 0.0]], TURNING, LIMITS)
+    assert out.feasible and out.modified
+    assert out.omega_enu_rad_s < 0.0
+    assert out.min_barrier > 0.0
+
+
+@pytest.mark.parametrize("encounter", ["head-on", "crossing", "overtaking", "converging"])
+def test_two_unicycles_keep_the_safety_distance_with_turning_circles(encounter: str) -> None:
+    # Flying straight at each other, or turning towards each other at omega_max: filter off
+    # they pass within D, on they keep D. In discrete time (Euler, 0.02 s) H rides its
+    # boundary and dips below 0 by O(step): the QP is infeasible only then (the guarantee
+    # is feasibility while H >= 0), and the safest command brings H back.
+    poses = {
+        "head-on": np.array([[0.0, 0.0, 0.0], [1500.0, 0.0, np.pi]]),
+        "crossing": np.array([[0.0, 0.0, 0.0], [600.0, -600.0, np.pi / 2]]),
+        "overtaking": np.array([[0.0, 0.0, 0.0], [200.0, 0.0, 0.0]]),
+        "converging": np.array([[0.0, 0.0, 0.0], [0.0, 400.0, 0.0]]),
+    }[encounter]
+    turn = 0.15 if encounter == "converging" else 0.0
+    nominal = np.array([[30.0, turn], [30.0, -turn]])
+    if encounter == "overtaking":
+        nominal[:, 0] = [38.0, 24.0]
+    step = 0.02
+    gaps = {}
+    lowest = math.inf
+    for on in (False, True):
+        x = poses.copy()
+        speed = nominal[:, 0].copy()
+        gap = math.inf
+        for _ in range(round(120.0 / step)):
+            command = nominal[None]
+            if on:
+                _, _, barrier = _turning(*(v[None] for v in _frame(x[0], x[1])))
+                lowest = min(lowest, float(barrier[0]))
+                command, infeasible = filter_fleet(
+                    x[None, :, :2], x[None, :, 2], nominal[None], speed[None], TURNING, LIMITS
+                )
+                assert barrier[0] < 0 or not np.any(infeasible)
+            speed = command[0, :, 0]
+            x = x + step * np.column_stack(
+                [speed * np.cos(x[:, 2]), speed * np.sin(x[:, 2]), command[0, :, 1]]
+            )
+            gap = min(gap, float(np.linalg.norm(x[0, :2] - x[1, :2])))
+        gaps[on] = gap
+    assert gaps[False] < TURNING.distance_m
+    assert gaps[True] >= TURNING.distance_m
+    assert lowest > -0.5  # m: O(step * speed) of discretisation, not a drift
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, math.nan])
 def test_config_rejects_non_positive_values(bad: float) -> None:
     with pytest.raises(SafetyConfigError, match=r"safety\.distance_m"):
-        SafetyConfig(bad, 15.0, 0.3)
+        SafetyConfig(bad, 0.3)
 
 
 def _two_aircraft(encounter: str) -> np.ndarray:
@@ -178,14 +297,17 @@ def test_two_unicycles_keep_the_safety_distance(encounter: str) -> None:
     assert gaps[True] >= CONFIG.distance_m
 
 
-def test_simulator_with_the_filter_keeps_the_triangle_apart(tmp_path: Path) -> None:
+@pytest.mark.parametrize("config", [CONFIG, TURNING], ids=["lookahead", "turning_circle"])
+def test_simulator_with_the_filter_keeps_the_triangle_apart(
+    tmp_path: Path, config: SafetyConfig
+) -> None:
     mission = load_mission(MISSIONS / "j3cub-triangle.yaml")
     law = formation_law(mission, designed_gains(mission, tmp_path))
     x0 = mission.initial.poses[None]
-    on = simulate_batch(law, mission.plan, x0, 120.0, 0.1, safety=CONFIG)
+    on = simulate_batch(law, mission.plan, x0, 120.0, 0.1, safety=config)
     q = on.poses[0, :, :, :2]
     gaps = np.linalg.norm(q[:, :, None] - q[:, None], axis=-1) + np.eye(6) * 1e9
-    assert np.min(gaps) >= CONFIG.distance_m
+    assert np.min(gaps) >= config.distance_m
     assert np.all(np.isfinite(on.commands))
     assert on.safety_infeasible_steps is not None
     limits = mission.law.limits
@@ -202,20 +324,29 @@ def _mission_with(tmp_path: Path, safety: Any) -> Path:
 
 
 def test_mission_safety_key_is_parsed(tmp_path: Path) -> None:
-    safety = {"distance_m": 30.0, "lookahead_m": 15.0, "gamma_per_s": 0.3}
-    mission = load_mission(_mission_with(tmp_path, safety))
-    assert mission.safety == SafetyConfig(30.0, 15.0, 0.3)
+    safety = {"distance_m": 30.0, "lookahead_m": 15.0, "gamma_per_s": 0.3, "barrier": "lookahead"}
+    assert load_mission(_mission_with(tmp_path, safety)).safety == CONFIG
+    default = load_mission(_mission_with(tmp_path, {"distance_m": 30.0, "gamma_per_s": 8.0}))
+    assert default.safety == TURNING
     assert load_mission(MISSIONS / "j3cub-triangle.yaml").safety is None
+
+
+LOOK = {"distance_m": 30.0, "lookahead_m": 15.0, "gamma_per_s": 0.3, "barrier": "lookahead"}
 
 
 @pytest.mark.parametrize(
     ("safety", "key"),
     [
-        ({"distance_m": 120.0, "lookahead_m": 15.0, "gamma_per_s": 0.3}, "safety.distance_m"),
-        ({"distance_m": 60.0, "lookahead_m": 60.0, "gamma_per_s": 0.3}, "safety.lookahead_m"),
-        ({"distance_m": 0.0, "lookahead_m": 15.0, "gamma_per_s": 0.3}, "safety.distance_m"),
-        ({"distance_m": 30.0, "lookahead_m": 15.0}, "safety.gamma_per_s"),
-        ({"distance_m": 30.0, "lookahead_m": 15.0, "gamma_per_s": 0.3, "horizon": 1}, "horizon"),
+        ({**LOOK, "distance_m": 120.0}, "safety.distance_m"),
+        ({**LOOK, "distance_m": 60.0, "lookahead_m": 60.0}, "safety.lookahead_m"),
+        ({**LOOK, "distance_m": 0.0}, "safety.distance_m"),
+        ({"distance_m": 30.0, "lookahead_m": 15.0, "barrier": "lookahead"}, "safety.gamma_per_s"),
+        ({**LOOK, "horizon": 1}, "horizon"),
+        ({"distance_m": 30.0, "gamma_per_s": 8.0, "lookahead_m": 15.0}, "safety.lookahead_m"),
+        ({"distance_m": 30.0, "gamma_per_s": 8.0, "barrier": "cone"}, "safety.barrier"),
+        ({"distance_m": 30.0, "gamma_per_s": 8.0, "barrier": "lookahead"}, "safety.lookahead_m"),
+        # The triangle's closest pair is 89.4 m; 80 m + R eps (16 m) does not fit.
+        ({"distance_m": 80.0, "gamma_per_s": 8.0}, "safety.distance_m"),
     ],
 )
 def test_mission_safety_errors_name_the_key(tmp_path: Path, safety: Any, key: str) -> None:
