@@ -64,6 +64,8 @@ def measure_cost(
     rng = np.random.default_rng(0)
     lat0, lon0, metre = math.radians(-35.36), math.radians(149.16), 1.0 / 6_371_000.0
     out: dict[str, float] = {}
+    # Random traffic breaks the barrier at most decisions (main() keeps the node's log of each
+    # quiet): the infeasible path, the grid search, is the one timed at p99.
     for label, safety in (("off", None), ("on", safety_on)):
         node = GuidanceNode(NodeConfig(0, gains, mission.law, mission.plan, safety=safety))
         durations = []
@@ -226,6 +228,9 @@ def main() -> int:
     parser.add_argument("--gamma-per-s", type=float, default=SAFETY.gamma_per_s)
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    for library in ("guidance", "closed_loop", "mavlink_bridge", "fdm"):
+        # Their per-flight lines (gains, links, modes) would drown the table; progress is ours.
+        logging.getLogger(library).setLevel(logging.WARNING)
     configs = {
         "turning_circle": SafetyConfig(args.distance_m, args.gamma_per_s),
         "lookahead": dataclasses.replace(LOOKAHEAD, distance_m=args.distance_m),
