@@ -42,8 +42,9 @@ from guidance.gain_cache import designed_gains  # noqa: E402
 from guidance.metrics import convergence_time_s, fit_formation  # noqa: E402
 from guidance.mission import InitialPoses, Mission, formation_law, load_mission  # noqa: E402
 from guidance.node import GuidanceNode, NeighbourReport, NodeConfig, OwnState  # noqa: E402
-from guidance.safety import SafetyConfig, barrier_constraints  # noqa: E402
+from guidance.safety import EntryRates, SafetyConfig, barrier_constraints, lead_geometry  # noqa: E402
 from guidance.simulator import simulate_batch  # noqa: E402
+from mavlink_bridge.companion.mission_config import safety_entry_rates  # noqa: E402
 
 logger = logging.getLogger("bench_safety")
 CACHE = REPO / ".formation-cache" / "gains"
@@ -95,10 +96,14 @@ def measure_cost(
 
 
 def _meets(
-    pose: np.ndarray, others: np.ndarray, configs: list[SafetyConfig], mission: Mission
+    pose: np.ndarray,
+    others: np.ndarray,
+    configs: list[SafetyConfig],
+    mission: Mission,
+    entry: EntryRates | None,
 ) -> bool:
     """True when ``pose`` [x, y, yaw] and every pose of ``others`` (k, 3) meet each barrier,
-    both ways."""
+    both ways (with ``entry``, the turning circles of the lead states too: wings level at c)."""
     if others.shape[0] == 0:
         return True
     for first, second in ((pose[None, :], others), (others, pose[None, :])):
@@ -108,9 +113,15 @@ def _meets(
         dyaw = second[:, 2] - first[:, 2]
         velocity = np.column_stack([np.cos(dyaw), np.sin(dyaw)]) * mission.law.speed_m_s
         for config in configs:
-            _, _, barrier = barrier_constraints(rel, velocity, config, mission.law.limits)
-            if np.min(barrier) < 0:
-                return False
+            geometries = [(rel, velocity)]
+            if entry is not None and config.barrier == "turning_circle":
+                zero = np.zeros(rel.shape[0])
+                speed = mission.law.speed_m_s
+                limits = mission.law.limits
+                geometries.append(lead_geometry(rel, velocity, speed, 0.0, zero, limits, entry))
+            for r, v in geometries:
+                if np.min(barrier_constraints(r, v, config, mission.law.limits)[2]) < 0:
+                    return False
     return True
 
 
@@ -120,8 +131,10 @@ def feasible_starts(
     spread: float,
     rng: np.random.Generator,
     configs: list[SafetyConfig],
+    entry: EntryRates | None = None,
 ) -> np.ndarray:
-    """(flights, n, 3) random starts meeting every barrier at t = 0 (module docstring)."""
+    """(flights, n, 3) random starts meeting every barrier at t = 0 (module docstring), of
+    lead states with ``entry`` (the aircraft's rates of entry into the backup turn)."""
     n = mission.agent_count
     side = spread * float(np.ptp(mission.formation.positions_m, axis=0).max())
     starts = np.empty((flights, n, 3))
@@ -130,7 +143,7 @@ def feasible_starts(
         while placed.shape[0] < n:
             for _ in range(MAX_DRAWS):
                 pose = np.r_[rng.uniform(-0.5 * side, 0.5 * side, 2), rng.uniform(-np.pi, np.pi)]
-                if _meets(pose, placed, configs, mission):
+                if _meets(pose, placed, configs, mission, entry):
                     placed = np.vstack([placed, pose])
                     break
             else:
@@ -263,10 +276,15 @@ def main() -> int:
             sep, conv, wall = fly(mission, starts, config, args.chunk)
             print(_row(name, label, sep, conv, off, wall), flush=True)
         if args.jsbsim > 0:
-            sep, off, wall = fly_jsbsim(mission, starts[: args.jsbsim], None)
+            # Starts feasible for the aircraft's backup as it can enter it (lead states).
+            entry = safety_entry_rates(dataclasses.replace(mission, safety=chosen[0]))
+            starts = feasible_starts(
+                mission, args.jsbsim, args.spread, np.random.default_rng(12), chosen, entry
+            )
+            sep, off, wall = fly_jsbsim(mission, starts, None)
             print(_row(name, "JSBSim off", sep, off, off, wall), flush=True)
             for label, config in zip(args.barriers, chosen, strict=True):
-                sep, conv, wall = fly_jsbsim(mission, starts[: args.jsbsim], config)
+                sep, conv, wall = fly_jsbsim(mission, starts, config)
                 print(_row(name, f"JSBSim {label}", sep, conv, off, wall), flush=True)
     return 0
 

@@ -43,7 +43,7 @@ from guidance.frames import (
 )
 from guidance.member_loss import MemberLossPlan, MemberLossTracker
 from guidance.navigation import DirectionPlan, RouteState
-from guidance.safety import SafetyConfig, filter_command
+from guidance.safety import EntryRates, SafetyConfig, filter_command, lead_geometry
 from guidance.shape_sequence import AgentShapes, StageClock, sequence_agent_command
 
 logger = logging.getLogger(__name__)
@@ -175,6 +175,10 @@ class NodeConfig:
     safety: SafetyConfig | None = None
     """The horizontal safety filter on every aircraft heard (reports no older than
     neighbour_timeout_s), or None: off."""
+    safety_entry: EntryRates | None = None
+    """With the turning-circle barrier: how fast the aircraft enter the backup turn; the
+    filter then keeps the barrier of their lead states too (guidance.safety.backup_lead),
+    from the measured speeds and turn rates; None: entered at once (the unicycle)."""
     shapes: AgentShapes | None = None
     """The mission's shape sequence (its gains per stage); None for one formation."""
     max_latency_s: float = 3.0
@@ -195,6 +199,10 @@ class NodeConfig:
             )
         if self.agent in self.gains.neighbours:
             raise NodeConfigError(f"agent {self.agent} is listed as its own neighbour")
+        if self.safety_entry is not None and (
+            self.safety is None or self.safety.barrier != "turning_circle"
+        ):
+            raise NodeConfigError("safety_entry needs the turning-circle safety filter")
         if self.plan.waypoints_m is not None and self.origin is None:
             raise NodeConfigError("a route needs the mission's origin to change legs")
         if self.member_loss is not None and not (
@@ -291,7 +299,7 @@ class GuidanceNode:
         self._yaw_rate_rad_s = 0.0
         self._latency_s = 0.0
         self._neighbour_rates: dict[int, float] = {}
-        """Course rate of each neighbour from its successive reports, rad/s ENU (CCW)."""
+        """Course rate of each aircraft heard from its successive reports, rad/s ENU (CCW)."""
         self._history: list[tuple[float, float]] = []
         """(state time s, commanded omega rad/s ENU) of the recent steering decisions."""
         plan = config.member_loss
@@ -381,11 +389,7 @@ class GuidanceNode:
         previous = reports.get(report.agent)
         if previous is not None and report.time_s < previous.time_s:
             return
-        if (
-            reports is self._neighbours
-            and previous is not None
-            and 0.1 <= report.time_s - previous.time_s <= 2.0
-        ):
+        if previous is not None and 0.1 <= report.time_s - previous.time_s <= 2.0:
             before = math.atan2(previous.velocity_north_m_s, previous.velocity_east_m_s)
             after = math.atan2(report.velocity_north_m_s, report.velocity_east_m_s)
             rate = math.remainder(after - before, math.tau) / (report.time_s - previous.time_s)
@@ -521,6 +525,19 @@ class GuidanceNode:
             np.array([[r.velocity_east_m_s, r.velocity_north_m_s] for r in heard]).reshape(-1, 2),
             yaw,
         )
+        if cfg.safety_entry is not None:
+            # Both barriers: the instant one keeps D now, the lead states' the turn to come.
+            lead_relative, lead_velocity = lead_geometry(
+                relative,
+                velocity,
+                math.hypot(own.velocity_east_m_s, own.velocity_north_m_s),
+                -self._yaw_rate_rad_s,
+                np.array([self._neighbour_rates.get(r.agent, 0.0) for r in heard]),
+                cfg.law.limits,
+                cfg.safety_entry,
+            )
+            relative = np.vstack([relative, lead_relative])
+            velocity = np.vstack([velocity, lead_velocity])
         result = filter_command(
             decision.speed_m_s,
             decision.omega_enu_rad_s,

@@ -33,6 +33,16 @@ filter (its half is assumed); an H_ij < 0 (after a sampling or modelling error) 
 back at rate gamma, and the QP may then be infeasible (the safest command is flown, below).
 The other's heading is the direction of its ground velocity (its speed does not enter).
 
+**Entering the backup at finite rates (the node, on an aircraft).** An aircraft cannot jump
+to (v_min, -omega_max): J3Cub's autopilot rolls in at 20 degrees/s (1.75 s to the bank
+limit) and slows at 0.6 m/s^2 (23 s from v_max to v_min), and its centre moves meanwhile.
+With ``EntryRates`` (NodeConfig.safety_entry, set from the mission's aircraft envelope) each
+aircraft also stands for its *lead state* (:func:`backup_lead`: the position and heading
+whose instant backup flies the circle that the rate-limited entry ends on, from the measured
+speed and turn rate), and the filter keeps both barriers, of the states as measured and of
+the lead states. Not a guarantee (the transient of the entry is not bounded, and the
+autopilot's response is taken at its limits); measured on JSBSim in docs/safety.md.
+
 **lookahead: non-cooperative, not always feasible.** The Robotarium's unicycle barrier
 certificate: a point a_i = q_i + l h_i a look-ahead l ahead of the UAV moves as
 da_i/dt = v h_i + l omega h_perp_i, linear in both inputs. For each other aircraft j at q_j
@@ -58,8 +68,8 @@ solved in closed form by enumerating its candidate optima (the unconstrained one
 projection on each constraint's line, the intersection of each pair of lines, box edges
 included) and keeping the feasible one of least cost. No solver, no scipy: the node on a
 companion computer runs it with numpy alone. When no command meets every constraint, the
-filter returns the *safest* one: on a grid of the Dubins box, the command that maximises the
-smallest margin of the constraints, (b_j - A_j . (v, omega)) / |A_j|, ties broken towards a
+filter returns the *safest* one: on a grid of the Dubins box, the command of least violation
+(the sum of the squared scaled distances beyond each constraint), ties broken towards a
 right turn (the rules of the air) and then towards the nominal command. It is reported as
 infeasible (the node logs it with agent and time), never NaN.
 
@@ -93,7 +103,9 @@ SELECTED_CONSTRAINTS = 3
 """The batched solver first tries the most violated constraints only, then checks the rest."""
 FEASIBILITY_TOLERANCE = 1e-9
 """Slack below which a constraint counts as violated, in the scaled units of the QP."""
-FALLBACK_GRID = (5, 21)
+LEAD_QUADRATURE = 64
+"""Midpoint-rule points over an aircraft's entry into the backup turn (backup_lead)."""
+FALLBACK_GRID = (15, 61)
 """Points on the (v, omega) box searched for the safest command when the QP is infeasible."""
 
 
@@ -168,6 +180,91 @@ class FilteredCommand:
     min_barrier: float
     """Smallest barrier value over the aircraft heard (inf with none): m for turning circles,
     m^2 for the look-ahead."""
+
+
+@dataclass(frozen=True)
+class EntryRates:
+    """How fast an aircraft can enter the backup turn (its autopilot's rate limits); None in
+    a SafetyConfig's user means an aircraft that flies (v, omega) at once (the unicycle)."""
+
+    acceleration_m_s2: float
+    """Largest rate of change of airspeed, m/s^2 (the speed falls to v_min at this rate)."""
+    turn_acceleration_rad_s2: float
+    """Largest rate of change of turn rate, rad/s^2 (omega_max over the time to roll from
+    wings level to the bank limit)."""
+
+    def __post_init__(self) -> None:
+        for name in ("acceleration_m_s2", "turn_acceleration_rad_s2"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise SafetyConfigError(f"{name} must be positive and finite, got {value}")
+
+
+def backup_lead(
+    speed_m_s: ArrayLike, omega_enu_rad_s: ArrayLike, limits: DubinsLimits, rates: EntryRates
+) -> tuple[FloatArray, FloatArray]:
+    """Where the backup turn of an aircraft that enters it at finite rates really lies.
+
+    An aircraft at speed v and turn rate omega that starts the backup now rolls into the
+    right turn at ``rates.turn_acceleration_rad_s2`` and slows to v_min at
+    ``rates.acceleration_m_s2``; its centre moves meanwhile (dc/dt = (v + R omega) h). The
+    lead state is the position and heading from which an instant backup flies the same
+    circle at the same phase: the barrier of lead states credits only the turn that the
+    aircraft can fly. Returns the lead's offset (..., 2) in the aircraft's own frame (x
+    forward, y left), m, and its heading offset (...,) rad (ENU sense). The centre's motion
+    is integrated by the midpoint rule on LEAD_QUADRATURE points of the entry (exact to
+    about 1 m for J3Cub's 23 s from v_max to v_min).
+    """
+    w = limits.omega_max_rad_s
+    radius = turn_radius_m(limits)
+    speed = np.clip(np.asarray(speed_m_s, float), limits.v_min_m_s, limits.v_max_m_s)
+    excess_v = (speed - limits.v_min_m_s)[..., None]
+    excess_w = (np.clip(np.asarray(omega_enu_rad_s, float), -w, w) + w)[..., None]
+    a, alpha = rates.acceleration_m_s2, rates.turn_acceleration_rad_s2
+    roll_s = excess_w / alpha
+    span = np.maximum(np.maximum(excess_v / a, roll_s), 1e-9)
+    dt = span / LEAD_QUADRATURE
+    t = (np.arange(LEAD_QUADRATURE) + 0.5) * dt
+    rolling = np.minimum(t, roll_s)
+    turned = excess_w * rolling - alpha * rolling**2 / 2.0  # beyond the steady backup's turn
+    rate = np.maximum(excess_v - a * t, 0.0) + radius * np.maximum(excess_w - alpha * t, 0.0)
+    shift = np.sum(rate * np.exp(1j * (turned - w * t)), axis=-1) * dt[..., 0]
+    heading = (excess_w * roll_s / 2.0)[..., 0]
+    # The lead position: on the same circle (centre c + shift) at the heading turned further.
+    lead = shift + 1j * radius * (np.exp(1j * heading) - 1.0)
+    return np.stack([lead.real, lead.imag], axis=-1), heading
+
+
+def lead_geometry(
+    relative_m: ArrayLike,
+    other_velocity_m_s: ArrayLike,
+    own_speed_m_s: float,
+    own_omega_enu_rad_s: float,
+    other_omega_enu_rad_s: ArrayLike,
+    limits: DubinsLimits,
+    rates: EntryRates,
+) -> tuple[FloatArray, FloatArray]:
+    """The relative positions (k, 2) and velocity directions (k, 2) of the others' lead
+    states seen from this UAV's lead state, in the lead's frame (:func:`backup_lead`): what
+    the turning-circle barrier takes for aircraft that enter the backup at finite rates."""
+    r = np.asarray(relative_m, dtype=float).reshape(-1, 2)
+    w = np.asarray(other_velocity_m_s, dtype=float).reshape(-1, 2)
+    own_offset, own_heading = backup_lead(own_speed_m_s, own_omega_enu_rad_s, limits, rates)
+    offsets, headings = backup_lead(
+        np.hypot(w[:, 0], w[:, 1]), other_omega_enu_rad_s, limits, rates
+    )
+    phi = np.arctan2(w[:, 1], w[:, 0])
+    c, s = np.cos(phi), np.sin(phi)
+    moved = r + np.column_stack(
+        [c * offsets[:, 0] - s * offsets[:, 1], s * offsets[:, 0] + c * offsets[:, 1]]
+    )
+    moved = moved - own_offset
+    c0, s0 = np.cos(own_heading), np.sin(own_heading)
+    lead_r = np.column_stack(
+        [c0 * moved[:, 0] + s0 * moved[:, 1], -s0 * moved[:, 0] + c0 * moved[:, 1]]
+    )
+    lead_phi = phi + headings - own_heading
+    return lead_r, np.column_stack([np.cos(lead_phi), np.sin(lead_phi)])
 
 
 def turn_radius_m(limits: DubinsLimits) -> float:
@@ -296,25 +393,30 @@ def _least_norm_point(g: FloatArray, c: FloatArray) -> tuple[FloatArray, BoolArr
 def _safest(
     x0: FloatArray, a: FloatArray, b: FloatArray, scale: FloatArray, limits: DubinsLimits
 ) -> FloatArray:
-    """The command of a grid on the Dubins box with the largest smallest margin (m/s).
+    """The command of a grid on the Dubins box of least violation of the constraints (m/s).
 
-    x0 (N, 2), a (N, K, 2), b (N, K). Ties: a right turn, then nearest the nominal command.
+    x0 (N, 2), a (N, K, 2), b (N, K). The violation is the sum over the constraints of the
+    squared distance of the command beyond each, in the scaled variables of the QP (so that
+    near and far aircraft, v and omega count alike): a smooth function of the geometry,
+    whose least moves little from one decision to the next (the largest smallest margin,
+    tried first, jumped between corners of the box as the worst constraint changed, and a
+    pair that chattered between turns closed to 5 m on JSBSim). Ties: a right turn, then
+    the nominal command.
     """
     v = np.linspace(limits.v_min_m_s, limits.v_max_m_s, FALLBACK_GRID[0])
     w = np.linspace(-limits.omega_max_rad_s, limits.omega_max_rad_s, FALLBACK_GRID[1])
     grid = np.stack(np.meshgrid(v, w, indexing="ij"), axis=-1).reshape(-1, 2)  # (P, 2)
-    # Normalised by |A_j| so that near and far aircraft count alike (A_j grows with |d|).
-    norm = np.hypot(a[..., 0], a[..., 1])
+    norm = np.hypot(a[..., 0] * scale[0], a[..., 1] * scale[1])
     with np.errstate(divide="ignore", invalid="ignore"):
-        margin = (
-            b[:, None, :] - grid[None, :, None, 0] * a[:, None, :, 0]
-            - grid[None, :, None, 1] * a[:, None, :, 1]
+        excess = (
+            grid[None, :, None, 0] * a[:, None, :, 0] + grid[None, :, None, 1] * a[:, None, :, 1]
+            - b[:, None, :]
         ) / norm[:, None, :]  # fmt: skip
-    margin = np.where(np.isfinite(margin), margin, np.inf)
-    worst = np.min(margin, axis=2)  # (N, P)
+    excess = np.where(np.isfinite(excess), np.maximum(excess, 0.0), 0.0)
+    violation = np.sum(excess**2, axis=2)  # (N, P)
     z = (grid[None, :, :] - x0[:, None, :]) / scale
     right_turn = -grid[None, :, 1] / limits.omega_max_rad_s
-    score = worst + 1e-6 * right_turn - 1e-8 * (z[..., 0] ** 2 + z[..., 1] ** 2)
+    score = -violation + 1e-9 * right_turn - 1e-11 * (z[..., 0] ** 2 + z[..., 1] ** 2)
     return np.asarray(grid[np.argmax(score, axis=1)])
 
 

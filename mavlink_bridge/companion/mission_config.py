@@ -11,11 +11,13 @@ from typing import Any
 
 import numpy as np
 
+from fdm.envelope import load_envelope
 from guidance.frames import bank_for_turn_rad
 from guidance.gain_record import GainDesign
 from guidance.member_loss import MemberLossPlan, agent_plan
 from guidance.mission import Mission, formation_law, sequence_law
 from guidance.node import NodeConfig
+from guidance.safety import EntryRates
 from guidance.shape_sequence import AgentShapes
 from mavlink_bridge.companion.link import GuidanceLinkError, LinkConfig
 from mavlink_bridge.companion.profiles import VehicleLimits
@@ -54,9 +56,26 @@ def node_config(
         plan=mission.plan,
         origin=origin,
         safety=mission.safety,
+        safety_entry=safety_entry_rates(mission),
         shapes=_agent_shapes(mission, stage_designs, agent),
         member_loss=member_loss_plan(mission, design, agent),
         **settings,
+    )
+
+
+def safety_entry_rates(mission: Mission) -> EntryRates | None:
+    """How fast the mission's aircraft enter the turning-circle barrier's backup turn: its
+    envelope's acceleration limit, and omega_max over the time to roll to the bank limit
+    (None without an aircraft or without that barrier: the unicycle's instant entry)."""
+    if mission.aircraft is None or mission.safety is None:
+        return None
+    if mission.safety.barrier != "turning_circle":
+        return None
+    envelope = load_envelope(mission.aircraft.model)
+    roll_in_s = envelope.bank_limit_rad / envelope.bank_rate_limit_rad_s
+    return EntryRates(
+        acceleration_m_s2=envelope.acceleration_limit_m_s2,
+        turn_acceleration_rad_s2=mission.law.limits.omega_max_rad_s / roll_in_s,
     )
 
 

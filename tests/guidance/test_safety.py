@@ -15,13 +15,17 @@ from guidance.control_laws import DubinsLimits
 from guidance.errors import MissionError
 from guidance.gain_cache import designed_gains
 from guidance.mission import formation_law, load_mission
-from guidance.node import GuidanceNode, NeighbourReport, NodeConfig, OwnState
+from guidance.node import GuidanceNode, NeighbourReport, NodeConfig, NodeConfigError, OwnState
 from guidance.safety import (
+    EntryRates,
     SafetyConfig,
     SafetyConfigError,
+    backup_lead,
     barrier_constraints,
     filter_command,
     filter_fleet,
+    lead_geometry,
+    turn_radius_m,
 )
 from guidance.simulator import simulate_batch
 
@@ -30,6 +34,8 @@ LIMITS = DubinsLimits(24.0, 38.0, 0.15)
 CONFIG = SafetyConfig(distance_m=30.0, gamma_per_s=0.3, barrier="lookahead", lookahead_m=15.0)
 """The look-ahead barrier: the tests below the turning circles' are its."""
 TURNING = SafetyConfig(distance_m=30.0, gamma_per_s=8.0)
+ENTRY = EntryRates(acceleration_m_s2=0.6, turn_acceleration_rad_s2=0.15 / 1.75)
+"""J3Cub's: 0.6 m/s^2, and 35 degrees of bank reached at 20 degrees/s."""
 
 
 def _slacks(v: float, omega: float, relative: Any, velocity: Any) -> np.ndarray:
@@ -378,3 +384,90 @@ def test_node_filters_against_traffic_that_is_not_a_neighbour(tmp_path: Path) ->
     assert not off.safety_modified and on.safety_modified
     assert (on.speed_m_s, on.omega_enu_rad_s) != (off.speed_m_s, off.omega_enu_rad_s)
     assert on.speed_m_s == LIMITS.v_min_m_s
+
+
+@pytest.mark.parametrize(
+    ("speed", "omega"), [(24.0, -0.15), (24.0, 0.0), (30.0, 0.0), (38.0, 0.15), (36.0, -0.1)]
+)
+def test_the_lead_state_flies_the_circle_of_a_rate_limited_entry(
+    speed: float, omega: float
+) -> None:
+    # A unicycle whose speed and turn rate move towards the backup at ENTRY's rates, flown
+    # until both are there: its circle and phase must be those of the lead state's instant
+    # backup (the lead at offset, heading turned, from the start at the origin heading east).
+    x, y, yaw, v, w, dt = 0.0, 0.0, 0.0, speed, omega, 0.002
+    steps = int(40.0 / dt)
+    for _ in range(steps):
+        v = max(LIMITS.v_min_m_s, v - ENTRY.acceleration_m_s2 * dt)
+        w = max(-LIMITS.omega_max_rad_s, w - ENTRY.turn_acceleration_rad_s2 * dt)
+        x, y, yaw = x + v * math.cos(yaw) * dt, y + v * math.sin(yaw) * dt, yaw + w * dt
+    radius = turn_radius_m(LIMITS)
+    offset, heading = backup_lead(speed, omega, LIMITS, ENTRY)
+    centre = (x + radius * math.sin(yaw), y - radius * math.cos(yaw))
+    lead_centre = (offset[0] + radius * math.sin(heading), offset[1] - radius * math.cos(heading))
+    assert math.dist(centre, lead_centre) < 0.5
+    phase = math.remainder(yaw + LIMITS.omega_max_rad_s * steps * dt - float(heading), math.tau)
+    assert abs(phase) < 1e-3
+    if (speed, omega) == (24.0, -0.15):
+        assert np.all(offset == 0.0) and heading == 0.0  # already in the backup: no lead
+
+
+def test_the_barrier_of_lead_states_is_the_same_seen_from_either_aircraft() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.uniform(-300.0, 300.0, (2, 2))
+        yaw = rng.uniform(-np.pi, np.pi, 2)
+        speed = rng.uniform(24.0, 38.0, 2)
+        omega = rng.uniform(-0.15, 0.15, 2)
+        seen = []
+        for me, other in ((0, 1), (1, 0)):
+            c, s = math.cos(yaw[me]), math.sin(yaw[me])
+            d = q[other] - q[me]
+            relative = np.array([[c * d[0] + s * d[1], -s * d[0] + c * d[1]]])
+            dyaw = yaw[other] - yaw[me]
+            velocity = speed[other] * np.array([[math.cos(dyaw), math.sin(dyaw)]])
+            lead_r, lead_v = lead_geometry(
+                relative, velocity, speed[me], omega[me], omega[other : other + 1], LIMITS, ENTRY
+            )
+            seen.append(barrier_constraints(lead_r, lead_v, TURNING, LIMITS)[2][0])
+        assert seen[0] == pytest.approx(seen[1], abs=1e-9)
+
+
+def test_lead_states_see_a_pair_the_instant_barrier_calls_safe_as_unsafe() -> None:
+    # Both wings level at 38 m/s, the other 420 m ahead crossing to the right: the instant
+    # backup (at v_min at once) clears by 48 m, the one they can fly (23 s to slow down,
+    # 1.75 s to roll in) does not.
+    relative, velocity = np.array([[420.0, 0.0]]), np.array([[0.0, -38.0]])
+    instant = barrier_constraints(relative, velocity, TURNING, LIMITS)[2][0]
+    lead_r, lead_v = lead_geometry(relative, velocity, 38.0, 0.0, np.zeros(1), LIMITS, ENTRY)
+    lead = barrier_constraints(lead_r, lead_v, TURNING, LIMITS)[2][0]
+    assert instant > 0.0 > lead
+
+
+def test_entry_rates_need_the_turning_circle_filter(tmp_path: Path) -> None:
+    mission = load_mission(MISSIONS / "j3cub-triangle.yaml")
+    gains = formation_law(mission, designed_gains(mission, tmp_path)).agent_gains(0)
+    for safety in (None, CONFIG):
+        with pytest.raises(NodeConfigError, match="safety_entry"):
+            NodeConfig(0, gains, mission.law, mission.plan, safety=safety, safety_entry=ENTRY)
+    with pytest.raises(SafetyConfigError, match="acceleration_m_s2"):
+        EntryRates(0.0, 0.1)
+
+
+def test_node_with_entry_rates_filters_against_the_lead_states(tmp_path: Path) -> None:
+    # The crossing above, flown by the node: east at 38 m/s, traffic 420 m ahead flying
+    # south at 38 m/s. The instant barrier alone leaves the command; the lead states' not.
+    mission = load_mission(MISSIONS / "j3cub-triangle.yaml")
+    gains = formation_law(mission, designed_gains(mission, tmp_path)).agent_gains(0)
+    lat0, lon0 = math.radians(-35.36), math.radians(149.16)
+    east_of = lon0 + 420.0 / 6_371_000.0 / math.cos(lat0)
+    decisions = []
+    for entry in (None, ENTRY):
+        config = NodeConfig(0, gains, mission.law, mission.plan, safety=TURNING, safety_entry=entry)
+        node = GuidanceNode(config)
+        node.observe_own(OwnState(10.0, lat0, lon0, 400.0, 0.0, 38.0, math.pi / 2))
+        node.observe_neighbour(NeighbourReport(5, 10.0, lat0, east_of, 400.0, -38.0, 0.0))
+        decisions.append(node.decide(10.0))
+    instant, lead = decisions
+    assert instant.safety_feasible and not instant.safety_modified
+    assert lead.safety_modified
