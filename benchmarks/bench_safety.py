@@ -8,14 +8,17 @@
    convergence time (1 % formation error, guidance.metrics): its median over every flight
    (a flight that does not converge counts as slower than all) and the median of each
    flight's ratio on / off.
-3. ``--jsbsim N``: the first N starts of each formation flown on JSBSim over MAVLink (the
-   in-memory network: endpoints, links and nodes, the filter in the node), off and on.
+3. ``--jsbsim N``: N starts of each formation flown on JSBSim over MAVLink (the in-memory
+   network: endpoints, links and nodes, the filter in the node with the aircraft's entry
+   rates), off and on; drawn feasible for the lead states' barrier too (below).
 
 A start is feasible when every ordered pair meets every measured filter's barrier at t = 0
 (guidance.safety.barrier_constraints; for the turning circles: the two right-turn circles
 of radius v_min / omega_max are D apart, headings considered); positions are uniform in a
 square of side ``--spread`` times the formation's size, headings uniform, drawn one aircraft
-at a time (an aircraft that meets a barrier with one already placed is drawn again).
+at a time (an aircraft that meets a barrier with one already placed is drawn again). The
+JSBSim starts also meet the barrier of the lead states (guidance.safety.backup_lead) of
+aircraft wings level at the mission's speed.
 
 Usage: PYTHONPATH=. python benchmarks/bench_safety.py [--flights 1000] [--chunk 100]
            [--barriers turning_circle lookahead] [--jsbsim 10]
@@ -67,8 +70,18 @@ def measure_cost(
     out: dict[str, float] = {}
     # Random traffic breaks the barrier at most decisions (main() keeps the node's log of each
     # quiet): the infeasible path, the grid search, is the one timed at p99.
+    # On: as the node flies the aircraft, the lead states' barrier too (twice the rows).
+    entry = safety_entry_rates(dataclasses.replace(mission, safety=safety_on))
     for label, safety in (("off", None), ("on", safety_on)):
-        node = GuidanceNode(NodeConfig(0, gains, mission.law, mission.plan, safety=safety))
+        config = NodeConfig(
+            0,
+            gains,
+            mission.law,
+            mission.plan,
+            safety=safety,
+            safety_entry=None if safety is None else entry,
+        )
+        node = GuidanceNode(config)
         durations = []
         for k in range(decisions):
             t = 10.0 + 0.1 * k
