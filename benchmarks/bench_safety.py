@@ -57,6 +57,8 @@ SAMPLE_S = 0.1
 """Sampling period of the JSBSim flights' positions, s."""
 MAX_DRAWS = 10_000
 """Draws of one aircraft before the start is begun again."""
+ENTRY_STEP_S = 0.1
+"""Step of the entry paths that JSBSim starts are checked along (_entry_path)."""
 
 
 def measure_cost(
@@ -135,7 +137,29 @@ def _meets(
             for r, v in geometries:
                 if np.min(barrier_constraints(r, v, config, mission.law.limits)[2]) < 0:
                     return False
+    if entry is not None:
+        # Neither barrier bounds the entry itself: its paths must keep D too.
+        own, their = _entry_path(pose[None, :], mission, entry), _entry_path(others, mission, entry)
+        gap = np.min(np.abs(their - own), axis=-1)
+        if np.min(gap) < min(config.distance_m for config in configs):
+            return False
     return True
+
+
+def _entry_path(poses: np.ndarray, mission: Mission, entry: EntryRates) -> np.ndarray:
+    """(k, steps) complex positions of aircraft at poses (k, 3), wings level at the
+    mission's speed, entering the backup turn at ``entry``'s rates until they are in it."""
+    limits, speed = mission.law.limits, mission.law.speed_m_s
+    span = max(
+        (speed - limits.v_min_m_s) / entry.acceleration_m_s2,
+        limits.omega_max_rad_s / entry.turn_acceleration_rad_s2,
+    )
+    t = np.arange(0.0, span + ENTRY_STEP_S, ENTRY_STEP_S)
+    v = np.maximum(speed - entry.acceleration_m_s2 * t, limits.v_min_m_s)
+    omega = -np.minimum(entry.turn_acceleration_rad_s2 * t, limits.omega_max_rad_s)
+    heading = poses[:, 2:3] + np.cumsum(omega * ENTRY_STEP_S)[None, :]
+    start = poses[:, 0:1] + 1j * poses[:, 1:2]
+    return start + np.cumsum(v[None, :] * np.exp(1j * heading) * ENTRY_STEP_S, axis=-1)
 
 
 def feasible_starts(
@@ -266,6 +290,8 @@ def main() -> int:
         print(f"safety: {config}")
     if not args.skip_cost:
         triangle = load_mission(REPO / "missions" / "j3cub-triangle.yaml")
+        # Random traffic makes the node warn "infeasible" at most decisions: timed, not read.
+        logging.getLogger("guidance.node").setLevel(logging.ERROR)
         for traffic in (2, 5, 19):
             c = measure_cost(triangle, traffic, chosen[0])
             print(
@@ -273,6 +299,7 @@ def main() -> int:
                 f"p99 {c['off_p99_us']:6.0f} us | on p50 {c['on_p50_us']:6.0f} us "
                 f"p99 {c['on_p99_us']:6.0f} us"
             )
+        logging.getLogger("guidance.node").setLevel(logging.NOTSET)
     print(
         "| formation | flights | filter | min sep min / p1 / p50 (m) | < D | converged | "
         "median conv. (s) | median ratio on/off | wall (s) |"
