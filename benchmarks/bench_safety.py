@@ -21,7 +21,7 @@ JSBSim starts also meet the barrier of the lead states (guidance.safety.backup_l
 aircraft wings level at the mission's speed.
 
 Usage: PYTHONPATH=. python benchmarks/bench_safety.py [--flights 1000] [--chunk 100]
-           [--barriers turning_circle lookahead] [--jsbsim 10]
+           [--barriers turning_circle lookahead] [--jsbsim 10] [--jsbsim-filters 30:8 60:2]
 """
 
 from __future__ import annotations
@@ -273,6 +273,12 @@ def main() -> int:
         "--barriers", nargs="+", choices=["turning_circle", "lookahead"], default=["turning_circle"]
     )
     parser.add_argument("--jsbsim", type=int, default=0, help="starts flown on JSBSim too")
+    parser.add_argument(
+        "--jsbsim-filters",
+        nargs="+",
+        metavar="D:GAMMA",
+        help="turning-circle filters flown on the JSBSim starts (default: the first barrier's)",
+    )
     parser.add_argument("--skip-cost", action="store_true")
     parser.add_argument("--distance-m", type=float, default=SAFETY.distance_m)
     parser.add_argument("--gamma-per-s", type=float, default=SAFETY.gamma_per_s)
@@ -286,6 +292,18 @@ def main() -> int:
         "lookahead": dataclasses.replace(LOOKAHEAD, distance_m=args.distance_m),
     }
     chosen = [configs[b] for b in args.barriers]
+    jsbsim_filters = list(zip(args.barriers, chosen, strict=True))
+    if args.jsbsim_filters:
+        # The starts stay those drawn for the chosen barriers: only the flown filter changes.
+        jsbsim_filters = []
+        for text in args.jsbsim_filters:
+            try:
+                distance, gamma = (float(x) for x in text.split(":"))
+            except ValueError:
+                parser.error(f"--jsbsim-filters: expected D:GAMMA, got {text!r}")
+            jsbsim_filters.append(
+                (f"D {distance:g} gamma {gamma:g}", SafetyConfig(distance, gamma))
+            )
     for config in chosen:
         print(f"safety: {config}")
     if not args.skip_cost:
@@ -323,7 +341,7 @@ def main() -> int:
             )
             sep, off, wall = fly_jsbsim(mission, starts, None)
             print(_row(name, "JSBSim off", sep, off, off, wall), flush=True)
-            for label, config in zip(args.barriers, chosen, strict=True):
+            for label, config in jsbsim_filters:
                 sep, conv, wall = fly_jsbsim(mission, starts, config)
                 print(_row(name, f"JSBSim {label}", sep, conv, off, wall), flush=True)
     return 0
