@@ -59,6 +59,9 @@ FloatArray = NDArray[np.float64]
 
 MISSION_FILE_NAME = "mission.yaml"
 """A run directory's copy of the mission flown (``formation report``'s default mission)."""
+GAINS_FILE_NAME = "gains.json"
+"""A run directory's copy of the gains flown (``formation replay``'s default gains, so that a
+replay does not depend on designing them again bit for bit)."""
 ENDPOINT_TLOG_PATTERN = "sysid*.tlog"
 """Names of the SITL endpoints' logs (one per aircraft) in a run directory."""
 CLOCK = "autopilot (time_boot_ms of system id 1), s"
@@ -408,8 +411,31 @@ def analyse_flight(series: FlightSeries, mission: Mission) -> FlightReport:
         "turn_rate_tracking_max_rad_s": _max_where_finite(turn_error),
         "bank_tracking_rms_rad": _rms_where_finite(bank_error),
         "steered_fraction": float(np.mean(np.isfinite(series.commanded_turn_rate_enu_rad_s))),
+        **_closest_approach(series.times_s, series.poses[..., :2]),
+        "safety_distance_m": None if mission.safety is None else mission.safety.distance_m,
     }
     return FlightReport(series, metrics, fit, edge_error, summary)
+
+
+def _closest_approach(times_s: FloatArray, positions_m: FloatArray) -> dict[str, Any]:
+    """The least horizontal distance between two aircraft over the samples (T, n, 2), when
+    and between whom (None where no sample has two aircraft)."""
+    n = positions_m.shape[1]
+    gaps = np.linalg.norm(positions_m[:, :, None, :] - positions_m[:, None, :, :], axis=-1)
+    gaps[:, np.arange(n), np.arange(n)] = np.inf
+    gaps = np.where(np.isfinite(gaps), gaps, np.inf)
+    k, i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
+    if not np.isfinite(gaps[k, i, j]):
+        return {
+            "min_separation_m": None,
+            "min_separation_time_s": None,
+            "min_separation_pair": None,
+        }
+    return {
+        "min_separation_m": float(gaps[k, i, j]),
+        "min_separation_time_s": float(times_s[k]),
+        "min_separation_pair": sorted([int(i), int(j)]),
+    }
 
 
 def log_summary(log: FlightLog) -> dict[str, Any]:

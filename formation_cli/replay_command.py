@@ -16,7 +16,9 @@ import logging
 import sys
 from pathlib import Path
 
+from formation_cli.flight_evaluation import GAINS_FILE_NAME
 from formation_cli.guide_command import add_link_arguments, guide_link_config, node_config
+from guidance.errors import GainDesignError
 from guidance.mission import load_mission
 from guidance.node import GuidanceNode
 from mavlink_bridge.companion.link import GuidanceLink, GuidanceLinkError
@@ -71,6 +73,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="accepted |difference| of speeds and velocities, m/s (default: identical)",
     )
     parser.add_argument(
+        "--gains",
+        type=Path,
+        metavar="FILE",
+        help=f"the gains the node flew (default: the {GAINS_FILE_NAME} beside --mission, which "
+        "formation run writes in its run directory; without one, the design cache)",
+    )
+    parser.add_argument(
         "--cache-dir", type=Path, default=Path(".formation-cache/gains"), help="designed gains"
     )
     parser.set_defaults(handler=replay_command)
@@ -97,12 +106,16 @@ def replay_command(args: argparse.Namespace) -> int:
             mission, gain_scale=mission.gain_scale * args.gain_scale_factor
         )
         logger.info("gain_scale changed to %g", mission.gain_scale)
+    gains = args.gains
+    if gains is None and (args.mission.parent / GAINS_FILE_NAME).is_file():
+        gains = args.mission.parent / GAINS_FILE_NAME
+        logger.info("flying the run's gains, %s", gains)
     try:
         config = node_config(
-            mission, args.agent, args.cache_dir, args.rate_hz, args.neighbour_timeout_s
+            mission, args.agent, args.cache_dir, args.rate_hz, args.neighbour_timeout_s, gains
         )
         link_config = guide_link_config(mission, args, None)
-    except GuidanceLinkError as err:
+    except (GuidanceLinkError, GainDesignError) as err:
         logger.error("%s", err)
         return EXIT_UNUSABLE
     try:

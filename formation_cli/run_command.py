@@ -26,6 +26,7 @@ from formation_cli.fault_flags import (
     with_fault_flags,
 )
 from formation_cli.flight_evaluation import (
+    GAINS_FILE_NAME,
     MISSION_FILE_NAME,
     FlightReport,
     ReportError,
@@ -44,6 +45,7 @@ from formation_cli.run_orchestration import (
     fly_in_memory,
 )
 from guidance.gain_cache import designed_gains, stage_designs
+from guidance.gain_file import save_design
 from guidance.mission import Mission, load_mission
 from mavlink_bridge.logs.flight_log import FlightLogError, decode_flight_log
 from mavlink_bridge.wire.tlog import TlogFormatError
@@ -174,6 +176,7 @@ def run_command(args: argparse.Namespace) -> int:
     )
     out = new_run_directory(args.runs_dir, mission.name).resolve()
     shutil.copyfile(mission_path, out / MISSION_FILE_NAME)
+    save_design(mission, design, out / GAINS_FILE_NAME)
     if args.network == "memory":
         outcome = fly_in_memory(
             settings, mission, design, out, seed=args.seed, stage_designs=stages

@@ -48,6 +48,10 @@ from guidance.shape_sequence import AgentShapes, StageClock, sequence_agent_comm
 
 logger = logging.getLogger(__name__)
 
+SAFETY_WARNING_INTERVAL_S = 10.0
+"""Least time between two "safety filter infeasible" warnings of one node (decision clock), s:
+an encounter flips in and out of feasibility every few decisions."""
+
 FloatArray = NDArray[np.float64]
 
 
@@ -286,6 +290,8 @@ class GuidanceNode:
         self._neighbours: dict[int, NeighbourReport] = {}
         self._traffic: dict[int, NeighbourReport] = {}
         self._safety_infeasible = False
+        self._infeasible_decisions = 0  # since the last warning
+        self._infeasible_warned_s = -math.inf
         self._next_tick_s: float | None = None
         self._leg = 0
         self._route: RouteState | None = None
@@ -546,22 +552,29 @@ class GuidanceNode:
             safety,
             cfg.law.limits,
         )
+        if not result.feasible:
+            self._infeasible_decisions += 1
         if result.feasible == self._safety_infeasible:
             self._safety_infeasible = not result.feasible
             if result.feasible:
-                logger.warning(
+                logger.debug(
                     "agent %d: safety filter feasible again at t = %.2f s", cfg.agent, now_s
                 )
-            else:
+            elif now_s - self._infeasible_warned_s >= SAFETY_WARNING_INTERVAL_S:
+                # An encounter flips in and out of feasibility: one line per interval.
                 logger.warning(
                     "agent %d: safety filter infeasible at t = %.2f s (closest barrier %.1f): "
-                    "flying the safest command v = %.1f m/s, omega = %.3f rad/s",
+                    "flying the safest command v = %.1f m/s, omega = %.3f rad/s "
+                    "(%d infeasible decisions since the last warning)",
                     cfg.agent,
                     now_s,
                     result.min_barrier,
                     result.speed_m_s,
                     result.omega_enu_rad_s,
+                    self._infeasible_decisions,
                 )
+                self._infeasible_warned_s = now_s
+                self._infeasible_decisions = 0
         return replace(
             decision,
             speed_m_s=result.speed_m_s,

@@ -10,7 +10,9 @@ what the tests need, so that tests/data/ stays under 2 MB:
 - ``guide/guide-agent<i>.tlog`` of --guide-agents (the guidance nodes' own links, what
   ``formation replay`` reads), unchanged;
 - ``metrics.json``: the live run's metrics, computed from its logs as it flew;
-- ``mission.yaml``: a copy of the mission flown.
+- ``mission.yaml``: a copy of the mission flown;
+- ``gains.json``: the gains flown, which ``formation replay`` takes from beside the mission
+  (designed again on another machine they can differ in the last digits).
 
 The run is short and so does not converge (``formation run`` exits 1: expected). Usage
 (from the repository root)::
@@ -106,6 +108,7 @@ def main() -> int:
             shutil.copyfile(run / "tlogs" / name, args.out / "guide" / name)
         shutil.copyfile(run / "metrics.json", args.out / "metrics.json")
         shutil.copyfile(MISSION, args.out / "mission.yaml")
+        shutil.copyfile(run / "gains.json", args.out / "gains.json")
     size = sum(p.stat().st_size for p in args.out.rglob("*") if p.is_file())
     logger.info("wrote %s (%d bytes)", args.out, size)
     return 0

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import logging
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -50,6 +51,21 @@ def test_replay_of_unchanged_code_says_identical_and_exits_0(
     assert paired > 300
     assert line.startswith(f"{paired} paired, {paired} identical, 0 beyond tolerance, 0 missing")
     assert "all commands within tolerance" in out
+
+
+def test_replay_flies_the_gains_beside_the_mission_or_those_given(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    # A run directory's gains.json is what its nodes flew: replay takes it from beside the
+    # mission (here a damaged one, refused by name) rather than designing the gains again.
+    run = tmp_path / "run"
+    shutil.copytree(RUN, run)
+    (run / "gains.json").write_text("{", encoding="utf-8")
+    argv = _replay_argv(run / "guide" / "guide-agent0.tlog", 0)
+    argv[argv.index("--mission") + 1] = str(run / "mission.yaml")
+    assert main(argv) == 2
+    assert f"{run / 'gains.json'}: cannot read the gains" in caplog.text
+    assert main([*argv, "--gains", str(RUN / "gains.json")]) == 0
 
 
 def test_replay_with_a_changed_gain_exits_1_and_names_the_first_divergence() -> None:

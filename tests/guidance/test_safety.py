@@ -3,6 +3,7 @@ no NaN; the filter in the unicycle simulator, in the node and in the mission fil
 
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 from typing import Any
@@ -15,7 +16,14 @@ from guidance.control_laws import DubinsLimits
 from guidance.errors import MissionError
 from guidance.gain_cache import designed_gains
 from guidance.mission import formation_law, load_mission
-from guidance.node import GuidanceNode, NeighbourReport, NodeConfig, NodeConfigError, OwnState
+from guidance.node import (
+    SAFETY_WARNING_INTERVAL_S,
+    GuidanceNode,
+    NeighbourReport,
+    NodeConfig,
+    NodeConfigError,
+    OwnState,
+)
 from guidance.safety import (
     EntryRates,
     SafetyConfig,
@@ -471,3 +479,35 @@ def test_node_with_entry_rates_filters_against_the_lead_states(tmp_path: Path) -
     instant, lead = decisions
     assert instant.safety_feasible and not instant.safety_modified
     assert lead.safety_modified
+
+
+def test_an_encounter_that_flips_in_and_out_of_feasibility_warns_once_per_interval(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    # Traffic head-on 40 m ahead (every barrier broken: infeasible) at every other decision,
+    # 2 km ahead (feasible) in between: one warning per SAFETY_WARNING_INTERVAL_S, which
+    # counts the infeasible decisions it stands for; never a NaN command.
+    mission = load_mission(MISSIONS / "j3cub-triangle.yaml")
+    gains = formation_law(mission, designed_gains(mission, tmp_path)).agent_gains(0)
+    node = GuidanceNode(NodeConfig(0, gains, mission.law, mission.plan, safety=TURNING))
+    lat0, lon0 = math.radians(-35.36), math.radians(149.16)
+    metre = 1.0 / 6_371_000.0 / math.cos(lat0)
+    feasible = []
+    caplog.set_level(logging.WARNING, logger="guidance.node")
+    for k in range(151):  # 10.0 .. 25.0 s
+        t = 10.0 + 0.1 * k
+        ahead_m = 40.0 if k % 2 == 0 else 2000.0
+        node.observe_own(OwnState(t, lat0, lon0, 400.0, 0.0, 30.0, math.pi / 2))
+        node.observe_neighbour(
+            NeighbourReport(5, t, lat0, lon0 + ahead_m * metre, 400.0, -30.0, 0.0)
+        )
+        decision = node.decide(t)
+        assert math.isfinite(decision.speed_m_s) and math.isfinite(decision.omega_enu_rad_s)
+        feasible.append(decision.safety_feasible)
+    assert feasible[::2] == [False] * 76 and all(feasible[1::2])
+    warnings = [r.getMessage() for r in caplog.records if "infeasible" in r.getMessage()]
+    assert len(warnings) == 2  # at 10.0 and 20.0 s
+    assert warnings[0].startswith("agent 0: safety filter infeasible at t = 10.00 s")
+    assert "(50 infeasible decisions since the last warning)" in warnings[1]
+    assert "t = 20.00 s" in warnings[1]
+    assert SAFETY_WARNING_INTERVAL_S == 10.0

@@ -40,7 +40,8 @@ def _guide_args(agent: int) -> argparse.Namespace:
 
 
 def _replay(records: list[tuple[int, bytes]], mission: Mission, agent: int) -> ReplayResult:
-    config = node_config(mission, agent, CACHE, 10.0, 3.0)
+    # The gains flown (designed again here they could differ in the last digits).
+    config = node_config(mission, agent, CACHE, 10.0, 3.0, RUN / "gains.json")
     link_config = guide_link_config(mission, _guide_args(agent), None)
     return replay_link(
         records,
