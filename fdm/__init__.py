@@ -10,7 +10,11 @@ The entry points::
     from fdm import Fleet, Pose, AutopilotCommand, WindConfig
 """
 
-from fdm.aircraft import Aircraft, AircraftState, Pose, TrimPoint, TrimTable, trim_table
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from fdm.autopilot import Autopilot, AutopilotCommand, AutopilotGains
 from fdm.config import WindConfig
 from fdm.envelope import Envelope, load_envelope
@@ -23,8 +27,33 @@ from fdm.errors import (
     SimulationDivergedError,
     TrimError,
 )
-from fdm.fleet import Fleet, FleetState
 from fdm.gains import load_gains
+from fdm.trim_data import TrimPoint, TrimTable
+
+if TYPE_CHECKING:
+    from fdm.aircraft import Aircraft, AircraftState, Pose, trim_table
+    from fdm.fleet import Fleet, FleetState
+
+_NEEDS_JSBSIM = {
+    "Aircraft": "fdm.aircraft",
+    "AircraftState": "fdm.aircraft",
+    "Pose": "fdm.aircraft",
+    "trim_table": "fdm.aircraft",
+    "Fleet": "fdm.fleet",
+    "FleetState": "fdm.fleet",
+}
+"""Names imported on first use, so that the envelope and the autopilot's settings load on a
+companion computer without JSBSim (mavlink_bridge.companion reads the envelope)."""
+
+
+def __getattr__(name: str) -> Any:
+    module = _NEEDS_JSBSIM.get(name)
+    if module is None:
+        raise AttributeError(f"module 'fdm' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "Aircraft",

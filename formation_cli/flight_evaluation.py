@@ -59,9 +59,6 @@ FloatArray = NDArray[np.float64]
 
 MISSION_FILE_NAME = "mission.yaml"
 """A run directory's copy of the mission flown (``formation report``'s default mission)."""
-GAINS_FILE_NAME = "gains.json"
-"""A run directory's copy of the gains flown (``formation replay``'s default gains, so that a
-replay does not depend on designing them again bit for bit)."""
 ENDPOINT_TLOG_PATTERN = "sysid*.tlog"
 """Names of the SITL endpoints' logs (one per aircraft) in a run directory."""
 CLOCK = "autopilot (time_boot_ms of system id 1), s"

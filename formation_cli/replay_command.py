@@ -16,8 +16,8 @@ import logging
 import sys
 from pathlib import Path
 
-from formation_cli.flight_evaluation import GAINS_FILE_NAME
 from formation_cli.guide_command import add_link_arguments, guide_link_config, node_config
+from formation_cli.run_directory import GAINS_FILE_NAME
 from guidance.errors import GainDesignError
 from guidance.mission import load_mission
 from guidance.node import GuidanceNode

@@ -26,7 +26,6 @@ from formation_cli.fault_flags import (
     with_fault_flags,
 )
 from formation_cli.flight_evaluation import (
-    GAINS_FILE_NAME,
     MISSION_FILE_NAME,
     FlightReport,
     ReportError,
@@ -34,7 +33,7 @@ from formation_cli.flight_evaluation import (
     find_flight_logs,
     log_summary,
 )
-from formation_cli.run_directory import new_run_directory, write_metrics
+from formation_cli.run_directory import GAINS_FILE_NAME, new_run_directory, write_metrics
 from formation_cli.run_figures import plot_run
 from formation_cli.run_orchestration import (
     EXIT_USAGE,

@@ -7,6 +7,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+GAINS_FILE_NAME = "gains.json"
+"""A run directory's copy of the gains flown (``formation replay``'s default gains, so that a
+replay does not depend on designing them again bit for bit)."""
+
 
 def new_run_directory(root: Path, mission_name: str) -> Path:
     """Create and return runs/<mission>-<YYYYmmdd-HHMMSS>[-k]/ under ``root``."""

@@ -36,6 +36,7 @@ import contextlib
 import json
 import logging
 import os
+import random
 import signal
 import socket
 import subprocess
@@ -90,6 +91,8 @@ GUIDE_LOAD_TIMEOUT_S = 90.0
 """Wall time a guidance process may take to load its mission and gains, s."""
 SITL_READY_TIMEOUT_S = 60.0
 """Wall time the SITL may take to build its fleet and bind its ports, s."""
+LOWEST_BASE_PORT = 10_000
+"""Lowest base port free_base_port draws (below it: well-known and registered services)."""
 STEERING_TIMEOUT_S = 60.0
 """Wall time from the SITL's ready line to every guide's first steering command, s."""
 NO_TELEMETRY_TIMEOUT_S = 60.0
@@ -201,13 +204,23 @@ def child_env() -> dict[str, str]:
 
 
 def free_base_port(count: int, host: str = "127.0.0.1") -> int:
-    """A base port with ``count`` consecutive free UDP ports after it."""
-    for _ in range(50):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-            probe.bind((host, 0))
-            base = int(probe.getsockname()[1])
-        if base + count > 65535:
-            continue
+    """A base port with ``count`` consecutive free UDP ports after it.
+
+    Drawn below the kernel's ephemeral range: the ports are free when probed but bound only
+    later by the SITL, and meanwhile every socket bound to port 0 (each guide's, the relay's)
+    gets an ephemeral one, which once took a port of the window and the SITL failed to start.
+    """
+    first_ephemeral = first_ephemeral_port()
+    rng = random.Random()
+    for _ in range(200):
+        if first_ephemeral - count > LOWEST_BASE_PORT:
+            base = rng.randrange(LOWEST_BASE_PORT, first_ephemeral - count)
+        else:  # no room below the ephemeral range: take the kernel's pick
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+                probe.bind((host, 0))
+                base = int(probe.getsockname()[1])
+            if base + count > 65535:
+                continue
         sockets = []
         try:
             for k in range(count):
@@ -221,6 +234,16 @@ def free_base_port(count: int, host: str = "127.0.0.1") -> int:
             for s in sockets:
                 s.close()
     raise RunError(f"no {count} consecutive free UDP ports found")
+
+
+def first_ephemeral_port() -> int:
+    """The lowest port the kernel hands out to sockets bound to port 0 (Linux's range, else
+    the IANA dynamic range's start)."""
+    try:
+        text = Path("/proc/sys/net/ipv4/ip_local_port_range").read_text(encoding="ascii")
+        return int(text.split()[0])
+    except (OSError, ValueError, IndexError):
+        return 49152
 
 
 def autopilot_for_profile(profile: str) -> str:
@@ -467,12 +490,26 @@ def read_sitl_announcement(child: Child, n: int, timeout_s: float) -> list[str]:
 
     links = child.output.wait_for(announced, timeout_s)
     if links is None:
+        # The stream closes as the process exits, before its status can be read: wait for it.
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            child.process.wait(STOP_TIMEOUT_S)
         if child.process.poll() is None:
             raise RunError(f"the SITL did not print {READY_LINE!r} within {timeout_s:.0f} s")
-        raise RunError(f"the SITL exited with status {child.process.returncode}")
+        raise RunError(
+            f"the SITL exited with status {child.process.returncode} before printing "
+            f"{READY_LINE!r}; the end of {child.log.name}:\n{_log_tail(Path(child.log.name))}"
+        )
     if len(links) != n or "" in links:
         raise RunError(f"the SITL announced {len(links)} aircraft, expected {n}")
     return links
+
+
+def _log_tail(path: Path, lines: int = 12) -> str:
+    """The last ``lines`` lines of a child's log (what it said before it stopped)."""
+    try:
+        return "\n".join(path.read_text(encoding="utf-8", errors="replace").splitlines()[-lines:])
+    except OSError as err:
+        return f"(unreadable: {err.strerror or err})"
 
 
 def wait_for_guides(children: Sequence[Child], state: GuideState, timeout_s: float) -> None:

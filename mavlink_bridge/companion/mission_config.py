@@ -11,7 +11,6 @@ from typing import Any
 
 import numpy as np
 
-from fdm.envelope import load_envelope
 from guidance.frames import bank_for_turn_rad
 from guidance.gain_record import GainDesign
 from guidance.member_loss import MemberLossPlan, agent_plan
@@ -71,6 +70,10 @@ def safety_entry_rates(mission: Mission) -> EntryRates | None:
         return None
     if mission.safety.barrier != "turning_circle":
         return None
+    # Only here: the companion loads no fdm module unless a mission filters on an aircraft
+    # (fdm.envelope needs no JSBSim).
+    from fdm.envelope import load_envelope
+
     envelope = load_envelope(mission.aircraft.model)
     roll_in_s = envelope.bank_limit_rad / envelope.bank_rate_limit_rad_s
     return EntryRates(

@@ -28,7 +28,10 @@ def test_the_relative_equilibrium_27_is_kept(triangle: Mission, integrator: str)
     result = simulate(law, DirectionPlan.constant([1.0, 0.0]), start, 20.0, 0.1, integrator)  # type: ignore[arg-type]
     expected = triangle.formation.positions_m + np.array([20.0 * 4.0, 0.0])
     np.testing.assert_allclose(result.poses[-1, :, :2], expected, atol=1e-5)
-    np.testing.assert_allclose(result.poses[-1, :, 2], 0.0, atol=1e-6)  # ode45 tolerance
+    # RK4 keeps the equilibrium to rounding; ode45 (rtol = atol = 1e-6 per step) drifts by
+    # its tolerance over the run: 2.4e-6 rad with scipy 1.17.1 here.
+    heading_atol = 1e-12 if integrator == "rk4" else 1e-5
+    np.testing.assert_allclose(result.poses[-1, :, 2], 0.0, atol=heading_atol)
 
 
 def test_the_four_paper_runs_converge(paper_mission: Mission) -> None:
