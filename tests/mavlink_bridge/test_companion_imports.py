@@ -80,6 +80,24 @@ def test_companion_room_and_guide_command_import_nothing_heavy(tmp_path: Path) -
     assert "loaded: []" in done.stdout
 
 
+def test_a_safety_mission_reads_its_aircraft_envelope_without_jsbsim(tmp_path: Path) -> None:
+    # On an aircraft the filter needs the envelope's roll and acceleration limits (fdm's
+    # envelope file): read without the flight-dynamics model installed.
+    mission_path = REPO / "missions" / "j3cub-triangle-safety.yaml"
+    done = run_without_heavy(
+        f"""
+        from guidance.mission import load_mission
+        from mavlink_bridge.companion.mission_config import safety_entry_rates
+        print("entry:", safety_entry_rates(load_mission({str(mission_path)!r})))
+        print("heavy:", sorted(m for m in sys.modules if m.partition(".")[0] in HEAVY))
+        """,
+        tmp_path,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "entry: EntryRates(acceleration_m_s2=0.6" in done.stdout
+    assert "heavy: []" in done.stdout
+
+
 @pytest.mark.network
 def test_guide_flies_an_exported_gain_file_without_the_design_stack(tmp_path: Path) -> None:
     mission_path = REPO / "missions" / "j3cub-triangle.yaml"
