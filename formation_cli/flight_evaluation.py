@@ -414,6 +414,18 @@ def analyse_flight(series: FlightSeries, mission: Mission) -> FlightReport:
     return FlightReport(series, metrics, fit, edge_error, summary)
 
 
+def closest_approach_text(summary: dict[str, Any]) -> str:
+    """The summary's closest approach as the run and report tables print it."""
+    if summary["min_separation_m"] is None:
+        return "-"
+    i, j = summary["min_separation_pair"]
+    text = f"{summary['min_separation_m']:.3g} m (agents {i} and {j} at "
+    text += f"{summary['min_separation_time_s']:.1f} s)"
+    if summary["safety_distance_m"] is not None:
+        text += f", safety distance {summary['safety_distance_m']:g} m"
+    return text
+
+
 def _closest_approach(times_s: FloatArray, positions_m: FloatArray) -> dict[str, Any]:
     """The least horizontal distance between two aircraft over the samples (T, n, 2), when
     and between whom (None where no sample has two aircraft)."""

@@ -27,6 +27,7 @@ from formation_cli.flight_evaluation import (
     MISSION_FILE_NAME,
     FlightReport,
     ReportError,
+    closest_approach_text,
     evaluate_flight,
     find_flight_logs,
     log_summary,
@@ -74,6 +75,7 @@ def _print_summary(report: FlightReport, out: Path, log: FlightLog) -> None:
             f"{s['final_max_neighbour_distance_error_m']:.3g} m at the end",
         ),
         ("max heading error", f"{m.max_heading_error_deg:.3g} deg at the end"),
+        ("closest approach", closest_approach_text(s)),
         ("altitude error", fmt(s["max_altitude_error_m"], "m") + " max"),
         (
             "airspeed vs command",

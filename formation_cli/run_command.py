@@ -29,6 +29,7 @@ from formation_cli.flight_evaluation import (
     MISSION_FILE_NAME,
     FlightReport,
     ReportError,
+    closest_approach_text,
     evaluate_flight,
     find_flight_logs,
     log_summary,
@@ -254,6 +255,7 @@ def print_summary(
         ("max heading error", f"{m.max_heading_error_deg:.3g} deg"),
         ("max speed error", f"{100 * m.max_speed_error_fraction:.3g} % of c"),
         ("in failsafe", f"{100 * metrics['failsafe_fraction']:.3g} % of the time"),
+        ("closest approach", closest_approach_text(metrics)),
         ("results", str(out)),
     ]
     width = max(len(k) for k, _ in rows)

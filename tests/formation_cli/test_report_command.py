@@ -72,7 +72,8 @@ def test_report_of_a_run_directory_writes_metrics_figures_and_a_table(
     for name in FIGURES:
         assert (out / name).stat().st_size > 10_000
     table = capsys.readouterr().out
-    for row in ("formation error", "neighbour distance err", "turn rate vs command", str(out)):
+    rows = ("formation error", "neighbour distance err", "turn rate vs command", str(out))
+    for row in (*rows, "closest approach"):
         assert row in table
     assert metrics["mission"] == "j3cub-triangle" and metrics["agents"] == 6
     assert metrics["mission_file"] == str(run / "mission.yaml")
@@ -103,6 +104,14 @@ def test_formation_error_matches_the_flight_dynamics(
     np.testing.assert_allclose(
         np.interp(times[inside], sim_s, report.fit.scale), truth_fit.scale, rtol=1e-3
     )
+    # The closest approach: the truth's pair, at most the truth's distance (its samples are
+    # 1 s apart, the report's 0.24 s: 6.2 m against 14.3 m for agents 1 and 3).
+    gaps = np.linalg.norm(positions[inside][:, :, None] - positions[inside][:, None], axis=-1)
+    gaps[:, np.arange(6), np.arange(6)] = np.inf
+    k, i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
+    assert report.summary["min_separation_pair"] == sorted([int(i), int(j)])
+    assert report.summary["min_separation_m"] <= gaps[k, i, j] + 0.1
+    assert report.summary["safety_distance_m"] is None
 
 
 def test_metrics_are_those_of_the_sampled_flight(report: FlightReport, mission: Mission) -> None:
