@@ -42,7 +42,7 @@ sys.path.insert(0, str(REPO))
 from closed_loop.mavlink_memory import memory_network  # noqa: E402
 from closed_loop.mission_fleet import enu_state  # noqa: E402
 from guidance.gain_cache import designed_gains  # noqa: E402
-from guidance.metrics import convergence_time_s, fit_formation  # noqa: E402
+from guidance.metrics import closest_approach, convergence_time_s, fit_formation  # noqa: E402
 from guidance.mission import InitialPoses, Mission, formation_law, load_mission  # noqa: E402
 from guidance.node import GuidanceNode, NeighbourReport, NodeConfig, OwnState  # noqa: E402
 from guidance.safety import EntryRates, SafetyConfig, barrier_constraints, lead_geometry  # noqa: E402
@@ -194,7 +194,6 @@ def fly(
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Minimum separation (B,) m and convergence time (B,) s (NaN: none), and wall time."""
     law = formation_law(mission, designed_gains(mission, CACHE))
-    n = mission.agent_count
     separation, converged = [], []
     t0 = time.perf_counter()
     for first in range(0, starts.shape[0], chunk):
@@ -208,9 +207,7 @@ def fly(
         )
         q = batch.poses[..., :2]
         for f in range(q.shape[0]):
-            gaps = np.linalg.norm(q[f, :, :, None] - q[f, :, None], axis=-1)
-            gaps[:, np.arange(n), np.arange(n)] = np.inf
-            separation.append(float(gaps.min()))
+            separation.append(_separation_m(q[f]))
             fit = fit_formation(q[f], mission.formation, mission.scale_term is None)
             t = convergence_time_s(batch.times_s, fit.relative_error)
             converged.append(math.nan if t is None else t)
@@ -237,14 +234,19 @@ def fly_jsbsim(
             positions.append(enu_state(network.fleet.state(), origin).position_m[:, :2])
         network.close()
         q = np.array(positions)
-        gaps = np.linalg.norm(q[:, :, None] - q[:, None], axis=-1)
-        gaps[:, np.arange(q.shape[1]), np.arange(q.shape[1])] = np.inf
-        separation.append(float(gaps.min()))
+        separation.append(_separation_m(q))
         fit = fit_formation(q, mission.formation, mission.scale_term is None)
         t = convergence_time_s(np.array(times), fit.relative_error)
         converged.append(math.nan if t is None else t)
         logger.info("%s JSBSim: %d/%d flights", mission.name, f + 1, starts.shape[0])
     return np.array(separation), np.array(converged), time.perf_counter() - t0
+
+
+def _separation_m(positions_m: np.ndarray) -> float:
+    """The least distance between two aircraft over a flight's positions (T, n, 2), m."""
+    closest = closest_approach(positions_m)
+    assert closest is not None  # every formation here has several aircraft
+    return closest.distance_m
 
 
 def _row(

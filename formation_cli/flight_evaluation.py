@@ -42,6 +42,7 @@ from guidance.frames import (
 from guidance.metrics import (
     FormationFit,
     RunMetrics,
+    closest_approach,
     mission_formations,
     mission_run_metrics,
     neighbour_distances_m,
@@ -427,23 +428,18 @@ def closest_approach_text(summary: dict[str, Any]) -> str:
 
 
 def _closest_approach(times_s: FloatArray, positions_m: FloatArray) -> dict[str, Any]:
-    """The least horizontal distance between two aircraft over the samples (T, n, 2), when
-    and between whom (None where no sample has two aircraft)."""
-    n = positions_m.shape[1]
-    gaps = np.linalg.norm(positions_m[:, :, None, :] - positions_m[:, None, :, :], axis=-1)
-    gaps[:, np.arange(n), np.arange(n)] = np.inf
-    gaps = np.where(np.isfinite(gaps), gaps, np.inf)
-    k, i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
-    if not np.isfinite(gaps[k, i, j]):
+    """metrics.json's closest approach of the samples (guidance.metrics.closest_approach)."""
+    closest = closest_approach(positions_m)
+    if closest is None:
         return {
             "min_separation_m": None,
             "min_separation_time_s": None,
             "min_separation_pair": None,
         }
     return {
-        "min_separation_m": float(gaps[k, i, j]),
-        "min_separation_time_s": float(times_s[k]),
-        "min_separation_pair": sorted([int(i), int(j)]),
+        "min_separation_m": closest.distance_m,
+        "min_separation_time_s": float(times_s[closest.sample]),
+        "min_separation_pair": list(closest.agents),
     }
 
 

@@ -362,6 +362,12 @@ class OutputLines:
                 self._closed = True
                 self._changed.notify_all()
 
+    @property
+    def closed(self) -> bool:
+        """Whether the stream has ended (the child closed its stdout: it is exiting)."""
+        with self._changed:
+            return self._closed
+
     def wait_for(self, found: Callable[[Sequence[str]], T | None], timeout_s: float) -> T | None:
         """``found(lines so far)`` once it is not None; None if the stream closed first or
         ``timeout_s`` (wall) passed."""
@@ -490,9 +496,10 @@ def read_sitl_announcement(child: Child, n: int, timeout_s: float) -> list[str]:
 
     links = child.output.wait_for(announced, timeout_s)
     if links is None:
-        # The stream closes as the process exits, before its status can be read: wait for it.
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            child.process.wait(STOP_TIMEOUT_S)
+        if child.output.closed:
+            # The stream closes as the process exits, before its status can be read.
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                child.process.wait(STOP_TIMEOUT_S)
         if child.process.poll() is None:
             raise RunError(f"the SITL did not print {READY_LINE!r} within {timeout_s:.0f} s")
         raise RunError(

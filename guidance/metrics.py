@@ -119,6 +119,34 @@ def neighbour_distances_m(positions_m: ArrayLike, graph: SensingGraph) -> FloatA
 
 
 @dataclass(frozen=True)
+class ClosestApproach:
+    """The least horizontal distance between two agents over a flight's samples."""
+
+    distance_m: float
+    sample: int
+    """Index of the sample it is at."""
+    agents: tuple[int, int]
+    """The two agents, the lower index first."""
+
+
+def closest_approach(positions_m: ArrayLike) -> ClosestApproach | None:
+    """Of positions (T, n, 2), m; samples with a NaN position are skipped for that agent.
+    None when no sample holds two agents. One agent against the later ones at a time, so
+    that a long flight of many aircraft needs no (T, n, n) array."""
+    q = np.asarray(positions_m, dtype=float)
+    check_shape("positions_m", q.shape, (None, None, 2))
+    best: ClosestApproach | None = None
+    for i in range(q.shape[1] - 1):
+        gaps = np.linalg.norm(q[:, i + 1 :] - q[:, i : i + 1], axis=-1)  # (T, n - i - 1)
+        gaps = np.where(np.isnan(gaps), np.inf, gaps)
+        k = int(np.argmin(gaps))
+        if np.isfinite(gaps.flat[k]) and (best is None or gaps.flat[k] < best.distance_m):
+            sample, j = divmod(k, gaps.shape[1])
+            best = ClosestApproach(float(gaps.flat[k]), sample, (i, i + 1 + j))
+    return best
+
+
+@dataclass(frozen=True)
 class RunMetrics:
     """The numbers a run is judged by; all taken at the final sample unless named otherwise."""
 

@@ -14,6 +14,7 @@ import pytest
 from closed_loop.mavlink_memory import memory_network
 from closed_loop.mission_fleet import enu_state
 from guidance.gain_cache import designed_gains
+from guidance.metrics import closest_approach
 from guidance.mission import Mission, load_mission
 from tests.conftest import MISSIONS_DIR
 
@@ -25,15 +26,14 @@ FLOWN_S = 60.0
 def _closest_approach_m(mission: Mission, gains_dir: Path) -> float:
     network = memory_network(mission, designed_gains(mission, gains_dir))
     assert mission.aircraft is not None
-    closest = np.inf
+    positions = []
     while network.time_s < FLOWN_S - 1e-9:
         network.run(0.1)
-        q = enu_state(network.fleet.state(), mission.aircraft.origin).position_m[:, :2]
-        gaps = np.linalg.norm(q[:, None] - q[None], axis=-1)
-        np.fill_diagonal(gaps, np.inf)
-        closest = min(closest, float(gaps.min()))
+        positions.append(enu_state(network.fleet.state(), mission.aircraft.origin).position_m)
     network.close()
-    return closest
+    closest = closest_approach(np.array(positions)[..., :2])
+    assert closest is not None
+    return closest.distance_m
 
 
 @pytest.mark.slow

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from guidance.formation import Formation
-from guidance.metrics import convergence_time_s, fit_formation, heading_error_rad
+from guidance.metrics import (
+    ClosestApproach,
+    closest_approach,
+    convergence_time_s,
+    fit_formation,
+    heading_error_rad,
+)
 
 SQUARE = Formation.from_positions([[0, 0], [10, 0], [10, 10], [0, 10]])
 
@@ -44,3 +50,18 @@ def test_convergence_time_is_when_it_stays_below() -> None:
 def test_heading_error_wraps() -> None:
     err = heading_error_rad(np.array([np.pi - 0.1]), np.array([[-1.0, 0.0]]))
     assert float(err[0]) == pytest.approx(-0.1)
+
+
+def test_the_closest_approach_names_the_sample_and_pair_and_skips_missing_positions() -> None:
+    # Agents 0 and 2 come within 3 m at sample 1; agent 1's position at sample 2 is missing
+    # (NaN), where it would be 1 m from agent 0.
+    q = np.array(
+        [
+            [[0.0, 0.0], [50.0, 0.0], [0.0, 20.0]],
+            [[0.0, 0.0], [40.0, 0.0], [0.0, 3.0]],
+            [[0.0, 0.0], [np.nan, 1.0], [0.0, 9.0]],
+        ]
+    )
+    assert closest_approach(q) == ClosestApproach(3.0, 1, (0, 2))
+    assert closest_approach(q[:, :1]) is None
+    assert closest_approach(np.full((2, 2, 2), np.nan)) is None

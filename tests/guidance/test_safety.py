@@ -494,7 +494,9 @@ def test_an_encounter_that_flips_in_and_out_of_feasibility_warns_once_per_interv
     metre = 1.0 / 6_371_000.0 / math.cos(lat0)
     feasible = []
     caplog.set_level(logging.WARNING, logger="guidance.node")
-    for k in range(151):  # 10.0 .. 25.0 s
+    interval = SAFETY_WARNING_INTERVAL_S
+    steps = round(1.5 * interval / 0.1)  # from 10 s to one and a half intervals later
+    for k in range(steps + 1):
         t = 10.0 + 0.1 * k
         ahead_m = 40.0 if k % 2 == 0 else 2000.0
         node.observe_own(OwnState(t, lat0, lon0, 400.0, 0.0, 30.0, math.pi / 2))
@@ -504,10 +506,10 @@ def test_an_encounter_that_flips_in_and_out_of_feasibility_warns_once_per_interv
         decision = node.decide(t)
         assert math.isfinite(decision.speed_m_s) and math.isfinite(decision.omega_enu_rad_s)
         feasible.append(decision.safety_feasible)
-    assert feasible[::2] == [False] * 76 and all(feasible[1::2])
+    assert feasible[::2] == [False] * (steps // 2 + 1) and all(feasible[1::2])
     warnings = [r.getMessage() for r in caplog.records if "infeasible" in r.getMessage()]
-    assert len(warnings) == 2  # at 10.0 and 20.0 s
+    assert len(warnings) == 2  # at 10.0 s and one interval later
     assert warnings[0].startswith("agent 0: safety filter infeasible at t = 10.00 s")
-    assert "(50 infeasible decisions since the last warning)" in warnings[1]
-    assert "t = 20.00 s" in warnings[1]
-    assert SAFETY_WARNING_INTERVAL_S == 10.0
+    since = round(interval / 0.2)  # infeasible decisions 0.2 s apart
+    assert f"({since} infeasible decisions since the last warning)" in warnings[1]
+    assert f"t = {10.0 + interval:.2f} s" in warnings[1]
