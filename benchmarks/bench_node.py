@@ -207,7 +207,7 @@ def measure_in_process(seconds: float) -> tuple[float, float, int]:
     link = GuidanceLink(LinkConfig(1, fallback_limits=limits), node, 0.0)
     endpoint = harness.endpoints[0]
     durations: list[float] = []
-    from mavlink_bridge.autopilot.adsb import TrafficTarget
+    from mavlink_bridge.autopilot.adsb import Traffic
     from mavlink_bridge.autopilot.vehicle import aircraft_states
 
     def deliver(packets: list[bytes]) -> None:
@@ -219,7 +219,7 @@ def measure_in_process(seconds: float) -> tuple[float, float, int]:
     for _ in range(round(seconds / harness.step_s)):
         harness.fleet.step(harness.step_s)
         states = aircraft_states(harness.fleet.state())
-        traffic = [TrafficTarget(i + 1, s) for i, s in enumerate(states)]
+        traffic = Traffic(states)
         for datagram in endpoint.tick(harness.now_s, states[0], traffic):
             t0 = time.perf_counter()
             out = link.receive(datagram, harness.now_s)

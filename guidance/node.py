@@ -381,6 +381,15 @@ class GuidanceNode:
         self._own = state
         return True
 
+    def listens_to(self, agent: int) -> bool:
+        """Whether a report of ``agent`` would be used (:meth:`observe_neighbour` of any
+        other agent does nothing): a source of many reports may skip decoding the rest."""
+        return (
+            self._loss is not None
+            or agent in self.config.gains.neighbours
+            or (self.config.safety is not None and agent != self.config.agent)
+        )
+
     def observe_neighbour(self, report: NeighbourReport) -> None:
         """A report of another aircraft: the law uses its neighbours', the safety filter
         (when on) every aircraft's but its own."""

@@ -79,7 +79,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -87,7 +87,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
 
 from guidance import frames
-from mavlink_bridge.autopilot.adsb import AdsbConfig, AdsbTraffic, TrafficTarget
+from mavlink_bridge.autopilot.adsb import AdsbConfig, AdsbTraffic, Traffic
 from mavlink_bridge.autopilot.loiter import LoiterTarget, loiter_bank_rad
 from mavlink_bridge.autopilot.params import ParameterError, plane_parameters
 from mavlink_bridge.autopilot.streams import (
@@ -108,7 +108,7 @@ from mavlink_bridge.wire.ardupilot import (
     MAV_CMD_GUIDED_CHANGE_SPEED,
     is_velocity_yaw_rate_mask,
 )
-from mavlink_bridge.wire.codec import pack_message
+from mavlink_bridge.wire.codec import frame_payload, pack_message
 from mavlink_bridge.wire.framing import DropReason, decode_datagram
 from mavlink_bridge.wire.messages import FirmwareVersion, encode_flight_sw_version
 from mavlink_bridge.wire.modes import IMPLEMENTED_MODES, PlaneMode
@@ -135,6 +135,7 @@ CRUISE_COURSE_GAIN_1_S = 0.5
 CRUISE_TURN_RATE_STEP_RAD_S = 5e-4
 """CRUISE's turn-rate command is rounded to this step (a 0.06 deg course error), so that
 the command stays the same from tick to tick in steady air and is not sent down anew."""
+ADSB_VEHICLE_ID = mavlink.MAVLINK_MSG_ID_ADSB_VEHICLE
 _SANE_ALTITUDE_MSL_M = (-500.0, 20_000.0)
 _MSL_FRAMES = frozenset({mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT})
 _RELATIVE_FRAMES = frozenset(
@@ -462,13 +463,11 @@ class AutopilotEndpoint:
             verified=verified,
         )
 
-    def tick(
-        self, now_s: float, own: VehicleState, traffic: Sequence[TrafficTarget] = ()
-    ) -> list[bytes]:
+    def tick(self, now_s: float, own: VehicleState, traffic: Traffic | None = None) -> list[bytes]:
         """Advance to ``now_s`` with the aircraft in ``own``; returns telemetry to send.
 
         ``traffic`` is every aircraft of the simulation (this one is skipped by system id)
-        for the ADS-B-in reports.
+        for the ADS-B-in reports; None: no traffic.
         """
         self._state = own
         if not self._announced:
@@ -479,7 +478,9 @@ class AutopilotEndpoint:
             message = self._build_message(message_id, now_s)
             if message is not None:
                 self._emit(message)
-        for report in self._adsb.due_reports(
+        if traffic is None:
+            return self._take_pending()
+        due = self._adsb.due_targets(
             now_s,
             self.system_id,
             own,
@@ -487,8 +488,15 @@ class AutopilotEndpoint:
             radius_m=self.params["ADSB_LIST_RADIUS"],
             rate_hz=self.params["ADSB_RATE_HZ"],
             max_targets=int(self.params["ADSB_LIST_MAX"]),
-        ):
-            self._emit(self._encoder.adsb_vehicle_encode(*report))
+        )
+        # A noise-free report is the same payload for every receiver: packed once.
+        shared = not (self._adsb.noisy or self._encoder.signing.sign_outgoing)
+        for index in due:
+            if shared and self._deferred is None:
+                self._queue(frame_payload(self._encoder, ADSB_VEHICLE_ID, traffic.payload(index)))
+            else:
+                report = self._adsb.report(traffic.targets[index])
+                self._emit(self._encoder.adsb_vehicle_encode(*report))
         return self._take_pending()
 
     def command(self, now_s: float) -> AutopilotCommand:
@@ -552,7 +560,10 @@ class AutopilotEndpoint:
         if self._deferred is not None:
             self._deferred.append(message)
             return
-        packet = pack_message(self._encoder, message)
+        self._queue(pack_message(self._encoder, message))
+
+    def _queue(self, packet: bytes) -> None:
+        """Send a packet packed with this endpoint's encoder (its seq advances)."""
         self._encoder.seq = (self._encoder.seq + 1) % 256
         if self._verifier is not None:
             # Our signing timestamps never fall behind the newest one we accepted.

@@ -34,7 +34,7 @@ from typing import Literal
 import numpy as np
 
 from guidance.mission import LinkFault
-from mavlink_bridge.autopilot.adsb import AdsbConfig, TrafficTarget
+from mavlink_bridge.autopilot.adsb import AdsbConfig, Traffic
 from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint, EndpointConfig, EndpointCounters
 from mavlink_bridge.autopilot.gcs import GcsProtocol, open_gcs
 from mavlink_bridge.autopilot.lockstep import Lockstep, LockstepStats, is_timesync_answer
@@ -393,7 +393,7 @@ class SitlRunner:
         self._steps += 1
         now_s = fleet.time_s
         states: list[VehicleState] = aircraft_states(fleet.state())
-        traffic = [TrafficTarget(i + 1, s) for i, s in enumerate(states)]
+        traffic = Traffic(states)
         for index, protocol in enumerate(self._protocols):
             telemetry = protocol.endpoint.tick(now_s, states[index], traffic)
             protocol.send(telemetry, now_s)

@@ -49,6 +49,7 @@ import logging
 import math
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
@@ -56,6 +57,7 @@ from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
 from guidance.node import AutopilotClock, Decision, GuidanceNode
 from mavlink_bridge.companion.neighbours import (
     NeighbourSource,
+    adsb_agent,
     neighbour_from_adsb,
     neighbour_from_global_position,
     own_state_from_global_position,
@@ -135,6 +137,18 @@ FINISH_TIMEOUT_S = 6.0
 """Local time a stopping node waits for the autopilot to confirm what it sets back
 (px4: FW_AIRSPD_TRIM's start-up value, written PX4_SPEED_PERIOD_S after the last write
 and once more a period later without an echo), s."""
+
+
+class _SeqChain(NamedTuple):
+    """A packet of the autopilot whose send time is known without a search."""
+
+    seq: int
+    stamp_s: float
+    """What :meth:`GuidanceLink._send_time_s` gives for the packet after it, s."""
+    arrived_s: float
+    """The newest autopilot time when it arrived, s (when this changes, so may the answer)."""
+    distance: int
+    """How far back in sequence numbers the stamp is (0: this packet is stamped)."""
 
 
 class GuidanceLinkError(MavlinkBridgeError, RuntimeError):
@@ -311,6 +325,9 @@ class GuidanceLink:
         self._seq_seen: dict[int, tuple[float | None, float]] = {}
         """By sequence number, the recent packets of the autopilot: their own time (s; None
         for a packet without one) and the newest autopilot time when each arrived (s)."""
+        self._seq_chain: _SeqChain | None = None
+        """The last packet handled, when :meth:`_send_time_s` of it is known without a
+        search: a stamped packet, or one after an unbroken run of arrivals from one."""
         self._grid_extrapolated = False
         """A tick was taken on the extrapolated clock past every stamp seen (stale own
         state): the next own state restarts the decision grid."""
@@ -651,16 +668,28 @@ class GuidanceLink:
         kind = message.get_type()
         if message.get_srcComponent() != mavlink.MAV_COMP_ID_AUTOPILOT1:
             return
+        seq = message.get_seq()
+        chain = self._seq_chain
+        self._seq_chain = None
         if kind in _TIME_BOOT_MESSAGES:
             before_s = self.clock.latest_autopilot_s
             boot_s = message.time_boot_ms / 1000.0
             if self.clock.observe(boot_s, local_s) and before_s is not None:
                 self._on_reboot(before_s, boot_s, local_s, out)
-            self._seq_seen[message.get_seq()] = (boot_s, self.clock.latest_autopilot_s or boot_s)
+            arrived = self.clock.latest_autopilot_s or boot_s
+            self._seq_seen[seq] = (boot_s, arrived)
+            self._seq_chain = _SeqChain(seq, boot_s, arrived, 0)
             if kind != "GLOBAL_POSITION_INT":
                 self._tick_without_position(boot_s, out)
-        elif self.clock.latest_autopilot_s is not None:
-            self._seq_seen[message.get_seq()] = (None, self.clock.latest_autopilot_s)
+        elif (latest := self.clock.latest_autopilot_s) is not None:
+            self._seq_seen[seq] = (None, latest)
+            if (
+                chain is not None
+                and chain.seq == (seq - 1) % 256
+                and chain.arrived_s == latest
+                and chain.distance + 1 < SEQ_LOOKUP_WINDOW
+            ):
+                self._seq_chain = _SeqChain(seq, chain.stamp_s, latest, chain.distance + 1)
         if kind == "HEARTBEAT":
             self._on_heartbeat(message, local_s, out)
         elif kind == "GLOBAL_POSITION_INT":
@@ -674,12 +703,16 @@ class GuidanceLink:
             # arrivals is processing jitter (which would make a lockstep run depend on the
             # machine's load) or, on a delayed link, jitter of the delay, while tslc
             # already rounds the report's age to whole seconds.
-            now_s = self._send_time_s(message.get_seq())
-            if now_s is not None:
-                report = neighbour_from_adsb(message, now_s)
-                if report is not None:
-                    self.node.observe_neighbour(report)
-                    self.counters.neighbour_reports += 1
+            agent = adsb_agent(message)
+            if agent is not None:
+                self.counters.neighbour_reports += 1
+            if agent is not None and self.node.listens_to(agent):
+                chain = self._seq_chain
+                now_s = chain.stamp_s if chain is not None else self._send_time_s(seq)
+                if now_s is not None:
+                    report = neighbour_from_adsb(message, now_s)
+                    if report is not None:
+                        self.node.observe_neighbour(report)
         elif kind == "VFR_HUD":
             self._airspeed_m_s = float(message.airspeed)
         elif kind == "LOCAL_POSITION_NED":
@@ -777,6 +810,7 @@ class GuidanceLink:
         # the engagement time, the sharing and command timers.
         self.node.clock_restarted()
         self._seq_seen.clear()
+        self._seq_chain = None
         self._grid_extrapolated = False
         self._next_probe_s = -math.inf
         self._latency_samples.clear()

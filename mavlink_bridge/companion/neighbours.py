@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Literal
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.dialects.v20.ardupilotmega import MAVLink_message as Message
 
 from guidance.node import NeighbourReport, OwnState
@@ -60,22 +61,28 @@ def neighbour_from_global_position(message: Message, now_s: float) -> NeighbourR
     )
 
 
+def adsb_agent(message: Message, icao_to_agent: Mapping[int, int] | None = None) -> int | None:
+    """The agent an ADSB_VEHICLE reports, read before the rest is decoded: None when the
+    report is unusable (its coordinates not valid, or its address neither in the simulated
+    block nor in ``icao_to_agent`` when that is given)."""
+    if not message.flags & mavlink.ADSB_FLAGS_VALID_COORDS:
+        return None
+    address = int(message.ICAO_address)
+    if icao_to_agent is not None:
+        return icao_to_agent.get(address)
+    system_id = system_id_of_icao(address)
+    return None if system_id is None else system_id - 1
+
+
 def neighbour_from_adsb(
     message: Message, now_s: float, icao_to_agent: Mapping[int, int] | None = None
 ) -> NeighbourReport | None:
-    """An ADSB_VEHICLE report received at ``now_s`` (own autopilot clock); None if unusable."""
+    """An ADSB_VEHICLE report received at ``now_s`` (own autopilot clock); None if unusable
+    (see :func:`adsb_agent`)."""
+    agent = adsb_agent(message, icao_to_agent)
     report = decode_adsb_vehicle(message)
-    if report is None:
+    if agent is None or report is None:
         return None
-    if icao_to_agent is not None:
-        agent = icao_to_agent.get(report.icao_address)
-        if agent is None:
-            return None
-    else:
-        system_id = system_id_of_icao(report.icao_address)
-        if system_id is None:
-            return None
-        agent = system_id - 1
     return NeighbourReport(
         agent=agent,
         time_s=now_s - report.age_s,

@@ -108,7 +108,11 @@ class FaultChannel:
 
     def send(self, datagram: bytes, now_s: float) -> list[tuple[float, bytes]]:
         """The copies of ``datagram`` (sent at ``now_s``) that arrive, as (time s, bytes)."""
-        self.counters.datagrams += 1
+        counters = self.counters
+        counters.datagrams += 1
+        if not self._stages:
+            counters.delivered += 1
+            return [(now_s, datagram)]
         copies = [(now_s, datagram)]
         for stage in self._stages:
             if stage.message_ids is not None and (

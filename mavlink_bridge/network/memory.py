@@ -35,7 +35,7 @@ import numpy as np
 
 from guidance.mission import LinkFault
 from guidance.node import Decision
-from mavlink_bridge.autopilot.adsb import TrafficTarget
+from mavlink_bridge.autopilot.adsb import Traffic
 from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint
 from mavlink_bridge.autopilot.vehicle import AutopilotCommand, VehicleFleet, aircraft_states
 from mavlink_bridge.companion.link import GuidanceLink, LinkOutput
@@ -244,7 +244,7 @@ class MemoryNetwork:
         self.fleet.step(self.step_s)
         now_s = self.time_s
         states = aircraft_states(self.fleet.state())
-        traffic = [TrafficTarget(i + 1, s) for i, s in enumerate(states)]
+        traffic = Traffic(states)
         for agent, endpoint in enumerate(self.endpoints):
             self._from_endpoint(agent, endpoint.tick(now_s, states[agent], traffic), now_s)
         self.stats.steps += 1

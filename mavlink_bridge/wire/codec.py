@@ -180,10 +180,36 @@ def pack_message(encoder: mavlink.MAVLink, message: Message) -> bytes:
     layout = _layout_of(message.get_msgId())
     if encoder.signing.sign_outgoing or layout is None or type(message) is not layout.message_class:
         return bytes(message.pack(encoder))
+    return _framed(encoder, message.get_msgId(), layout, _payload(layout, message))
+
+
+def pack_payload(message: Message) -> bytes:
+    """The payload of ``message`` as MAVLink 2 sends it (trailing zeros dropped): what
+    :func:`frame_payload` frames for any sender, so that a message sent by many senders
+    (one aircraft's ADS-B report to every other) is packed once."""
+    layout = _layout_of(message.get_msgId())
+    if layout is None or type(message) is not layout.message_class:
+        raise ValueError(f"no wire layout for {message.get_type()} ({type(message).__name__})")
+    return _payload(layout, message)
+
+
+def frame_payload(encoder: mavlink.MAVLink, message_id: int, payload: bytes) -> bytes:
+    """The unsigned packet of a :func:`pack_payload` payload from ``encoder`` (its seq and
+    ids): byte for byte :func:`pack_message` of the message. The caller advances
+    ``encoder.seq``; an encoder that signs must use :func:`pack_message`."""
+    layout = _layout_of(message_id)
+    if encoder.signing.sign_outgoing or layout is None:
+        raise ValueError(f"frame_payload: message id {message_id} needs pack_message")
+    return _framed(encoder, message_id, layout, payload)
+
+
+def _payload(layout: _Layout, message: Message) -> bytes:
     payload = layout.struct_.pack(*layout.wire_values(message))
     # MAVLink 2 drops the payload's trailing zeros, keeping at least one byte.
-    payload = payload.rstrip(b"\x00") or payload[:1]
-    message_id = message.get_msgId()
+    return payload.rstrip(b"\x00") or payload[:1]
+
+
+def _framed(encoder: mavlink.MAVLink, message_id: int, layout: _Layout, payload: bytes) -> bytes:
     packet = (
         _HEADER.pack(
             _V2_MARKER,

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mavlink_bridge.autopilot.adsb import AdsbConfig, TrafficTarget
+from mavlink_bridge.autopilot.adsb import AdsbConfig, Traffic
 from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint, EndpointConfig
 from mavlink_bridge.autopilot.standin_fleet import StandInFleet, line_abreast
 from mavlink_bridge.autopilot.vehicle import AutopilotCommand, VehicleState, aircraft_states
@@ -128,7 +128,7 @@ class Harness:
                     self.applied[i] = command
             self.fleet.step(self.step_s)
             states = self.states()
-            traffic = [TrafficTarget(i + 1, s) for i, s in enumerate(states)]
+            traffic = Traffic(states)
             for i, endpoint in enumerate(self.endpoints):
                 self.received[i].extend(self.decode(endpoint.tick(self.now_s, states[i], traffic)))
 

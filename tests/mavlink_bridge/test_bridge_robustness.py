@@ -159,7 +159,7 @@ def test_tlog_round_trip_and_mavlogdump_reads_it(tmp_path: Path) -> None:
     with TlogWriter(path) as log:
         for step in range(100):
             h.fleet.step(0.02)
-            out = h.endpoints[0].tick(h.now_s, h.states()[0], [])
+            out = h.endpoints[0].tick(h.now_s, h.states()[0])
             for p in out:
                 log.write(1_767_225_600_000_000 + step * 20_000, p)
             packets.extend(out)

@@ -25,11 +25,12 @@ from mavlink_bridge.wire.messages import ICAO_ADDRESS_BASE
 
 REPO = Path(__file__).resolve().parents[2]
 MISSION = REPO / "missions" / "j3cub-triangle.yaml"
+GRID_20 = REPO / "missions" / "j3cub-grid-20.yaml"
 CACHE = REPO / ".formation-cache" / "gains"
 
 
-def _link(agent: int = 0) -> GuidanceLink:
-    mission = load_mission(MISSION)
+def _link(agent: int = 0, mission_path: Path = MISSION) -> GuidanceLink:
+    mission = load_mission(mission_path)
     design = designed_gains(mission, CACHE)
     node = GuidanceNode(mission_config.node_config(mission, design, agent))
     return GuidanceLink(mission_config.link_config(mission, agent), node, 0.0)
@@ -79,6 +80,47 @@ def test_a_late_adsb_report_keeps_the_time_it_was_sent_at() -> None:
     link.receive(_adsb(autopilot, 11, neighbour), 100.12)
     report = link.node._neighbours[neighbour]
     assert report.time_s == 5.0
+
+
+def test_a_run_of_reports_in_sequence_is_dated_by_the_stamp_before_it() -> None:
+    """An autopilot sends its reports of one instant after that instant's telemetry: every
+    report of an unbroken run after a stamped packet takes its time (found without a search
+    from the second report on); a gap sends the next report to the search, which then
+    prefers the stamped packet after it when nothing between them is missing."""
+    link = _link()
+    first, second = link.node.config.gains.neighbours[:2]
+    autopilot = _autopilot()
+    link.receive(_position(autopilot, 250, 5.0), 100.0)
+    for seq in range(251, 256):
+        link.receive(_adsb(autopilot, seq, first if seq % 2 else second), 100.01)
+    for seq in range(0, 20):  # the sequence number wraps inside the run
+        link.receive(_adsb(autopilot, seq, first if seq % 2 else second), 100.02)
+        assert link.node._neighbours[first].time_s == 5.0
+        assert link.node._neighbours[second].time_s == 5.0
+    link.receive(_position(autopilot, 20, 5.1), 100.1)
+    # 21 is lost; 22 arrives after the next stamped packet, 23.
+    link.receive(_position(autopilot, 23, 5.2), 100.2)
+    link.receive(_adsb(autopilot, 22, first), 100.21)
+    assert link.node._neighbours[first].time_s == 5.2
+
+
+def test_a_report_of_an_aircraft_the_node_does_not_use_is_counted_not_kept() -> None:
+    """On a 20-aircraft grid a node hears every aircraft in ADS-B range and uses its few
+    neighbours' reports (no safety filter, no member-loss watch): the rest are counted and
+    dropped before they are dated and converted."""
+    link = _link(mission_path=GRID_20)
+    node = link.node
+    others = [j for j in range(20) if j != node.config.agent and not node.listens_to(j)]
+    assert len(others) == 19 - len(node.config.gains.neighbours) > 0
+    autopilot = _autopilot()
+    link.receive(_position(autopilot, 1, 5.0), 100.0)
+    before = link.counters.neighbour_reports
+    for seq, agent in enumerate([*node.config.gains.neighbours, *others], start=2):
+        link.receive(_adsb(autopilot, seq, agent), 100.01)
+    assert link.counters.neighbour_reports == before + len(node.config.gains.neighbours) + len(
+        others
+    )
+    assert set(node._neighbours) == set(node.config.gains.neighbours)
 
 
 def test_a_late_own_position_does_not_trigger_a_decision_in_the_past() -> None:

@@ -22,7 +22,7 @@ from guidance.frames import geodetic_to_ned_flat_m
 from guidance.gain_cache import designed_gains
 from guidance.mission import formation_law, load_mission
 from guidance.node import GuidanceNode, NodeConfig, SteeringMode
-from mavlink_bridge.autopilot.adsb import TrafficTarget
+from mavlink_bridge.autopilot.adsb import Traffic
 from mavlink_bridge.autopilot.endpoint import AutopilotEndpoint
 from mavlink_bridge.autopilot.loiter import distance_to_centre_m
 from mavlink_bridge.autopilot.vehicle import aircraft_states
@@ -73,7 +73,7 @@ class Loop:
                 h.applied[i] = command
         h.fleet.step(h.step_s)
         states = aircraft_states(h.fleet.state())
-        traffic = [TrafficTarget(i + 1, s) for i, s in enumerate(states)]
+        traffic = Traffic(states)
         for i, endpoint in enumerate(h.endpoints):
             datagrams = endpoint.tick(h.now_s, states[i], traffic)
             if i == 0:

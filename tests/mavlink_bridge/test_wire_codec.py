@@ -101,6 +101,9 @@ def test_every_message_packs_and_decodes_as_pymavlink(
     message = data.draw(_message(message_class))
     fast_encoder, slow_encoder = _encoders(seq, system, 1)
     packet = codec.pack_message(fast_encoder, message)
+    # Packed once and framed per sender (a shared ADS-B report): the same bytes.
+    payload = codec.pack_payload(message)
+    assert codec.frame_payload(fast_encoder, message_class.id, payload) == packet
     assert packet == message.pack(slow_encoder)
     fast = codec.decode_packet(mavlink.MAVLink(None), packet)
     slow = mavlink.MAVLink(None).decode(bytearray(packet))
@@ -130,6 +133,15 @@ def test_the_crc_table_is_pymavlinks_x25() -> None:
     for data in (b"", b"\x00", b"123456789", bytes(range(256))):
         assert codec._crc_by_table(data) == mavlink.x25crc(data).crc
     assert codec._crc_by_table(b"123456789") == 0x6F91  # CRC-16/MCRF4XX check value
+
+
+def test_a_signing_encoder_cannot_frame_a_shared_payload() -> None:
+    encoder = mavlink.MAVLink(None, 1, 1)
+    encoder.signing.secret_key = bytes(32)
+    encoder.signing.sign_outgoing = True
+    payload = codec.pack_payload(mavlink.MAVLink_heartbeat_message(1, 3, 0, 0, 4, 3))
+    with pytest.raises(ValueError, match="needs pack_message"):
+        codec.frame_payload(encoder, mavlink.MAVLINK_MSG_ID_HEARTBEAT, payload)
 
 
 def test_signed_output_goes_through_pymavlink() -> None:
