@@ -66,7 +66,9 @@ ROWS: dict[str, tuple[str, tuple[LinkFault, ...]]] = {
     "loss-50": ("50 % loss", (LinkFault("autopilot", loss_percent=50.0),)),
     "delay-100": ("100 ms +- 20 ms delay", _delay(100.0)),
     "delay-300": ("300 ms +- 60 ms delay", _delay(300.0)),
+    "delay-500": ("500 ms +- 100 ms delay", _delay(500.0)),
     "delay-1000": ("1000 ms +- 200 ms delay", _delay(1000.0)),
+    "delay-1500": ("1500 ms +- 300 ms delay", _delay(1500.0)),
     "burst": (
         "burst loss (GE p 5 %, r 25 %: 17 % lost in bursts of 4)",
         (LinkFault("autopilot", burst=BurstLoss(5.0, 25.0)),),

@@ -318,6 +318,7 @@ def agent_command(
     gains: AgentGains,
     params: LawParameters,
     feedforward: FeedForward | None = None,
+    formation_gain: float = 1.0,
 ) -> tuple[float, float]:
     """The on-board law: (v in m/s, omega in rad/s) for one UAV.
 
@@ -325,8 +326,9 @@ def agent_command(
     order; heading: (2,) own unit heading; direction: (2,) unit desired
     direction; all three in the agent's own local frame (in a body frame the
     heading is [1, 0]); feedforward (velocity (2,) in that frame) on a filleted
-    corner, None elsewhere. Only relative quantities enter, so any rotation and
-    translation of that frame gives the same command.
+    corner, None elsewhere; formation_gain multiplies the formation term u_i (the node's
+    latency schedule, guidance.node; 1 is the law as designed). Only relative quantities
+    enter, so any rotation and translation of that frame gives the same command.
     """
     h = np.asarray(heading, dtype=float)
     p = np.asarray(direction, dtype=float)
@@ -335,6 +337,8 @@ def agent_command(
     u = formation_term_for_agent(
         relative_positions_m, gains, params.scale_term, params.orientation, p
     )
+    if formation_gain != 1.0:
+        u = formation_gain * u
     if feedforward is None:
         v, omega = unicycle_command(u, h, p, params)
     else:

@@ -56,6 +56,10 @@ MAX_MISSION_NODES = 1_000_000
 """Most values (scalars, lists, mappings) a mission may hold with YAML aliases expanded."""
 QUOTE_CHARS = 80
 """Most characters of a bad value quoted in an error message."""
+DEFAULT_LATENCY_REFERENCE_S = 1.0
+"""Default ``guidance.latency_reference_s``, s: telemetry radios and SITL links measure well
+under it (their missions fly the gains as designed); a link slower than this gets gains
+scaled by 1 / latency (docs/robustness.md)."""
 _SAFE_LOADER: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 """libyaml's safe loader when PyYAML has it (about 10x faster), else the pure-Python one."""
 IntegratorName = Literal["rk4", "ode45"]
@@ -261,6 +265,9 @@ class Mission:
     """Formations to change to in flight (``shape_sequence``), or None for one formation."""
     member_loss: MemberLossConfig | None = None
     """Reduced gains when a member goes silent (``guidance.member_loss``), or None: off."""
+    latency_reference_s: float | None = DEFAULT_LATENCY_REFERENCE_S
+    """``guidance.latency_reference_s``: the command latency beyond which each node scales
+    its formation term by latency_reference_s / latency (guidance.node); None (null): never."""
 
     @property
     def agent_count(self) -> int:
@@ -563,6 +570,7 @@ def parse_mission(data: Any, source: str) -> Mission:
     _check_route_legs(guidance, plan, limits)
     plan = _corner(guidance, plan, formation, speed, limits, orientation)
     member_loss = _member_loss(guidance)
+    latency_reference = _latency_reference(guidance)
     guidance.close()
     law = LawParameters(
         speed_m_s=speed,
@@ -640,7 +648,18 @@ def parse_mission(data: Any, source: str) -> Mission:
         safety=safety,
         shape_sequence=shapes,
         member_loss=member_loss,
+        latency_reference_s=latency_reference,
     )
+
+
+def _latency_reference(guidance: _Section) -> float | None:
+    """``guidance.latency_reference_s``: absent is the default, null turns it off."""
+    name = "latency_reference_s"
+    if name not in guidance.data:
+        return DEFAULT_LATENCY_REFERENCE_S
+    if guidance.absent(name):
+        return None
+    return guidance.number(name, positive=True)
 
 
 def _member_loss(guidance: _Section) -> MemberLossConfig | None:

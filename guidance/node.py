@@ -51,6 +51,9 @@ logger = logging.getLogger(__name__)
 SAFETY_WARNING_INTERVAL_S = 10.0
 """Least time between two "safety filter infeasible" warnings of one node (decision clock), s:
 an encounter flips in and out of feasibility every few decisions."""
+GAIN_LOG_STEP = 0.1
+"""The latency schedule's formation gain is logged when it moved by this much since the last
+log (or left or came back to 1)."""
 
 FloatArray = NDArray[np.float64]
 
@@ -190,12 +193,21 @@ class NodeConfig:
     latency beyond it is clipped: predicting further is guessing)."""
     member_loss: MemberLossPlan | None = None
     """The gains to fly when one agent goes silent (guidance.member_loss), or None: off."""
+    latency_reference_s: float | None = None
+    """Command latency beyond which the formation term is scaled down by
+    latency_reference_s / latency (:meth:`GuidanceNode.formation_gain`), s; None: never."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
             raise NodeConfigError(f"rate_hz must be positive, got {self.rate_hz}")
         if not self.max_latency_s >= 0:
             raise NodeConfigError(f"max_latency_s must be >= 0, got {self.max_latency_s}")
+        if self.latency_reference_s is not None and not (
+            math.isfinite(self.latency_reference_s) and self.latency_reference_s > 0
+        ):
+            raise NodeConfigError(
+                f"latency_reference_s must be positive, got {self.latency_reference_s}"
+            )
         if not self.neighbour_timeout_s > 0 or not self.own_state_timeout_s > 0:
             raise NodeConfigError(
                 "timeouts must be positive, got "
@@ -304,6 +316,7 @@ class GuidanceNode:
         self._stages = None if shapes is None else StageClock(shapes.sequence, 1)
         self._yaw_rate_rad_s = 0.0
         self._latency_s = 0.0
+        self._logged_gain = 1.0
         self._neighbour_rates: dict[int, float] = {}
         """Course rate of each aircraft heard from its successive reports, rad/s ENU (CCW)."""
         self._history: list[tuple[float, float]] = []
@@ -325,6 +338,34 @@ class GuidanceNode:
         if not math.isfinite(latency_s):
             raise ObservationError(f"latency is not finite: {latency_s}")
         self._latency_s = min(max(0.0, latency_s), self.config.max_latency_s)
+        gain = self.formation_gain
+        if abs(gain - self._logged_gain) >= GAIN_LOG_STEP or (gain == 1.0) != (
+            self._logged_gain == 1.0
+        ):
+            self._logged_gain = gain
+            logger.info(
+                "agent %d: command latency %.2f s, formation gain x%.2f (reference %s s)",
+                self.config.agent,
+                self._latency_s,
+                gain,
+                self.config.latency_reference_s,
+            )
+
+    @property
+    def formation_gain(self) -> float:
+        """The factor on the formation term at the measured latency L:
+        min(1, latency_reference_s / L).
+
+        Prediction removes what a delay does to the geometry, not what it does to the loop:
+        a formation term that acts on states L old is stable only while its gain times L
+        stays below a bound (for consensus with delay, Olfati-Saber and Murray 2004, gain
+        lambda_max L < pi / 2). Scaling the gain by 1 / L beyond the reference keeps that
+        product where the mission's gains were tuned, at the cost of a slower convergence;
+        below the reference the law is flown as designed."""
+        reference = self.config.latency_reference_s
+        if reference is None or self._latency_s <= reference:
+            return 1.0
+        return reference / self._latency_s
 
     @property
     def yaw_rate_rad_s(self) -> float:
@@ -512,10 +553,18 @@ class GuidanceNode:
                 self._stages.update(now_s, np.array([self._leg]))
                 progress = self._stages.progress(now_s)[:, 0]
                 v_f, omega_f = sequence_agent_command(
-                    relative, heading, direction, cfg.shapes.stage_gains, progress, cfg.law
+                    relative,
+                    heading,
+                    direction,
+                    cfg.shapes.stage_gains,
+                    progress,
+                    cfg.law,
+                    self.formation_gain,
                 )
             else:
-                v_f, omega_f = agent_command(relative, heading, direction, gains, cfg.law, ff)
+                v_f, omega_f = agent_command(
+                    relative, heading, direction, gains, cfg.law, ff, self.formation_gain
+                )
             decision = Decision(
                 now_s, SteeringMode.FORMATION, v_f, omega_f, own, direction_enu=p_enu
             )

@@ -169,6 +169,7 @@ def sequence_agent_command(
     stage_gains: Sequence[AgentGains],
     progress: ArrayLike,
     params: LawParameters,
+    formation_gain: float = 1.0,
 ) -> tuple[float, float]:
     """The on-board law of a sequence: as agent_command, with stage s's gains and the
     agent's blend progress (S,); all vectors in the agent's own frame."""
@@ -180,5 +181,7 @@ def sequence_agent_command(
         for g in stage_gains
     ]
     u = blend_terms(terms, list(b))
+    if formation_gain != 1.0:
+        u = formation_gain * u
     v, omega = unicycle_command(u, h, p, params)
     return float(v), float(omega)

@@ -58,6 +58,7 @@ def node_config(
         safety_entry=safety_entry_rates(mission),
         shapes=_agent_shapes(mission, stage_designs, agent),
         member_loss=member_loss_plan(mission, design, agent),
+        latency_reference_s=mission.latency_reference_s,
         **settings,
     )
 

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from guidance.errors import MissionError
-from guidance.mission import LinksConfig, load_mission
+from guidance.mission import DEFAULT_LATENCY_REFERENCE_S, LinksConfig, load_mission
 from tests.conftest import MISSIONS_DIR, PAPER_MISSIONS
 
 
@@ -110,6 +110,8 @@ CASES = [
     ("links", {"adsb_noise_m": "big"}, "links.adsb_noise_m: expected a number"),
     ("links", {"signing_key_file": 7}, "links.signing_key_file: expected a string"),
     ("links", [15600], "links: expected a mapping"),
+    ("guidance.latency_reference_s", 0.0, "guidance.latency_reference_s: must be positive"),
+    ("guidance.latency_reference_s", "1 s", "guidance.latency_reference_s: expected a number"),
 ]
 
 
@@ -140,6 +142,15 @@ def test_links_section_is_optional_and_keys_its_units(tmp_path: Path) -> None:
     assert links == LinksConfig(15600, tmp_path / "keys" / "fleet.key", 1.0, 2000.0, 1.5)
     data["links"] = {"adsb_rate_hz": 2}
     assert load_mission(write(tmp_path, data)).links == LinksConfig(adsb_rate_hz=2.0)
+
+
+def test_the_latency_reference_defaults_to_1_s_and_null_turns_it_off(tmp_path: Path) -> None:
+    data = base_mission()
+    assert load_mission(write(tmp_path, data)).latency_reference_s == DEFAULT_LATENCY_REFERENCE_S
+    data["guidance"]["latency_reference_s"] = None
+    assert load_mission(write(tmp_path, data)).latency_reference_s is None
+    data["guidance"]["latency_reference_s"] = 0.4
+    assert load_mission(write(tmp_path, data)).latency_reference_s == 0.4
 
 
 def test_not_yaml_and_missing_files(tmp_path: Path) -> None:

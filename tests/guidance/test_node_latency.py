@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -15,6 +16,7 @@ from guidance.node import (
     GuidanceNode,
     NeighbourReport,
     NodeConfig,
+    NodeConfigError,
     OwnState,
     relative_positions_in_own_frame,
 )
@@ -97,3 +99,62 @@ def test_the_own_heading_is_predicted_from_the_commands_in_flight() -> None:
     # From 1 to 3 s the decisions of state times -1..1 act: before time 0 none (measured
     # rate 0), then the first decision's turn rate (ENU) for 1 s (compass sense flips).
     assert heading == pytest.approx(math.pi / 2 - first.omega_enu_rad_s * 1.0, abs=0.01)
+
+
+def test_beyond_the_reference_latency_the_formation_term_is_scaled_down() -> None:
+    """A formation term acting on states L old keeps its delay margin while gain x L stays
+    put: beyond the mission's reference (1 s by default) the node flies the gains scaled by
+    reference / L, which for the free-scale law is the law with scaled gain blocks."""
+    config = _config()
+    assert config.latency_reference_s == 1.0
+    mission = load_mission(MISSION)
+    offsets = mission.formation.positions_m
+    reports = [
+        NeighbourReport(
+            j,
+            0.0,
+            *ned_offset_to_geodetic_flat_rad(
+                offsets[j, 1] - offsets[0, 1] + 9.0, offsets[j, 0] - offsets[0, 0] - 6.0, LAT, LON
+            ),
+            400.0,
+            0.0,
+            30.0,
+        )
+        for j in config.gains.neighbours
+    ]
+    halved = dataclasses.replace(
+        config,
+        gains=dataclasses.replace(config.gains, blocks=0.5 * config.gains.blocks),
+        latency_reference_s=None,
+    )
+    scheduled, designed = GuidanceNode(config), GuidanceNode(halved)
+    for node in (scheduled, designed):
+        node.set_latency(2.0)
+        node.observe_own(OwnState(0.0, LAT, LON, 400.0, 0.0, 30.0, math.pi / 2))
+        for report in reports:
+            node.observe_neighbour(report)
+    assert scheduled.formation_gain == 0.5 and designed.formation_gain == 1.0
+    a, b = scheduled.decide(0.0), designed.decide(0.0)
+    assert a.speed_m_s == pytest.approx(b.speed_m_s, abs=1e-9)
+    assert a.omega_enu_rad_s == pytest.approx(b.omega_enu_rad_s, abs=1e-12)
+    full = GuidanceNode(dataclasses.replace(config, latency_reference_s=None))
+    full.set_latency(2.0)
+    full.observe_own(OwnState(0.0, LAT, LON, 400.0, 0.0, 30.0, math.pi / 2))
+    for report in reports:
+        full.observe_neighbour(report)
+    assert abs(full.decide(0.0).speed_m_s - a.speed_m_s) > 0.05
+
+
+@pytest.mark.parametrize(
+    ("latency_s", "gain"), [(0.0, 1.0), (0.4, 1.0), (1.0, 1.0), (1.6, 0.625), (9.0, 1 / 3)]
+)
+def test_the_formation_gain_of_a_latency(latency_s: float, gain: float) -> None:
+    """min(1, reference / L), L clipped to max_latency_s (3 s) as the prediction is."""
+    node = GuidanceNode(_config())
+    node.set_latency(latency_s)
+    assert node.formation_gain == pytest.approx(gain)
+
+
+def test_a_reference_latency_must_be_positive() -> None:
+    with pytest.raises(NodeConfigError, match="latency_reference_s"):
+        dataclasses.replace(_config(), latency_reference_s=0.0)
