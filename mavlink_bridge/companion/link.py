@@ -704,13 +704,12 @@ class GuidanceLink:
             # machine's load) or, on a delayed link, jitter of the delay, while tslc
             # already rounds the report's age to whole seconds.
             agent = adsb_agent(message)
-            if agent is not None:
+            if agent is not None and self.clock.latest_autopilot_s is not None:
                 self.counters.neighbour_reports += 1
-            if agent is not None and self.node.listens_to(agent):
-                chain = self._seq_chain
-                now_s = chain.stamp_s if chain is not None else self._send_time_s(seq)
-                if now_s is not None:
-                    report = neighbour_from_adsb(message, now_s)
+                if self.node.listens_to(agent):  # else dropped before dating and decoding
+                    chain = self._seq_chain
+                    now_s = chain.stamp_s if chain is not None else self._send_time_s(seq)
+                    report = None if now_s is None else neighbour_from_adsb(message, now_s)
                     if report is not None:
                         self.node.observe_neighbour(report)
         elif kind == "VFR_HUD":
