@@ -519,19 +519,35 @@ def _log_tail(path: Path, lines: int = 12) -> str:
         return f"(unreadable: {err.strerror or err})"
 
 
-def wait_for_guides(children: Sequence[Child], state: GuideState, timeout_s: float) -> None:
-    """Wait until every guidance process has printed its line of ``state``."""
+def wait_for_guides(
+    children: Sequence[Child], state: GuideState, timeout_s: float, sitl: Child | None = None
+) -> None:
+    """Wait until every guidance process has printed its line of ``state``; with ``sitl``,
+    not past that simulator's end (a lockstep flight shorter than the guidance takes to
+    engage ends before it steers: waiting on would only run out the timeout)."""
     deadline = time.monotonic() + timeout_s
+    what = "load" if state is GuideState.WAITING else "steer"
 
     def printed(lines: Sequence[str]) -> bool | None:
         return any((p := parse_guide_line(line)) and p.state is state for line in lines) or None
 
     for child in children:
-        if child.output.wait_for(printed, max(deadline - time.monotonic(), 0.0)) is None:
-            what = "load" if state is GuideState.WAITING else "steer"
-            raise RunError(
-                f"{child.name} did not {what} within {timeout_s:.0f} s ({child.failure()})"
-            )
+        while (
+            child.output.wait_for(printed, min(MONITOR_PERIOD_S, deadline - time.monotonic()))
+            is None
+        ):
+            if sitl is not None and sitl.output.closed:
+                sitl.output.join(5.0)
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    sitl.process.wait(5.0)
+                raise RunError(
+                    f"{sitl.failure()} before {child.name} began to {what} (a flight too "
+                    f"short for the guidance to engage, or the simulator failed: its log)"
+                )
+            if child.output.closed or time.monotonic() >= deadline:
+                raise RunError(
+                    f"{child.name} did not {what} within {timeout_s:.0f} s ({child.failure()})"
+                )
     logger.debug("every guidance process: %s", state.name.lower())
 
 
@@ -886,7 +902,7 @@ def fly(settings: RunSettings, mission: Mission, out: Path) -> RunOutcome:
         links = read_sitl_announcement(sitls[0], n, SITL_READY_TIMEOUT_S)
         if links != expected:
             raise RunError(f"the SITL serves {links}, the guidance expected {expected}")
-        wait_for_guides(guides, GuideState.STEERING, STEERING_TIMEOUT_S)
+        wait_for_guides(guides, GuideState.STEERING, STEERING_TIMEOUT_S, sitls[0])
         logger.info("%d guidance processes steering; logs in %s", n, out / "logs")
         restarts = 0
         while True:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from formation_cli.guide_lines import GuideState
 from formation_cli.run_orchestration import (
     RunError,
     first_ephemeral_port,
@@ -15,6 +16,7 @@ from formation_cli.run_orchestration import (
     read_sitl_announcement,
     start_child,
     stop_child,
+    wait_for_guides,
 )
 
 
@@ -49,3 +51,30 @@ def test_a_sitl_that_exits_before_ready_is_reported_with_its_status_and_log(
     message = str(raised.value)
     assert message.startswith("the SITL exited with status 3 before printing 'ready'")
     assert "Address already in use" in message
+
+
+def test_a_sitl_that_ends_before_a_guide_steers_ends_the_wait(tmp_path: Path) -> None:
+    """A lockstep flight shorter than the guidance takes to engage (4 s at 20 % loss did
+    it: the retries run on the nodes' wall clock) ended with the SITL, and the run then
+    waited out the 60 s steering timeout for a guide that could no longer steer. With a
+    timeout that would outlast the test's own, the wait must end with the SITL, naming it
+    and the guide."""
+    guide = start_child(
+        "guide agent 0",
+        [
+            sys.executable,
+            "-c",
+            "import time; print('agent 0 waiting for its autopilot on x', flush=True); "
+            "time.sleep(120)",
+        ],
+        tmp_path / "guide.log",
+    )
+    sitl = start_child("sitl", [sys.executable, "-c", "print('ready')"], tmp_path / "sitl.log")
+    try:
+        with pytest.raises(RunError) as raised:
+            wait_for_guides([guide], GuideState.STEERING, 3600.0, sitl)
+    finally:
+        stop_child(guide, 10.0)
+        stop_child(sitl, 10.0)
+    message = str(raised.value)
+    assert message.startswith("sitl exited with status 0 before guide agent 0 began to steer")
