@@ -481,6 +481,13 @@ def stop_children(groups: Sequence[Sequence[Child]], timeout_s: float = STOP_TIM
             _finish(child, timeout_s)
 
 
+def _reap(child: Child) -> None:
+    """Wait for a child whose stdout has closed: the stream closes as the process exits,
+    before its status can be read (bounded by STOP_TIMEOUT_S)."""
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        child.process.wait(STOP_TIMEOUT_S)
+
+
 def read_sitl_announcement(child: Child, n: int, timeout_s: float) -> list[str]:
     """Connection strings from ``agent <i> sysid <i+1> CONNECTION`` lines, up to ``ready``."""
 
@@ -497,9 +504,7 @@ def read_sitl_announcement(child: Child, n: int, timeout_s: float) -> list[str]:
     links = child.output.wait_for(announced, timeout_s)
     if links is None:
         if child.output.closed:
-            # The stream closes as the process exits, before its status can be read.
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                child.process.wait(STOP_TIMEOUT_S)
+            _reap(child)
         if child.process.poll() is None:
             raise RunError(f"the SITL did not print {READY_LINE!r} within {timeout_s:.0f} s")
         raise RunError(
@@ -537,9 +542,7 @@ def wait_for_guides(
             is None
         ):
             if sitl is not None and sitl.output.closed:
-                sitl.output.join(5.0)
-                with contextlib.suppress(subprocess.TimeoutExpired):
-                    sitl.process.wait(5.0)
+                _reap(sitl)
                 raise RunError(
                     f"{sitl.failure()} before {child.name} began to {what} (a flight too "
                     f"short for the guidance to engage, or the simulator failed: its log)"

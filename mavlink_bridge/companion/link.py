@@ -709,7 +709,7 @@ class GuidanceLink:
                 if self.node.listens_to(agent):  # else dropped before dating and decoding
                     chain = self._seq_chain
                     now_s = chain.stamp_s if chain is not None else self._send_time_s(seq)
-                    report = None if now_s is None else neighbour_from_adsb(message, now_s)
+                    report = None if now_s is None else neighbour_from_adsb(message, now_s, agent)
                     if report is not None:
                         self.node.observe_neighbour(report)
         elif kind == "VFR_HUD":

@@ -74,14 +74,11 @@ def adsb_agent(message: Message, icao_to_agent: Mapping[int, int] | None = None)
     return None if system_id is None else system_id - 1
 
 
-def neighbour_from_adsb(
-    message: Message, now_s: float, icao_to_agent: Mapping[int, int] | None = None
-) -> NeighbourReport | None:
-    """An ADSB_VEHICLE report received at ``now_s`` (own autopilot clock); None if unusable
-    (see :func:`adsb_agent`)."""
-    agent = adsb_agent(message, icao_to_agent)
+def neighbour_from_adsb(message: Message, now_s: float, agent: int) -> NeighbourReport | None:
+    """The ADSB_VEHICLE report of ``agent`` (as :func:`adsb_agent` read it), received at
+    ``now_s`` (own autopilot clock); None if unusable."""
     report = decode_adsb_vehicle(message)
-    if agent is None or report is None:
+    if report is None:
         return None
     return NeighbourReport(
         agent=agent,
