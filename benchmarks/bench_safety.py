@@ -14,14 +14,15 @@
 
 A start is feasible when every ordered pair meets every measured filter's barrier at t = 0
 (guidance.safety.barrier_constraints; for the turning circles: the two right-turn circles
-of radius v_min / omega_max are D apart, headings considered); positions are uniform in a
+of radius v_min / omega_max are D apart, headings considered; for the course barrier: the
+two aircraft's turns onto the mission's course keep D + 1 m); positions are uniform in a
 square of side ``--spread`` times the formation's size, headings uniform, drawn one aircraft
 at a time (an aircraft that meets a barrier with one already placed is drawn again). The
 JSBSim starts also meet the barrier of the lead states (guidance.safety.backup_lead) of
 aircraft wings level at the mission's speed.
 
 Usage: PYTHONPATH=. python benchmarks/bench_safety.py [--flights 1000] [--chunk 100]
-           [--barriers turning_circle lookahead] [--jsbsim 10] [--jsbsim-filters 30:8 60:2]
+           [--barriers turning_circle course lookahead] [--jsbsim 10] [--jsbsim-filters 30:8 60:2]
 """
 
 from __future__ import annotations
@@ -128,6 +129,15 @@ def _meets(
         dyaw = second[:, 2] - first[:, 2]
         velocity = np.column_stack([np.cos(dyaw), np.sin(dyaw)]) * mission.law.speed_m_s
         for config in configs:
+            if config.barrier == "course":
+                # One pair per row, each seen against the course in the frame of ``first``.
+                course = np.broadcast_to(_course_rad(mission) - first[:, 2], rel.shape[:1])
+                pairs = barrier_constraints(
+                    rel[:, None], velocity[:, None], config, mission.law.limits, course
+                )
+                if np.min(pairs[2]) < 0:
+                    return False
+                continue
             geometries = [(rel, velocity)]
             if entry is not None and config.barrier == "turning_circle":
                 zero = np.zeros(rel.shape[0])
@@ -144,6 +154,12 @@ def _meets(
         if np.min(gap) < min(config.distance_m for config in configs):
             return False
     return True
+
+
+def _course_rad(mission: Mission) -> float:
+    """The ENU angle of the mission's p at the start (its first leg on a route)."""
+    east, north = mission.plan.leg_directions()[0]
+    return float(np.arctan2(north, east))
 
 
 def _entry_path(poses: np.ndarray, mission: Mission, entry: EntryRates) -> np.ndarray:
@@ -272,7 +288,10 @@ def main() -> int:
         "--missions", nargs="+", default=["j3cub-triangle", "j3cub-grid", "j3cub-grid-20"]
     )
     parser.add_argument(
-        "--barriers", nargs="+", choices=["turning_circle", "lookahead"], default=["turning_circle"]
+        "--barriers",
+        nargs="+",
+        choices=["turning_circle", "course", "lookahead"],
+        default=["turning_circle"],
     )
     parser.add_argument("--jsbsim", type=int, default=0, help="starts flown on JSBSim too")
     parser.add_argument(
@@ -291,6 +310,7 @@ def main() -> int:
         logging.getLogger(library).setLevel(logging.WARNING)
     configs = {
         "turning_circle": SafetyConfig(args.distance_m, args.gamma_per_s),
+        "course": SafetyConfig(args.distance_m, args.gamma_per_s, "course"),
         "lookahead": dataclasses.replace(LOOKAHEAD, distance_m=args.distance_m),
     }
     chosen = [configs[b] for b in args.barriers]

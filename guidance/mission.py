@@ -1179,7 +1179,7 @@ def _safety(
         margin = (
             ""
             if needed == distance
-            else f" plus the turning-circle barrier's margin at equal headings, "
+            else f" plus the {config.barrier} barrier's margin at equal headings, "
             f"{needed - distance:.1f} m,"
         )
         section.fail(

@@ -602,6 +602,11 @@ class GuidanceNode:
             )
             relative = np.vstack([relative, lead_relative])
             velocity = np.vstack([velocity, lead_velocity])
+        course = None
+        if safety.barrier == "course":
+            assert decision.direction_enu is not None  # FORMATION and DIRECTION_ONLY carry p
+            east, north = decision.direction_enu
+            course = math.atan2(north, east) - yaw
         result = filter_command(
             decision.speed_m_s,
             decision.omega_enu_rad_s,
@@ -609,6 +614,7 @@ class GuidanceNode:
             velocity,
             safety,
             cfg.law.limits,
+            course,
         )
         if not result.feasible:
             self._infeasible_decisions += 1

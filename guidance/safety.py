@@ -4,7 +4,7 @@ Each UAV, on its own and from what it measures (the relative position and ground
 every aircraft it hears, graph neighbour or not), replaces the command (v0, omega0) of (21) by
 the closest command (v, omega) within the Dubins limits (15) that keeps a barrier function of
 each pair non-negative. The same functions run on board (:class:`guidance.node.GuidanceNode`)
-and in the batched unicycle simulator (:func:`guidance.simulator.simulate_batch`). Two
+and in the batched unicycle simulator (:func:`guidance.simulator.simulate_batch`). Three
 barriers are offered (``SafetyConfig.barrier``).
 
 **turning_circle (the default): cooperative, always feasible.** The backup manoeuvre of every
@@ -32,6 +32,32 @@ instant and every separation stays >= D. Not guaranteed: traffic that does not r
 filter (its half is assumed); an H_ij < 0 (after a sampling or modelling error) is pushed
 back at rate gamma, and the QP may then be infeasible (the safest command is flown, below).
 The other's heading is the direction of its ground velocity (its speed does not enter).
+
+**course: cooperative, for a formation that shares its course p.** The backup of every UAV
+is a turn at omega_max the shorter way onto the formation's course p (the direction every
+node knows from the mission), then straight along p, at v_min (:func:`course_backup`). Once
+both are on p their relative position stays constant, so the pair keeps
+
+    H_ij = min over tau >= 0 of |q_j(tau) - q_i(tau)| - D - COURSE_MARGIN_M
+
+along the two backups (tau up to pi / omega_max; the search is numerical, see
+:func:`_course_constraints`). Under the joint backup H_ij can only grow (it is the least
+distance over what is left of it), and by the envelope theorem its derivative splits into
+one term per UAV, each linear in that UAV's (v, omega), taken at the time of the closest
+approach tau*: L_i(v, omega) = -u . (v h_i + omega dq_i(tau*)/dtheta_i), with u the unit
+vector from i to j at tau* and dq_i(tau*)/dtheta_i = sigma R (e^{i theta_i(tau*)} -
+e^{i theta_i}) (a change of heading also changes how long the turn lasts). Each UAV takes
+its half as for the turning circles, and its backup meets it whenever H_ij >= 0. Side by side
+on p the barrier is the distance less D and the 1 m margin, where the turning circles need
+D + R eps: it credits the formation's common course, which the turning circles do not.
+Guaranteed as the turning circles are (Dubins unicycle, continuous time, exact measurements,
+every aircraft heard flying the same p with the same limits), up to the numerical search of
+tau* (its halves' sum is checked to -0.02 m/s in the tests) and except where the backup's
+direction of turn flips: at a heading exactly opposite to p, where H_ij jumps, and at a
+corner of a route, where p changes. Not guaranteed: traffic that does not fly the
+formation's course. On course the turn rate drops out of dH/dt (a turn of delta closes the
+pair at v sin(delta), second order in time), which is what the 1 m margin covers for one
+decision of 0.1 s. No lead states (``EntryRates`` need the turning circles).
 
 **Entering the backup at finite rates (the node, on an aircraft).** An aircraft cannot jump
 to (v_min, -omega_max): J3Cub's autopilot rolls in at 20 degrees/s (1.75 s to the bank
@@ -97,6 +123,7 @@ from guidance.errors import check_shape
 logger = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
+ComplexArray = NDArray[np.complex128]
 BoolArray = NDArray[np.bool_]
 
 SELECTED_CONSTRAINTS = 3
@@ -105,6 +132,14 @@ FEASIBILITY_TOLERANCE = 1e-9
 """Slack below which a constraint counts as violated, in the scaled units of the QP."""
 LEAD_QUADRATURE = 64
 """Midpoint-rule points over an aircraft's entry into the backup turn (backup_lead)."""
+COURSE_SAMPLES = 32
+"""Points of the course barrier's coarse search over the backup's horizon [0, pi / omega_max]."""
+COURSE_REFINE = 9
+"""Points of its fine search between the two coarse neighbours of the closest one."""
+COURSE_MARGIN_M = 1.0
+"""Kept beyond D by the course barrier, m. On course the turn rate drops out of dH/dt (a turn
+of delta closes at v sin(delta), second order in time), so a UAV at H = 0 may turn towards the
+other for a whole decision before the filter sees it: 0.1 s steps lost up to 0.5 m."""
 FALLBACK_GRID = (15, 61)
 """Points on the (v, omega) box searched for the safest command when the QP is infeasible."""
 
@@ -113,8 +148,9 @@ class SafetyConfigError(ValueError):
     """A safety-filter setting is out of range."""
 
 
-BARRIERS = ("turning_circle", "lookahead")
-"""The barriers of the filter: cooperative turning circles (default), or a look-ahead point."""
+BARRIERS = ("turning_circle", "course", "lookahead")
+"""The barriers of the filter: cooperative turning circles (default), cooperative turns onto
+the formation's course, or a look-ahead point."""
 TURN_SMOOTHING = 0.1
 """eps of the turning-circle barrier's s_ij = sqrt(|r_i - r_j|^2 + eps^2): R eps of margin at
 equal headings (16 m for J3Cub) against a kink that the integration cannot follow (0.05 let
@@ -162,6 +198,8 @@ class SafetyConfig:
         m: D + R eps for turning circles (the look-ahead's needs the geometry: mission.py)."""
         if self.barrier == "turning_circle":
             return self.distance_m + turn_radius_m(limits) * TURN_SMOOTHING
+        if self.barrier == "course":
+            return self.distance_m + COURSE_MARGIN_M  # on course its backup flies straight
         return self.distance_m
 
 
@@ -277,11 +315,14 @@ def barrier_constraints(
     other_velocity_m_s: ArrayLike,
     config: SafetyConfig,
     limits: DubinsLimits,
+    course_rad: ArrayLike | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The constraints A [v, omega] <= b of the configured barrier, for any leading batch shape.
 
     relative_m: (..., k, 2) q_j - q_i in the UAV's own frame (x forward, y left), m;
-    other_velocity_m_s: (..., k, 2) ground velocity of each j in the same frame, m/s.
+    other_velocity_m_s: (..., k, 2) ground velocity of each j in the same frame, m/s;
+    course_rad: (...,) the direction of the formation's p in the same frame (angle from x,
+    counter-clockwise), rad: the course barrier's, and only its.
     Returns A (..., k, 2), b (..., k) and the barrier values (..., k) (m or m^2).
     """
     r = np.asarray(relative_m, dtype=float)
@@ -291,8 +332,21 @@ def barrier_constraints(
             f"relative_m and other_velocity_m_s: expected equal shapes (..., k, 2), "
             f"got {r.shape} and {w.shape}"
         )
+    if (config.barrier == "course") != (course_rad is not None):
+        raise ValueError(
+            f"course_rad is the course barrier's and it needs it (barrier {config.barrier}, "
+            f"course_rad {'given' if course_rad is not None else 'None'})"
+        )
     if config.barrier == "turning_circle":
         return _turning_circle_constraints(r, np.arctan2(w[..., 1], w[..., 0]), config, limits)
+    if config.barrier == "course":
+        course = np.asarray(course_rad, dtype=float)
+        if course.shape != r.shape[:-2]:
+            raise ValueError(
+                f"course_rad: expected the batch shape {r.shape[:-2]} of relative_m, "
+                f"got {course.shape}"
+            )
+        return _course_constraints(r, np.arctan2(w[..., 1], w[..., 0]), course, config, limits)
     return _lookahead_constraints(r, w, config)
 
 
@@ -314,6 +368,102 @@ def _turning_circle_constraints(
     a = np.stack([-ux, -(radius * ux + turn)], axis=-1)
     # -L_i(z) <= -L_i(backup) + (gamma / 2) H, with -L_i(backup) = turn * omega_max.
     b = turn * limits.omega_max_rad_s + 0.5 * config.gamma_per_s * barrier
+    return a, b, barrier
+
+
+def course_backup(
+    heading_rad: FloatArray, course_rad: FloatArray, tau_s: FloatArray, limits: DubinsLimits
+) -> tuple[ComplexArray, ComplexArray, FloatArray]:
+    """The course barrier's backup of aircraft with headings (...) onto the course (...):
+    a turn at omega_max the shorter way onto the course, then straight along it, at v_min.
+
+    tau_s (..., K) the times ahead, s. Returns, as complex numbers in the frame of the
+    headings, the displacement at each time (..., K), m; its sensitivity to the heading
+    d(displacement)/d(heading) (..., K), m/rad (a turn of the start heading also changes the
+    length of the turn: the result, sigma R (e^{i theta(tau)} - e^{i theta_0}), holds before
+    and after the turn ends); and the backup's turn rate (...), rad/s.
+    """
+    shift, start, sigma, cos, sin = _course_shift(heading_rad, course_rad, tau_s, limits)
+    sensitivity = start * (sigma * (cos - 1.0) + 1j * np.abs(sigma) * sin)
+    return shift, sensitivity, sigma[..., 0] * limits.omega_max_rad_s
+
+
+def _course_shift(
+    heading_rad: FloatArray, course_rad: FloatArray, tau_s: FloatArray, limits: DubinsLimits
+) -> tuple[ComplexArray, ComplexArray, FloatArray, FloatArray, FloatArray]:
+    """course_backup's displacement (..., K), with R e^{i theta_0} (..., 1), the sign of the
+    turn sigma (..., 1) and cos, sin (..., K) of the angle turned by each time."""
+    w = limits.omega_max_rad_s
+    delta = np.angle(np.exp(1j * (course_rad - heading_rad)))  # (-pi, pi]: left at pi
+    sigma = np.sign(delta)[..., None]
+    turning = np.minimum(tau_s, (np.abs(delta) / w)[..., None])
+    # e^{i theta(tau)} - e^{i theta_0} = e^{i theta_0} (cos(w t) - 1 + i sigma sin(w t)),
+    # t the time turned: real arithmetic (a complex exp costs three times as much).
+    cos, sin = np.cos(w * turning), np.sin(w * turning)
+    start = turn_radius_m(limits) * np.exp(1j * heading_rad)[..., None]
+    arc = start * (np.abs(sigma) * sin + 1j * sigma * (1.0 - cos))  # -i sigma R (...)
+    straight = limits.v_min_m_s * (tau_s - turning) * np.exp(1j * course_rad)[..., None]
+    return arc + straight, start, sigma, cos, sin
+
+
+def _vertex_offset(lo: FloatArray, mid: FloatArray, hi: FloatArray) -> FloatArray:
+    """Where the parabola through (-1, lo), (0, mid), (1, hi) is least, within [-1, 1]."""
+    curvature = lo - 2.0 * mid + hi
+    with np.errstate(divide="ignore", invalid="ignore"):
+        offset = np.where(curvature > 0, 0.5 * (lo - hi) / curvature, np.sign(lo - hi))
+    return np.clip(offset, -1.0, 1.0)
+
+
+def _course_constraints(
+    r: FloatArray, phi: FloatArray, course: FloatArray, config: SafetyConfig, limits: DubinsLimits
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """This UAV's half of dH/dt >= -gamma H for the course barrier (module docstring): the
+    others at r (..., k, 2) with relative headings phi (..., k), the course (...) in the own
+    frame.
+
+    The time of the closest approach of the two backups is searched on a coarse grid over
+    the longest backup turn (pi / omega_max), then on a fine one between the two coarse
+    neighbours of the closest sample, then twice at the vertex of a parabola through three
+    samples of the squared distance (smooth where the distance has a kink at 0). At that
+    time d|gap|/dtau is about 0, as the feasibility of the halves needs (at a mere sample it
+    can be 3 m/s).
+    """
+    own_course = course[..., None]  # (..., 1): the own backup is the same for every pair
+    course = np.broadcast_to(own_course, phi.shape)
+    own_heading = np.zeros(phi.shape)
+    start = r[..., 0] + 1j * r[..., 1]
+    horizon = np.pi / limits.omega_max_rad_s
+
+    def gap(tau: FloatArray) -> ComplexArray:
+        """q_j - q_i when both have flown their backups for tau (..., k, K), m."""
+        own = _course_shift(own_heading, course, tau, limits)[0]
+        return start[..., None] + _course_shift(phi, course, tau, limits)[0] - own
+
+    coarse = np.linspace(0.0, horizon, COURSE_SAMPLES)
+    own = _course_shift(np.zeros(own_course.shape), own_course, coarse, limits)[0]
+    theirs = _course_shift(phi, course, coarse, limits)[0]
+    closest = coarse[np.argmin(np.abs(start[..., None] + theirs - own), axis=-1)]
+    step = horizon / (COURSE_SAMPLES - 1)
+    first = np.maximum(closest - step, 0.0)
+    fine_step = (np.minimum(closest + step, horizon) - first) / (COURSE_REFINE - 1)
+    fine = first[..., None] + fine_step[..., None] * np.arange(COURSE_REFINE)
+    square = np.abs(gap(fine)) ** 2
+    centre = np.clip(np.argmin(square, axis=-1), 1, COURSE_REFINE - 2)[..., None]
+    lo, mid, hi = (np.take_along_axis(square, centre + k, -1)[..., 0] for k in (-1, 0, 1))
+    best = np.take_along_axis(fine, centre, -1)[..., 0] + fine_step * _vertex_offset(lo, mid, hi)
+    spread = 0.25 * fine_step
+    near = best[..., None] + spread[..., None] * np.array([-1.0, 0.0, 1.0])
+    lo, mid, hi = np.moveaxis(np.abs(gap(np.clip(near, 0.0, horizon))) ** 2, -1, 0)
+    best = np.clip(best + spread * _vertex_offset(lo, mid, hi), 0.0, horizon)[..., None]
+
+    closest_gap = gap(best)[..., 0]
+    _, own_sensitivity, own_rate = course_backup(own_heading, course, best, limits)
+    distance = np.abs(closest_gap)
+    barrier = distance - config.distance_m - COURSE_MARGIN_M
+    u = closest_gap / np.where(distance > 0, distance, 1.0)
+    # d|gap|/dt from this UAV's motion: -u . (v e^{i 0} + omega d(own)/d(heading)).
+    a = np.stack([u.real, (np.conj(u) * own_sensitivity[..., 0]).real], axis=-1)
+    b = a[..., 0] * limits.v_min_m_s + a[..., 1] * own_rate + 0.5 * config.gamma_per_s * barrier
     return a, b, barrier
 
 
@@ -498,13 +648,16 @@ def filter_command(
     other_velocity_m_s: ArrayLike,
     config: SafetyConfig,
     limits: DubinsLimits,
+    course_rad: float | None = None,
 ) -> FilteredCommand:
     """The on-board filter of one UAV: relative positions (k, 2) and ground velocities (k, 2)
-    of the aircraft it hears, in its own frame (x forward, y left)."""
+    of the aircraft it hears, in its own frame (x forward, y left); with the course barrier,
+    the direction of p in that frame, rad."""
     r = np.asarray(relative_m, dtype=float).reshape(-1, 2)
     w = np.asarray(other_velocity_m_s, dtype=float).reshape(-1, 2)
     check_shape("other_velocity_m_s", w.shape, (r.shape[0], 2))
-    a, b, barrier = barrier_constraints(r, w, config, limits)
+    course = None if course_rad is None else np.asarray(float(course_rad))
+    a, b, barrier = barrier_constraints(r, w, config, limits, course)
     x, modified, feasible = solve_filter(
         np.array([[nominal_speed_m_s, nominal_omega_enu_rad_s]]), a[None], b[None], limits
     )
@@ -524,12 +677,14 @@ def filter_fleet(
     speeds_m_s: ArrayLike,
     config: SafetyConfig,
     limits: DubinsLimits,
+    courses_rad: ArrayLike | None = None,
 ) -> tuple[FloatArray, BoolArray]:
     """The filter of every agent of B flights, each hearing all others of its flight.
 
     positions_m (B, n, 2) ENU; yaw_rad (B, n) ENU yaw; nominal (B, n, 2) [v, omega];
     speeds_m_s (B, n) the speed each agent is flying (its ground velocity is that along its
-    yaw). Returns the filtered commands (B, n, 2) and which QPs were infeasible (B, n).
+    yaw); courses_rad (B, n) the ENU angle of each agent's p (the course barrier's).
+    Returns the filtered commands (B, n, 2) and which QPs were infeasible (B, n).
     """
     q = np.asarray(positions_m, dtype=float)
     yaw = np.asarray(yaw_rad, dtype=float)
@@ -548,7 +703,10 @@ def filter_fleet(
     ry = -s_i * rel[..., 0] + c_i * rel[..., 1]
     wx = c_i * ve[:, None, :] + s_i * vn[:, None, :]
     wy = -s_i * ve[:, None, :] + c_i * vn[:, None, :]
-    a, b, _ = barrier_constraints(np.stack([rx, ry], -1), np.stack([wx, wy], -1), config, limits)
+    course = None if courses_rad is None else np.asarray(courses_rad, dtype=float) - yaw
+    a, b, _ = barrier_constraints(
+        np.stack([rx, ry], -1), np.stack([wx, wy], -1), config, limits, course
+    )
     eye = np.eye(n, dtype=bool)[None]
     a = np.where(eye[..., None], 0.0, a)
     b = np.where(eye, np.inf, b)

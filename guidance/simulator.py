@@ -679,6 +679,11 @@ class _ClosedLoop:
         if self.safety is None:
             return
         speed = command[0].copy() if self.flown_speed is None else self.flown_speed
+        courses = None
+        if self.safety.barrier == "course":
+            assert self.direction is not None  # set by rates() before the filter
+            p = np.broadcast_to(self.direction, command.shape)
+            courses = np.arctan2(p[1], p[0]).T
         filtered, infeasible = filter_fleet(
             state[:2].transpose(2, 1, 0),
             state[2].T,
@@ -686,6 +691,7 @@ class _ClosedLoop:
             speed.T,
             self.safety,
             self.params.limits,
+            courses,
         )
         np.copyto(command, filtered.transpose(2, 1, 0))
         self.flown_speed = command[0].copy()
