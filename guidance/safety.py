@@ -406,6 +406,31 @@ def _course_shift(
     return arc + straight, start, sigma, cos, sin
 
 
+def _coarse_times(limits: DubinsLimits) -> FloatArray:
+    """The course barrier's coarse search times over the longest backup turn, s."""
+    return np.linspace(0.0, np.pi / limits.omega_max_rad_s, COURSE_SAMPLES)
+
+
+def _course_coarse_closest(
+    positions_m: FloatArray, yaw_rad: FloatArray, courses_rad: FloatArray, limits: DubinsLimits
+) -> FloatArray:
+    """The coarse search of the course barrier for every pair of B flights of n aircraft at
+    once, in ENU: each aircraft's backup is flown once, not once per pair. positions_m
+    (B, n, 2), yaw_rad (B, n) and courses_rad (B, n) ENU. Returns (B, i, j) the coarse time
+    of the closest approach of j's backup, flown on i's course, to i's, s."""
+    coarse = _coarse_times(limits)
+    start = positions_m[..., 0] + 1j * positions_m[..., 1]  # (B, n)
+    # Every observer i imagines each j turning onto i's course: (B, i, j, K), or (B, 1, j, K)
+    # when the aircraft of each flight share their course (once per aircraft, not per pair).
+    shared = np.all(courses_rad == courses_rad[:, :1])
+    observers = courses_rad[:, :1] if shared else courses_rad
+    course = np.broadcast_to(observers[:, :, None], (*observers.shape, yaw_rad.shape[-1]))
+    heading = np.broadcast_to(yaw_rad[:, None, :], course.shape)
+    theirs = start[:, None, :, None] + _course_shift(heading, course, coarse, limits)[0]
+    own = start[..., None] + _course_shift(yaw_rad, courses_rad, coarse, limits)[0]  # (B, i, K)
+    return coarse[np.argmin(np.abs(theirs - own[:, :, None, :]), axis=-1)]
+
+
 def _vertex_offset(lo: FloatArray, mid: FloatArray, hi: FloatArray) -> FloatArray:
     """Where the parabola through (-1, lo), (0, mid), (1, hi) is least, within [-1, 1]."""
     curvature = lo - 2.0 * mid + hi
@@ -415,11 +440,17 @@ def _vertex_offset(lo: FloatArray, mid: FloatArray, hi: FloatArray) -> FloatArra
 
 
 def _course_constraints(
-    r: FloatArray, phi: FloatArray, course: FloatArray, config: SafetyConfig, limits: DubinsLimits
+    r: FloatArray,
+    phi: FloatArray,
+    course: FloatArray,
+    config: SafetyConfig,
+    limits: DubinsLimits,
+    coarse_closest_s: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """This UAV's half of dH/dt >= -gamma H for the course barrier (module docstring): the
     others at r (..., k, 2) with relative headings phi (..., k), the course (...) in the own
-    frame.
+    frame; ``coarse_closest_s`` (..., k) the coarse search's result when the caller has it
+    (:func:`_course_coarse_closest`, for a whole fleet at once).
 
     The time of the closest approach of the two backups is searched on a coarse grid over
     the longest backup turn (pi / omega_max), then on a fine one between the two coarse
@@ -439,10 +470,12 @@ def _course_constraints(
         own = _course_shift(own_heading, course, tau, limits)[0]
         return start[..., None] + _course_shift(phi, course, tau, limits)[0] - own
 
-    coarse = np.linspace(0.0, horizon, COURSE_SAMPLES)
-    own = _course_shift(np.zeros(own_course.shape), own_course, coarse, limits)[0]
-    theirs = _course_shift(phi, course, coarse, limits)[0]
-    closest = coarse[np.argmin(np.abs(start[..., None] + theirs - own), axis=-1)]
+    closest = coarse_closest_s
+    if closest is None:
+        coarse = _coarse_times(limits)
+        own = _course_shift(np.zeros(own_course.shape), own_course, coarse, limits)[0]
+        theirs = _course_shift(phi, course, coarse, limits)[0]
+        closest = coarse[np.argmin(np.abs(start[..., None] + theirs - own), axis=-1)]
     step = horizon / (COURSE_SAMPLES - 1)
     first = np.maximum(closest - step, 0.0)
     fine_step = (np.minimum(closest + step, horizon) - first) / (COURSE_REFINE - 1)
@@ -703,10 +736,22 @@ def filter_fleet(
     ry = -s_i * rel[..., 0] + c_i * rel[..., 1]
     wx = c_i * ve[:, None, :] + s_i * vn[:, None, :]
     wy = -s_i * ve[:, None, :] + c_i * vn[:, None, :]
-    course = None if courses_rad is None else np.asarray(courses_rad, dtype=float) - yaw
-    a, b, _ = barrier_constraints(
-        np.stack([rx, ry], -1), np.stack([wx, wy], -1), config, limits, course
-    )
+    relative, velocity = np.stack([rx, ry], -1), np.stack([wx, wy], -1)
+    if config.barrier == "course":
+        if courses_rad is None:
+            raise ValueError("filter_fleet: the course barrier needs courses_rad")
+        courses = np.asarray(courses_rad, dtype=float)
+        check_shape("courses_rad", courses.shape, (flights, n))
+        a, b, _ = _course_constraints(
+            relative,
+            np.arctan2(wy, wx),
+            courses - yaw,
+            config,
+            limits,
+            _course_coarse_closest(q, yaw, courses, limits),
+        )
+    else:
+        a, b, _ = barrier_constraints(relative, velocity, config, limits)
     eye = np.eye(n, dtype=bool)[None]
     a = np.where(eye[..., None], 0.0, a)
     b = np.where(eye, np.inf, b)
