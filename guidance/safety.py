@@ -50,9 +50,11 @@ e^{i theta_i}) (a change of heading also changes how long the turn lasts). Each 
 its half as for the turning circles, and its backup meets it whenever H_ij >= 0. Side by side
 on p the barrier is the distance less D and the 1 m margin, where the turning circles need
 D + R eps: it credits the formation's common course, which the turning circles do not.
-Guaranteed as the turning circles are (Dubins unicycle, continuous time, exact measurements,
+Argued as the turning circles are (Dubins unicycle, continuous time, exact measurements,
 every aircraft heard flying the same p with the same limits), up to the numerical search of
-tau* (its halves' sum is checked to -0.02 m/s in the tests) and except where the backup's
+tau* (its halves' sum is checked to -0.02 m/s in the tests), but not borne out in full: 7 of
+2,000 unicycle flights from feasible starts went below D after infeasible QPs, cause not yet
+found (docs/safety.md); and except where the backup's
 direction of turn flips: at a heading exactly opposite to p, where H_ij jumps, and at a
 corner of a route, where p changes. Not guaranteed: traffic that does not fly the
 formation's course. On course the turn rate drops out of dH/dt (a turn of delta closes the
