@@ -53,10 +53,11 @@ D + R eps: it credits the formation's common course, which the turning circles d
 Argued as the turning circles are (Dubins unicycle, continuous time, exact measurements,
 every aircraft heard flying the same p with the same limits), up to the numerical search of
 tau* (its halves' sum is checked to -0.02 m/s in the tests), but not borne out in full: 7 of
-2,000 unicycle flights from feasible starts went below D after infeasible QPs, cause not yet
-found (docs/safety.md); and except where the backup's
-direction of turn flips: at a heading exactly opposite to p, where H_ij jumps, and at a
-corner of a route, where p changes. Not guaranteed: traffic that does not fly the
+2,000 unicycle flights from feasible starts went below D after infeasible QPs (the triangle's
+three: an aircraft that the law turned through the heading opposite p, the flip below;
+docs/safety.md); and except where the backup's direction of turn flips and H_ij jumps:
+when a heading crosses the one opposite to p (the law may turn an aircraft that way), and
+at a corner of a route, where p changes. Not guaranteed: traffic that does not fly the
 formation's course. On course the turn rate drops out of dH/dt (a turn of delta closes the
 pair at v sin(delta), second order in time), which is what the 1 m margin covers for one
 decision of 0.1 s. No lead states (``EntryRates`` need the turning circles).
