@@ -415,23 +415,22 @@ def _coarse_times(limits: DubinsLimits) -> FloatArray:
 
 
 def _course_coarse_closest(
-    positions_m: FloatArray, yaw_rad: FloatArray, courses_rad: FloatArray, limits: DubinsLimits
+    own_start: ComplexArray,
+    own_heading: FloatArray,
+    their_start: ComplexArray,
+    their_heading: FloatArray,
+    course: FloatArray,
+    limits: DubinsLimits,
 ) -> FloatArray:
-    """The coarse search of the course barrier for every pair of B flights of n aircraft at
-    once, in ENU: each aircraft's backup is flown once, not once per pair. positions_m
-    (B, n, 2), yaw_rad (B, n) and courses_rad (B, n) ENU. Returns (B, i, j) the coarse time
-    of the closest approach of j's backup, flown on i's course, to i's, s."""
+    """The coarse search of the course barrier: the sample of :func:`_coarse_times` at which
+    the backups (onto ``course``, the observer's) of aircraft at own_start / own_heading and
+    their_start / their_heading (complex m, rad) come closest, s. The arguments broadcast:
+    each backup is flown for the shape it is given, so a fleet's can be flown once per
+    aircraft and compared for every pair."""
     coarse = _coarse_times(limits)
-    start = positions_m[..., 0] + 1j * positions_m[..., 1]  # (B, n)
-    # Every observer i imagines each j turning onto i's course: (B, i, j, K), or (B, 1, j, K)
-    # when the aircraft of each flight share their course (once per aircraft, not per pair).
-    shared = np.all(courses_rad == courses_rad[:, :1])
-    observers = courses_rad[:, :1] if shared else courses_rad
-    course = np.broadcast_to(observers[:, :, None], (*observers.shape, yaw_rad.shape[-1]))
-    heading = np.broadcast_to(yaw_rad[:, None, :], course.shape)
-    theirs = start[:, None, :, None] + _course_shift(heading, course, coarse, limits)[0]
-    own = start[..., None] + _course_shift(yaw_rad, courses_rad, coarse, limits)[0]  # (B, i, K)
-    return coarse[np.argmin(np.abs(theirs - own[:, :, None, :]), axis=-1)]
+    own = own_start[..., None] + _course_shift(own_heading, course, coarse, limits)[0]
+    theirs = their_start[..., None] + _course_shift(their_heading, course, coarse, limits)[0]
+    return coarse[np.argmin(np.abs(theirs - own), axis=-1)]
 
 
 def _vertex_offset(lo: FloatArray, mid: FloatArray, hi: FloatArray) -> FloatArray:
@@ -475,10 +474,8 @@ def _course_constraints(
 
     closest = coarse_closest_s
     if closest is None:
-        coarse = _coarse_times(limits)
-        own = _course_shift(np.zeros(own_course.shape), own_course, coarse, limits)[0]
-        theirs = _course_shift(phi, course, coarse, limits)[0]
-        closest = coarse[np.argmin(np.abs(start[..., None] + theirs - own), axis=-1)]
+        zero = np.zeros(own_course.shape)
+        closest = _course_coarse_closest(zero.astype(complex), zero, start, phi, own_course, limits)
     step = horizon / (COURSE_SAMPLES - 1)
     first = np.maximum(closest - step, 0.0)
     fine_step = (np.minimum(closest + step, horizon) - first) / (COURSE_REFINE - 1)
@@ -492,8 +489,8 @@ def _course_constraints(
     lo, mid, hi = np.moveaxis(np.abs(gap(np.clip(near, 0.0, horizon))) ** 2, -1, 0)
     best = np.clip(best + spread * _vertex_offset(lo, mid, hi), 0.0, horizon)[..., None]
 
-    closest_gap = gap(best)[..., 0]
-    _, own_sensitivity, own_rate = course_backup(own_heading, course, best, limits)
+    own, own_sensitivity, own_rate = course_backup(own_heading, course, best, limits)
+    closest_gap = (start[..., None] + _course_shift(phi, course, best, limits)[0] - own)[..., 0]
     distance = np.abs(closest_gap)
     barrier = distance - config.distance_m - COURSE_MARGIN_M
     u = closest_gap / np.where(distance > 0, distance, 1.0)
@@ -745,13 +742,16 @@ def filter_fleet(
             raise ValueError("filter_fleet: the course barrier needs courses_rad")
         courses = np.asarray(courses_rad, dtype=float)
         check_shape("courses_rad", courses.shape, (flights, n))
+        # In ENU, observer i on the rows, j on the columns: every aircraft's backup is flown
+        # once per flight where the flight shares its course, once per pair otherwise.
+        start = q[..., 0] + 1j * q[..., 1]
+        shared = np.all(courses == courses[:, :1])
+        course = (courses[:, :1] if shared else courses)[:, :, None]
+        closest = _course_coarse_closest(
+            start[:, :, None], yaw[:, :, None], start[:, None, :], yaw[:, None, :], course, limits
+        )
         a, b, _ = _course_constraints(
-            relative,
-            np.arctan2(wy, wx),
-            courses - yaw,
-            config,
-            limits,
-            _course_coarse_closest(q, yaw, courses, limits),
+            relative, np.arctan2(wy, wx), courses - yaw, config, limits, closest
         )
     else:
         a, b, _ = barrier_constraints(relative, velocity, config, limits)

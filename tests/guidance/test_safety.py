@@ -10,7 +10,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-import yaml
 
 from guidance.control_laws import DubinsLimits
 from guidance.errors import MissionError
@@ -36,6 +35,7 @@ from guidance.safety import (
     turn_radius_m,
 )
 from guidance.simulator import simulate_batch
+from tests.guidance.safety_scenes import decide_with_traffic, mission_with
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 LIMITS = DubinsLimits(24.0, 38.0, 0.15)
@@ -329,18 +329,10 @@ def test_simulator_with_the_filter_keeps_the_triangle_apart(
     assert np.all(np.abs(on.commands[..., 1]) <= limits.omega_max_rad_s)
 
 
-def _mission_with(tmp_path: Path, safety: Any) -> Path:
-    data = yaml.safe_load((MISSIONS / "j3cub-triangle.yaml").read_text())
-    data["safety"] = safety
-    path = tmp_path / "safety.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
-
-
 def test_mission_safety_key_is_parsed(tmp_path: Path) -> None:
     safety = {"distance_m": 30.0, "lookahead_m": 15.0, "gamma_per_s": 0.3, "barrier": "lookahead"}
-    assert load_mission(_mission_with(tmp_path, safety)).safety == CONFIG
-    default = load_mission(_mission_with(tmp_path, {"distance_m": 30.0, "gamma_per_s": 8.0}))
+    assert load_mission(mission_with(tmp_path, safety)).safety == CONFIG
+    default = load_mission(mission_with(tmp_path, {"distance_m": 30.0, "gamma_per_s": 8.0}))
     assert default.safety == TURNING
     assert load_mission(MISSIONS / "j3cub-triangle.yaml").safety is None
 
@@ -365,30 +357,11 @@ LOOK = {"distance_m": 30.0, "lookahead_m": 15.0, "gamma_per_s": 0.3, "barrier": 
 )
 def test_mission_safety_errors_name_the_key(tmp_path: Path, safety: Any, key: str) -> None:
     with pytest.raises(MissionError, match=key.replace(".", r"\.")):
-        load_mission(_mission_with(tmp_path, safety))
+        load_mission(mission_with(tmp_path, safety))
 
 
 def test_node_filters_against_traffic_that_is_not_a_neighbour(tmp_path: Path) -> None:
-    mission = load_mission(MISSIONS / "j3cub-triangle.yaml")
-    law = formation_law(mission, designed_gains(mission, tmp_path))
-    gains = law.agent_gains(0)
-    lat0, lon0 = math.radians(-35.36), math.radians(149.16)
-    metre = 1.0 / 6_371_000.0
-    own = OwnState(10.0, lat0, lon0, 400.0, 0.0, 30.0, math.pi / 2)  # east at 30 m/s
-
-    def report(agent: int, east_m: float, north_m: float, v_east: float) -> NeighbourReport:
-        lon = lon0 + east_m * metre / math.cos(lat0)
-        return NeighbourReport(agent, 10.0, lat0 + north_m * metre, lon, 400.0, 0.0, v_east)
-
-    decisions = []
-    for safety in (None, CONFIG):
-        node = GuidanceNode(NodeConfig(0, gains, mission.law, mission.plan, safety=safety))
-        node.observe_own(own)
-        for j in gains.neighbours:
-            node.observe_neighbour(report(j, -90.0, 45.0 * (1 if j % 2 else -1), 30.0))
-        node.observe_neighbour(report(5, 150.0, 0.0, -30.0))  # agent 5: not a neighbour of 0
-        decisions.append(node.decide(10.0))
-    off, on = decisions
+    off, on = (decide_with_traffic(tmp_path, safety, 150.0, 0.0) for safety in (None, CONFIG))
     assert not off.safety_modified and on.safety_modified
     assert (on.speed_m_s, on.omega_enu_rad_s) != (off.speed_m_s, off.omega_enu_rad_s)
     assert on.speed_m_s == LIMITS.v_min_m_s

@@ -5,17 +5,14 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
-import yaml
 
 from guidance.control_laws import DubinsLimits
 from guidance.errors import MissionError
 from guidance.gain_cache import designed_gains
 from guidance.mission import formation_law, load_mission
-from guidance.node import GuidanceNode, NeighbourReport, NodeConfig, OwnState
 from guidance.safety import (
     COURSE_MARGIN_M,
     SafetyConfig,
@@ -26,6 +23,7 @@ from guidance.safety import (
     turn_radius_m,
 )
 from guidance.simulator import simulate_batch
+from tests.guidance.safety_scenes import decide_with_traffic, mission_with
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 LIMITS = DubinsLimits(24.0, 38.0, 0.15)
@@ -224,47 +222,20 @@ def test_simulator_with_the_course_filter_keeps_the_triangle_apart(tmp_path: Pat
     assert np.all(np.abs(on.commands[..., 1]) <= limits.omega_max_rad_s)
 
 
-def _mission_with(tmp_path: Path, safety: Any) -> Path:
-    data = yaml.safe_load((MISSIONS / "j3cub-triangle.yaml").read_text())
-    data["safety"] = safety
-    path = tmp_path / "safety.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
-
-
 def test_mission_course_barrier_is_parsed_and_its_errors_name_the_key(tmp_path: Path) -> None:
     safety = {"distance_m": 30.0, "gamma_per_s": 8.0, "barrier": "course"}
-    assert load_mission(_mission_with(tmp_path, safety)).safety == COURSE
+    assert load_mission(mission_with(tmp_path, safety)).safety == COURSE
     # The triangle's closest pair is 89.4 m: 89 m plus the 1 m margin does not fit.
     with pytest.raises(MissionError, match=r"safety\.distance_m.*course barrier's margin"):
-        load_mission(_mission_with(tmp_path, {**safety, "distance_m": 89.0}))
+        load_mission(mission_with(tmp_path, {**safety, "distance_m": 89.0}))
     with pytest.raises(MissionError, match=r"safety\.lookahead_m"):
-        load_mission(_mission_with(tmp_path, {**safety, "lookahead_m": 15.0}))
+        load_mission(mission_with(tmp_path, {**safety, "lookahead_m": 15.0}))
 
 
 def test_node_filters_with_the_course_of_its_decision(tmp_path: Path) -> None:
     # Agent 0 flies east, the mission's course; agent 5 (not a neighbour) comes head-on 150 m
     # ahead: the filter changes the command.
-    mission = load_mission(MISSIONS / "j3cub-triangle.yaml")
-    law = formation_law(mission, designed_gains(mission, tmp_path))
-    gains = law.agent_gains(0)
-    lat0, lon0 = math.radians(-35.36), math.radians(149.16)
-    metre = 1.0 / 6_371_000.0
-    own = OwnState(10.0, lat0, lon0, 400.0, 0.0, 30.0, math.pi / 2)  # east at 30 m/s
-
-    def report(agent: int, east_m: float, north_m: float, v_east: float) -> NeighbourReport:
-        lon = lon0 + east_m * metre / math.cos(lat0)
-        return NeighbourReport(agent, 10.0, lat0 + north_m * metre, lon, 400.0, 0.0, v_east)
-
-    decisions = []
-    for safety in (None, COURSE):
-        node = GuidanceNode(NodeConfig(0, gains, mission.law, mission.plan, safety=safety))
-        node.observe_own(own)
-        for j in gains.neighbours:
-            node.observe_neighbour(report(j, -90.0, 45.0 * (1 if j % 2 else -1), 30.0))
-        node.observe_neighbour(report(5, 150.0, 10.0, -30.0))
-        decisions.append(node.decide(10.0))
-    off, on = decisions
+    off, on = (decide_with_traffic(tmp_path, safety, 150.0, 10.0) for safety in (None, COURSE))
     assert not off.safety_modified and on.safety_modified
     assert on.direction_enu == pytest.approx((1.0, 0.0))
     assert (on.speed_m_s, on.omega_enu_rad_s) != (off.speed_m_s, off.omega_enu_rad_s)
