@@ -43,7 +43,13 @@ from guidance.frames import (
 )
 from guidance.member_loss import MemberLossPlan, MemberLossTracker
 from guidance.navigation import DirectionPlan, RouteState
-from guidance.safety import EntryRates, SafetyConfig, filter_command, lead_geometry
+from guidance.safety import (
+    EntryRates,
+    SafetyConfig,
+    course_turn_signs,
+    filter_command,
+    lead_geometry,
+)
 from guidance.shape_sequence import AgentShapes, StageClock, sequence_agent_command
 
 logger = logging.getLogger(__name__)
@@ -321,6 +327,9 @@ class GuidanceNode:
         """Course rate of each aircraft heard from its successive reports, rad/s ENU (CCW)."""
         self._history: list[tuple[float, float]] = []
         """(state time s, commanded omega rad/s ENU) of the recent steering decisions."""
+        self._course_turns: dict[int | None, float] = {}
+        """The course barrier's latched way of turn (+1 left, -1 right) of this UAV's backup
+        (key None) and of each aircraft heard (guidance.safety.course_turn_signs)."""
         plan = config.member_loss
         self._loss = None if plan is None else MemberLossTracker(plan, config.agent)
 
@@ -396,6 +405,7 @@ class GuidanceNode:
         self._neighbours.clear()
         self._traffic.clear()
         self._neighbour_rates.clear()
+        self._course_turns.clear()
         self._next_tick_s = None
         self._first_decision_s = None
         self._waiting_reported = False
@@ -574,6 +584,32 @@ class GuidanceNode:
         self._report_transition(decision)
         return decision
 
+    def _latched_turns(
+        self,
+        heard: list[NeighbourReport],
+        relative: FloatArray,
+        velocity: FloatArray,
+        course_rad: float,
+        safety: SafetyConfig,
+    ) -> tuple[float, FloatArray]:
+        """The course backups' ways of turn of this UAV and of each aircraft heard (in the
+        order of ``heard``), latched from the last decision: every node runs the same latch
+        on what it hears (guidance.safety.course_turn_signs, all aircraft in its own frame),
+        so nodes that hear the same aircraft infer the same ways with no communication."""
+        keys: list[int | None] = [None, *(r.agent for r in heard)]
+        positions = np.vstack([np.zeros((1, 2)), relative])
+        yaw = np.concatenate([[0.0], np.arctan2(velocity[:, 1], velocity[:, 0])])
+        signs = course_turn_signs(
+            positions[None],
+            yaw[None],
+            np.full((1, len(keys)), course_rad),
+            np.array([[self._course_turns.get(k, 0.0) for k in keys]]),
+            safety,
+            self.config.law.limits,
+        )[0]
+        self._course_turns = dict(zip(keys, signs.tolist(), strict=True))
+        return float(signs[0]), signs[1:]
+
     def _filtered(self, decision: Decision, own: OwnState, safety: SafetyConfig) -> Decision:
         """The decision with the safety filter applied against every aircraft heard."""
         cfg = self.config
@@ -602,11 +638,12 @@ class GuidanceNode:
             )
             relative = np.vstack([relative, lead_relative])
             velocity = np.vstack([velocity, lead_velocity])
-        course = None
+        course = turns = None
         if safety.barrier == "course":
             assert decision.direction_enu is not None  # FORMATION and DIRECTION_ONLY carry p
             east, north = decision.direction_enu
             course = math.atan2(north, east) - yaw
+            turns = self._latched_turns(heard, relative, velocity, course, safety)
         result = filter_command(
             decision.speed_m_s,
             decision.omega_enu_rad_s,
@@ -615,6 +652,7 @@ class GuidanceNode:
             safety,
             cfg.law.limits,
             course,
+            turns,
         )
         if not result.feasible:
             self._infeasible_decisions += 1

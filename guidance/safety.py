@@ -34,13 +34,13 @@ back at rate gamma, and the QP may then be infeasible (the safest command is flo
 The other's heading is the direction of its ground velocity (its speed does not enter).
 
 **course: cooperative, for a formation that shares its course p.** The backup of every UAV
-is a turn at omega_max the shorter way onto the formation's course p (the direction every
-node knows from the mission), then straight along p, at v_min (:func:`course_backup`). Once
-both are on p their relative position stays constant, so the pair keeps
+is a turn at omega_max onto the formation's course p (the direction every node knows from
+the mission), then straight along p, at v_min (:func:`course_backup`). Once both are on p
+their relative position stays constant, so the pair keeps
 
     H_ij = min over tau >= 0 of |q_j(tau) - q_i(tau)| - D - COURSE_MARGIN_M
 
-along the two backups (tau up to pi / omega_max; the search is numerical, see
+along the two backups (tau up to the longer turn; the search is numerical, see
 :func:`_course_constraints`). Under the joint backup H_ij can only grow (it is the least
 distance over what is left of it), and by the envelope theorem its derivative splits into
 one term per UAV, each linear in that UAV's (v, omega), taken at the time of the closest
@@ -50,17 +50,25 @@ e^{i theta_i}) (a change of heading also changes how long the turn lasts). Each 
 its half as for the turning circles, and its backup meets it whenever H_ij >= 0. Side by side
 on p the barrier is the distance less D and the 1 m margin, where the turning circles need
 D + R eps: it credits the formation's common course, which the turning circles do not.
+
+The way of the backup's turn is latched (:func:`course_turn_signs`): the shorter way flips
+where a heading crosses the one opposite p, and H_ij jumps there (the law may turn an
+aircraft through it), so each aircraft keeps its way, turning the long way if need be, and
+returns to the shorter one only when that leaves its least barrier non-negative (or no lower
+than it is), or at once past COURSE_LONGEST_TURN_RAD. Every node runs the same latch on the
+aircraft it hears, so nodes that hear the same aircraft infer the same ways without talking.
+
 Argued as the turning circles are (Dubins unicycle, continuous time, exact measurements,
 every aircraft heard flying the same p with the same limits), up to the numerical search of
-tau* (its halves' sum is checked to -0.02 m/s in the tests), but not borne out in full: 7 of
-2,000 unicycle flights from feasible starts went below D after infeasible QPs (the triangle's
-three: an aircraft that the law turned through the heading opposite p, the flip below;
-docs/safety.md); and except where the backup's direction of turn flips and H_ij jumps:
-when a heading crosses the one opposite to p (the law may turn an aircraft that way), and
-at a corner of a route, where p changes. Not guaranteed: traffic that does not fly the
-formation's course. On course the turn rate drops out of dH/dt (a turn of delta closes the
-pair at v sin(delta), second order in time), which is what the 1 m margin covers for one
-decision of 0.1 s. No lead states (``EntryRates`` need the turning circles).
+tau* (its halves' sum is checked to -0.02 m/s in the tests), but not borne out in full
+(docs/safety.md). Not guaranteed: at a corner of a route, where p changes and every backup
+with it; traffic that does not fly the formation's course; a forced change of way (past
+COURSE_LONGEST_TURN_RAD, or two aircraft changing at once: each checks its change against
+the others' ways as latched). On course the turn rate drops out of dH/dt (a turn of delta
+closes the pair at v sin(delta), second order in time): the 1 m margin covers one decision
+of 0.1 s, but side by side at H_ij < 0 no command raises H_ij at first order, so a formation
+that presses two aircraft together there (a free-scale one settling smaller than D allows)
+holds them infeasible. No lead states (``EntryRates`` need the turning circles).
 
 **Entering the backup at finite rates (the node, on an aircraft).** An aircraft cannot jump
 to (v_min, -omega_max): J3Cub's autopilot rolls in at 20 degrees/s (1.75 s to the bank
@@ -115,6 +123,7 @@ Units: m, m/s, rad/s; own frame x forward, y left; omega positive counter-clockw
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -136,7 +145,11 @@ FEASIBILITY_TOLERANCE = 1e-9
 LEAD_QUADRATURE = 64
 """Midpoint-rule points over an aircraft's entry into the backup turn (backup_lead)."""
 COURSE_SAMPLES = 32
-"""Points of the course barrier's coarse search over the backup's horizon [0, pi / omega_max]."""
+"""Points of the course barrier's coarse search over [0, pi / omega_max] (more, at the same
+spacing, over a longer horizon: a latched backup turns up to COURSE_LONGEST_TURN_RAD)."""
+COURSE_LONGEST_TURN_RAD = 1.5 * np.pi
+"""The longest turn a latched course backup keeps (:func:`course_turn_signs`): beyond it the
+backup takes the shorter way at once."""
 COURSE_REFINE = 9
 """Points of its fine search between the two coarse neighbours of the closest one."""
 COURSE_MARGIN_M = 1.0
@@ -319,13 +332,16 @@ def barrier_constraints(
     config: SafetyConfig,
     limits: DubinsLimits,
     course_rad: ArrayLike | None = None,
+    turn_signs: tuple[ArrayLike, ArrayLike] | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The constraints A [v, omega] <= b of the configured barrier, for any leading batch shape.
 
     relative_m: (..., k, 2) q_j - q_i in the UAV's own frame (x forward, y left), m;
     other_velocity_m_s: (..., k, 2) ground velocity of each j in the same frame, m/s;
     course_rad: (...,) the direction of the formation's p in the same frame (angle from x,
-    counter-clockwise), rad: the course barrier's, and only its.
+    counter-clockwise), rad: the course barrier's, and only its; turn_signs, its latched
+    ways of turn (own (...), theirs (..., k); +1 left, -1 right: :func:`course_turn_signs`),
+    None for the shorter ways.
     Returns A (..., k, 2), b (..., k) and the barrier values (..., k) (m or m^2).
     """
     r = np.asarray(relative_m, dtype=float)
@@ -349,7 +365,11 @@ def barrier_constraints(
                 f"course_rad: expected the batch shape {r.shape[:-2]} of relative_m, "
                 f"got {course.shape}"
             )
-        return _course_constraints(r, np.arctan2(w[..., 1], w[..., 0]), course, config, limits)
+        return _course_constraints(
+            r, np.arctan2(w[..., 1], w[..., 0]), course, config, limits, turn_signs
+        )
+    if turn_signs is not None:
+        raise ValueError(f"turn_signs are the course barrier's (barrier {config.barrier})")
     return _lookahead_constraints(r, w, config)
 
 
@@ -375,10 +395,16 @@ def _turning_circle_constraints(
 
 
 def course_backup(
-    heading_rad: FloatArray, course_rad: FloatArray, tau_s: FloatArray, limits: DubinsLimits
+    heading_rad: FloatArray,
+    course_rad: FloatArray,
+    tau_s: FloatArray,
+    limits: DubinsLimits,
+    turn_sign: ArrayLike | None = None,
 ) -> tuple[ComplexArray, ComplexArray, FloatArray]:
     """The course barrier's backup of aircraft with headings (...) onto the course (...):
-    a turn at omega_max the shorter way onto the course, then straight along it, at v_min.
+    a turn at omega_max onto the course, then straight along it, at v_min; the turn the
+    shorter way, or the way of ``turn_sign`` (..., +1 left, -1 right) when given (the latch
+    of :func:`course_turn_signs`, up to COURSE_LONGEST_TURN_RAD the long way).
 
     tau_s (..., K) the times ahead, s. Returns, as complex numbers in the frame of the
     headings, the displacement at each time (..., K), m; its sensitivity to the heading
@@ -386,20 +412,36 @@ def course_backup(
     length of the turn: the result, sigma R (e^{i theta(tau)} - e^{i theta_0}), holds before
     and after the turn ends); and the backup's turn rate (...), rad/s.
     """
-    shift, start, sigma, cos, sin = _course_shift(heading_rad, course_rad, tau_s, limits)
+    shift, start, sigma, cos, sin = _course_shift(heading_rad, course_rad, tau_s, limits, turn_sign)
     sensitivity = start * (sigma * (cos - 1.0) + 1j * np.abs(sigma) * sin)
     return shift, sensitivity, sigma[..., 0] * limits.omega_max_rad_s
 
 
+def _course_turn(
+    heading_rad: FloatArray, course_rad: FloatArray, turn_sign: ArrayLike | None
+) -> tuple[FloatArray, FloatArray]:
+    """The sign (+1 left, -1 right, 0 on course) and the angle, rad, of the backup's turn
+    onto the course: the shorter way, or the way of ``turn_sign``."""
+    delta = np.angle(np.exp(1j * (course_rad - heading_rad)))  # (-pi, pi]: left at pi
+    if turn_sign is None:
+        return np.sign(delta), np.abs(delta)
+    sign = np.broadcast_to(np.asarray(turn_sign, dtype=float), delta.shape)
+    return sign, np.mod(sign * delta, 2.0 * np.pi)
+
+
 def _course_shift(
-    heading_rad: FloatArray, course_rad: FloatArray, tau_s: FloatArray, limits: DubinsLimits
+    heading_rad: FloatArray,
+    course_rad: FloatArray,
+    tau_s: FloatArray,
+    limits: DubinsLimits,
+    turn_sign: ArrayLike | None = None,
 ) -> tuple[ComplexArray, ComplexArray, FloatArray, FloatArray, FloatArray]:
     """course_backup's displacement (..., K), with R e^{i theta_0} (..., 1), the sign of the
     turn sigma (..., 1) and cos, sin (..., K) of the angle turned by each time."""
     w = limits.omega_max_rad_s
-    delta = np.angle(np.exp(1j * (course_rad - heading_rad)))  # (-pi, pi]: left at pi
-    sigma = np.sign(delta)[..., None]
-    turning = np.minimum(tau_s, (np.abs(delta) / w)[..., None])
+    sign, angle = _course_turn(heading_rad, course_rad, turn_sign)
+    sigma = sign[..., None]
+    turning = np.minimum(tau_s, (angle / w)[..., None])
     # e^{i theta(tau)} - e^{i theta_0} = e^{i theta_0} (cos(w t) - 1 + i sigma sin(w t)),
     # t the time turned: real arithmetic (a complex exp costs three times as much).
     cos, sin = np.cos(w * turning), np.sin(w * turning)
@@ -409,9 +451,22 @@ def _course_shift(
     return arc + straight, start, sigma, cos, sin
 
 
-def _coarse_times(limits: DubinsLimits) -> FloatArray:
-    """The course barrier's coarse search times over the longest backup turn, s."""
-    return np.linspace(0.0, np.pi / limits.omega_max_rad_s, COURSE_SAMPLES)
+def _course_horizon_s(limits: DubinsLimits, *angles_rad: FloatArray) -> float:
+    """The course barrier's search horizon, s: the longest of the backup turns ``angles_rad``
+    (at least pi / omega_max, the longest the shorter way), over which the pair's distance
+    can change (both on course, it is constant)."""
+    longest = max([np.pi, *(float(np.max(a, initial=0.0)) for a in angles_rad)])
+    return longest / limits.omega_max_rad_s
+
+
+def _coarse_times(limits: DubinsLimits, horizon_s: float) -> FloatArray:
+    """The course barrier's coarse search times over [0, horizon_s], at the spacing of
+    COURSE_SAMPLES over pi / omega_max, s."""
+    half_turn = np.pi / limits.omega_max_rad_s
+    samples = COURSE_SAMPLES + max(
+        0, math.ceil((COURSE_SAMPLES - 1) * (horizon_s / half_turn - 1.0) - 1e-9)
+    )
+    return np.linspace(0.0, horizon_s, samples)
 
 
 def _course_coarse_closest(
@@ -421,15 +476,21 @@ def _course_coarse_closest(
     their_heading: FloatArray,
     course: FloatArray,
     limits: DubinsLimits,
+    horizon_s: float,
+    own_sign: ArrayLike | None = None,
+    their_sign: ArrayLike | None = None,
 ) -> FloatArray:
     """The coarse search of the course barrier: the sample of :func:`_coarse_times` at which
-    the backups (onto ``course``, the observer's) of aircraft at own_start / own_heading and
-    their_start / their_heading (complex m, rad) come closest, s. The arguments broadcast:
-    each backup is flown for the shape it is given, so a fleet's can be flown once per
-    aircraft and compared for every pair."""
-    coarse = _coarse_times(limits)
-    own = own_start[..., None] + _course_shift(own_heading, course, coarse, limits)[0]
-    theirs = their_start[..., None] + _course_shift(their_heading, course, coarse, limits)[0]
+    the backups (onto ``course``, the observer's; turning the ways of own_sign / their_sign
+    when given) of aircraft at own_start / own_heading and their_start / their_heading
+    (complex m, rad) come closest, s. The arguments broadcast: each backup is flown for the
+    shape it is given, so a fleet's can be flown once per aircraft and compared for every
+    pair."""
+    coarse = _coarse_times(limits, horizon_s)
+    own = own_start[..., None] + _course_shift(own_heading, course, coarse, limits, own_sign)[0]
+    theirs = (
+        their_start[..., None] + _course_shift(their_heading, course, coarse, limits, their_sign)[0]
+    )
     return coarse[np.argmin(np.abs(theirs - own), axis=-1)]
 
 
@@ -447,36 +508,59 @@ def _course_constraints(
     course: FloatArray,
     config: SafetyConfig,
     limits: DubinsLimits,
-    coarse_closest_s: FloatArray | None = None,
+    turn_signs: tuple[ArrayLike, ArrayLike] | None = None,
+    coarse: tuple[FloatArray, float] | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """This UAV's half of dH/dt >= -gamma H for the course barrier (module docstring): the
     others at r (..., k, 2) with relative headings phi (..., k), the course (...) in the own
-    frame; ``coarse_closest_s`` (..., k) the coarse search's result when the caller has it
-    (:func:`_course_coarse_closest`, for a whole fleet at once).
+    frame; ``turn_signs`` (own (...), theirs (..., k)) the latched ways of the backups' turns
+    (:func:`course_turn_signs`; None: the shorter ways); ``coarse`` the coarse search's
+    result (..., k) and its horizon when the caller has them (:func:`_course_coarse_closest`,
+    for a whole fleet at once).
 
     The time of the closest approach of the two backups is searched on a coarse grid over
-    the longest backup turn (pi / omega_max), then on a fine one between the two coarse
-    neighbours of the closest sample, then twice at the vertex of a parabola through three
-    samples of the squared distance (smooth where the distance has a kink at 0). At that
-    time d|gap|/dtau is about 0, as the feasibility of the halves needs (at a mere sample it
-    can be 3 m/s).
+    the longest backup turn (:func:`_course_horizon_s`), then on a fine one between the two
+    coarse neighbours of the closest sample, then twice at the vertex of a parabola through
+    three samples of the squared distance (smooth where the distance has a kink at 0). At
+    that time d|gap|/dtau is about 0, as the feasibility of the halves needs (at a mere
+    sample it can be 3 m/s).
     """
     own_course = course[..., None]  # (..., 1): the own backup is the same for every pair
     course = np.broadcast_to(own_course, phi.shape)
     own_heading = np.zeros(phi.shape)
+    own_sign = their_sign = own_column = None
+    if turn_signs is not None:
+        own_column = np.asarray(turn_signs[0], dtype=float)[..., None]  # (..., 1) as the course
+        own_sign = np.broadcast_to(own_column, phi.shape)
+        their_sign = np.asarray(turn_signs[1], dtype=float)
     start = r[..., 0] + 1j * r[..., 1]
-    horizon = np.pi / limits.omega_max_rad_s
 
     def gap(tau: FloatArray) -> ComplexArray:
         """q_j - q_i when both have flown their backups for tau (..., k, K), m."""
-        own = _course_shift(own_heading, course, tau, limits)[0]
-        return start[..., None] + _course_shift(phi, course, tau, limits)[0] - own
+        own = _course_shift(own_heading, course, tau, limits, own_sign)[0]
+        return start[..., None] + _course_shift(phi, course, tau, limits, their_sign)[0] - own
 
-    closest = coarse_closest_s
-    if closest is None:
+    if coarse is None:
+        horizon = _course_horizon_s(
+            limits,
+            _course_turn(own_heading, course, own_sign)[1],
+            _course_turn(phi, course, their_sign)[1],
+        )
         zero = np.zeros(own_course.shape)
-        closest = _course_coarse_closest(zero.astype(complex), zero, start, phi, own_course, limits)
-    step = horizon / (COURSE_SAMPLES - 1)
+        closest = _course_coarse_closest(
+            zero.astype(complex),
+            zero,
+            start,
+            phi,
+            own_course,
+            limits,
+            horizon,
+            own_column,
+            their_sign,
+        )
+    else:
+        closest, horizon = coarse
+    step = horizon / (_coarse_times(limits, horizon).size - 1)
     first = np.maximum(closest - step, 0.0)
     fine_step = (np.minimum(closest + step, horizon) - first) / (COURSE_REFINE - 1)
     fine = first[..., None] + fine_step[..., None] * np.arange(COURSE_REFINE)
@@ -489,8 +573,10 @@ def _course_constraints(
     lo, mid, hi = np.moveaxis(np.abs(gap(np.clip(near, 0.0, horizon))) ** 2, -1, 0)
     best = np.clip(best + spread * _vertex_offset(lo, mid, hi), 0.0, horizon)[..., None]
 
-    own, own_sensitivity, own_rate = course_backup(own_heading, course, best, limits)
-    closest_gap = (start[..., None] + _course_shift(phi, course, best, limits)[0] - own)[..., 0]
+    own, own_sensitivity, own_rate = course_backup(own_heading, course, best, limits, own_sign)
+    closest_gap = (
+        start[..., None] + _course_shift(phi, course, best, limits, their_sign)[0] - own
+    )[..., 0]
     distance = np.abs(closest_gap)
     barrier = distance - config.distance_m - COURSE_MARGIN_M
     u = closest_gap / np.where(distance > 0, distance, 1.0)
@@ -682,15 +768,22 @@ def filter_command(
     config: SafetyConfig,
     limits: DubinsLimits,
     course_rad: float | None = None,
+    turn_signs: tuple[float, ArrayLike] | None = None,
 ) -> FilteredCommand:
     """The on-board filter of one UAV: relative positions (k, 2) and ground velocities (k, 2)
     of the aircraft it hears, in its own frame (x forward, y left); with the course barrier,
-    the direction of p in that frame, rad."""
+    the direction of p in that frame, rad, and the latched ways of turn (own, theirs (k,)) of
+    :func:`course_turn_signs` (None: the shorter ways)."""
     r = np.asarray(relative_m, dtype=float).reshape(-1, 2)
     w = np.asarray(other_velocity_m_s, dtype=float).reshape(-1, 2)
     check_shape("other_velocity_m_s", w.shape, (r.shape[0], 2))
     course = None if course_rad is None else np.asarray(float(course_rad))
-    a, b, barrier = barrier_constraints(r, w, config, limits, course)
+    signs = None
+    if turn_signs is not None:
+        theirs = np.asarray(turn_signs[1], dtype=float).reshape(-1)
+        check_shape("turn_signs", theirs.shape, (r.shape[0],))
+        signs = (np.asarray(float(turn_signs[0])), theirs)
+    a, b, barrier = barrier_constraints(r, w, config, limits, course, signs)
     x, modified, feasible = solve_filter(
         np.array([[nominal_speed_m_s, nominal_omega_enu_rad_s]]), a[None], b[None], limits
     )
@@ -711,12 +804,15 @@ def filter_fleet(
     config: SafetyConfig,
     limits: DubinsLimits,
     courses_rad: ArrayLike | None = None,
+    turn_signs: ArrayLike | None = None,
 ) -> tuple[FloatArray, BoolArray]:
     """The filter of every agent of B flights, each hearing all others of its flight.
 
     positions_m (B, n, 2) ENU; yaw_rad (B, n) ENU yaw; nominal (B, n, 2) [v, omega];
     speeds_m_s (B, n) the speed each agent is flying (its ground velocity is that along its
-    yaw); courses_rad (B, n) the ENU angle of each agent's p (the course barrier's).
+    yaw); courses_rad (B, n) the ENU angle of each agent's p and turn_signs (B, n) the
+    latched ways of the backups' turns (:func:`course_turn_signs`; None: the shorter ways),
+    the course barrier's.
     Returns the filtered commands (B, n, 2) and which QPs were infeasible (B, n).
     """
     q = np.asarray(positions_m, dtype=float)
@@ -727,33 +823,20 @@ def filter_fleet(
     check_shape("positions_m", q.shape, (flights, n, 2))
     check_shape("nominal", x0.shape, (flights, n, 2))
     check_shape("speeds_m_s", speed.shape, (flights, n))
-    cos, sin = np.cos(yaw), np.sin(yaw)
-    rel = q[:, None, :, :] - q[:, :, None, :]  # (B, i, j, 2): q_j - q_i
-    ve = speed * cos
-    vn = speed * sin
-    c_i, s_i = cos[:, :, None], sin[:, :, None]
-    rx = c_i * rel[..., 0] + s_i * rel[..., 1]
-    ry = -s_i * rel[..., 0] + c_i * rel[..., 1]
-    wx = c_i * ve[:, None, :] + s_i * vn[:, None, :]
-    wy = -s_i * ve[:, None, :] + c_i * vn[:, None, :]
-    relative, velocity = np.stack([rx, ry], -1), np.stack([wx, wy], -1)
     if config.barrier == "course":
         if courses_rad is None:
             raise ValueError("filter_fleet: the course barrier needs courses_rad")
         courses = np.asarray(courses_rad, dtype=float)
         check_shape("courses_rad", courses.shape, (flights, n))
-        # In ENU, observer i on the rows, j on the columns: every aircraft's backup is flown
-        # once per flight where the flight shares its course, once per pair otherwise.
-        start = q[..., 0] + 1j * q[..., 1]
-        shared = np.all(courses == courses[:, :1])
-        course = (courses[:, :1] if shared else courses)[:, :, None]
-        closest = _course_coarse_closest(
-            start[:, :, None], yaw[:, :, None], start[:, None, :], yaw[:, None, :], course, limits
-        )
-        a, b, _ = _course_constraints(
-            relative, np.arctan2(wy, wx), courses - yaw, config, limits, closest
-        )
+        signs = None
+        if turn_signs is not None:
+            signs = np.asarray(turn_signs, dtype=float)
+            check_shape("turn_signs", signs.shape, (flights, n))
+        a, b, _ = _fleet_course_constraints(q, yaw, courses, config, limits, signs, signs)
     else:
+        relative = _in_observer_frames(q[:, None, :, :] - q[:, :, None, :], yaw)
+        ground = speed[..., None] * np.stack([np.cos(yaw), np.sin(yaw)], -1)
+        velocity = _in_observer_frames(np.broadcast_to(ground[:, None], relative.shape), yaw)
         a, b, _ = barrier_constraints(relative, velocity, config, limits)
     eye = np.eye(n, dtype=bool)[None]
     a = np.where(eye[..., None], 0.0, a)
@@ -762,3 +845,100 @@ def filter_fleet(
         x0.reshape(-1, 2), a.reshape(flights * n, n, 2), b.reshape(flights * n, n), limits
     )
     return x.reshape(flights, n, 2), ~feasible.reshape(flights, n)
+
+
+def _in_observer_frames(vectors: FloatArray, yaw: FloatArray) -> FloatArray:
+    """ENU vectors (B, i, j, 2) in the frame of observer i of yaw (B, i) (x forward, y left)."""
+    c, s = np.cos(yaw)[:, :, None], np.sin(yaw)[:, :, None]
+    east, north = vectors[..., 0], vectors[..., 1]
+    return np.stack([c * east + s * north, -s * east + c * north], -1)
+
+
+def _fleet_course_constraints(
+    q: FloatArray,
+    yaw: FloatArray,
+    courses: FloatArray,
+    config: SafetyConfig,
+    limits: DubinsLimits,
+    own_signs: FloatArray | None,
+    their_signs: FloatArray | None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The course barrier of every ordered pair of B flights (observer i on the rows, j on
+    the columns; the diagonal is meaningless): positions q (B, n, 2), yaw (B, n) and courses
+    (B, n) ENU; the ways of turn (B, n) of each aircraft as observer and as the other (None:
+    the shorter ways). Returns A (B, n, n, 2), b and the barrier values (B, n, n).
+
+    The coarse search runs in ENU: every aircraft's backup is flown once per flight where
+    the flight shares its course, once per pair otherwise."""
+    start = q[..., 0] + 1j * q[..., 1]
+    shared = bool(np.all(courses == courses[:, :1]))
+    course = (courses[:, :1] if shared else courses)[:, :, None]
+    signs: tuple[FloatArray, FloatArray] | None = None
+    own_column = their_row = None
+    angles = [_course_turn(yaw, courses, None)[1]]
+    if own_signs is not None and their_signs is not None:
+        own_column, their_row = own_signs[:, :, None], their_signs[:, None, :]
+        signs = (own_signs, np.broadcast_to(their_row, (*yaw.shape, yaw.shape[1])))
+        angles = [_course_turn(yaw, courses, s)[1] for s in (own_signs, their_signs)]
+    horizon = _course_horizon_s(limits, *angles)
+    closest = _course_coarse_closest(
+        start[:, :, None],
+        yaw[:, :, None],
+        start[:, None, :],
+        yaw[:, None, :],
+        course,
+        limits,
+        horizon,
+        own_column,
+        their_row,
+    )
+    relative = _in_observer_frames(q[:, None, :, :] - q[:, :, None, :], yaw)
+    phi = np.angle(np.exp(1j * (yaw[:, None, :] - yaw[:, :, None])))
+    return _course_constraints(
+        relative, phi, courses - yaw, config, limits, signs, (closest, horizon)
+    )
+
+
+def course_turn_signs(
+    positions_m: ArrayLike,
+    yaw_rad: ArrayLike,
+    courses_rad: ArrayLike,
+    turn_signs: ArrayLike,
+    config: SafetyConfig,
+    limits: DubinsLimits,
+) -> FloatArray:
+    """The latch of the course backups' ways of turn, for every aircraft of B flights each
+    hearing all others of its flight: positions_m (B, n, 2), yaw_rad (B, n) and courses_rad
+    (B, n) ENU, turn_signs (B, n) the ways latched at the last decision (+1 left, -1 right,
+    0 none yet). Returns the ways (B, n) for this one.
+
+    The shorter way flips where a heading crosses the one opposite p, and the barrier jumps
+    with it (the law may turn an aircraft that way). A latched way is kept through it, and
+    the backup then turns the long way; it returns to the shorter way only when that does not
+    lower the aircraft's least barrier below min(0, its least barrier now) (the others' ways
+    as latched), so that the filter's invariant holds across the change, or at once past
+    COURSE_LONGEST_TURN_RAD (there the change is a jump again). An aircraft without a way
+    yet takes the shorter one; on course either way is the same backup.
+    """
+    q = np.asarray(positions_m, dtype=float)
+    yaw = np.asarray(yaw_rad, dtype=float)
+    courses = np.asarray(courses_rad, dtype=float)
+    signs = np.asarray(turn_signs, dtype=float)
+    flights, n = yaw.shape
+    check_shape("positions_m", q.shape, (flights, n, 2))
+    check_shape("courses_rad", courses.shape, (flights, n))
+    check_shape("turn_signs", signs.shape, (flights, n))
+    delta = np.angle(np.exp(1j * (courses - yaw)))
+    shorter = np.where(delta >= 0.0, 1.0, -1.0)
+    too_long = np.mod(signs * delta, 2.0 * np.pi) > COURSE_LONGEST_TURN_RAD
+    latched = np.where((signs == 0.0) | too_long, shorter, signs)
+    asking = (latched != shorter) & (np.mod(latched * delta, 2.0 * np.pi) > np.pi)
+    if n < 2 or not np.any(asking):
+        return np.where(asking, shorter, latched)  # alone, the shorter way is safe
+    trial = np.where(asking, shorter, latched)
+    others = ~np.eye(n, dtype=bool)[None]
+    _, _, now = _fleet_course_constraints(q, yaw, courses, config, limits, latched, latched)
+    _, _, then = _fleet_course_constraints(q, yaw, courses, config, limits, trial, latched)
+    least_now = np.min(np.where(others, now, np.inf), axis=-1)
+    least_then = np.min(np.where(others, then, np.inf), axis=-1)
+    return np.where(asking & (least_then >= np.minimum(least_now, 0.0)), shorter, latched)

@@ -51,7 +51,7 @@ from guidance.control_laws import FeedForward, FormationLaw
 from guidance.errors import ShapeError, check_shape
 from guidance.mission import INTEGRATORS, IntegratorName
 from guidance.navigation import DirectionPlan
-from guidance.safety import SafetyConfig, filter_fleet
+from guidance.safety import SafetyConfig, course_turn_signs, filter_fleet
 
 logger = logging.getLogger(__name__)
 
@@ -322,6 +322,7 @@ def simulate_batch(
             p = followed.directions
             direction = loop.directions(p)
             loop.feedforward = followed.feedforward()
+        loop.begin_step(state, direction)
         loop.rates(state, direction, k1)
         if loop.infeasible is not None:
             loop.infeasible_steps += np.any(loop.infeasible, axis=0)
@@ -426,6 +427,10 @@ class _LaggedLoop:
     def directions(self, p: FloatArray) -> FloatArray:
         return self.inner.directions(p)
 
+    def begin_step(self, state: FloatArray, direction: FloatArray) -> None:
+        """The inner loop's, on the poses of the state (5, n, B)."""
+        self.inner.begin_step(state[:3], direction)
+
     def rates(self, state: FloatArray, direction: FloatArray, out: FloatArray) -> None:
         """d/dt of the state (5, n, B) into ``out`` (5, n, B): (14) at the flown v and
         omega, and their lags behind the law's commands."""
@@ -465,6 +470,9 @@ class _LawLoop:
     def directions(self, p: FloatArray) -> FloatArray:
         """p (B n, 2) as (B, n, 2)."""
         return np.ascontiguousarray(p.reshape(self.flights, self.n, 2))
+
+    def begin_step(self, state: FloatArray, direction: FloatArray) -> None:
+        """Nothing: no safety filter on this path."""
 
     def rates(self, state: FloatArray, direction: FloatArray, out: FloatArray) -> None:
         """(14) under the law: d/dt of the state (3, n, B) into ``out``; keeps the commands."""
@@ -508,6 +516,7 @@ class _ClosedLoop:
         self.flown_speed: FloatArray | None = None  # (n, B) last filtered v: others' speed
         self.infeasible: NDArray[np.bool_] | None = None  # (n, B) of the last evaluation
         self.infeasible_steps = np.zeros(flights)
+        self.turn_signs = np.zeros((n, flights))  # (n, B) the course backups' latched turns
         owner, neighbour, blocks = law.gains.directed_blocks()
         m = owner.shape[0] // 2
         self.n = n
@@ -630,6 +639,27 @@ class _ClosedLoop:
             rev_y -= p2
         return _csr_times(self.gather, t, self.u)
 
+    def begin_step(self, state: FloatArray, direction: FloatArray) -> None:
+        """At the start of each step, from its state (3, n, B) and p (2, n, B) or (2, 1, 1):
+        the latch of the course backups' ways of turn (guidance.safety.course_turn_signs),
+        which the four stages of the step then share, as a node's period shares its
+        decision's."""
+        if self.safety is None or self.safety.barrier != "course":
+            return
+        self.turn_signs = course_turn_signs(
+            state[:2].transpose(2, 1, 0),
+            state[2].T,
+            self._courses(direction),
+            self.turn_signs.T,
+            self.safety,
+            self.params.limits,
+        ).T
+
+    def _courses(self, direction: FloatArray) -> FloatArray:
+        """(B, n) the ENU angle of each agent's p (2, n, B) or (2, 1, 1)."""
+        p = np.broadcast_to(direction, (2, self.n, self.flights))
+        return np.arctan2(p[1], p[0]).T
+
     def rates(self, state: FloatArray, direction: FloatArray, out: FloatArray) -> None:
         """(14) under the law: d/dt of the state (3, n, B) into ``out``; keeps the commands.
 
@@ -679,11 +709,11 @@ class _ClosedLoop:
         if self.safety is None:
             return
         speed = command[0].copy() if self.flown_speed is None else self.flown_speed
-        courses = None
+        courses = signs = None
         if self.safety.barrier == "course":
             assert self.direction is not None  # set by rates() before the filter
-            p = np.broadcast_to(self.direction, command.shape)
-            courses = np.arctan2(p[1], p[0]).T
+            courses = self._courses(self.direction)
+            signs = self.turn_signs.T
         filtered, infeasible = filter_fleet(
             state[:2].transpose(2, 1, 0),
             state[2].T,
@@ -692,6 +722,7 @@ class _ClosedLoop:
             self.safety,
             self.params.limits,
             courses,
+            signs,
         )
         np.copyto(command, filtered.transpose(2, 1, 0))
         self.flown_speed = command[0].copy()
