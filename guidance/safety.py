@@ -147,6 +147,15 @@ LEAD_QUADRATURE = 64
 COURSE_SAMPLES = 32
 """Points of the course barrier's coarse search over [0, pi / omega_max] (more, at the same
 spacing, over a longer horizon: a latched backup turns up to COURSE_LONGEST_TURN_RAD)."""
+COURSE_CAPTURE_RAD = 0.3
+"""The angle to the course below which the course backup turns at k A (k = omega_max / this):
+its sensitivity to the heading on course is v_min / k (48 m/rad for J3Cub), so a turn shows in
+dH/dt at once (a max-rate turn's does not: R (1 - cos), second order)."""
+COURSE_CAPTURE_SPANS = 8.0
+"""Time constants 1 / k of the capture within the course barrier's search horizon."""
+COURSE_SERIES_TERMS = 7
+"""Terms of the capture's displacement series: the rest is below v_min / k A_s^8 / (8! 8), 1e-8 m
+for J3Cub."""
 COURSE_LONGEST_TURN_RAD = 1.5 * np.pi
 """The longest turn a latched course backup keeps (:func:`course_turn_signs`): beyond it the
 backup takes the shorter way at once."""
@@ -401,32 +410,113 @@ def course_backup(
     limits: DubinsLimits,
     turn_sign: ArrayLike | None = None,
 ) -> tuple[ComplexArray, ComplexArray, FloatArray]:
-    """The course barrier's backup of aircraft with headings (...) onto the course (...):
-    a turn at omega_max onto the course, then straight along it, at v_min; the turn the
-    shorter way, or the way of ``turn_sign`` (..., +1 left, -1 right) when given (the latch
-    of :func:`course_turn_signs`, up to COURSE_LONGEST_TURN_RAD the long way).
+    """The course barrier's backup of aircraft with headings (...) onto the course (...), at
+    v_min: a turn onto the course at the rate omega = sigma min(omega_max, k A) of the angle A
+    still to turn (k = omega_max / COURSE_CAPTURE_RAD: at omega_max, then closing on p as
+    e^{-k t} over the last COURSE_CAPTURE_RAD), the shorter way or the way of ``turn_sign``
+    (..., +1 left, -1 right) when given (the latch of :func:`course_turn_signs`, up to
+    COURSE_LONGEST_TURN_RAD the long way).
 
     tau_s (..., K) the times ahead, s. Returns, as complex numbers in the frame of the
     headings, the displacement at each time (..., K), m; its sensitivity to the heading
-    d(displacement)/d(heading) (..., K), m/rad (a turn of the start heading also changes the
-    length of the turn: the result, sigma R (e^{i theta(tau)} - e^{i theta_0}), holds before
-    and after the turn ends); and the backup's turn rate (...), rad/s.
+    d(displacement)/d(heading) (..., K), m/rad; and the backup's turn rate (...), rad/s.
+    The backup is a time-invariant flow along its own heading, so a change of the start
+    heading is a shift in time along it: the sensitivity is sigma v_min / omega_0
+    (e^{i theta(tau)} - e^{i theta_0}), omega_0 the backup's rate at the start. It is first
+    order in the heading even on course (v_min / k per radian), where the turn of a
+    max-rate backup, R (1 - cos), is second order.
     """
-    shift, start, sigma, cos, sin = _course_shift(heading_rad, course_rad, tau_s, limits, turn_sign)
-    sensitivity = start * (sigma * (cos - 1.0) + 1j * np.abs(sigma) * sin)
-    return shift, sensitivity, sigma[..., 0] * limits.omega_max_rad_s
+    shift, sensitivity, rate = _course_flight(heading_rad, course_rad, tau_s, limits, turn_sign)
+    return shift, sensitivity, rate
 
 
 def _course_turn(
     heading_rad: FloatArray, course_rad: FloatArray, turn_sign: ArrayLike | None
 ) -> tuple[FloatArray, FloatArray]:
-    """The sign (+1 left, -1 right, 0 on course) and the angle, rad, of the backup's turn
-    onto the course: the shorter way, or the way of ``turn_sign``."""
+    """The sign (+1 left, -1 right) and the angle, rad, of the backup's turn onto the course:
+    the shorter way (left where it is 0 or pi), or the way of ``turn_sign`` unless that is
+    longer than COURSE_LONGEST_TURN_RAD (as the latch has it: between two decisions a heading
+    may cross p, where the latched way jumps to a whole turn and the shorter one does not)."""
     delta = np.angle(np.exp(1j * (course_rad - heading_rad)))  # (-pi, pi]: left at pi
+    shorter = np.where(delta >= 0.0, 1.0, -1.0)
     if turn_sign is None:
-        return np.sign(delta), np.abs(delta)
+        return shorter, np.abs(delta)
     sign = np.broadcast_to(np.asarray(turn_sign, dtype=float), delta.shape)
-    return sign, np.mod(sign * delta, 2.0 * np.pi)
+    angle = np.mod(sign * delta, 2.0 * np.pi)
+    too_long = angle > COURSE_LONGEST_TURN_RAD
+    return np.where(too_long, shorter, sign), np.where(too_long, np.abs(delta), angle)
+
+
+def _capture_gain(limits: DubinsLimits) -> float:
+    """k of the backup's turn rate k A near the course, 1/s."""
+    return limits.omega_max_rad_s / COURSE_CAPTURE_RAD
+
+
+def _course_flight(
+    heading_rad: FloatArray,
+    course_rad: FloatArray,
+    tau_s: FloatArray,
+    limits: DubinsLimits,
+    turn_sign: ArrayLike | None,
+    with_sensitivity: bool = True,
+) -> tuple[ComplexArray, ComplexArray, FloatArray]:
+    """course_backup's displacement (..., K), sensitivity (..., K) (zeros without
+    ``with_sensitivity``) and turn rate (...).
+
+    Phase 1, while more than COURSE_CAPTURE_RAD is left: at omega_max for t1 = (A_0 - A_s) /
+    omega_max, an arc of radius R. Phase 2: A(s) = A_2 e^{-k s} (A_2 = min(A_0, A_s)), the
+    heading p - sigma A, so the displacement is v e^{i p} (s + sum over n >= 1 of
+    (-i sigma A_2)^n (1 - e^{-n k s}) / (n! n k)), a series that COURSE_SERIES_TERMS sum to
+    1e-9 of A_2 for A_s <= 0.5 rad.
+    """
+    w, v = limits.omega_max_rad_s, limits.v_min_m_s
+    k = _capture_gain(limits)
+    sign, angle = _course_turn(heading_rad, course_rad, turn_sign)
+    sigma = sign[..., None]
+    first = np.maximum(angle - COURSE_CAPTURE_RAD, 0.0)[..., None] / w  # t1 (..., 1)
+    left = np.minimum(angle, COURSE_CAPTURE_RAD)[..., None]  # A_2
+    turning = np.minimum(tau_s, first)
+    cos, sin = np.cos(w * turning), np.sin(w * turning)
+    start = np.exp(1j * heading_rad)[..., None]
+    radius = turn_radius_m(limits)
+    # e^{i theta} - e^{i theta_0} = e^{i theta_0} (cos(w t) - 1 + i sigma sin(w t)) over the
+    # arc, t the time turned: real arithmetic (a complex exp costs three times as much).
+    arc = radius * start * (sin + 1j * sigma * (1.0 - cos))  # -i sigma R (...)
+    after = tau_s - turning  # s, the time in phase 2
+    decay = np.exp(-k * after)  # x = e^{-k s}
+    along = np.exp(1j * np.asarray(course_rad))[..., None]
+    # (-i sigma)^n is -i sigma, -1, i sigma, 1, ...: the even terms are real, the odd ones
+    # imaginary, summed in real arithmetic with the coefficients A_2^n / (n! n k) (..., 1).
+    real, imag = np.zeros_like(decay), np.zeros_like(decay)
+    power, coefficient = np.ones_like(decay), np.ones_like(left)
+    for n in range(1, COURSE_SERIES_TERMS + 1):
+        coefficient = coefficient * left / n
+        power = power * decay
+        signed = (-1.0 if n % 4 in (1, 2) else 1.0) * coefficient / (n * k)
+        if n % 2:
+            imag += (sigma * signed) * (1.0 - power)
+        else:
+            real += signed * (1.0 - power)
+    shift = arc + v * along * ((after + real) + 1j * imag)
+    rate = sign * np.minimum(w, k * angle)
+    if not with_sensitivity:
+        return shift, np.zeros_like(shift), rate
+    # sigma v / omega_0 (e^{i theta(tau)} - e^{i theta_0}): over an arc start, R and the
+    # heading reached; within the capture from the start, e^{i theta_0} (e^{i phi} - 1) / A_0
+    # with phi = sigma A_0 (1 - x), evaluated as sigma (1 - x) (e^{i phi} - 1) / phi.
+    heading_now = np.where(
+        first > 0.0,
+        start * (cos + 1j * sigma * sin) * np.exp(1j * sigma * left * (1.0 - decay)),
+        0.0,
+    )
+    phi = sigma * left * (1.0 - decay)
+    expm1_over = 1j * np.sinc(phi / np.pi) - 0.5 * phi * np.sinc(phi / (2.0 * np.pi)) ** 2
+    sensitivity = np.where(
+        first > 0.0,
+        sigma * radius * (heading_now - start),
+        (v / k) * start * (1.0 - decay) * expm1_over,
+    )
+    return shift, sensitivity, rate
 
 
 def _course_shift(
@@ -435,28 +525,19 @@ def _course_shift(
     tau_s: FloatArray,
     limits: DubinsLimits,
     turn_sign: ArrayLike | None = None,
-) -> tuple[ComplexArray, ComplexArray, FloatArray, FloatArray, FloatArray]:
-    """course_backup's displacement (..., K), with R e^{i theta_0} (..., 1), the sign of the
-    turn sigma (..., 1) and cos, sin (..., K) of the angle turned by each time."""
-    w = limits.omega_max_rad_s
-    sign, angle = _course_turn(heading_rad, course_rad, turn_sign)
-    sigma = sign[..., None]
-    turning = np.minimum(tau_s, (angle / w)[..., None])
-    # e^{i theta(tau)} - e^{i theta_0} = e^{i theta_0} (cos(w t) - 1 + i sigma sin(w t)),
-    # t the time turned: real arithmetic (a complex exp costs three times as much).
-    cos, sin = np.cos(w * turning), np.sin(w * turning)
-    start = turn_radius_m(limits) * np.exp(1j * heading_rad)[..., None]
-    arc = start * (np.abs(sigma) * sin + 1j * sigma * (1.0 - cos))  # -i sigma R (...)
-    straight = limits.v_min_m_s * (tau_s - turning) * np.exp(1j * course_rad)[..., None]
-    return arc + straight, start, sigma, cos, sin
+) -> ComplexArray:
+    """course_backup's displacement alone (..., K), m."""
+    return _course_flight(heading_rad, course_rad, tau_s, limits, turn_sign, False)[0]
 
 
 def _course_horizon_s(limits: DubinsLimits, *angles_rad: FloatArray) -> float:
     """The course barrier's search horizon, s: the longest of the backup turns ``angles_rad``
-    (at least pi / omega_max, the longest the shorter way), over which the pair's distance
-    can change (both on course, it is constant)."""
+    (at least pi, the longest the shorter way) to within COURSE_CAPTURE_RAD, then
+    COURSE_CAPTURE_SPANS time constants of the capture (the rest moves the pair by less than
+    v_min / k e^{-spans} A_s, 0.005 m for J3Cub, closing at v_min A_s e^{-spans}, 2 mm/s)."""
     longest = max([np.pi, *(float(np.max(a, initial=0.0)) for a in angles_rad)])
-    return longest / limits.omega_max_rad_s
+    arc = (longest - COURSE_CAPTURE_RAD) / limits.omega_max_rad_s
+    return arc + COURSE_CAPTURE_SPANS / _capture_gain(limits)
 
 
 def _coarse_times(limits: DubinsLimits, horizon_s: float) -> FloatArray:
@@ -487,9 +568,9 @@ def _course_coarse_closest(
     shape it is given, so a fleet's can be flown once per aircraft and compared for every
     pair."""
     coarse = _coarse_times(limits, horizon_s)
-    own = own_start[..., None] + _course_shift(own_heading, course, coarse, limits, own_sign)[0]
-    theirs = (
-        their_start[..., None] + _course_shift(their_heading, course, coarse, limits, their_sign)[0]
+    own = own_start[..., None] + _course_shift(own_heading, course, coarse, limits, own_sign)
+    theirs = their_start[..., None] + _course_shift(
+        their_heading, course, coarse, limits, their_sign
     )
     return coarse[np.argmin(np.abs(theirs - own), axis=-1)]
 
@@ -537,8 +618,8 @@ def _course_constraints(
 
     def gap(tau: FloatArray) -> ComplexArray:
         """q_j - q_i when both have flown their backups for tau (..., k, K), m."""
-        own = _course_shift(own_heading, course, tau, limits, own_sign)[0]
-        return start[..., None] + _course_shift(phi, course, tau, limits, their_sign)[0] - own
+        own = _course_shift(own_heading, course, tau, limits, own_sign)
+        return start[..., None] + _course_shift(phi, course, tau, limits, their_sign) - own
 
     if coarse is None:
         horizon = _course_horizon_s(
@@ -574,9 +655,9 @@ def _course_constraints(
     best = np.clip(best + spread * _vertex_offset(lo, mid, hi), 0.0, horizon)[..., None]
 
     own, own_sensitivity, own_rate = course_backup(own_heading, course, best, limits, own_sign)
-    closest_gap = (
-        start[..., None] + _course_shift(phi, course, best, limits, their_sign)[0] - own
-    )[..., 0]
+    closest_gap = (start[..., None] + _course_shift(phi, course, best, limits, their_sign) - own)[
+        ..., 0
+    ]
     distance = np.abs(closest_gap)
     barrier = distance - config.distance_m - COURSE_MARGIN_M
     u = closest_gap / np.where(distance > 0, distance, 1.0)
@@ -869,7 +950,8 @@ def _fleet_course_constraints(
     the shorter ways). Returns A (B, n, n, 2), b and the barrier values (B, n, n).
 
     The coarse search runs in ENU: every aircraft's backup is flown once per flight where
-    the flight shares its course, once per pair otherwise."""
+    the flight shares its course and its ways of turn are the same for both roles, once per
+    pair otherwise."""
     start = q[..., 0] + 1j * q[..., 1]
     shared = bool(np.all(courses == courses[:, :1]))
     course = (courses[:, :1] if shared else courses)[:, :, None]
@@ -881,17 +963,24 @@ def _fleet_course_constraints(
         signs = (own_signs, np.broadcast_to(their_row, (*yaw.shape, yaw.shape[1])))
         angles = [_course_turn(yaw, courses, s)[1] for s in (own_signs, their_signs)]
     horizon = _course_horizon_s(limits, *angles)
-    closest = _course_coarse_closest(
-        start[:, :, None],
-        yaw[:, :, None],
-        start[:, None, :],
-        yaw[:, None, :],
-        course,
-        limits,
-        horizon,
-        own_column,
-        their_row,
-    )
+    if shared and (own_signs is their_signs):
+        # One backup per aircraft serves it as observer and as the other.
+        coarse = _coarse_times(limits, horizon)
+        path = start[..., None] + _course_shift(yaw, courses[:, :1], coarse, limits, own_signs)
+        gaps = np.abs(path[:, None, :, :] - path[:, :, None, :])
+        closest = coarse[np.argmin(gaps, axis=-1)]
+    else:
+        closest = _course_coarse_closest(
+            start[:, :, None],
+            yaw[:, :, None],
+            start[:, None, :],
+            yaw[:, None, :],
+            course,
+            limits,
+            horizon,
+            own_column,
+            their_row,
+        )
     relative = _in_observer_frames(q[:, None, :, :] - q[:, :, None, :], yaw)
     phi = np.angle(np.exp(1j * (yaw[:, None, :] - yaw[:, :, None])))
     return _course_constraints(
@@ -930,8 +1019,7 @@ def course_turn_signs(
     check_shape("turn_signs", signs.shape, (flights, n))
     delta = np.angle(np.exp(1j * (courses - yaw)))
     shorter = np.where(delta >= 0.0, 1.0, -1.0)
-    too_long = np.mod(signs * delta, 2.0 * np.pi) > COURSE_LONGEST_TURN_RAD
-    latched = np.where((signs == 0.0) | too_long, shorter, signs)
+    latched = np.where(signs == 0.0, shorter, _course_turn(yaw, courses, signs)[0])
     asking = (latched != shorter) & (np.mod(latched * delta, 2.0 * np.pi) > np.pi)
     if n < 2 or not np.any(asking):
         return np.where(asking, shorter, latched)  # alone, the shorter way is safe

@@ -15,6 +15,7 @@ from guidance.gain_cache import designed_gains
 from guidance.mission import formation_law, load_mission
 from guidance.node import GuidanceNode, NeighbourReport, NodeConfig, OwnState
 from guidance.safety import (
+    COURSE_CAPTURE_RAD,
     COURSE_LONGEST_TURN_RAD,
     COURSE_MARGIN_M,
     SafetyConfig,
@@ -23,7 +24,6 @@ from guidance.safety import (
     course_turn_signs,
     filter_command,
     filter_fleet,
-    turn_radius_m,
 )
 from guidance.simulator import simulate_batch
 from tests.guidance.safety_scenes import decide_with_traffic, mission_with
@@ -67,30 +67,80 @@ def _random_signs(
     return np.where(too_long, -signs, signs)
 
 
-def _turn_angle(poses: np.ndarray, course: float, signs: np.ndarray | None) -> np.ndarray:
-    """The angle (2,) of each backup's turn, signed by its way (+ left)."""
-    delta = np.angle(np.exp(1j * (course - poses[:, 2])))
-    if signs is None:
-        return delta
-    return signs * np.mod(signs * delta, 2 * np.pi)
+def _flown_backup(heading: float, course: float, sign: float, tau: np.ndarray) -> np.ndarray:
+    """The course backup's displacement at the times tau (K,), by RK4 of its policy
+    omega = sign min(omega_max, k A) (A the angle left to turn that way) in 1 ms steps."""
+    k = LIMITS.omega_max_rad_s / COURSE_CAPTURE_RAD
+
+    def rate(theta: float) -> float:
+        left = np.mod(sign * (course - theta), 2 * np.pi)
+        left = 0.0 if left > 2 * np.pi - 1e-9 else left  # reached p from the turn's side
+        return sign * min(LIMITS.omega_max_rad_s, k * left)
+
+    step, theta, z, out = 1e-3, heading, 0j, []
+    for n in range(round(tau[-1] / step) + 1):
+        if np.any(np.isclose(n * step, tau)):
+            out.append(z)
+        k1 = rate(theta)
+        k2 = rate(theta + 0.5 * step * k1)
+        k3 = rate(theta + 0.5 * step * k2)
+        k4 = rate(theta + step * k3)
+        mid = theta + 0.25 * step * (k1 + k2)
+        end = theta + step * (k1 + 2 * k2 + 2 * k3 + k4) / 6
+        z += (
+            LIMITS.v_min_m_s
+            * step
+            * (np.exp(1j * theta) + 4 * np.exp(1j * mid) + np.exp(1j * end))
+            / 6
+        )
+        theta = end
+    return np.array(out)
 
 
-def test_the_backup_turns_onto_the_course_the_shorter_way_and_then_flies_straight() -> None:
-    radius = turn_radius_m(LIMITS)
-    quarter = math.pi / 2 / LIMITS.omega_max_rad_s
-    tau = np.array([[0.0, quarter, quarter + 10.0]])
-    # Heading east, course north: a left quarter circle, then 10 s north at v_min.
-    shift, _, rate = course_backup(np.array([0.0]), np.array([math.pi / 2]), tau, LIMITS)
-    assert shift[0] == pytest.approx([0.0, radius + 1j * radius, radius + 1j * (radius + 240.0)])
-    assert rate[0] == pytest.approx(LIMITS.omega_max_rad_s)
-    # Course south: the same turn to the right.
-    shift, _, rate = course_backup(np.array([0.0]), np.array([-math.pi / 2]), tau, LIMITS)
-    assert shift[0, 1] == pytest.approx(radius - 1j * radius)
-    assert rate[0] == pytest.approx(-LIMITS.omega_max_rad_s)
-    # On course: straight on.
-    shift, sensitivity, rate = course_backup(np.array([0.3]), np.array([0.3]), tau, LIMITS)
-    assert shift[0] == pytest.approx(24.0 * tau[0] * np.exp(0.3j))
-    assert np.all(sensitivity == 0) and rate[0] == 0.0
+@pytest.mark.parametrize(
+    ("heading", "course", "sign"),
+    [
+        (0.0, math.pi / 2, None),  # left, the shorter way: an arc, then the capture
+        (0.0, -math.pi / 2, None),  # right
+        (-0.1, math.pi / 2, -1.0),  # latched right: almost three quarters of a turn
+        (0.3, 0.45, None),  # within the capture from the start
+        (2.0, 2.0, 1.0),  # on course
+    ],
+)
+def test_the_backup_flies_its_policy_and_its_sensitivity_is_its_derivative(
+    heading: float, course: float, sign: float | None
+) -> None:
+    tau = np.array([0.5, 3.0, 10.0, 25.0, 40.0])
+    ways = None if sign is None else np.array([sign])
+    shift, sensitivity, rate = course_backup(
+        np.array([heading]), np.array([course]), tau[None], LIMITS, ways
+    )
+    way = (
+        sign
+        if sign is not None
+        else (1.0 if np.angle(np.exp(1j * (course - heading))) >= 0 else -1.0)
+    )
+    assert shift[0] == pytest.approx(_flown_backup(heading, course, way, tau), abs=1e-5)
+    left = np.mod(way * (course - heading), 2 * np.pi)
+    k = LIMITS.omega_max_rad_s / COURSE_CAPTURE_RAD
+    assert rate[0] == pytest.approx(way * min(LIMITS.omega_max_rad_s, k * left))
+    if heading != course:  # on course a latched way is one side of its change (the latch's)
+        e = 1e-6
+        ahead, behind = (
+            course_backup(np.array([heading + d]), np.array([course]), tau[None], LIMITS, ways)[0]
+            for d in (e, -e)
+        )
+        assert sensitivity[0] == pytest.approx((ahead - behind)[0] / (2 * e), abs=1e-4)
+    else:  # first order on course: v_min / k (1 - e^{-k tau}) to the left
+        expected = 1j * np.exp(1j * heading) * LIMITS.v_min_m_s / k * (1 - np.exp(-k * tau))
+        assert sensitivity[0] == pytest.approx(expected)
+    # Long after, the backup flies along p at v_min.
+    late = course_backup(
+        np.array([heading]), np.array([course]), np.array([[60.0, 61.0]]), LIMITS, ways
+    )[0]
+    assert (late[0, 1] - late[0, 0]) == pytest.approx(
+        LIMITS.v_min_m_s * np.exp(1j * course), abs=1e-3
+    )
 
 
 def test_side_by_side_on_course_the_barrier_is_the_distance_beyond_d_and_its_margin() -> None:
@@ -101,23 +151,11 @@ def test_side_by_side_on_course_the_barrier_is_the_distance_beyond_d_and_its_mar
     assert h == pytest.approx(100.0 - 30.0 - COURSE_MARGIN_M)
 
 
-def test_the_latched_backup_turns_the_long_way() -> None:
-    # Heading east, course north, latched right: three quarters of a right turn, then north.
-    radius = turn_radius_m(LIMITS)
-    turn = 1.5 * math.pi / LIMITS.omega_max_rad_s
-    tau = np.array([[turn, turn + 10.0]])
-    shift, _, rate = course_backup(
-        np.array([0.0]), np.array([math.pi / 2]), tau, LIMITS, np.array([-1.0])
-    )
-    assert shift[0] == pytest.approx([-radius - 1j * radius, -radius - 1j * (radius - 240.0)])
-    assert rate[0] == pytest.approx(-LIMITS.omega_max_rad_s)
-
-
 @pytest.mark.parametrize("latched", [False, True])
 def test_the_barrier_is_the_closest_approach_of_the_two_backups(latched: bool) -> None:
     # Brute force: both backups flown on a fine time grid, their least distance.
     rng = np.random.default_rng(11)
-    tau = np.linspace(0.0, COURSE_LONGEST_TURN_RAD / LIMITS.omega_max_rad_s, 30_001)[None]
+    tau = np.linspace(0.0, COURSE_LONGEST_TURN_RAD / LIMITS.omega_max_rad_s + 20.0, 40_001)[None]
     for _ in range(100):
         poses, course = _random_pair(rng), rng.uniform(-np.pi, np.pi)
         signs = _random_signs(rng, poses, course, latched)
@@ -175,14 +213,12 @@ def test_the_two_backups_together_never_decrease_the_barrier(latched: bool) -> N
     for _ in range(1000):
         poses, course = _random_pair(rng), rng.uniform(-np.pi, np.pi)
         signs = _random_signs(rng, poses, course, latched)
-        turns = _turn_angle(poses, course, signs)
         sums = 0.0
-        for first, ways, turn in (
-            (poses, signs, turns[0]),
-            (poses[::-1], None if signs is None else signs[::-1], turns[1]),
-        ):
+        for first, ways in ((poses, signs), (poses[::-1], None if signs is None else signs[::-1])):
             a, b, h = _barrier(first, course, ways)
-            backup = np.array([LIMITS.v_min_m_s, np.sign(turn) * LIMITS.omega_max_rad_s])
+            own = None if ways is None else ways[:1]
+            turn = course_backup(first[:1, 2], np.array([course]), np.zeros((1, 1)), LIMITS, own)[2]
+            backup = np.array([LIMITS.v_min_m_s, turn[0]])
             sums += -(a @ backup)
             assert b - a @ backup == pytest.approx(0.5 * COURSE.gamma_per_s * h)
         if h >= 0:
