@@ -34,22 +34,29 @@ back at rate gamma, and the QP may then be infeasible (the safest command is flo
 The other's heading is the direction of its ground velocity (its speed does not enter).
 
 **course: cooperative, for a formation that shares its course p.** The backup of every UAV
-is a turn at omega_max onto the formation's course p (the direction every node knows from
-the mission), then straight along p, at v_min (:func:`course_backup`). Once both are on p
-their relative position stays constant, so the pair keeps
+is a turn onto the formation's course p (the direction every node knows from the mission) at
+v_min: at omega_max, then closing on p at the rate k A of the angle A left over the last
+COURSE_CAPTURE_RAD (k = omega_max / COURSE_CAPTURE_RAD), then along p (:func:`course_backup`).
+Once both are on p their relative position stays constant, so the pair keeps
 
     H_ij = min over tau >= 0 of |q_j(tau) - q_i(tau)| - D - COURSE_MARGIN_M
 
-along the two backups (tau up to the longer turn; the search is numerical, see
-:func:`_course_constraints`). Under the joint backup H_ij can only grow (it is the least
-distance over what is left of it), and by the envelope theorem its derivative splits into
-one term per UAV, each linear in that UAV's (v, omega), taken at the time of the closest
-approach tau*: L_i(v, omega) = -u . (v h_i + omega dq_i(tau*)/dtheta_i), with u the unit
-vector from i to j at tau* and dq_i(tau*)/dtheta_i = sigma R (e^{i theta_i(tau*)} -
-e^{i theta_i}) (a change of heading also changes how long the turn lasts). Each UAV takes
-its half as for the turning circles, and its backup meets it whenever H_ij >= 0. Side by side
-on p the barrier is the distance less D and the 1 m margin, where the turning circles need
-D + R eps: it credits the formation's common course, which the turning circles do not.
+along the two backups (tau up to the longer turn and the capture; the search is numerical,
+see :func:`_course_constraints`). The backup is a time-invariant feedback, so under the
+joint backup H_ij can only grow (it is the least distance over what is left of it), and by
+the envelope theorem its derivative splits into one term per UAV, each linear in that UAV's
+(v, omega), taken at the time of the closest approach tau*: L_i(v, omega) = -u . (v h_i +
+omega dq_i(tau*)/dtheta_i), with u the unit vector from i to j at tau* and
+dq_i(tau*)/dtheta_i = sigma v_min / omega_0 (e^{i theta_i(tau*)} - e^{i theta_i}), omega_0
+the backup's rate at the start (a change of heading is a shift in time along the backup).
+Each UAV takes its half as for the turning circles, and its backup meets it whenever
+H_ij >= 0. Side by side on p the barrier is the distance less D and the 1 m margin, where
+the turning circles need D + R eps: it credits the formation's common course, which the
+turning circles do not. The capture makes the heading count at first order on course
+(v_min / k per radian, 48 m for J3Cub): with a max-rate turn to the end, the lateral shift
+of a turn of delta is R (1 - cos delta), second order, so two aircraft side by side could
+close with no first-order term for the filter to act on, and a free-scale formation pressed
+them together and held them infeasible below D (docs/safety.md).
 
 The way of the backup's turn is latched (:func:`course_turn_signs`): the shorter way flips
 where a heading crosses the one opposite p, and H_ij jumps there (the law may turn an
@@ -60,15 +67,12 @@ aircraft it hears, so nodes that hear the same aircraft infer the same ways with
 
 Argued as the turning circles are (Dubins unicycle, continuous time, exact measurements,
 every aircraft heard flying the same p with the same limits), up to the numerical search of
-tau* (its halves' sum is checked to -0.02 m/s in the tests), but not borne out in full
-(docs/safety.md). Not guaranteed: at a corner of a route, where p changes and every backup
+tau* (its halves' sum along the joint backup is checked to -0.02 m/s in the tests); measured
+in docs/safety.md. Not guaranteed: at a corner of a route, where p changes and every backup
 with it; traffic that does not fly the formation's course; a forced change of way (past
 COURSE_LONGEST_TURN_RAD, or two aircraft changing at once: each checks its change against
-the others' ways as latched). On course the turn rate drops out of dH/dt (a turn of delta
-closes the pair at v sin(delta), second order in time): the 1 m margin covers one decision
-of 0.1 s, but side by side at H_ij < 0 no command raises H_ij at first order, so a formation
-that presses two aircraft together there (a free-scale one settling smaller than D allows)
-holds them infeasible. No lead states (``EntryRates`` need the turning circles).
+the others' ways as latched); the discrete decisions (COURSE_MARGIN_M covers one of 0.1 s).
+No lead states (``EntryRates`` need the turning circles).
 
 **Entering the backup at finite rates (the node, on an aircraft).** An aircraft cannot jump
 to (v_min, -omega_max): J3Cub's autopilot rolls in at 20 degrees/s (1.75 s to the bank
@@ -162,9 +166,9 @@ backup takes the shorter way at once."""
 COURSE_REFINE = 9
 """Points of its fine search between the two coarse neighbours of the closest one."""
 COURSE_MARGIN_M = 1.0
-"""Kept beyond D by the course barrier, m. On course the turn rate drops out of dH/dt (a turn
-of delta closes at v sin(delta), second order in time), so a UAV at H = 0 may turn towards the
-other for a whole decision before the filter sees it: 0.1 s steps lost up to 0.5 m."""
+"""Kept beyond D by the course barrier, m: what one decision can lose before the filter sees it
+(a UAV at H = 0 turning towards the other; with a max-rate backup, whose turn drops out of
+dH/dt on course, 0.1 s steps lost up to 0.5 m)."""
 FALLBACK_GRID = (15, 61)
 """Points on the (v, omega) box searched for the safest command when the QP is infeasible."""
 
@@ -426,8 +430,7 @@ def course_backup(
     order in the heading even on course (v_min / k per radian), where the turn of a
     max-rate backup, R (1 - cos), is second order.
     """
-    shift, sensitivity, rate = _course_flight(heading_rad, course_rad, tau_s, limits, turn_sign)
-    return shift, sensitivity, rate
+    return _course_flight(heading_rad, course_rad, tau_s, limits, turn_sign)
 
 
 def _course_turn(
