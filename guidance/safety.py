@@ -50,7 +50,7 @@ omega dq_i(tau*)/dtheta_i), with u the unit vector from i to j at tau* and
 dq_i(tau*)/dtheta_i = sigma v_min / omega_0 (e^{i theta_i(tau*)} - e^{i theta_i}), omega_0
 the backup's rate at the start (a change of heading is a shift in time along the backup).
 Each UAV takes its half as for the turning circles, and its backup meets it whenever
-H_ij >= 0. Side by side on p the barrier is the distance less D and the 1 m margin, where
+H_ij >= 0. Side by side on p the barrier is the distance less D and the 3 m margin, where
 the turning circles need D + R eps: it credits the formation's common course, which the
 turning circles do not. The capture makes the heading count at first order on course
 (v_min / k per radian, 48 m for J3Cub): with a max-rate turn to the end, the lateral shift
@@ -165,10 +165,12 @@ COURSE_LONGEST_TURN_RAD = 1.5 * np.pi
 backup takes the shorter way at once."""
 COURSE_REFINE = 9
 """Points of its fine search between the two coarse neighbours of the closest one."""
-COURSE_MARGIN_M = 1.0
-"""Kept beyond D by the course barrier, m: what one decision can lose before the filter sees it
-(a UAV at H = 0 turning towards the other; with a max-rate backup, whose turn drops out of
-dH/dt on course, 0.1 s steps lost up to 0.5 m)."""
+COURSE_MARGIN_M = 3.0
+"""Kept beyond D by the course barrier, m: what one decision can lose before the filter sees
+it, and what a formation pressing two aircraft together holds them below it. One decision of
+0.1 s with a max-rate backup, whose turn drops out of dH/dt on course, lost up to 0.5 m; a
+free-scale triangle settling at 32 m spacing sat at H = -0.6 m, infeasible, with 1 m of margin
+(with 1 m, 1.1 % of the unicycle triangle's flights went below D, none closer than 29.2 m)."""
 FALLBACK_GRID = (15, 61)
 """Points on the (v, omega) box searched for the safest command when the QP is infeasible."""
 

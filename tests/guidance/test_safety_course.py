@@ -415,7 +415,7 @@ def test_the_latch_keeps_apart_a_triangle_start_that_the_shorter_way_lets_close(
 def test_mission_course_barrier_is_parsed_and_its_errors_name_the_key(tmp_path: Path) -> None:
     safety = {"distance_m": 30.0, "gamma_per_s": 8.0, "barrier": "course"}
     assert load_mission(mission_with(tmp_path, safety)).safety == COURSE
-    # The triangle's closest pair is 89.4 m: 89 m plus the 1 m margin does not fit.
+    # The triangle's closest pair is 89.4 m: 89 m plus the 3 m margin does not fit.
     with pytest.raises(MissionError, match=r"safety\.distance_m.*course barrier's margin"):
         load_mission(mission_with(tmp_path, {**safety, "distance_m": 89.0}))
     with pytest.raises(MissionError, match=r"safety\.lookahead_m"):
