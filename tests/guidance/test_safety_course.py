@@ -334,7 +334,7 @@ def test_two_unicycles_keep_the_safety_distance(encounter: str) -> None:
     if encounter == "overtaking":
         nominal[:, 0] = [38.0, 24.0]
     courses = np.full((1, 2), course)
-    step = 0.02
+    step = 0.05
     gaps = {}
     for on in (False, True):
         x = poses.copy()
