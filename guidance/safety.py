@@ -1023,7 +1023,7 @@ def course_turn_signs(
     check_shape("courses_rad", courses.shape, (flights, n))
     check_shape("turn_signs", signs.shape, (flights, n))
     delta = np.angle(np.exp(1j * (courses - yaw)))
-    shorter = np.where(delta >= 0.0, 1.0, -1.0)
+    shorter = _course_turn(yaw, courses, None)[0]
     latched = np.where(signs == 0.0, shorter, _course_turn(yaw, courses, signs)[0])
     asking = (latched != shorter) & (np.mod(latched * delta, 2.0 * np.pi) > np.pi)
     if n < 2 or not np.any(asking):
