@@ -141,6 +141,7 @@ logger = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
 BoolArray = NDArray[np.bool_]
+IntArray = NDArray[np.intp]
 
 SELECTED_CONSTRAINTS = 3
 """The batched solver first tries the most violated constraints only, then checks the rest."""
@@ -457,6 +458,20 @@ def _capture_gain(limits: DubinsLimits) -> float:
     return limits.omega_max_rad_s / COURSE_CAPTURE_RAD
 
 
+def _capture_series(z: FloatArray, k: float) -> tuple[FloatArray, FloatArray]:
+    """The odd and even parts of sum over n of s_n z^n / (n! n k), n = 1..COURSE_SERIES_TERMS,
+    s_n = -1 where n mod 4 is 1 or 2, +1 otherwise (the signs of (-i)^n on its parts)."""
+    square = z * z
+    odd, even = np.zeros_like(z), np.zeros_like(z)
+    for n in range(COURSE_SERIES_TERMS, 0, -1):
+        coefficient = (-1.0 if n % 4 in (1, 2) else 1.0) / (math.factorial(n) * n * k)
+        if n % 2:
+            odd = odd * square + coefficient
+        else:
+            even = even * square + coefficient
+    return z * odd, square * even
+
+
 def _course_flight(
     heading_rad: FloatArray,
     course_rad: FloatArray,
@@ -490,18 +505,12 @@ def _course_flight(
     after = tau_s - turning  # s, the time in phase 2
     decay = np.exp(-k * after)  # x = e^{-k s}
     along = np.exp(1j * np.asarray(course_rad))[..., None]
-    # (-i sigma)^n is -i sigma, -1, i sigma, 1, ...: the even terms are real, the odd ones
-    # imaginary, summed in real arithmetic with the coefficients A_2^n / (n! n k) (..., 1).
-    real, imag = np.zeros_like(decay), np.zeros_like(decay)
-    power, coefficient = np.ones_like(decay), np.ones_like(left)
-    for n in range(1, COURSE_SERIES_TERMS + 1):
-        coefficient = coefficient * left / n
-        power = power * decay
-        signed = (-1.0 if n % 4 in (1, 2) else 1.0) * coefficient / (n * k)
-        if n % 2:
-            imag += (sigma * signed) * (1.0 - power)
-        else:
-            real += signed * (1.0 - power)
+    # (-i sigma)^n is -i sigma, -1, i sigma, 1, ...: the odd terms are imaginary, the even
+    # ones real. Each part is P(A_2) - P(A_2 x) for a polynomial P of scalar coefficients
+    # (_capture_series), summed by Horner's rule in real arithmetic.
+    odd, even = _capture_series(left, k)
+    odd_now, even_now = _capture_series(left * decay, k)
+    real, imag = even - even_now, sigma * (odd - odd_now)
     shift = arc + v * along * ((after + real) + 1j * imag)
     rate = sign * np.minimum(w, k * angle)
     if not with_sensitivity:
@@ -612,38 +621,30 @@ def _course_constraints(
     sample it can be 3 m/s).
     """
     own_course = course[..., None]  # (..., 1): the own backup is the same for every pair
-    course = np.broadcast_to(own_course, phi.shape)
     own_heading = np.zeros(phi.shape)
-    own_sign = their_sign = own_column = None
+    own_sign = their_sign = both_signs = None
     if turn_signs is not None:
-        own_column = np.asarray(turn_signs[0], dtype=float)[..., None]  # (..., 1) as the course
-        own_sign = np.broadcast_to(own_column, phi.shape)
+        own_sign = np.broadcast_to(np.asarray(turn_signs[0], dtype=float)[..., None], phi.shape)
         their_sign = np.asarray(turn_signs[1], dtype=float)
+        both_signs = np.stack([own_sign, np.broadcast_to(their_sign, phi.shape)])
     start = r[..., 0] + 1j * r[..., 1]
+    # Both backups of every pair flown in one call: the own on index 0, the other's on 1.
+    both_headings = np.stack([own_heading, phi])
+    both_courses = np.broadcast_to(own_course, both_headings.shape)
 
     def gap(tau: FloatArray) -> ComplexArray:
-        """q_j - q_i when both have flown their backups for tau (..., k, K), m."""
-        own = _course_shift(own_heading, course, tau, limits, own_sign)
-        return start[..., None] + _course_shift(phi, course, tau, limits, their_sign) - own
+        """q_j - q_i when both have flown their backups for tau (..., k, K) or (K,), m."""
+        own, theirs = _course_shift(both_headings, both_courses, tau, limits, both_signs)
+        return start[..., None] + theirs - own
 
     if coarse is None:
         horizon = _course_horizon_s(
             limits,
-            _course_turn(own_heading, course, own_sign)[1],
-            _course_turn(phi, course, their_sign)[1],
+            _course_turn(own_heading, own_course, own_sign)[1],
+            _course_turn(phi, own_course, their_sign)[1],
         )
-        zero = np.zeros(own_course.shape)
-        closest = _course_coarse_closest(
-            zero.astype(complex),
-            zero,
-            start,
-            phi,
-            own_course,
-            limits,
-            horizon,
-            own_column,
-            their_sign,
-        )
+        samples = _coarse_times(limits, horizon)
+        closest = samples[np.argmin(np.abs(gap(samples)), axis=-1)]
     else:
         closest, horizon = coarse
     step = horizon / (_coarse_times(limits, horizon).size - 1)
@@ -659,10 +660,11 @@ def _course_constraints(
     lo, mid, hi = np.moveaxis(np.abs(gap(np.clip(near, 0.0, horizon))) ** 2, -1, 0)
     best = np.clip(best + spread * _vertex_offset(lo, mid, hi), 0.0, horizon)[..., None]
 
-    own, own_sensitivity, own_rate = course_backup(own_heading, course, best, limits, own_sign)
-    closest_gap = (start[..., None] + _course_shift(phi, course, best, limits, their_sign) - own)[
-        ..., 0
-    ]
+    shifts, sensitivities, rates = course_backup(
+        both_headings, both_courses, best, limits, both_signs
+    )
+    own_sensitivity, own_rate = sensitivities[0], rates[0]
+    closest_gap = (start[..., None] + shifts[1] - shifts[0])[..., 0]
     distance = np.abs(closest_gap)
     barrier = distance - config.distance_m - COURSE_MARGIN_M
     u = closest_gap / np.where(distance > 0, distance, 1.0)
@@ -918,7 +920,8 @@ def filter_fleet(
         if turn_signs is not None:
             signs = np.asarray(turn_signs, dtype=float)
             check_shape("turn_signs", signs.shape, (flights, n))
-        a, b, _ = _fleet_course_constraints(q, yaw, courses, config, limits, signs, signs)
+        a, b, _ = _fleet_course_constraints(q, yaw, courses, config, limits, signs)
+        a, b = a.reshape(flights, n, n, 2), b.reshape(flights, n, n)
     else:
         relative = _in_observer_frames(q[:, None, :, :] - q[:, :, None, :], yaw)
         ground = speed[..., None] * np.stack([np.cos(yaw), np.sin(yaw)], -1)
@@ -946,50 +949,61 @@ def _fleet_course_constraints(
     courses: FloatArray,
     config: SafetyConfig,
     limits: DubinsLimits,
-    own_signs: FloatArray | None,
     their_signs: FloatArray | None,
+    rows: tuple[IntArray, IntArray] | None = None,
+    own_signs: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The course barrier of every ordered pair of B flights (observer i on the rows, j on
-    the columns; the diagonal is meaningless): positions q (B, n, 2), yaw (B, n) and courses
-    (B, n) ENU; the ways of turn (B, n) of each aircraft as observer and as the other (None:
-    the shorter ways). Returns A (B, n, n, 2), b and the barrier values (B, n, n).
+    """The course barrier of observers of B flights against every aircraft of their flight:
+    positions q (B, n, 2), yaw (B, n) and courses (B, n) ENU; their_signs (B, n) the ways of
+    turn of each aircraft as the other (None: the shorter ways); rows (flights (m,),
+    observers (m,)) the observers (None: every aircraft of every flight, flight by flight,
+    m = B n) and own_signs (m,) their own ways (None: as in their_signs). Returns A
+    (m, n, 2), b and the barrier values (m, n); the observer's own column is meaningless.
 
-    The coarse search runs in ENU: every aircraft's backup is flown once per flight where
-    the flight shares its course and its ways of turn are the same for both roles, once per
-    pair otherwise."""
+    The coarse search runs in ENU: where a flight shares its course, every aircraft's backup
+    is flown once as the other and once more as an observer only where its own way differs,
+    once per pair otherwise."""
+    flights, n = yaw.shape
+    fb, fi = np.divmod(np.arange(flights * n), n) if rows is None else rows
+    same_signs = own_signs is None
+    if same_signs and their_signs is not None:
+        own_signs = their_signs[fb, fi]
     start = q[..., 0] + 1j * q[..., 1]
-    shared = bool(np.all(courses == courses[:, :1]))
-    course = (courses[:, :1] if shared else courses)[:, :, None]
+    own_start, own_yaw, own_course = start[fb, fi], yaw[fb, fi], courses[fb, fi]
+    angles: list[FloatArray] = []
     signs: tuple[FloatArray, FloatArray] | None = None
-    own_column = their_row = None
-    angles = [_course_turn(yaw, courses, None)[1]]
-    if own_signs is not None and their_signs is not None:
-        own_column, their_row = own_signs[:, :, None], their_signs[:, None, :]
-        signs = (own_signs, np.broadcast_to(their_row, (*yaw.shape, yaw.shape[1])))
-        angles = [_course_turn(yaw, courses, s)[1] for s in (own_signs, their_signs)]
+    if their_signs is not None:
+        assert own_signs is not None  # their ways when not given
+        angles = [_course_turn(own_yaw, own_course, own_signs)[1]]
+        angles.append(_course_turn(yaw, courses, their_signs)[1])
+        signs = (own_signs, their_signs[fb])
     horizon = _course_horizon_s(limits, *angles)
-    if shared and (own_signs is their_signs):
-        # One backup per aircraft serves it as observer and as the other.
+    if bool(np.all(courses == courses[:, :1])):
         coarse = _coarse_times(limits, horizon)
-        path = start[..., None] + _course_shift(yaw, courses[:, :1], coarse, limits, own_signs)
-        gaps = np.abs(path[:, None, :, :] - path[:, :, None, :])
+        path = start[..., None] + _course_shift(yaw, courses[:, :1], coarse, limits, their_signs)
+        own_path = path[fb, fi]
+        if not same_signs:
+            own_path = own_start[:, None] + _course_shift(
+                own_yaw, own_course, coarse, limits, own_signs
+            )
+        gaps = np.abs(path[fb] - own_path[:, None, :])
         closest = coarse[np.argmin(gaps, axis=-1)]
     else:
         closest = _course_coarse_closest(
-            start[:, :, None],
-            yaw[:, :, None],
-            start[:, None, :],
-            yaw[:, None, :],
-            course,
+            own_start[:, None],
+            own_yaw[:, None],
+            start[fb],
+            yaw[fb],
+            own_course[:, None],
             limits,
             horizon,
-            own_column,
-            their_row,
+            None if own_signs is None else own_signs[:, None],
+            None if their_signs is None else their_signs[fb],
         )
-    relative = _in_observer_frames(q[:, None, :, :] - q[:, :, None, :], yaw)
-    phi = np.angle(np.exp(1j * (yaw[:, None, :] - yaw[:, :, None])))
+    relative = _in_observer_frames((q[fb] - q[fb, fi][:, None, :])[None], own_yaw[None])[0]
+    phi = np.angle(np.exp(1j * (yaw[fb] - own_yaw[:, None])))
     return _course_constraints(
-        relative, phi, courses - yaw, config, limits, signs, (closest, horizon)
+        relative, phi, own_course - own_yaw, config, limits, signs, (closest, horizon)
     )
 
 
@@ -1028,10 +1042,16 @@ def course_turn_signs(
     asking = (latched != shorter) & (np.mod(latched * delta, 2.0 * np.pi) > np.pi)
     if n < 2 or not np.any(asking):
         return np.where(asking, shorter, latched)  # alone, the shorter way is safe
-    trial = np.where(asking, shorter, latched)
-    others = ~np.eye(n, dtype=bool)[None]
-    _, _, now = _fleet_course_constraints(q, yaw, courses, config, limits, latched, latched)
-    _, _, then = _fleet_course_constraints(q, yaw, courses, config, limits, trial, latched)
-    least_now = np.min(np.where(others, now, np.inf), axis=-1)
-    least_then = np.min(np.where(others, then, np.inf), axis=-1)
-    return np.where(asking & (least_then >= np.minimum(least_now, 0.0)), shorter, latched)
+    # Only the rows of the aircraft asking, each twice: with its latched way (now) and with
+    # the shorter one (then), against the others' latched ways, in one call.
+    flight, agent = np.nonzero(asking)
+    asked = flight.size
+    rows = (np.concatenate([flight, flight]), np.concatenate([agent, agent]))
+    own = np.concatenate([latched[flight, agent], shorter[flight, agent]])
+    _, _, values = _fleet_course_constraints(q, yaw, courses, config, limits, latched, rows, own)
+    values[np.arange(2 * asked), rows[1]] = np.inf  # not against itself
+    least = np.min(values, axis=-1)
+    switch = least[asked:] >= np.minimum(least[:asked], 0.0)
+    signs_now = latched.copy()
+    signs_now[flight[switch], agent[switch]] = shorter[flight[switch], agent[switch]]
+    return signs_now
