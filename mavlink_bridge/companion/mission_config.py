@@ -7,6 +7,7 @@ here, so every caller flies the same settings (defaults are the dataclasses' own
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 import numpy as np
@@ -20,6 +21,10 @@ from guidance.safety import EntryRates
 from guidance.shape_sequence import AgentShapes
 from mavlink_bridge.companion.link import GuidanceLinkError, LinkConfig
 from mavlink_bridge.companion.profiles import VehicleLimits
+
+logger = logging.getLogger(__name__)
+_COURSE_ON_AIRCRAFT_WARNED: set[str] = set()
+"""Missions already warned that their course barrier flies an aircraft (once per process)."""
 
 
 def mission_limits(mission: Mission) -> VehicleLimits:
@@ -69,6 +74,14 @@ def safety_entry_rates(mission: Mission) -> EntryRates | None:
     (None without an aircraft or without that barrier: the unicycle's instant entry)."""
     if mission.aircraft is None or mission.safety is None:
         return None
+    if mission.safety.barrier == "course" and mission.name not in _COURSE_ON_AIRCRAFT_WARNED:
+        _COURSE_ON_AIRCRAFT_WARNED.add(mission.name)
+        logger.warning(
+            "mission %s: safety.barrier 'course' has no lead states, so on an aircraft it acts "
+            "on the states as measured and does not keep safety.distance_m (on JSBSim it came "
+            "to a fifth of it: docs/safety.md); fly 'turning_circle' on aircraft",
+            mission.name,
+        )
     if mission.safety.barrier != "turning_circle":
         return None
     # Only here: the companion loads no fdm module unless a mission filters on an aircraft

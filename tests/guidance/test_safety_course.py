@@ -3,6 +3,8 @@ its derivative, the feasibility of its halves, encounters, the simulator, the no
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 import math
 from pathlib import Path
 
@@ -26,6 +28,7 @@ from guidance.safety import (
     filter_fleet,
 )
 from guidance.simulator import simulate_batch
+from mavlink_bridge.companion.mission_config import safety_entry_rates
 from tests.guidance.safety_scenes import decide_with_traffic, mission_with
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
@@ -472,3 +475,20 @@ def test_the_node_latches_its_way_of_turn_across_decisions(tmp_path: Path) -> No
     assert seen._course_turns[None] == -1.0 and fresh._course_turns[None] == 1.0
     assert not decisions[0].safety_modified and decisions[1].safety_modified
     assert decisions[0].omega_enu_rad_s != pytest.approx(decisions[1].omega_enu_rad_s)
+
+
+def test_a_course_barrier_on_an_aircraft_is_warned_once_and_the_turning_circles_are_not(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    # j3cub-triangle flies J3Cub: the course barrier has no lead states there.
+    caplog.set_level(logging.WARNING, logger="mavlink_bridge.companion.mission_config")
+    safety = {"distance_m": 30.0, "gamma_per_s": 8.0}
+    turning = load_mission(mission_with(tmp_path, safety))
+    assert safety_entry_rates(turning) is not None
+    course = dataclasses.replace(turning, name=f"course-{tmp_path.name}", safety=COURSE)
+    for _ in range(2):
+        assert safety_entry_rates(course) is None
+    warned = [r.getMessage() for r in caplog.records]
+    assert len(warned) == 1
+    assert course.name in warned[0] and "safety.barrier 'course'" in warned[0]
+    assert "turning_circle" in warned[0]
