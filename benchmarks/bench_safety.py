@@ -21,6 +21,11 @@ at a time (an aircraft that meets a barrier with one already placed is drawn aga
 JSBSim starts also meet the barrier of the lead states (guidance.safety.backup_lead) of
 aircraft wings level at the mission's speed.
 
+A free-scale formation settles at a size that its start sets, and one that settles with two
+aircraft closer than D leaves the filter no command that both keeps D and converges. The
+``room`` columns count only the starts whose flight without the filter ends with every pair
+at least D + COURSE_MARGIN_M apart: the flights below D among them, and their median ratio.
+
 Usage: PYTHONPATH=. python benchmarks/bench_safety.py [--flights 1000] [--chunk 100]
            [--barriers turning_circle course lookahead] [--jsbsim 10] [--jsbsim-filters 30:8 60:2]
 """
@@ -46,7 +51,13 @@ from guidance.gain_cache import designed_gains  # noqa: E402
 from guidance.metrics import closest_approach, convergence_time_s, fit_formation  # noqa: E402
 from guidance.mission import InitialPoses, Mission, formation_law, load_mission  # noqa: E402
 from guidance.node import GuidanceNode, NeighbourReport, NodeConfig, OwnState  # noqa: E402
-from guidance.safety import EntryRates, SafetyConfig, barrier_constraints, lead_geometry  # noqa: E402
+from guidance.safety import (  # noqa: E402
+    COURSE_MARGIN_M,
+    EntryRates,
+    SafetyConfig,
+    barrier_constraints,
+    lead_geometry,
+)
 from guidance.simulator import simulate_batch  # noqa: E402
 from mavlink_bridge.companion.mission_config import safety_entry_rates  # noqa: E402
 
@@ -207,10 +218,11 @@ def feasible_starts(
 
 def fly(
     mission: Mission, starts: np.ndarray, safety: SafetyConfig | None, chunk: int
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """Minimum separation (B,) m and convergence time (B,) s (NaN: none), and wall time."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Minimum separation (B,) m, convergence time (B,) s (NaN: none), the closest pair at
+    the end of each flight (B,) m, and wall time."""
     law = formation_law(mission, designed_gains(mission, CACHE))
-    separation, converged = [], []
+    separation, converged, settled = [], [], []
     t0 = time.perf_counter()
     for first in range(0, starts.shape[0], chunk):
         batch = simulate_batch(
@@ -224,21 +236,22 @@ def fly(
         q = batch.poses[..., :2]
         for f in range(q.shape[0]):
             separation.append(_separation_m(q[f]))
+            settled.append(_separation_m(q[f, -1:]))
             fit = fit_formation(q[f], mission.formation, mission.scale_term is None)
             t = convergence_time_s(batch.times_s, fit.relative_error)
             converged.append(math.nan if t is None else t)
         logger.info("%s: %d/%d flights", mission.name, first + q.shape[0], starts.shape[0])
-    return np.array(separation), np.array(converged), time.perf_counter() - t0
+    return np.array(separation), np.array(converged), np.array(settled), time.perf_counter() - t0
 
 
 def fly_jsbsim(
     mission: Mission, starts: np.ndarray, safety: SafetyConfig | None
-) -> tuple[np.ndarray, np.ndarray, float]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """As :func:`fly`, on JSBSim over MAVLink in memory (positions sampled every 0.1 s)."""
     design = designed_gains(mission, CACHE)
     assert mission.aircraft is not None
     origin = mission.aircraft.origin
-    separation, converged = [], []
+    separation, converged, settled = [], [], []
     t0 = time.perf_counter()
     for f, start in enumerate(starts):
         flown = dataclasses.replace(mission, initial=InitialPoses(start, None), safety=safety)
@@ -251,11 +264,12 @@ def fly_jsbsim(
         network.close()
         q = np.array(positions)
         separation.append(_separation_m(q))
+        settled.append(_separation_m(q[-1:]))
         fit = fit_formation(q, mission.formation, mission.scale_term is None)
         t = convergence_time_s(np.array(times), fit.relative_error)
         converged.append(math.nan if t is None else t)
         logger.info("%s JSBSim: %d/%d flights", mission.name, f + 1, starts.shape[0])
-    return np.array(separation), np.array(converged), time.perf_counter() - t0
+    return np.array(separation), np.array(converged), np.array(settled), time.perf_counter() - t0
 
 
 def _separation_m(positions_m: np.ndarray) -> float:
@@ -266,16 +280,29 @@ def _separation_m(positions_m: np.ndarray) -> float:
 
 
 def _row(
-    name: str, label: str, sep: np.ndarray, conv: np.ndarray, off: np.ndarray, wall: float
+    name: str,
+    label: str,
+    sep: np.ndarray,
+    conv: np.ndarray,
+    off: np.ndarray,
+    wall: float,
+    room: np.ndarray,
 ) -> str:
-    """One table row; ``off`` the convergence times of the same starts without the filter."""
+    """One table row; ``off`` the convergence times of the same starts without the filter,
+    ``room`` which starts settle without it with every pair at least D + COURSE_MARGIN_M
+    apart (the last two columns count those alone)."""
     slow = np.where(np.isfinite(conv), conv, np.inf)
     ratio = np.where(np.isfinite(off), slow / off, np.nan)
+    below = sep < SAFETY.distance_m
+    roomy = (
+        f"{np.sum(below & room)} of {np.sum(room)} | "
+        f"{np.nanmedian(ratio[room]) if np.any(room) else math.nan:.3f}"
+    )
     return (
         f"| {name} | {len(sep)} | {label} | {np.min(sep):.1f} / {np.percentile(sep, 1):.1f} / "
-        f"{np.median(sep):.1f} | {100 * np.mean(sep < SAFETY.distance_m):.1f} % | "
+        f"{np.median(sep):.1f} | {100 * np.mean(below):.1f} % | "
         f"{100 * np.mean(np.isfinite(conv)):.1f} % | {np.median(slow):.1f} | "
-        f"{np.nanmedian(ratio):.3f} | {wall:.0f} |"
+        f"{np.nanmedian(ratio):.3f} | {roomy} | {wall:.0f} |"
     )
 
 
@@ -342,30 +369,32 @@ def main() -> int:
         logging.getLogger("guidance.node").setLevel(logging.NOTSET)
     print(
         "| formation | flights | filter | min sep min / p1 / p50 (m) | < D | converged | "
-        "median conv. (s) | median ratio on/off | wall (s) |"
+        "median conv. (s) | median ratio on/off | < D, room | ratio, room | wall (s) |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name in args.missions:
         mission = load_mission(REPO / "missions" / f"{name}.yaml")
         starts = feasible_starts(
             mission, args.flights, args.spread, np.random.default_rng(12), chosen
         )
-        sep, off, wall = fly(mission, starts, None, args.chunk)
-        print(_row(name, "off", sep, off, off, wall), flush=True)
+        sep, off, settled, wall = fly(mission, starts, None, args.chunk)
+        room = settled >= args.distance_m + COURSE_MARGIN_M
+        print(_row(name, "off", sep, off, off, wall, room), flush=True)
         for label, config in zip(args.barriers, chosen, strict=True):
-            sep, conv, wall = fly(mission, starts, config, args.chunk)
-            print(_row(name, label, sep, conv, off, wall), flush=True)
+            sep, conv, _, wall = fly(mission, starts, config, args.chunk)
+            print(_row(name, label, sep, conv, off, wall, room), flush=True)
         if args.jsbsim > 0:
             # Starts feasible for the aircraft's backup as it can enter it (lead states).
             entry = safety_entry_rates(dataclasses.replace(mission, safety=chosen[0]))
             starts = feasible_starts(
                 mission, args.jsbsim, args.spread, np.random.default_rng(12), chosen, entry
             )
-            sep, off, wall = fly_jsbsim(mission, starts, None)
-            print(_row(name, "JSBSim off", sep, off, off, wall), flush=True)
+            sep, off, settled, wall = fly_jsbsim(mission, starts, None)
+            room = settled >= args.distance_m + COURSE_MARGIN_M
+            print(_row(name, "JSBSim off", sep, off, off, wall, room), flush=True)
             for label, config in jsbsim_filters:
-                sep, conv, wall = fly_jsbsim(mission, starts, config)
-                print(_row(name, f"JSBSim {label}", sep, conv, off, wall), flush=True)
+                sep, conv, _, wall = fly_jsbsim(mission, starts, config)
+                print(_row(name, f"JSBSim {label}", sep, conv, off, wall, room), flush=True)
     return 0
 
 
