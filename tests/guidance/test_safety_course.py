@@ -287,6 +287,48 @@ def test_the_latch_starts_on_the_shorter_way_and_follows_it_across_the_course() 
     assert _latch(poses, [1.0, 1.0])[0] == -1.0
 
 
+def _least_barrier(
+    poses: np.ndarray, i: int, course: float, own: float, theirs: np.ndarray
+) -> float:
+    """The least barrier of aircraft i of poses (n, 3) against the others, one pair at a
+    time, its backup turning the way ``own`` and the others' the ways ``theirs`` (n,)."""
+    return min(
+        _barrier(poses[[i, j]], course, np.array([own, theirs[j]]))[2]
+        for j in range(len(poses))
+        if j != i
+    )
+
+
+def test_the_fleet_latch_follows_its_rule_pair_by_pair_in_every_flight() -> None:
+    # Several flights at once, crowded so that ways are kept and changed: each aircraft that
+    # asks for the shorter way gets it exactly when the rule holds, by the pairs' barriers
+    # one at a time (the latch computes only the rows of the aircraft asking, for all flights).
+    rng = np.random.default_rng(8)
+    flights, n = 4, 6
+    q = rng.uniform(-120.0, 120.0, (flights, n, 2))
+    yaw = rng.uniform(-np.pi, np.pi, (flights, n))
+    courses = np.repeat(rng.uniform(-np.pi, np.pi, (flights, 1)), n, axis=1)
+    signs = rng.choice([-1.0, 0.0, 1.0], (flights, n))
+    result = course_turn_signs(q, yaw, courses, signs, COURSE, LIMITS)
+    outcomes = {"kept": 0, "changed": 0}
+    for f in range(flights):
+        delta = np.angle(np.exp(1j * (courses[f] - yaw[f])))
+        shorter = np.where(delta >= 0.0, 1.0, -1.0)
+        long_way = np.mod(signs[f] * delta, 2.0 * np.pi) > COURSE_LONGEST_TURN_RAD
+        latched = np.where((signs[f] == 0.0) | long_way, shorter, signs[f])
+        poses = np.column_stack([q[f], yaw[f]])
+        for i in range(n):
+            if latched[i] == shorter[i]:
+                assert result[f, i] == shorter[i]
+                continue
+            now = _least_barrier(poses, i, courses[f, 0], latched[i], latched)
+            then = _least_barrier(poses, i, courses[f, 0], shorter[i], latched)
+            changed = then >= min(now, 0.0)
+            assert result[f, i] == (shorter[i] if changed else latched[i])
+            outcomes["changed" if changed else "kept"] += 1
+    assert outcomes["kept"] >= 2 and outcomes["changed"] >= 2, outcomes
+
+
 @pytest.mark.parametrize("latched", [False, True])
 def test_fleet_filter_equals_the_on_board_filter(latched: bool) -> None:
     rng = np.random.default_rng(3)
