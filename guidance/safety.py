@@ -748,7 +748,12 @@ def _least_norm_point(g: FloatArray, c: FloatArray) -> tuple[FloatArray, BoolArr
 
 
 def _safest(
-    x0: FloatArray, a: FloatArray, b: FloatArray, scale: FloatArray, limits: DubinsLimits
+    x0: FloatArray,
+    a: FloatArray,
+    b: FloatArray,
+    scale: FloatArray,
+    limits: DubinsLimits,
+    backup: FloatArray | None = None,
 ) -> FloatArray:
     """The command of a grid on the Dubins box of least violation of the constraints (m/s).
 
@@ -759,29 +764,50 @@ def _safest(
     tried first, jumped between corners of the box as the worst constraint changed, and a
     pair that chattered between turns closed to 5 m on JSBSim). Ties: a right turn, then
     the nominal command.
+
+    With the barrier's ``backup`` commands (N, 2) the candidates are the grid and the backup,
+    and only those that do no worse than the backup on any broken constraint (a x <=
+    max(b, a backup)): the backup keeps such a pair's barrier where it is once both fly it,
+    while the least violation alone let pairs that the formation pressed together slip far
+    below it (a grid start held infeasible for 2,572 steps closed to 26.5 m of D = 30 m).
     """
     v = np.linspace(limits.v_min_m_s, limits.v_max_m_s, FALLBACK_GRID[0])
     w = np.linspace(-limits.omega_max_rad_s, limits.omega_max_rad_s, FALLBACK_GRID[1])
     grid = np.stack(np.meshgrid(v, w, indexing="ij"), axis=-1).reshape(-1, 2)  # (P, 2)
+    candidates = np.broadcast_to(grid, (x0.shape[0], *grid.shape))
+    if backup is not None:
+        candidates = np.concatenate([candidates, backup[:, None, :]], axis=1)  # (N, P + 1, 2)
+    reach = np.einsum("npc,nkc->npk", candidates, a)  # a x of every candidate (N, P, K)
     norm = np.hypot(a[..., 0] * scale[0], a[..., 1] * scale[1])
     with np.errstate(divide="ignore", invalid="ignore"):
-        excess = (
-            grid[None, :, None, 0] * a[:, None, :, 0] + grid[None, :, None, 1] * a[:, None, :, 1]
-            - b[:, None, :]
-        ) / norm[:, None, :]  # fmt: skip
+        excess = (reach - b[:, None, :]) / norm[:, None, :]
     excess = np.where(np.isfinite(excess), np.maximum(excess, 0.0), 0.0)
     violation = np.sum(excess**2, axis=2)  # (N, P)
-    z = (grid[None, :, :] - x0[:, None, :]) / scale
-    right_turn = -grid[None, :, 1] / limits.omega_max_rad_s
+    z = (candidates - x0[:, None, :]) / scale
+    right_turn = -candidates[..., 1] / limits.omega_max_rad_s
     score = -violation + 1e-9 * right_turn - 1e-11 * (z[..., 0] ** 2 + z[..., 1] ** 2)
-    return np.asarray(grid[np.argmax(score, axis=1)])
+    if backup is not None:
+        held = np.maximum(b, reach[:, -1, :])  # the backup's own a x where it breaks b
+        worse = np.any(
+            reach > held[:, None, :] + FEASIBILITY_TOLERANCE * (1.0 + np.abs(held[:, None, :])),
+            axis=2,
+        )
+        worse[:, -1] = False
+        score = np.where(worse, -np.inf, score)
+    best = np.argmax(score, axis=1)
+    return np.asarray(candidates[np.arange(x0.shape[0]), best])
 
 
 def solve_filter(
-    nominal: ArrayLike, a: ArrayLike, b: ArrayLike, limits: DubinsLimits
+    nominal: ArrayLike,
+    a: ArrayLike,
+    b: ArrayLike,
+    limits: DubinsLimits,
+    backup: ArrayLike | None = None,
 ) -> tuple[FloatArray, BoolArray, BoolArray]:
     """The filtered commands of N UAVs: nominal (N, 2) [v, omega], constraints a (N, K, 2),
-    b (N, K) (padding rows: a = 0, b = +inf).
+    b (N, K) (padding rows: a = 0, b = +inf); ``backup`` (N, 2) the barrier's backup command
+    of each, flown where its QP is infeasible (None: the least violation, :func:`_safest`).
 
     Returns the commands (N, 2), whether each was modified (N,) and whether its QP was
     feasible (N,). A command that meets every constraint is returned unchanged, bit for bit.
@@ -841,11 +867,43 @@ def solve_filter(
     solved = np.clip(x + z * scale, low, high)
     if not np.all(ok):
         bad = ~ok
-        solved[bad] = _safest(x[bad], ar[bad], br[bad], scale, limits)
+        fallback = None
+        if backup is not None:
+            fallback = np.clip(
+                np.broadcast_to(np.asarray(backup, float), x0.shape)[rows], low, high
+            )
+            fallback = fallback[bad]
+        solved[bad] = _safest(x[bad], ar[bad], br[bad], scale, limits, fallback)
     out[rows] = solved
     modified[rows] = True
     feasible[rows] = ok
     return out, modified, feasible
+
+
+def _backup_commands(
+    config: SafetyConfig,
+    limits: DubinsLimits,
+    shape: tuple[int, ...],
+    heading_rad: FloatArray | None = None,
+    course_rad: FloatArray | None = None,
+    turn_signs: FloatArray | None = None,
+) -> FloatArray | None:
+    """The barrier's backup commands [v_min, omega] (*shape, 2), flown where a QP is
+    infeasible: the turning circles' right turn at omega_max, the course barrier's turn onto
+    p (:func:`course_backup`'s rate at the headings and courses given, the ways latched or
+    the shorter ones), None for the look-ahead (it has no backup). Flown by one UAV, it keeps
+    its half of every pair's dH/dt >= -gamma H at the backup's own value, so a pair whose
+    other UAV meets its half has dH/dt >= -gamma H / 2 and one where both fly it keeps H."""
+    if config.barrier == "lookahead":
+        return None
+    omega = np.full(shape, -limits.omega_max_rad_s)
+    if config.barrier == "course":
+        assert heading_rad is not None and course_rad is not None
+        sign, angle = _course_turn(heading_rad, course_rad, turn_signs)
+        omega = np.broadcast_to(
+            sign * np.minimum(limits.omega_max_rad_s, _capture_gain(limits) * angle), shape
+        )
+    return np.stack([np.full(shape, limits.v_min_m_s), omega], axis=-1)
 
 
 def filter_command(
@@ -872,8 +930,11 @@ def filter_command(
         check_shape("turn_signs", theirs.shape, (r.shape[0],))
         signs = (np.asarray(float(turn_signs[0])), theirs)
     a, b, barrier = barrier_constraints(r, w, config, limits, course, signs)
+    backup = _backup_commands(
+        config, limits, (1,), np.zeros(1), course, None if signs is None else signs[0]
+    )
     x, modified, feasible = solve_filter(
-        np.array([[nominal_speed_m_s, nominal_omega_enu_rad_s]]), a[None], b[None], limits
+        np.array([[nominal_speed_m_s, nominal_omega_enu_rad_s]]), a[None], b[None], limits, backup
     )
     return FilteredCommand(
         speed_m_s=float(x[0, 0]),
@@ -922,16 +983,22 @@ def filter_fleet(
             check_shape("turn_signs", signs.shape, (flights, n))
         a, b, _ = _fleet_course_constraints(q, yaw, courses, config, limits, signs)
         a, b = a.reshape(flights, n, n, 2), b.reshape(flights, n, n)
+        backup = _backup_commands(config, limits, (flights, n), yaw, courses, signs)
     else:
         relative = _in_observer_frames(q[:, None, :, :] - q[:, :, None, :], yaw)
         ground = speed[..., None] * np.stack([np.cos(yaw), np.sin(yaw)], -1)
         velocity = _in_observer_frames(np.broadcast_to(ground[:, None], relative.shape), yaw)
         a, b, _ = barrier_constraints(relative, velocity, config, limits)
+        backup = _backup_commands(config, limits, (flights, n))
     eye = np.eye(n, dtype=bool)[None]
     a = np.where(eye[..., None], 0.0, a)
     b = np.where(eye, np.inf, b)
     x, _, feasible = solve_filter(
-        x0.reshape(-1, 2), a.reshape(flights * n, n, 2), b.reshape(flights * n, n), limits
+        x0.reshape(-1, 2),
+        a.reshape(flights * n, n, 2),
+        b.reshape(flights * n, n),
+        limits,
+        None if backup is None else backup.reshape(-1, 2),
     )
     return x.reshape(flights, n, 2), ~feasible.reshape(flights, n)
 

@@ -32,6 +32,7 @@ from guidance.safety import (
     filter_command,
     filter_fleet,
     lead_geometry,
+    solve_filter,
     turn_radius_m,
 )
 from guidance.simulator import simulate_batch
@@ -309,6 +310,59 @@ def test_two_unicycles_keep_the_safety_distance(encounter: str) -> None:
         gaps[on] = gap
     assert gaps[False] < CONFIG.distance_m
     assert gaps[True] >= CONFIG.distance_m
+
+
+def test_an_infeasible_filter_does_no_worse_than_the_backup_on_any_broken_constraint() -> None:
+    # Two constraints that no command meets: the least violation alone is the middle of the
+    # box's right edge, which breaks the first row by more than the backup (v_min, right
+    # turn) does; with the backup it may not, and it is the backup itself here.
+    a = np.array([[[1.0, 0.0], [-1.0, 0.0]]])
+    b = np.array([[20.0, -39.0]])  # v <= 20 and v >= 39: neither within [24, 38]
+    backup = np.array([[24.0, -0.15]])
+    alone, _, feasible = solve_filter(np.array([[30.0, 0.0]]), a, b, LIMITS)
+    held, _, _ = solve_filter(np.array([[30.0, 0.0]]), a, b, LIMITS, backup)
+    assert not feasible[0]
+    reach_alone, reach_backup, reach_held = (a[0] @ x for x in (alone[0], backup[0], held[0]))
+    assert np.any(reach_alone > np.maximum(b[0], reach_backup))
+    assert np.all(reach_held <= np.maximum(b[0], reach_backup) + 1e-9)
+    assert held[0].tolist() == backup[0].tolist()
+
+
+def test_a_grid_start_pressed_together_by_its_formation_keeps_the_safety_distance(
+    tmp_path: Path,
+) -> None:
+    # Start 212 of bench_safety's j3cub-grid draw (feasible: every pair's barrier >= 0): its
+    # formation settles, unfiltered, with its closest pair 43.8 m apart, inside the turning
+    # circles' 46 m at equal headings, so the filter is infeasible for long stretches. With
+    # the least violation as the fallback it closed to 26.5 m; the backup's rule holds D.
+    mission = load_mission(MISSIONS / "j3cub-grid.yaml")
+    law = formation_law(mission, designed_gains(mission, tmp_path))
+    x0 = np.array(
+        [
+            [-204.18954880718331, 34.478570213303215, 0.5854296543974282],
+            [69.97441765363607, 48.247615408516594, 1.4137121939368873],
+            [-153.75985749126698, -149.93912388251366, 0.2928374587852667],
+            [-108.88853258879078, 114.18483756526518, 1.5764154077704564],
+            [33.34497433215131, -117.31376896768663, -0.06627605144014881],
+            [-206.09084584657893, -110.69231026520887, -0.292900455487358],
+            [259.5531112408851, -33.71601032411354, 0.8793353958364465],
+            [-187.99058956470327, -259.047517889639, -0.24722655690409434],
+            [226.74233444446645, -141.96470706325752, -0.30874144388574853],
+        ]
+    )
+    for i in range(9):
+        for j in range(9):
+            if i != j:
+                c, s = np.cos(x0[i, 2]), np.sin(x0[i, 2])
+                rel = np.array([[c, s], [-s, c]]) @ (x0[j, :2] - x0[i, :2])
+                phi = x0[j, 2] - x0[i, 2]
+                heading = np.array([[np.cos(phi), np.sin(phi)]])
+                assert barrier_constraints(rel[None], heading, TURNING, LIMITS)[2][0] >= 0
+    on = simulate_batch(law, mission.plan, x0[None], mission.duration_s, 0.1, safety=TURNING)
+    q = on.poses[0, :, :, :2]
+    gaps = np.linalg.norm(q[:, :, None] - q[:, None], axis=-1) + np.eye(9) * 1e9
+    assert on.safety_infeasible_steps is not None and on.safety_infeasible_steps[0] > 100
+    assert np.min(gaps) >= TURNING.distance_m
 
 
 @pytest.mark.parametrize("config", [CONFIG, TURNING], ids=["lookahead", "turning_circle"])
