@@ -111,8 +111,13 @@ included) and keeping the feasible one of least cost. No solver, no scipy: the n
 companion computer runs it with numpy alone. When no command meets every constraint, the
 filter returns the *safest* one: on a grid of the Dubins box, the command of least violation
 (the sum of the squared scaled distances beyond each constraint), ties broken towards a
-right turn (the rules of the air) and then towards the nominal command. It is reported as
-infeasible (the node logs it with agent and time), never NaN.
+right turn (the rules of the air) and then towards the nominal command. With the turning
+circles and the course barrier the candidates are the grid and the barrier's backup, and
+only those that do no worse than the backup on any broken constraint: each UAV's half is
+built so that its backup meets it at the backup's own value, so a pair whose two UAVs are
+both in this fallback keeps its barrier where it is (in continuous time), and one whose
+other UAV meets its half has dH/dt >= -gamma H / 2. It is reported as infeasible (the node
+logs it with agent and time), never NaN.
 
 Not guaranteed by either barrier: discrete decisions and report latency (the node decides at
 its rate and predicts the other's position along its reported velocity; a margin in D covers
@@ -807,7 +812,8 @@ def solve_filter(
 ) -> tuple[FloatArray, BoolArray, BoolArray]:
     """The filtered commands of N UAVs: nominal (N, 2) [v, omega], constraints a (N, K, 2),
     b (N, K) (padding rows: a = 0, b = +inf); ``backup`` (N, 2) the barrier's backup command
-    of each, flown where its QP is infeasible (None: the least violation, :func:`_safest`).
+    of each (None: the look-ahead has none): where a QP is infeasible, the fallback does no
+    worse than it on any broken constraint (:func:`_safest`).
 
     Returns the commands (N, 2), whether each was modified (N,) and whether its QP was
     feasible (N,). A command that meets every constraint is returned unchanged, bit for bit.
