@@ -21,10 +21,11 @@ machine wall time follows the load; ``cpu % bound`` is the in-memory share of th
 this process's CPU time instead (set-up included, so it errs low), which the load moves
 much less.
 ``--adsb-radius-m`` (default: the endpoint's default) limits the traffic each aircraft
-reports, as ArduPilot's ADSB_LIST_RADIUS does; the ``adsb`` column says which.
+reports, as ArduPilot's ADSB_LIST_RADIUS does; ``--adsb-rate-hz`` (default: the endpoint's,
+ArduPilot's 1 Hz) sets how often each target is reported; the title line says which.
 
 Usage: PYTHONPATH=. python benchmarks/bench_closed_loop.py [--sim-seconds 20]
-       [--counts 6 20 50 100] [--udp-counts 6] [--adsb-radius-m R]
+       [--counts 6 20 50 100] [--udp-counts 6] [--adsb-radius-m R] [--adsb-rate-hz F]
 """
 
 from __future__ import annotations
@@ -100,7 +101,13 @@ def bound_factor(mission: Mission, sim_s: float) -> tuple[float, float]:
 
 
 def run_factor(
-    mission_path: Path, mission: Mission, sim_s: float, network: str, clock: str, out: Path
+    mission_path: Path,
+    mission: Mission,
+    sim_s: float,
+    network: str,
+    clock: str,
+    out: Path,
+    adsb_rate_hz: float | None,
 ) -> tuple[float, float, float]:
     """Simulated s per wall s of one `formation run` flight of ``sim_s`` (no early stop),
     the wall time spent before the flight started, s, and simulated s per CPU s of this
@@ -114,7 +121,7 @@ def run_factor(
         speedup=10.0,
         margin_s=20.0,
         duration_s=sim_s,
-        adsb_rate_hz=AdsbConfig().rate_hz,
+        adsb_rate_hz=adsb_rate_hz,
         cache_dir=cache,
         wall_timeout_s=1200.0,
         stop_at_convergence=False,
@@ -141,12 +148,15 @@ def main() -> None:
     parser.add_argument("--counts", type=int, nargs="+", default=[6, 20, 50, 100])
     parser.add_argument("--udp-counts", type=int, nargs="*", default=[6])
     parser.add_argument("--adsb-radius-m", type=float, default=None)
+    parser.add_argument("--adsb-rate-hz", type=float, default=None)
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     rng = np.random.default_rng(1)
     radius = "default" if args.adsb_radius_m is None else f"{args.adsb_radius_m:g} m"
+    rate = AdsbConfig().rate_hz if args.adsb_rate_hz is None else args.adsb_rate_hz
     print(
-        f"formation run real-time factor, {args.sim_seconds:g} s simulated, ADS-B radius {radius}"
+        f"formation run real-time factor, {args.sim_seconds:g} s simulated, ADS-B radius "
+        f"{radius}, {rate:g} Hz per target"
     )
     print(
         f"{'n':>4} {'bound':>8} {'memory':>8} {'% bound':>8} {'lockstep':>9} {'% bound':>8} "
@@ -159,15 +169,15 @@ def main() -> None:
             mission = load_mission(path)
             bound, bound_cpu = bound_factor(mission, args.sim_seconds)
             memory, setup_s, memory_cpu = run_factor(
-                path, mission, args.sim_seconds, "memory", "lockstep", directory
+                path, mission, args.sim_seconds, "memory", "lockstep", directory, args.adsb_rate_hz
             )
             lockstep = free = math.nan
             if n in args.udp_counts:
                 lockstep, _, _ = run_factor(
-                    path, mission, args.sim_seconds, "udp", "lockstep", directory
+                    path, mission, args.sim_seconds, "udp", "lockstep", directory, args.adsb_rate_hz
                 )
                 free, _, _ = run_factor(
-                    path, mission, args.sim_seconds, "udp", "realtime", directory
+                    path, mission, args.sim_seconds, "udp", "realtime", directory, args.adsb_rate_hz
                 )
             print(
                 f"{n:>4} {bound:>7.1f}x {memory:>7.1f}x {100 * memory / bound:>7.0f}% "

@@ -32,14 +32,17 @@ MEMORY_EPOCH_S = 1_893_456_000.0
 fixed, so that two runs write the same bytes; the logs' stamps are still Unix time."""
 
 
-def adsb_config(links: LinksConfig | None) -> AdsbConfig:
-    """The ADS-B settings of a mission's ``links`` section, defaults where it says nothing."""
+def adsb_config(links: LinksConfig | None, rate_hz: float | None = None) -> AdsbConfig:
+    """The ADS-B settings of a mission's ``links`` section, defaults where it says nothing;
+    ``rate_hz`` (``formation run --adsb-rate-hz``) overrides the section's rate."""
     defaults = AdsbConfig()
     if links is None:
-        return defaults
+        return defaults if rate_hz is None else AdsbConfig(rate_hz=rate_hz)
+    if rate_hz is None:
+        rate_hz = defaults.rate_hz if links.adsb_rate_hz is None else links.adsb_rate_hz
     return AdsbConfig(
         radius_m=defaults.radius_m if links.adsb_radius_m is None else links.adsb_radius_m,
-        rate_hz=defaults.rate_hz if links.adsb_rate_hz is None else links.adsb_rate_hz,
+        rate_hz=rate_hz,
         position_noise_m=(
             defaults.position_noise_m if links.adsb_noise_m is None else links.adsb_noise_m
         ),
@@ -57,6 +60,7 @@ def memory_network(
     node_settings: dict[str, Any] | None = None,
     unix_time_at_start_s: float = MEMORY_EPOCH_S,
     stage_designs: tuple[GainDesign, ...] | None = None,
+    adsb_rate_hz: float | None = None,
 ) -> MemoryNetwork:
     """The mission's fleet, endpoints and guidance links on one in-memory network.
 
@@ -67,6 +71,7 @@ def memory_network(
     ``link_settings`` and ``node_settings`` are LinkConfig and NodeConfig fields for every
     agent (e.g. ``{"profile": "velocity"}``). The mission's ``links.faults`` are injected.
     ``stage_designs``: the gains of every stage of the mission's shape_sequence.
+    ``adsb_rate_hz`` overrides the mission's ADS-B report rate.
     """
     fleet_rng, adsb_rng = np.random.default_rng(seed).spawn(2)
     links = mission.links
@@ -76,7 +81,7 @@ def memory_network(
     profile = (link_settings or {}).get("profile", "ardupilot")
     sitl = SitlConfig(
         step_s=FLEET_STEP_S,
-        adsb=adsb_config(links),
+        adsb=adsb_config(links, adsb_rate_hz),
         autopilot="px4" if profile == "px4" else "ardupilot",
     )
     endpoints = build_endpoints(fleet, sitl, unix_time_at_start_s, None, adsb_rng)

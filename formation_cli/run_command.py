@@ -47,6 +47,7 @@ from formation_cli.run_orchestration import (
 from guidance.gain_cache import designed_gains, stage_designs
 from guidance.gain_file import save_design
 from guidance.mission import Mission, load_mission
+from mavlink_bridge.autopilot.adsb import AdsbConfig
 from mavlink_bridge.logs.flight_log import FlightLogError, decode_flight_log
 from mavlink_bridge.wire.tlog import TlogFormatError
 
@@ -105,7 +106,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--margin-s", type=float, default=20.0, help="simulated s after convergence"
     )
     parser.add_argument("--duration-s", type=float, default=None, help="default: the mission's")
-    parser.add_argument("--adsb-rate-hz", type=float, default=5.0)
+    parser.add_argument(
+        "--adsb-rate-hz",
+        type=float,
+        default=None,
+        help="ADSB_VEHICLE reports per second per other aircraft (default: the mission's "
+        f"links.adsb_rate_hz, else {AdsbConfig().rate_hz:g}, ArduPilot's)",
+    )
     parser.add_argument("--runs-dir", type=Path, default=Path("runs"))
     parser.add_argument("--cache-dir", type=Path, default=Path(".formation-cache/gains"))
     parser.add_argument("--wall-timeout-s", type=float, default=600.0)

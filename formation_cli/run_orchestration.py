@@ -136,8 +136,9 @@ class RunSettings:
     """Simulated time flown after convergence before stopping, s."""
     duration_s: float
     """Simulated time after which the run stops, converged or not, s."""
-    adsb_rate_hz: float
-    """ADS-B traffic report rate of the SITL, Hz."""
+    adsb_rate_hz: float | None
+    """ADS-B traffic report rate of the SITL, Hz; None: the mission's links.adsb_rate_hz,
+    else the endpoint's default (ArduPilot's 1 Hz). Over UDP and in memory alike."""
     cache_dir: Path
     """Designed-gain cache the guides read, absolute."""
     wall_timeout_s: float
@@ -256,7 +257,7 @@ def sitl_argv(
     base_port: int,
     speedup: float,
     tlog_dir: Path,
-    adsb_rate_hz: float,
+    adsb_rate_hz: float | None,
     duration_s: float,
     gcs: str | None = None,
     clock: str = "realtime",
@@ -266,7 +267,8 @@ def sitl_argv(
 ) -> list[str]:
     """Command line of the SITL fleet: ``formation sitl`` in a child process; ``autopilot``
     is the endpoints' personality (px4 for the px4 profile); ``extra``: more flags (the
-    seed, the fault flags)."""
+    seed, the fault flags). ``adsb_rate_hz`` None leaves the rate to the SITL (the
+    mission's links.adsb_rate_hz, else its default)."""
     flags = [
         "--clock",
         clock,
@@ -281,8 +283,7 @@ def sitl_argv(
         f"{speedup:g}",
         "--tlog-dir",
         str(tlog_dir),
-        "--adsb-rate-hz",
-        f"{adsb_rate_hz:g}",
+        *(["--adsb-rate-hz", f"{adsb_rate_hz:g}"] if adsb_rate_hz is not None else []),
         "--duration-s",
         f"{duration_s:g}",
         *(["--gcs", gcs] if gcs is not None else []),
@@ -978,6 +979,7 @@ def fly_in_memory(
         tlog_dir=out / "tlogs",
         link_settings={"profile": settings.profile, "neighbours": settings.neighbours},
         stage_designs=stage_designs,
+        adsb_rate_hz=settings.adsb_rate_hz,
     )
     commands = [CommandLog(out / f"commands-agent{i}.csv") for i in range(mission.agent_count)]
 

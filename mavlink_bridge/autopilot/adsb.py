@@ -47,8 +47,10 @@ class AdsbConfig:
     """Whether to report traffic at all."""
     radius_m: float = 3000.0
     """Initial ADSB_LIST_RADIUS: horizontal range of reported traffic, m."""
-    rate_hz: float = 5.0
-    """Initial ADSB_RATE_HZ: reports per second per target (1 reproduces ArduPilot)."""
+    rate_hz: float = 1.0
+    """Initial ADSB_RATE_HZ: reports per second per target. The default is ArduPilot's: it
+    sends each target at most about once a second (../shared/reference: the node predicts
+    each neighbour between reports)."""
     position_noise_m: float = 0.0
     """Standard deviation of the horizontal position noise of each report, m (per axis)."""
     altitude_noise_m: float = 0.0

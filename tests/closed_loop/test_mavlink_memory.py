@@ -19,6 +19,7 @@ from formation_cli.main import main
 from guidance.gain_cache import designed_gains
 from guidance.metrics import fit_formation
 from guidance.mission import LinkFault, LinksConfig, Mission, load_mission
+from mavlink_bridge.autopilot.fleet_vehicle import FLEET_STEP_S
 from mavlink_bridge.companion.link import LinkPhase
 from mavlink_bridge.wire.tlog import read_tlog
 from tests.conftest import MISSIONS_DIR
@@ -122,6 +123,46 @@ def test_every_packet_the_faults_drop_is_missing_from_the_receivers_log(tmp_path
     sent = packets(tmp_path / "guide-agent1.tlog", 2, 191)
     received = packets(tmp_path / "sysid2.tlog", 2, 191)
     assert sent - received == up1.dropped + network.in_flight("endpoint", 1)
+
+
+def adsb_reports(path: Path) -> dict[int, list[float]]:
+    """The tlog stamp (simulated time in memory), s, of each ADSB_VEHICLE the guide
+    received, by ICAO address."""
+    parser = mavlink.MAVLink(None)
+    out: dict[int, list[float]] = {}
+    for record in read_tlog(path):
+        message = parser.decode(bytearray(record[1]))
+        if message.get_type() == "ADSB_VEHICLE":
+            out.setdefault(int(message.ICAO_address), []).append(record[0] / 1e6)
+    return out
+
+
+@pytest.mark.parametrize(
+    ("links", "rate_hz", "expected_hz"),
+    [
+        (None, None, 1.0),  # the endpoint's default: ArduPilot's, about once a second
+        (LinksConfig(adsb_rate_hz=4.0), None, 4.0),  # the mission's links section
+        (LinksConfig(adsb_rate_hz=4.0), 2.0, 2.0),  # formation run --adsb-rate-hz
+    ],
+)
+def test_each_guide_hears_each_other_aircraft_at_the_chosen_adsb_rate(
+    tmp_path: Path, links: LinksConfig | None, rate_hz: float | None, expected_hz: float
+) -> None:
+    mission = dataclasses.replace(load_mission(MISSION), links=links)
+    network = memory_network(
+        mission, designed_gains(mission, CACHE), tlog_dir=tmp_path, adsb_rate_hz=rate_hz
+    )
+    network.run(10.0)
+    reports = adsb_reports(tmp_path / "guide-agent0.tlog")
+    assert len(reports) == 5  # every other aircraft of the six, never itself
+    for times_s in reports.values():
+        gaps_s = [b - a for a, b in zip(times_s, times_s[1:], strict=False)]
+        assert len(gaps_s) >= 10.0 * expected_hz - 2
+        # Each report lands on an endpoint tick: within a tick of the interval, and the
+        # cycle is kept, so on average at the rate itself.
+        assert all(abs(g - 1.0 / expected_hz) <= FLEET_STEP_S + 1e-5 for g in gaps_s)
+        mean_s = (times_s[-1] - times_s[0]) / len(gaps_s)
+        assert mean_s == pytest.approx(1.0 / expected_hz, abs=FLEET_STEP_S / len(gaps_s))
 
 
 @pytest.mark.slow

@@ -315,7 +315,7 @@ def test_parameter_protocol() -> None:
     assert param_set(b"AIRSPEED_MIN", 29) == 12  # would exceed AIRSPEED_MAX
     assert param_set(b"AIRSPEED_MIN", math.nan) == 12
     assert param_set(b"SYSID_THISMAV", 9) == 1  # read-only
-    assert param_set(b"ADSB_RATE_HZ", 1.0) == 1.0
+    assert param_set(b"ADSB_RATE_HZ", 2.0) == 2.0
     assert h.send(h.gcs.param_set_encode(1, 1, b"NO_SUCH", 1, 9)) == []
     assert h.endpoints[0].counters.params_refused == 5
     h.set_mode(PlaneMode.GUIDED)
