@@ -8,6 +8,7 @@ simulated clock. Nothing depends on the machine: the same inputs give the same b
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from pathlib import Path
 
 import pytest
@@ -156,7 +157,7 @@ def test_each_guide_hears_each_other_aircraft_at_the_chosen_adsb_rate(
     reports = adsb_reports(tmp_path / "guide-agent0.tlog")
     assert len(reports) == 5  # every other aircraft of the six, never itself
     for times_s in reports.values():
-        gaps_s = [b - a for a, b in zip(times_s, times_s[1:], strict=False)]
+        gaps_s = [b - a for a, b in itertools.pairwise(times_s)]
         assert len(gaps_s) >= 10.0 * expected_hz - 2
         # Each report lands on an endpoint tick: within a tick of the interval, and the
         # cycle is kept, so on average at the rate itself.
