@@ -347,11 +347,12 @@ def test_adsb_reports_neighbours_in_range_at_the_per_target_rate() -> None:
     # aircraft 2 and 3 are 400 m and 800 m away, aircraft 4 at 1200 m is out of range
     assert sorted(by_icao) == [0xF00002, 0xF00003]
     for icao, items in by_icao.items():
-        assert len(items) == pytest.approx(50, abs=1), icao
+        assert len(items) == pytest.approx(10, abs=1), icao  # 10 s at 1 Hz, ArduPilot's rate
     r = by_icao[0xF00002][-1]
     s = h.states()[1]
     assert r.emitter_type == 14
-    assert r.lat == pytest.approx(math.degrees(s.latitude_rad) * 1e7, abs=400)  # <= 0.2 s (4 m) old
+    # at most one report interval (1 s) and a tick old, at 20 m/s: 20.7 m, 1e-7 deg = 1.11 cm
+    assert r.lat == pytest.approx(math.degrees(s.latitude_rad) * 1e7, abs=1900)
     assert r.altitude == pytest.approx(700_000, abs=1)
     assert r.hor_velocity == 2000 and r.heading == 0
     assert r.callsign == "UAV002"
@@ -361,7 +362,7 @@ def test_adsb_reports_neighbours_in_range_at_the_per_target_rate() -> None:
 def test_adsb_position_noise_comes_from_the_generator() -> None:
     from mavlink_bridge.autopilot.adsb import AdsbConfig
 
-    adsb = AdsbConfig(position_noise_m=5.0)
+    adsb = AdsbConfig(position_noise_m=5.0, rate_hz=5.0)  # 100 reports in 20 s
     h = make_harness(n=2, adsb=adsb, rng=np.random.default_rng(7))
     h.run_for(20.0)
     reports = h.messages("ADSB_VEHICLE", index=0)

@@ -399,7 +399,7 @@ def test_adsb_reports_every_other_aircraft_where_it_is(sitl: FormationSitl) -> N
     listener.messages.clear()
     start_s = listener.now_s
     deadline = time.monotonic() + 60
-    while listener.now_s < start_s + 4.0 and time.monotonic() < deadline:
+    while listener.now_s < start_s + 10.0 and time.monotonic() < deadline:
         listener.pump(0.005)
         while witness.pump(0.0) is not None:
             pass
@@ -409,8 +409,8 @@ def test_adsb_reports_every_other_aircraft_where_it_is(sitl: FormationSitl) -> N
     assert sorted(by_icao) == [ICAO_ADDRESS_BASE + s for s in (1, 2, 3, 4, 5)]
     elapsed_s = listener.now_s - start_s
     for icao, seen in by_icao.items():
-        # 5 Hz per target, counted over simulated time
-        assert len(seen) / elapsed_s == pytest.approx(5.0, rel=0.2), hex(icao)
+        # 1 Hz per target (the default: ArduPilot's), counted over simulated time
+        assert len(seen) / elapsed_s == pytest.approx(1.0, rel=0.15), hex(icao)
         last = seen[-1]
         assert last.emitter_type == mavutil.mavlink.ADSB_EMITTER_TYPE_UAV
         assert last.altitude / 1000 == pytest.approx(START_ALTITUDE_M, abs=5.0)
