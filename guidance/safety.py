@@ -112,8 +112,9 @@ companion computer runs it with numpy alone. When no command meets every constra
 filter returns the *safest* one: on a grid of the Dubins box, the command of least violation
 (the sum of the squared scaled distances beyond each constraint), ties broken towards a
 right turn (the rules of the air) and then towards the nominal command. With the turning
-circles and the course barrier the candidates are the grid and the barrier's backup, and
-only those that do no worse than the backup on any broken constraint: each UAV's half is
+circles the candidates are the grid and the barrier's backup, and only those that do no
+worse than the backup on any broken constraint (not with the course barrier, where that rule
+let more flights below D than the least violation alone): each UAV's half is
 built so that its backup meets it at the backup's own value, so a pair whose two UAVs are
 both in this fallback keeps its barrier where it is (in continuous time), and one whose
 other UAV meets its half has dH/dt >= -gamma H / 2. It is reported as infeasible (the node
@@ -887,28 +888,19 @@ def solve_filter(
 
 
 def _backup_commands(
-    config: SafetyConfig,
-    limits: DubinsLimits,
-    shape: tuple[int, ...],
-    heading_rad: FloatArray | None = None,
-    course_rad: FloatArray | None = None,
-    turn_signs: FloatArray | None = None,
+    config: SafetyConfig, limits: DubinsLimits, shape: tuple[int, ...]
 ) -> FloatArray | None:
-    """The barrier's backup commands [v_min, omega] (*shape, 2), flown where a QP is
-    infeasible: the turning circles' right turn at omega_max, the course barrier's turn onto
-    p (:func:`course_backup`'s rate at the headings and courses given, the ways latched or
-    the shorter ones), None for the look-ahead (it has no backup). Flown by one UAV, it keeps
-    its half of every pair's dH/dt >= -gamma H at the backup's own value, so a pair whose
-    other UAV meets its half has dH/dt >= -gamma H / 2 and one where both fly it keeps H."""
-    if config.barrier == "lookahead":
+    """The backup commands [v_min, -omega_max] (*shape, 2) that an infeasible QP's fallback
+    does no worse than (:func:`solve_filter`): the turning circles' right turn at omega_max.
+    Flown by one UAV, it keeps its half of every pair's dH/dt >= -gamma H at the backup's own
+    value, so a pair whose other UAV meets its half has dH/dt >= -gamma H / 2 and one where
+    both fly it keeps H. None for the course barrier and the look-ahead: the look-ahead has
+    no backup, and for the course barrier the rule was worse than the least violation alone
+    (1,000 triangle starts: lowest 21.5 m, 0.7 % below D, against 30.2 m and none;
+    docs/safety.md, "The fallback that holds")."""
+    if config.barrier != "turning_circle":
         return None
     omega = np.full(shape, -limits.omega_max_rad_s)
-    if config.barrier == "course":
-        assert heading_rad is not None and course_rad is not None
-        sign, angle = _course_turn(heading_rad, course_rad, turn_signs)
-        omega = np.broadcast_to(
-            sign * np.minimum(limits.omega_max_rad_s, _capture_gain(limits) * angle), shape
-        )
     return np.stack([np.full(shape, limits.v_min_m_s), omega], axis=-1)
 
 
@@ -936,9 +928,7 @@ def filter_command(
         check_shape("turn_signs", theirs.shape, (r.shape[0],))
         signs = (np.asarray(float(turn_signs[0])), theirs)
     a, b, barrier = barrier_constraints(r, w, config, limits, course, signs)
-    backup = _backup_commands(
-        config, limits, (1,), np.zeros(1), course, None if signs is None else signs[0]
-    )
+    backup = _backup_commands(config, limits, (1,))
     x, modified, feasible = solve_filter(
         np.array([[nominal_speed_m_s, nominal_omega_enu_rad_s]]), a[None], b[None], limits, backup
     )
@@ -989,13 +979,12 @@ def filter_fleet(
             check_shape("turn_signs", signs.shape, (flights, n))
         a, b, _ = _fleet_course_constraints(q, yaw, courses, config, limits, signs)
         a, b = a.reshape(flights, n, n, 2), b.reshape(flights, n, n)
-        backup = _backup_commands(config, limits, (flights, n), yaw, courses, signs)
     else:
         relative = _in_observer_frames(q[:, None, :, :] - q[:, :, None, :], yaw)
         ground = speed[..., None] * np.stack([np.cos(yaw), np.sin(yaw)], -1)
         velocity = _in_observer_frames(np.broadcast_to(ground[:, None], relative.shape), yaw)
         a, b, _ = barrier_constraints(relative, velocity, config, limits)
-        backup = _backup_commands(config, limits, (flights, n))
+    backup = _backup_commands(config, limits, (flights, n))
     eye = np.eye(n, dtype=bool)[None]
     a = np.where(eye[..., None], 0.0, a)
     b = np.where(eye, np.inf, b)
