@@ -108,11 +108,12 @@ def run_factor(
     clock: str,
     out: Path,
     adsb_rate_hz: float | None,
+    cache: Path | None = None,
 ) -> tuple[float, float, float]:
     """Simulated s per wall s of one `formation run` flight of ``sim_s`` (no early stop),
     the wall time spent before the flight started, s, and simulated s per CPU s of this
     process, set-up included (the last two in memory only; NaN over UDP)."""
-    cache = out / "gains"
+    cache = out / "gains" if cache is None else cache
     design = designed_gains(mission, cache)
     settings = RunSettings(
         mission_path=mission_path,
