@@ -812,8 +812,8 @@ def solve_filter(
     backup: ArrayLike | None = None,
 ) -> tuple[FloatArray, BoolArray, BoolArray]:
     """The filtered commands of N UAVs: nominal (N, 2) [v, omega], constraints a (N, K, 2),
-    b (N, K) (padding rows: a = 0, b = +inf); ``backup`` (N, 2) the barrier's backup command
-    of each (None: the look-ahead has none): where a QP is infeasible, the fallback does no
+    b (N, K) (padding rows: a = 0, b = +inf); ``backup`` (2,) or (N, 2) the barrier's backup
+    command (None: none): where a QP is infeasible, the fallback does no
     worse than it on any broken constraint (:func:`_safest`).
 
     Returns the commands (N, 2), whether each was modified (N,) and whether its QP was
@@ -876,10 +876,8 @@ def solve_filter(
         bad = ~ok
         fallback = None
         if backup is not None:
-            fallback = np.clip(
-                np.broadcast_to(np.asarray(backup, float), x0.shape)[rows], low, high
-            )
-            fallback = fallback[bad]
+            fallback = np.broadcast_to(np.asarray(backup, float), x0.shape)[rows][bad]
+            fallback = np.clip(fallback, low, high)
         solved[bad] = _safest(x[bad], ar[bad], br[bad], scale, limits, fallback)
     out[rows] = solved
     modified[rows] = True
@@ -887,11 +885,9 @@ def solve_filter(
     return out, modified, feasible
 
 
-def _backup_commands(
-    config: SafetyConfig, limits: DubinsLimits, shape: tuple[int, ...]
-) -> FloatArray | None:
-    """The backup commands [v_min, -omega_max] (*shape, 2) that an infeasible QP's fallback
-    does no worse than (:func:`solve_filter`): the turning circles' right turn at omega_max.
+def _backup_command(config: SafetyConfig, limits: DubinsLimits) -> FloatArray | None:
+    """The backup command [v_min, -omega_max] (2,) that an infeasible QP's fallback does no
+    worse than (:func:`solve_filter`): the turning circles' right turn at omega_max.
     Flown by one UAV, it keeps its half of every pair's dH/dt >= -gamma H at the backup's own
     value, so a pair whose other UAV meets its half has dH/dt >= -gamma H / 2 and one where
     both fly it keeps H. None for the course barrier and the look-ahead: the look-ahead has
@@ -900,8 +896,7 @@ def _backup_commands(
     docs/safety.md, "The fallback that holds")."""
     if config.barrier != "turning_circle":
         return None
-    omega = np.full(shape, -limits.omega_max_rad_s)
-    return np.stack([np.full(shape, limits.v_min_m_s), omega], axis=-1)
+    return np.array([limits.v_min_m_s, -limits.omega_max_rad_s])
 
 
 def filter_command(
@@ -928,9 +923,12 @@ def filter_command(
         check_shape("turn_signs", theirs.shape, (r.shape[0],))
         signs = (np.asarray(float(turn_signs[0])), theirs)
     a, b, barrier = barrier_constraints(r, w, config, limits, course, signs)
-    backup = _backup_commands(config, limits, (1,))
     x, modified, feasible = solve_filter(
-        np.array([[nominal_speed_m_s, nominal_omega_enu_rad_s]]), a[None], b[None], limits, backup
+        np.array([[nominal_speed_m_s, nominal_omega_enu_rad_s]]),
+        a[None],
+        b[None],
+        limits,
+        _backup_command(config, limits),
     )
     return FilteredCommand(
         speed_m_s=float(x[0, 0]),
@@ -984,7 +982,6 @@ def filter_fleet(
         ground = speed[..., None] * np.stack([np.cos(yaw), np.sin(yaw)], -1)
         velocity = _in_observer_frames(np.broadcast_to(ground[:, None], relative.shape), yaw)
         a, b, _ = barrier_constraints(relative, velocity, config, limits)
-    backup = _backup_commands(config, limits, (flights, n))
     eye = np.eye(n, dtype=bool)[None]
     a = np.where(eye[..., None], 0.0, a)
     b = np.where(eye, np.inf, b)
@@ -993,7 +990,7 @@ def filter_fleet(
         a.reshape(flights * n, n, 2),
         b.reshape(flights * n, n),
         limits,
-        None if backup is None else backup.reshape(-1, 2),
+        _backup_command(config, limits),
     )
     return x.reshape(flights, n, 2), ~feasible.reshape(flights, n)
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -40,15 +41,20 @@ def tlog_bytes(directory: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted(directory.glob("*.tlog"))}
 
 
+def decoded(path: Path) -> Iterator[tuple[int, mavlink.MAVLink_message]]:
+    """(tlog stamp, us, decoded message) of every record of a tlog."""
+    parser = mavlink.MAVLink(None)
+    for stamp_us, packet in read_tlog(path):
+        yield stamp_us, parser.decode(bytearray(packet))
+
+
 def steering(directory: Path, agent: int) -> list[tuple[int, float]]:
     """(time_boot_ms, roll quaternion x) of every SET_ATTITUDE_TARGET the node sent."""
-    parser = mavlink.MAVLink(None)
-    out = []
-    for record in read_tlog(directory / f"guide-agent{agent}.tlog"):
-        message = parser.decode(bytearray(record[1]))
-        if message.get_type() == "SET_ATTITUDE_TARGET":
-            out.append((int(message.time_boot_ms), float(message.q[1])))
-    return out
+    return [
+        (int(message.time_boot_ms), float(message.q[1]))
+        for _, message in decoded(directory / f"guide-agent{agent}.tlog")
+        if message.get_type() == "SET_ATTITUDE_TARGET"
+    ]
 
 
 def test_the_same_run_twice_writes_the_same_bytes_and_a_gain_change_changes_them(
@@ -109,12 +115,10 @@ def test_every_packet_the_faults_drop_is_missing_from_the_receivers_log(tmp_path
     assert down0.lost > 0 and up1.cut > 0
 
     def packets(path: Path, system: int, component: int) -> int:
-        parser = mavlink.MAVLink(None)
-        count = 0
-        for record in read_tlog(path):
-            message = parser.decode(bytearray(record[1]))
-            count += (message.get_srcSystem(), message.get_srcComponent()) == (system, component)
-        return count
+        return sum(
+            (message.get_srcSystem(), message.get_srcComponent()) == (system, component)
+            for _, message in decoded(path)
+        )
 
     # Downlink of agent 0: what its endpoint sent, less what the node received.
     sent = packets(tmp_path / "sysid1.tlog", 1, 1)
@@ -129,12 +133,10 @@ def test_every_packet_the_faults_drop_is_missing_from_the_receivers_log(tmp_path
 def adsb_reports(path: Path) -> dict[int, list[float]]:
     """The tlog stamp (simulated time in memory), s, of each ADSB_VEHICLE the guide
     received, by ICAO address."""
-    parser = mavlink.MAVLink(None)
     out: dict[int, list[float]] = {}
-    for record in read_tlog(path):
-        message = parser.decode(bytearray(record[1]))
+    for stamp_us, message in decoded(path):
         if message.get_type() == "ADSB_VEHICLE":
-            out.setdefault(int(message.ICAO_address), []).append(record[0] / 1e6)
+            out.setdefault(int(message.ICAO_address), []).append(stamp_us / 1e6)
     return out
 
 

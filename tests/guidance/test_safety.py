@@ -3,6 +3,7 @@ no NaN; the filter in the unicycle simulator, in the node and in the mission fil
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 from pathlib import Path
@@ -350,14 +351,9 @@ def test_a_grid_start_pressed_together_by_its_formation_keeps_the_safety_distanc
             [226.74233444446645, -141.96470706325752, -0.30874144388574853],
         ]
     )
-    for i in range(9):
-        for j in range(9):
-            if i != j:
-                c, s = np.cos(x0[i, 2]), np.sin(x0[i, 2])
-                rel = np.array([[c, s], [-s, c]]) @ (x0[j, :2] - x0[i, :2])
-                phi = x0[j, 2] - x0[i, 2]
-                heading = np.array([[np.cos(phi), np.sin(phi)]])
-                assert barrier_constraints(rel[None], heading, TURNING, LIMITS)[2][0] >= 0
+    for i, j in itertools.permutations(range(9), 2):
+        relative, heading = _frame(x0[i], x0[j])
+        assert _turning(relative[None], heading[None])[2][0] >= 0
     on = simulate_batch(law, mission.plan, x0[None], mission.duration_s, 0.1, safety=TURNING)
     q = on.poses[0, :, :, :2]
     gaps = np.linalg.norm(q[:, :, None] - q[:, None], axis=-1) + np.eye(9) * 1e9
