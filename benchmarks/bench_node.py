@@ -57,11 +57,20 @@ ECHO = (
     "import socket,sys\n"
     "s=socket.socket(socket.AF_INET,socket.SOCK_DGRAM)\n"
     "target=('127.0.0.1',int(sys.argv[1]))\n"
-    "s.sendto(b'hello',target)\n"
+    "s.sendto(bytes.fromhex(sys.argv[2]),target)\n"
     "while True:\n"
     "    data,addr=s.recvfrom(4096)\n"
     "    s.sendto(data,addr)\n"
 )
+
+
+ECHO_HELLO = bytes(
+    mavlink.MAVLink(None, 255, 0)
+    .heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    .pack(mavlink.MAVLink(None, 255, 0))
+)
+"""The echo's first datagram: a well-formed HEARTBEAT, the only kind of packet that makes
+its sender the aircraft's client (wire.peer.PeerSelector), so that telemetry flows to it."""
 
 
 def _message_id(packet: bytes) -> int:
@@ -105,7 +114,7 @@ def _instrument(sitl: SitlThread, probe: Probe) -> None:
                 sent = probe.sent_position.get(int(message.time_boot_ms))
                 if sent is not None:
                     probe.echoed.append(t - sent)
-            if data == b"hello":
+            if data == ECHO_HELLO:
                 original_receive(data, addr)
             return
         if data[:1] == b"\xfd" and _message_id(data) == SET_ATTITUDE_TARGET:
@@ -142,7 +151,9 @@ def measure_echo(seconds: float) -> tuple[float, float, int]:
     probe = Probe(echo_mode=True)
     with _sitl(initial_rate_hz=20.0) as sitl:
         _instrument(sitl, probe)
-        process = subprocess.Popen([sys.executable, "-c", ECHO, str(sitl.ports[0])])
+        process = subprocess.Popen(
+            [sys.executable, "-c", ECHO, str(sitl.ports[0]), ECHO_HELLO.hex()]
+        )
         try:
             time.sleep(seconds)
         finally:
