@@ -20,6 +20,13 @@ the fleet, endpoints, nodes and tlogs) is shown apart, in the ``setup`` column. 
 machine wall time follows the load; ``cpu % bound`` is the in-memory share of the bound by
 this process's CPU time instead (set-up included, so it errs low), which the load moves
 much less.
+
+A second table splits the in-memory run's CPU time (run again, with timers around two
+methods): ``fdm.Fleet.step`` (the JSBSim fleet, what the bound measures), ``GuidanceNode.decide``
+(the guidance law on what the node heard) and the rest (the MAVLink endpoints, links,
+codec, virtual network and tlogs, and the run's set-up). ``cap % bound`` is the share of
+the bound the in-memory run would reach if the nodes' decisions cost nothing: the
+simulated time over fleet + rest, as a share of the bound by CPU time.
 ``--adsb-radius-m`` (default: the endpoint's default) limits the traffic each aircraft
 reports, as ArduPilot's ADSB_LIST_RADIUS does; ``--adsb-rate-hz`` (default: the endpoint's,
 ArduPilot's 1 Hz) sets how often each target is reported; the title line says which.
@@ -35,18 +42,21 @@ import logging
 import math
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from types import TracebackType
 from typing import Any
 
 import numpy as np
 import yaml
 
 from closed_loop.mission_fleet import build_fleet
-from fdm import AutopilotCommand
+from fdm import AutopilotCommand, Fleet
 from formation_cli.run_orchestration import RunSettings, fly, fly_in_memory
 from guidance.formation import jittered_grid
 from guidance.gain_cache import designed_gains
 from guidance.mission import Mission, load_mission
+from guidance.node import GuidanceNode
 from mavlink_bridge.autopilot.adsb import AdsbConfig
 from mavlink_bridge.autopilot.fleet_vehicle import FLEET_STEP_S
 
@@ -143,6 +153,59 @@ def run_factor(
     return outcome.sim_time_s / max(outcome.wall_time_s, 1e-9), math.nan, math.nan
 
 
+class CpuTimers:
+    """CPU time of this process spent inside chosen methods while installed (``with``),
+    by name; the methods are put back on exit."""
+
+    def __init__(self, targets: dict[str, tuple[type, str]]) -> None:
+        self.targets = targets
+        self.seconds = dict.fromkeys(targets, 0.0)
+        self._originals: dict[str, Callable[..., Any]] = {}
+
+    def _timed(self, name: str, method: Callable[..., Any]) -> Callable[..., Any]:
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            start = time.process_time()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                self.seconds[name] += time.process_time() - start
+
+        return timed
+
+    def __enter__(self) -> CpuTimers:
+        for name, (owner, attribute) in self.targets.items():
+            self._originals[name] = getattr(owner, attribute)
+            setattr(owner, attribute, self._timed(name, self._originals[name]))
+        return self
+
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        error: BaseException | None,
+        trace: TracebackType | None,
+    ) -> None:
+        for name, (owner, attribute) in self.targets.items():
+            setattr(owner, attribute, self._originals[name])
+
+
+def memory_breakdown(
+    mission_path: Path,
+    mission: Mission,
+    sim_s: float,
+    out: Path,
+    adsb_rate_hz: float | None,
+    cache: Path,
+) -> dict[str, float]:
+    """CPU seconds of one in-memory flight of ``sim_s``: ``fleet`` (Fleet.step), ``node``
+    (GuidanceNode.decide) and ``rest`` (everything else, set-up included)."""
+    targets = {"fleet": (Fleet, "step"), "node": (GuidanceNode, "decide")}
+    with CpuTimers(targets) as timers:
+        start = time.process_time()
+        run_factor(mission_path, mission, sim_s, "memory", "lockstep", out, adsb_rate_hz, cache)
+        total_s = time.process_time() - start
+    return {**timers.seconds, "rest": total_s - sum(timers.seconds.values())}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sim-seconds", type=float, default=20.0)
@@ -163,6 +226,7 @@ def main() -> None:
         f"{'n':>4} {'bound':>8} {'memory':>8} {'% bound':>8} {'lockstep':>9} {'% bound':>8} "
         f"{'free':>6} {'setup':>6} {'cpu % bound':>11}"
     )
+    breakdowns: list[tuple[int, float, dict[str, float]]] = []
     with tempfile.TemporaryDirectory() as tmp:
         directory = Path(tmp)
         for n in args.counts:
@@ -186,6 +250,24 @@ def main() -> None:
                 f"{setup_s:>5.2f}s {100 * memory_cpu / bound_cpu:>10.0f}%",
                 flush=True,
             )
+            parts = memory_breakdown(
+                path,
+                mission,
+                args.sim_seconds,
+                directory / "breakdown",
+                args.adsb_rate_hz,
+                directory / "gains",
+            )
+            breakdowns.append((n, bound_cpu, parts))
+    print("in-memory CPU time by part (a second in-memory run, timed)")
+    print(f"{'n':>4} {'fleet':>7} {'node':>7} {'rest':>7} {'cap % bound':>11}")
+    for n, bound_cpu, parts in breakdowns:
+        total = sum(parts.values())
+        cap = args.sim_seconds / (parts["fleet"] + parts["rest"]) / bound_cpu
+        print(
+            f"{n:>4} {100 * parts['fleet'] / total:>6.0f}% {100 * parts['node'] / total:>6.0f}% "
+            f"{100 * parts['rest'] / total:>6.0f}% {100 * cap:>10.0f}%"
+        )
 
 
 if __name__ == "__main__":
