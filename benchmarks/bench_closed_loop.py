@@ -22,11 +22,14 @@ this process's CPU time instead (set-up included, so it errs low), which the loa
 much less.
 
 A second table splits the in-memory run's CPU time (run again, with timers around two
-methods): ``fdm.Fleet.step`` (the JSBSim fleet, what the bound measures), ``GuidanceNode.decide``
-(the guidance law on what the node heard) and the rest (the MAVLink endpoints, links,
-codec, virtual network and tlogs, and the run's set-up). ``cap % bound`` is the share of
-the bound the in-memory run would reach if the nodes' decisions cost nothing: the
-simulated time over fleet + rest, as a share of the bound by CPU time.
+methods): ``fdm.Fleet.step`` (the JSBSim fleet, what the bound measures),
+``GuidanceNode.decide`` (the guidance law on what the node heard) and the rest (the
+MAVLink endpoints, links, codec, virtual network and tlogs, and the run's set-up).
+``cap % bound`` is the share of the bound the in-memory run would reach if the nodes'
+decisions cost nothing: the simulated time over fleet + rest, as a share of the bound by
+CPU time. ``fleet / bound`` is the fleet's CPU time inside the loop over the bound's for
+the same simulated time: the same JSBSim work, dearer among the loop's other work.
+
 ``--adsb-radius-m`` (default: the endpoint's default) limits the traffic each aircraft
 reports, as ArduPilot's ADSB_LIST_RADIUS does; ``--adsb-rate-hz`` (default: the endpoint's,
 ArduPilot's 1 Hz) sets how often each target is reported; the title line says which.
@@ -260,13 +263,16 @@ def main() -> None:
             )
             breakdowns.append((n, bound_cpu, parts))
     print("in-memory CPU time by part (a second in-memory run, timed)")
-    print(f"{'n':>4} {'fleet':>7} {'node':>7} {'rest':>7} {'cap % bound':>11}")
+    print(
+        f"{'n':>4} {'fleet':>7} {'node':>7} {'rest':>7} {'fleet / bound':>13} {'cap % bound':>11}"
+    )
     for n, bound_cpu, parts in breakdowns:
         total = sum(parts.values())
         cap = args.sim_seconds / (parts["fleet"] + parts["rest"]) / bound_cpu
+        fleet_over_bound = parts["fleet"] / (args.sim_seconds / bound_cpu)
         print(
             f"{n:>4} {100 * parts['fleet'] / total:>6.0f}% {100 * parts['node'] / total:>6.0f}% "
-            f"{100 * parts['rest'] / total:>6.0f}% {100 * cap:>10.0f}%"
+            f"{100 * parts['rest'] / total:>6.0f}% {fleet_over_bound:>12.2f}x {100 * cap:>10.0f}%"
         )
 
 
