@@ -21,14 +21,15 @@ machine wall time follows the load; ``cpu % bound`` is the in-memory share of th
 this process's CPU time instead (set-up included, so it errs low), which the load moves
 much less.
 
-A second table splits the in-memory run's CPU time (run again, with timers around two
-methods): ``fdm.Fleet.step`` (the JSBSim fleet, what the bound measures),
-``GuidanceNode.decide`` (the guidance law on what the node heard) and the rest (the
-MAVLink endpoints, links, codec, virtual network and tlogs, and the run's set-up).
+A second table splits the in-memory flight's CPU time (the same flight, with timers around
+two methods, two clock reads per call): ``fdm.Fleet.step`` (the JSBSim fleet, what the
+bound measures), ``GuidanceNode.decide`` (the guidance law on what the node heard) and the
+rest (the MAVLink endpoints, links, codec, virtual network and tlogs, and the set-up).
 ``cap % bound`` is the share of the bound the in-memory run would reach if the nodes'
 decisions cost nothing: the simulated time over fleet + rest, as a share of the bound by
 CPU time. ``fleet / bound`` is the fleet's CPU time inside the loop over the bound's for
-the same simulated time: the same JSBSim work, dearer among the loop's other work.
+the same simulated time (the same JSBSim work; both columns move with the bound's own
+spread between runs, where the three shares do not).
 
 ``--adsb-radius-m`` (default: the endpoint's default) limits the traffic each aircraft
 reports, as ArduPilot's ADSB_LIST_RADIUS does; ``--adsb-rate-hz`` (default: the endpoint's,
@@ -45,9 +46,9 @@ import logging
 import math
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import numpy as np
@@ -64,6 +65,9 @@ from mavlink_bridge.autopilot.adsb import AdsbConfig
 from mavlink_bridge.autopilot.fleet_vehicle import FLEET_STEP_S
 
 REPO = Path(__file__).resolve().parents[1]
+PARTS = {"fleet": (Fleet, "step"), "node": (GuidanceNode, "decide")}
+"""The methods timed inside the in-memory flight; the rest of its CPU time is the MAVLink
+plumbing and the set-up."""
 TEMPLATE = REPO / "missions" / "j3cub-triangle.yaml"
 SPACING_M = 100.0
 
@@ -156,57 +160,30 @@ def run_factor(
     return outcome.sim_time_s / max(outcome.wall_time_s, 1e-9), math.nan, math.nan
 
 
-class CpuTimers:
-    """CPU time of this process spent inside chosen methods while installed (``with``),
-    by name; the methods are put back on exit."""
+@contextmanager
+def cpu_timers(targets: dict[str, tuple[type, str]]) -> Iterator[dict[str, float]]:
+    """While open, the CPU time of this process spent inside each named method
+    ``(owner, attribute)``, in the dict it yields; the methods are put back on exit."""
+    seconds = dict.fromkeys(targets, 0.0)
+    originals = {name: getattr(owner, attribute) for name, (owner, attribute) in targets.items()}
 
-    def __init__(self, targets: dict[str, tuple[type, str]]) -> None:
-        self.targets = targets
-        self.seconds = dict.fromkeys(targets, 0.0)
-        self._originals: dict[str, Callable[..., Any]] = {}
-
-    def _timed(self, name: str, method: Callable[..., Any]) -> Callable[..., Any]:
-        def timed(*args: Any, **kwargs: Any) -> Any:
+    def timed(name: str, method: Callable[..., Any]) -> Callable[..., Any]:
+        def call(*args: Any, **kwargs: Any) -> Any:
             start = time.process_time()
             try:
                 return method(*args, **kwargs)
             finally:
-                self.seconds[name] += time.process_time() - start
+                seconds[name] += time.process_time() - start
 
-        return timed
+        return call
 
-    def __enter__(self) -> CpuTimers:
-        for name, (owner, attribute) in self.targets.items():
-            self._originals[name] = getattr(owner, attribute)
-            setattr(owner, attribute, self._timed(name, self._originals[name]))
-        return self
-
-    def __exit__(
-        self,
-        kind: type[BaseException] | None,
-        error: BaseException | None,
-        trace: TracebackType | None,
-    ) -> None:
-        for name, (owner, attribute) in self.targets.items():
-            setattr(owner, attribute, self._originals[name])
-
-
-def memory_breakdown(
-    mission_path: Path,
-    mission: Mission,
-    sim_s: float,
-    out: Path,
-    adsb_rate_hz: float | None,
-    cache: Path,
-) -> dict[str, float]:
-    """CPU seconds of one in-memory flight of ``sim_s``: ``fleet`` (Fleet.step), ``node``
-    (GuidanceNode.decide) and ``rest`` (everything else, set-up included)."""
-    targets = {"fleet": (Fleet, "step"), "node": (GuidanceNode, "decide")}
-    with CpuTimers(targets) as timers:
-        start = time.process_time()
-        run_factor(mission_path, mission, sim_s, "memory", "lockstep", out, adsb_rate_hz, cache)
-        total_s = time.process_time() - start
-    return {**timers.seconds, "rest": total_s - sum(timers.seconds.values())}
+    for name, (owner, attribute) in targets.items():
+        setattr(owner, attribute, timed(name, originals[name]))
+    try:
+        yield seconds
+    finally:
+        for name, (owner, attribute) in targets.items():
+            setattr(owner, attribute, originals[name])
 
 
 def main() -> None:
@@ -236,9 +213,18 @@ def main() -> None:
             path = grid_mission(n, directory, rng, args.adsb_radius_m)
             mission = load_mission(path)
             bound, bound_cpu = bound_factor(mission, args.sim_seconds)
-            memory, setup_s, memory_cpu = run_factor(
-                path, mission, args.sim_seconds, "memory", "lockstep", directory, args.adsb_rate_hz
-            )
+            with cpu_timers(PARTS) as seconds:
+                memory, setup_s, memory_cpu = run_factor(
+                    path,
+                    mission,
+                    args.sim_seconds,
+                    "memory",
+                    "lockstep",
+                    directory,
+                    args.adsb_rate_hz,
+                )
+            rest_s = args.sim_seconds / memory_cpu - sum(seconds.values())
+            breakdowns.append((n, bound_cpu, {**seconds, "rest": rest_s}))
             lockstep = free = math.nan
             if n in args.udp_counts:
                 lockstep, _, _ = run_factor(
@@ -253,16 +239,7 @@ def main() -> None:
                 f"{setup_s:>5.2f}s {100 * memory_cpu / bound_cpu:>10.0f}%",
                 flush=True,
             )
-            parts = memory_breakdown(
-                path,
-                mission,
-                args.sim_seconds,
-                directory / "breakdown",
-                args.adsb_rate_hz,
-                directory / "gains",
-            )
-            breakdowns.append((n, bound_cpu, parts))
-    print("in-memory CPU time by part (a second in-memory run, timed)")
+    print("in-memory CPU time by part")
     print(
         f"{'n':>4} {'fleet':>7} {'node':>7} {'rest':>7} {'fleet / bound':>13} {'cap % bound':>11}"
     )

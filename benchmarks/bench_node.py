@@ -64,10 +64,11 @@ ECHO = (
 )
 
 
+_ECHO_ENCODER = mavlink.MAVLink(None, 255, 0)
 ECHO_HELLO = bytes(
-    mavlink.MAVLink(None, 255, 0)
-    .heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-    .pack(mavlink.MAVLink(None, 255, 0))
+    _ECHO_ENCODER.heartbeat_encode(
+        mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+    ).pack(_ECHO_ENCODER)
 )
 """The echo's first datagram: a well-formed HEARTBEAT, the only kind of packet that makes
 its sender the aircraft's client (wire.peer.PeerSelector), so that telemetry flows to it."""

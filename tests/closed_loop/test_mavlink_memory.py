@@ -42,7 +42,7 @@ def tlog_bytes(directory: Path) -> dict[str, bytes]:
 
 
 def decoded(path: Path) -> Iterator[tuple[int, mavlink.MAVLink_message]]:
-    """(tlog stamp, us, decoded message) of every record of a tlog."""
+    """(tlog stamp in us, decoded message) of every record of a tlog."""
     parser = mavlink.MAVLink(None)
     for stamp_us, packet in read_tlog(path):
         yield stamp_us, parser.decode(bytearray(packet))
