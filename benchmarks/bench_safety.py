@@ -28,6 +28,7 @@ at least D + COURSE_MARGIN_M apart: the flights below D among them, and their me
 
 Usage: PYTHONPATH=. python benchmarks/bench_safety.py [--flights 1000] [--chunk 100]
            [--barriers turning_circle course lookahead] [--jsbsim 10] [--jsbsim-filters 30:8 60:2]
+           [--duration-s 1200]
 """
 
 from __future__ import annotations
@@ -330,6 +331,12 @@ def main() -> int:
     parser.add_argument("--skip-cost", action="store_true")
     parser.add_argument("--distance-m", type=float, default=SAFETY.distance_m)
     parser.add_argument("--gamma-per-s", type=float, default=SAFETY.gamma_per_s)
+    parser.add_argument(
+        "--duration-s",
+        type=float,
+        help="flight length, s (default the mission's): longer, for flights the filter slows "
+        "past the mission's end",
+    )
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     for library in ("guidance", "closed_loop", "mavlink_bridge", "fdm"):
@@ -374,6 +381,10 @@ def main() -> int:
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name in args.missions:
         mission = load_mission(REPO / "missions" / f"{name}.yaml")
+        if args.duration_s is not None:
+            if not args.duration_s > 0:
+                parser.error(f"--duration-s: must be positive, got {args.duration_s}")
+            mission = dataclasses.replace(mission, duration_s=args.duration_s)
         starts = feasible_starts(
             mission, args.flights, args.spread, np.random.default_rng(12), chosen
         )

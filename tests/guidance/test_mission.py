@@ -34,6 +34,23 @@ def test_shipped_missions_load(name: str) -> None:
     assert (mission.scale_term is not None) == name.endswith("fixed-scale")
 
 
+@pytest.mark.parametrize("path", sorted(MISSIONS_DIR.glob("*.yaml")), ids=lambda p: p.stem)
+def test_every_mission_file_loads_under_its_own_name(path: Path) -> None:
+    mission = load_mission(path)
+    assert mission.name == path.stem
+    if path.stem.endswith("fixed-scale"):
+        assert mission.scale_term is not None
+
+
+def test_the_fixed_scale_20_agent_mission_is_the_free_one_with_a_scale_term() -> None:
+    free = load_mission(MISSIONS_DIR / "j3cub-grid-20.yaml")
+    fixed = load_mission(MISSIONS_DIR / "j3cub-grid-20-fixed-scale.yaml")
+    np.testing.assert_array_equal(fixed.formation.positions_m, free.formation.positions_m)
+    np.testing.assert_array_equal(fixed.initial.poses, free.initial.poses)
+    assert fixed.graph.edges == free.graph.edges
+    assert fixed.duration_s == free.duration_s
+
+
 def test_paper_numbers_survive_the_heading_conversion() -> None:
     # The paper's theta0 of agent 1 is 5.6645 rad from +x; the file holds compass degrees.
     mission = load_mission(MISSIONS_DIR / "triangle.yaml")
