@@ -338,6 +338,8 @@ def main() -> int:
         "past the mission's end",
     )
     args = parser.parse_args()
+    if args.duration_s is not None and not args.duration_s > 0:
+        parser.error(f"--duration-s: must be positive, got {args.duration_s}")
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     for library in ("guidance", "closed_loop", "mavlink_bridge", "fdm"):
         # Their per-flight lines (gains, links, modes) would drown the table; progress is ours.
@@ -382,8 +384,6 @@ def main() -> int:
     for name in args.missions:
         mission = load_mission(REPO / "missions" / f"{name}.yaml")
         if args.duration_s is not None:
-            if not args.duration_s > 0:
-                parser.error(f"--duration-s: must be positive, got {args.duration_s}")
             mission = dataclasses.replace(mission, duration_s=args.duration_s)
         starts = feasible_starts(
             mission, args.flights, args.spread, np.random.default_rng(12), chosen
